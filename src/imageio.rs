@@ -1,0 +1,244 @@
+//! Reading and writing images as linear f32 arrays, shared by every module that touches
+//! pixels. Arrays are `(height, width, channels)`, channels = 3 (RGB) unless said otherwise.
+
+use ndarray::Array3;
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+/// Largest width or height accepted when decoding (a decompression bomb is refused from the
+/// header, before any pixel buffer is allocated).
+pub const DEFAULT_MAX_SIDE: u32 = 8192;
+/// Largest decoder allocation accepted, in bytes.
+pub const DEFAULT_MAX_ALLOC: u64 = 2 << 30;
+
+/// How stored pixel values become the numbers the solver works on (math.md notation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Encoding {
+    /// Decode sRGB-encoded formats (PNG, JPEG, TIFF) to linear light; EXR/HDR are linear.
+    #[default]
+    Linear,
+    /// Keep the stored values as they are (what the paper probably did).
+    Encoded,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ImageIoError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a supported image format (PNG, JPEG, TIFF, OpenEXR, Radiance HDR)")]
+    Unsupported { path: PathBuf },
+    #[error("{path}: image is {width}×{height}, above the limit of {limit} px per side")]
+    TooLarge {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+        limit: u32,
+    },
+    #[error("{path}: corrupt or truncated image: {message}")]
+    Corrupt { path: PathBuf, message: String },
+    #[error("{path}: {count} pixel values are NaN or infinite")]
+    NonFinite { path: PathBuf, count: usize },
+    #[error("{path}: cannot write: {message}")]
+    Write { path: PathBuf, message: String },
+}
+
+/// Decoding limits.
+#[derive(Clone, Copy, Debug)]
+pub struct DecodeLimits {
+    pub max_side: u32,
+    pub max_alloc: u64,
+}
+
+impl Default for DecodeLimits {
+    fn default() -> Self {
+        DecodeLimits {
+            max_side: DEFAULT_MAX_SIDE,
+            max_alloc: DEFAULT_MAX_ALLOC,
+        }
+    }
+}
+
+/// The IEC 61966-2-1 sRGB decoding curve.
+#[inline]
+pub fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// The IEC 61966-2-1 sRGB encoding curve (input clamped to [0, 1]).
+#[inline]
+pub fn linear_to_srgb(v: f32) -> f32 {
+    let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+    if v <= 0.003_130_8 {
+        v * 12.92
+    } else {
+        1.055 * v.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// True for formats whose stored values are linear light (no transfer curve).
+pub fn is_linear_format(format: image::ImageFormat) -> bool {
+    matches!(format, image::ImageFormat::OpenExr | image::ImageFormat::Hdr)
+}
+
+/// Reads the width and height from the header only.
+pub fn read_dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
+    let reader = open_reader(path)?;
+    reader.into_dimensions().map_err(|e| map_decode(path, e))
+}
+
+fn open_reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>, ImageIoError> {
+    let reader = image::ImageReader::open(path).map_err(|e| ImageIoError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let reader = reader.with_guessed_format().map_err(|e| ImageIoError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    if reader.format().is_none() {
+        return Err(ImageIoError::Unsupported {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(reader)
+}
+
+fn map_decode(path: &Path, e: image::ImageError) -> ImageIoError {
+    match e {
+        image::ImageError::Unsupported(_) => ImageIoError::Unsupported {
+            path: path.to_path_buf(),
+        },
+        image::ImageError::IoError(source) => ImageIoError::Corrupt {
+            path: path.to_path_buf(),
+            message: source.to_string(),
+        },
+        other => ImageIoError::Corrupt {
+            path: path.to_path_buf(),
+            message: other.to_string(),
+        },
+    }
+}
+
+/// Reads an RGB image as f32 `(h, w, 3)`. sRGB formats are decoded to linear light when
+/// `encoding` is [`Encoding::Linear`]; EXR and HDR are taken as linear. Non-finite values
+/// are an error (they would poison every sum downstream).
+pub fn read_rgb(path: &Path, encoding: Encoding, limits: DecodeLimits) -> Result<Array3<f32>, ImageIoError> {
+    let reader = open_reader(path)?;
+    let format = reader.format().expect("checked in open_reader");
+    // Check the header against the side limit first, so the error says what was wrong.
+    let (w, h) = open_reader(path)?
+        .into_dimensions()
+        .map_err(|e| map_decode(path, e))?;
+    if w > limits.max_side || h > limits.max_side {
+        return Err(ImageIoError::TooLarge {
+            path: path.to_path_buf(),
+            width: w,
+            height: h,
+            limit: limits.max_side,
+        });
+    }
+    let mut reader = reader;
+    let mut l = image::Limits::default();
+    l.max_image_width = Some(limits.max_side);
+    l.max_image_height = Some(limits.max_side);
+    l.max_alloc = Some(limits.max_alloc);
+    reader.limits(l);
+    let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    let rgb = img.to_rgb32f();
+    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+    let mut data = rgb.into_raw();
+    let decode = encoding == Encoding::Linear && !is_linear_format(format);
+    let mut bad = 0usize;
+    for v in data.iter_mut() {
+        if !v.is_finite() {
+            bad += 1;
+        } else if decode {
+            *v = srgb_to_linear(*v);
+        }
+    }
+    if bad > 0 {
+        return Err(ImageIoError::NonFinite {
+            path: path.to_path_buf(),
+            count: bad,
+        });
+    }
+    Ok(Array3::from_shape_vec((h, w, 3), data).expect("shape from decoder"))
+}
+
+/// Reads a single-channel image (luma of whatever is stored) as f32 `(h, w)`, values
+/// normalised to [0, 1] for integer formats and as stored for float formats. No transfer
+/// curve is applied: single-channel inputs are mattes or depths, not colours.
+pub fn read_gray(path: &Path, limits: DecodeLimits) -> Result<ndarray::Array2<f32>, ImageIoError> {
+    let (w, h) = read_dimensions(path)?;
+    if w > limits.max_side || h > limits.max_side {
+        return Err(ImageIoError::TooLarge {
+            path: path.to_path_buf(),
+            width: w,
+            height: h,
+            limit: limits.max_side,
+        });
+    }
+    let mut reader = open_reader(path)?;
+    let mut l = image::Limits::default();
+    l.max_image_width = Some(limits.max_side);
+    l.max_image_height = Some(limits.max_side);
+    l.max_alloc = Some(limits.max_alloc);
+    reader.limits(l);
+    let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    let g = img.to_luma32f();
+    let (w, h) = (g.width() as usize, g.height() as usize);
+    Ok(ndarray::Array2::from_shape_vec((h, w), g.into_raw()).expect("shape from decoder"))
+}
+
+fn write_err(path: &Path, e: impl std::fmt::Display) -> ImageIoError {
+    ImageIoError::Write {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn encode_and_write(path: &Path, img: image::DynamicImage, format: image::ImageFormat) -> Result<(), ImageIoError> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut Cursor::new(&mut bytes), format)
+        .map_err(|e| write_err(path, e))?;
+    crate::atomic::write_file(path, &bytes).map_err(|e| write_err(path, e))
+}
+
+/// Writes a linear RGB array as an 8-bit sRGB PNG (atomically).
+pub fn write_png_srgb(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError> {
+    let (h, w, c) = rgb.dim();
+    assert!(c >= 3, "write_png_srgb needs 3 channels");
+    let img = image::RgbImage::from_fn(w as u32, h as u32, |x, y| {
+        let px = |k: usize| (linear_to_srgb(rgb[[y as usize, x as usize, k]]) * 255.0 + 0.5) as u8;
+        image::Rgb([px(0), px(1), px(2)])
+    });
+    encode_and_write(path, image::DynamicImage::ImageRgb8(img), image::ImageFormat::Png)
+}
+
+/// Writes a single-channel array in [0, 1] as an 8-bit greyscale PNG, no transfer curve.
+pub fn write_png_gray8(path: &Path, gray: &ndarray::Array2<f32>) -> Result<(), ImageIoError> {
+    let (h, w) = gray.dim();
+    let img = image::GrayImage::from_fn(w as u32, h as u32, |x, y| {
+        let v = gray[[y as usize, x as usize]];
+        let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+        image::Luma([(v * 255.0 + 0.5) as u8])
+    });
+    encode_and_write(path, image::DynamicImage::ImageLuma8(img), image::ImageFormat::Png)
+}
+
+/// Writes a linear RGB array as a 32-bit float OpenEXR (atomically).
+pub fn write_exr_rgb(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError> {
+    let (h, w, _) = rgb.dim();
+    let data: Vec<f32> = rgb.iter().copied().collect();
+    let img = image::Rgb32FImage::from_raw(w as u32, h as u32, data).ok_or_else(|| write_err(path, "bad shape"))?;
+    encode_and_write(path, image::DynamicImage::ImageRgb32F(img), image::ImageFormat::OpenExr)
+}
