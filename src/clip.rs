@@ -125,9 +125,9 @@ impl std::str::FromStr for FrameRange {
     /// Parses `A-B` (inclusive) or a single frame `A`.
     fn from_str(s: &str) -> Result<Self, String> {
         let parse = |t: &str| {
-            t.trim()
-                .parse::<u64>()
-                .map_err(|_| format!("'{s}' is not a frame range: expected A-B with whole numbers, e.g. 1-20"))
+            t.trim().parse::<u64>().map_err(|_| {
+                format!("'{s}' is not a frame range: expected A-B with whole numbers, e.g. 1-20")
+            })
         };
         let (a, b) = match s.split_once('-') {
             Some((a, b)) => (parse(a)?, parse(b)?),
@@ -237,7 +237,12 @@ pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError
             skipped.push(path);
         }
     }
-    let name = |p: &PathBuf| p.file_name().unwrap_or_default().to_string_lossy().into_owned();
+    let name = |p: &PathBuf| {
+        p.file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned()
+    };
     frames.sort_by(|a, b| natural_cmp(&name(a), &name(b)));
     skipped.sort();
     Ok((frames, skipped))
@@ -246,7 +251,11 @@ pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError
 /// Keeps the frames of `range`. When every file name carries a number (`00017.png`), the
 /// range is in those numbers, as an artist reads them; otherwise it is the 1-based position
 /// in natural order.
-pub fn select_range(dir: &Path, frames: Vec<PathBuf>, range: FrameRange) -> Result<Vec<PathBuf>, ClipError> {
+pub fn select_range(
+    dir: &Path,
+    frames: Vec<PathBuf>,
+    range: FrameRange,
+) -> Result<Vec<PathBuf>, ClipError> {
     let numbers: Option<Vec<u64>> = frames.iter().map(|p| frame_number(p)).collect();
     let keep: Vec<PathBuf> = match numbers {
         Some(nums) => frames
@@ -339,7 +348,12 @@ pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Resul
             path: path.clone(),
             source: e,
         })?;
-        hasher.update(path.file_name().unwrap_or_default().to_string_lossy().as_bytes());
+        hasher.update(
+            path.file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .as_bytes(),
+        );
         hasher.update((bytes.len() as u64).to_le_bytes());
         hasher.update(&bytes);
     }
@@ -364,9 +378,24 @@ mod tests {
 
     #[test]
     fn natural_order_counts_digits_by_value() {
-        let mut v = vec!["frame10.png", "frame2.png", "Frame1.png", "frame02.png", "a.png"];
+        let mut v = vec![
+            "frame10.png",
+            "frame2.png",
+            "Frame1.png",
+            "frame02.png",
+            "a.png",
+        ];
         v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(v, ["a.png", "Frame1.png", "frame2.png", "frame02.png", "frame10.png"]);
+        assert_eq!(
+            v,
+            [
+                "a.png",
+                "Frame1.png",
+                "frame2.png",
+                "frame02.png",
+                "frame10.png"
+            ]
+        );
     }
 
     #[test]
@@ -378,8 +407,14 @@ mod tests {
 
     #[test]
     fn ranges_parse_and_reject_nonsense() {
-        assert_eq!("3-7".parse::<FrameRange>().unwrap(), FrameRange { first: 3, last: 7 });
-        assert_eq!("5".parse::<FrameRange>().unwrap(), FrameRange { first: 5, last: 5 });
+        assert_eq!(
+            "3-7".parse::<FrameRange>().unwrap(),
+            FrameRange { first: 3, last: 7 }
+        );
+        assert_eq!(
+            "5".parse::<FrameRange>().unwrap(),
+            FrameRange { first: 5, last: 5 }
+        );
         assert!("7-3".parse::<FrameRange>().is_err());
         assert!("a-b".parse::<FrameRange>().is_err());
     }

@@ -86,7 +86,10 @@ pub fn linear_to_srgb(v: f32) -> f32 {
 
 /// True for formats whose stored values are linear light (no transfer curve).
 pub fn is_linear_format(format: image::ImageFormat) -> bool {
-    matches!(format, image::ImageFormat::OpenExr | image::ImageFormat::Hdr)
+    matches!(
+        format,
+        image::ImageFormat::OpenExr | image::ImageFormat::Hdr
+    )
 }
 
 /// Reads the width and height from the header only.
@@ -95,7 +98,9 @@ pub fn read_dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
     reader.into_dimensions().map_err(|e| map_decode(path, e))
 }
 
-fn open_reader(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>, ImageIoError> {
+fn open_reader(
+    path: &Path,
+) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>, ImageIoError> {
     let reader = image::ImageReader::open(path).map_err(|e| ImageIoError::Io {
         path: path.to_path_buf(),
         source: e,
@@ -131,7 +136,11 @@ fn map_decode(path: &Path, e: image::ImageError) -> ImageIoError {
 /// Reads an RGB image as f32 `(h, w, 3)`. sRGB formats are decoded to linear light when
 /// `encoding` is [`Encoding::Linear`]; EXR and HDR are taken as linear. Non-finite values
 /// are an error (they would poison every sum downstream).
-pub fn read_rgb(path: &Path, encoding: Encoding, limits: DecodeLimits) -> Result<Array3<f32>, ImageIoError> {
+pub fn read_rgb(
+    path: &Path,
+    encoding: Encoding,
+    limits: DecodeLimits,
+) -> Result<Array3<f32>, ImageIoError> {
     let reader = open_reader(path)?;
     let format = reader.format().expect("checked in open_reader");
     // Check the header against the side limit first, so the error says what was wrong.
@@ -206,7 +215,11 @@ fn write_err(path: &Path, e: impl std::fmt::Display) -> ImageIoError {
     }
 }
 
-fn encode_and_write(path: &Path, img: image::DynamicImage, format: image::ImageFormat) -> Result<(), ImageIoError> {
+fn encode_and_write(
+    path: &Path,
+    img: image::DynamicImage,
+    format: image::ImageFormat,
+) -> Result<(), ImageIoError> {
     let mut bytes = Vec::new();
     img.write_to(&mut Cursor::new(&mut bytes), format)
         .map_err(|e| write_err(path, e))?;
@@ -221,7 +234,11 @@ pub fn write_png_srgb(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError
         let px = |k: usize| (linear_to_srgb(rgb[[y as usize, x as usize, k]]) * 255.0 + 0.5) as u8;
         image::Rgb([px(0), px(1), px(2)])
     });
-    encode_and_write(path, image::DynamicImage::ImageRgb8(img), image::ImageFormat::Png)
+    encode_and_write(
+        path,
+        image::DynamicImage::ImageRgb8(img),
+        image::ImageFormat::Png,
+    )
 }
 
 /// Writes a single-channel array in [0, 1] as an 8-bit greyscale PNG, no transfer curve.
@@ -232,13 +249,69 @@ pub fn write_png_gray8(path: &Path, gray: &ndarray::Array2<f32>) -> Result<(), I
         let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
         image::Luma([(v * 255.0 + 0.5) as u8])
     });
-    encode_and_write(path, image::DynamicImage::ImageLuma8(img), image::ImageFormat::Png)
+    encode_and_write(
+        path,
+        image::DynamicImage::ImageLuma8(img),
+        image::ImageFormat::Png,
+    )
 }
 
 /// Writes a linear RGB array as a 32-bit float OpenEXR (atomically).
 pub fn write_exr_rgb(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError> {
     let (h, w, _) = rgb.dim();
     let data: Vec<f32> = rgb.iter().copied().collect();
-    let img = image::Rgb32FImage::from_raw(w as u32, h as u32, data).ok_or_else(|| write_err(path, "bad shape"))?;
-    encode_and_write(path, image::DynamicImage::ImageRgb32F(img), image::ImageFormat::OpenExr)
+    let img = image::Rgb32FImage::from_raw(w as u32, h as u32, data)
+        .ok_or_else(|| write_err(path, "bad shape"))?;
+    encode_and_write(
+        path,
+        image::DynamicImage::ImageRgb32F(img),
+        image::ImageFormat::OpenExr,
+    )
+}
+
+/// Writes a linear RGB array as a 16-bit sRGB-encoded PNG (atomically): enough precision
+/// for a clean plate that later stages measure.
+pub fn write_png_srgb16(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError> {
+    let (h, w, _) = rgb.dim();
+    let img =
+        image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(w as u32, h as u32, |x, y| {
+            let px = |k: usize| {
+                (linear_to_srgb(rgb[[y as usize, x as usize, k]]) * 65535.0 + 0.5) as u16
+            };
+            image::Rgb([px(0), px(1), px(2)])
+        });
+    encode_and_write(
+        path,
+        image::DynamicImage::ImageRgb16(img),
+        image::ImageFormat::Png,
+    )
+}
+
+/// Writes a single-channel array in [0, 1] as a 16-bit greyscale PNG, value = v·65535.
+pub fn write_png_gray16(path: &Path, gray: &ndarray::Array2<f32>) -> Result<(), ImageIoError> {
+    let (h, w) = gray.dim();
+    let img =
+        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w as u32, h as u32, |x, y| {
+            let v = gray[[y as usize, x as usize]];
+            let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+            image::Luma([(v * 65535.0 + 0.5) as u16])
+        });
+    encode_and_write(
+        path,
+        image::DynamicImage::ImageLuma16(img),
+        image::ImageFormat::Png,
+    )
+}
+
+/// Writes an RGB image by extension: `.exr` linear float, anything else 16-bit sRGB PNG.
+pub fn write_rgb_auto(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError> {
+    let exr = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+    if exr {
+        write_exr_rgb(path, rgb)
+    } else {
+        write_png_srgb16(path, rgb)
+    }
 }

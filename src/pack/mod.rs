@@ -1,1 +1,360 @@
+//! The asset pack: what an artist receives from `rainbake extract`.
+//!
+//! A pack is a directory `<name>.rainpack/` holding `manifest.json` (human-readable),
+//! `atlas.png` (the stroke mattes, editable in any paint program) and `light.bin` (the
+//! numeric light data, see [`codec`]). Loading validates every file and every cross-file
+//! agreement; writing is atomic (see [`crate::atomic::replace_dir`]).
 
+pub mod atlas;
+pub mod codec;
+pub mod contact;
+pub mod inspect;
+pub mod manifest;
+
+pub use atlas::Atlas;
+pub use codec::LightError;
+pub use manifest::{Manifest, StrokeEntry};
+
+use crate::light::LightData;
+use crate::light::table::TransferTable;
+use std::path::{Path, PathBuf};
+
+pub const MANIFEST_FILE: &str = "manifest.json";
+pub const ATLAS_FILE: &str = "atlas.png";
+pub const LIGHT_FILE: &str = "light.bin";
+/// Largest atlas side accepted (a 64-stroke atlas is 128 × 512).
+pub const MAX_ATLAS_SIDE: u32 = 16_384;
+
+/// An asset pack in memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pack {
+    pub manifest: Manifest,
+    pub atlas: Atlas,
+    pub light: LightData,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PackError {
+    #[error("{path}: missing (a pack holds {MANIFEST_FILE}, {ATLAS_FILE} and {LIGHT_FILE})")]
+    Missing { path: PathBuf },
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Manifest { path: PathBuf, message: String },
+    #[error("{path}: {source}")]
+    Light {
+        path: PathBuf,
+        #[source]
+        source: LightError,
+    },
+    #[error("{path}: {message}")]
+    Atlas { path: PathBuf, message: String },
+    #[error("{path}: disagrees with {MANIFEST_FILE}: {message}")]
+    Mismatch { path: PathBuf, message: String },
+    #[error("{path}: cannot write the pack: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot encode the pack: {0}")]
+    Encode(String),
+}
+
+fn read(path: &Path, limit: u64) -> Result<Vec<u8>, PackError> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            PackError::Missing {
+                path: path.to_path_buf(),
+            }
+        } else {
+            PackError::Io {
+                path: path.to_path_buf(),
+                source: e,
+            }
+        }
+    })?;
+    let mut bytes = Vec::new();
+    // Read at most limit + 1 bytes so an absurd file is refused without reading it all.
+    f.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| PackError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+    Ok(bytes)
+}
+
+impl Pack {
+    /// Loads and validates a pack directory.
+    pub fn load(dir: &Path) -> Result<Pack, PackError> {
+        if !dir.is_dir() {
+            return Err(PackError::Missing {
+                path: dir.to_path_buf(),
+            });
+        }
+        let mpath = dir.join(MANIFEST_FILE);
+        let mbytes = read(&mpath, manifest::MAX_MANIFEST_BYTES as u64)?;
+        let manifest = manifest::parse(&mbytes).map_err(|message| PackError::Manifest {
+            path: mpath.clone(),
+            message,
+        })?;
+
+        let lpath = dir.join(&manifest.light.file);
+        check_inside(dir, &manifest.light.file, &mpath)?;
+        let lbytes = read(&lpath, codec::MAX_PAYLOAD + codec::HEADER_LEN as u64)?;
+        let light = codec::decode_light(&lbytes).map_err(|source| PackError::Light {
+            path: lpath.clone(),
+            source,
+        })?;
+        validate_light(&light, &manifest, lbytes.len() as u64, &lpath)?;
+
+        let apath = dir.join(&manifest.atlas.file);
+        check_inside(dir, &manifest.atlas.file, &mpath)?;
+        let atlas = load_atlas(&apath, &manifest)?;
+        Ok(Pack {
+            manifest,
+            atlas,
+            light,
+        })
+    }
+
+    /// Writes the pack to `dir` atomically: built in a temporary sibling directory, then
+    /// renamed over the target. Also refreshes the manifest's file sizes.
+    pub fn save(&mut self, dir: &Path) -> Result<(), PackError> {
+        let lbytes =
+            codec::encode_light(&self.light).map_err(|e| PackError::Encode(e.to_string()))?;
+        self.manifest.light.bytes = lbytes.len() as u64;
+        self.manifest.light.file = LIGHT_FILE.into();
+        self.manifest.atlas.file = ATLAS_FILE.into();
+        self.manifest.atlas.cell_width = self.atlas.cell_width;
+        self.manifest.atlas.cell_height = self.atlas.cell_height;
+        self.manifest.atlas.columns = self.atlas.columns;
+        self.manifest.atlas.rows = self.atlas.rows;
+        let mbytes = serde_json::to_vec_pretty(&self.manifest)
+            .map_err(|e| PackError::Encode(e.to_string()))?;
+        let mut abytes = Vec::new();
+        self.atlas
+            .to_image()
+            .write_to(
+                &mut std::io::Cursor::new(&mut abytes),
+                image::ImageFormat::Png,
+            )
+            .map_err(|e| PackError::Encode(e.to_string()))?;
+        crate::atomic::replace_dir(dir, |tmp| {
+            crate::atomic::write_file(&tmp.join(LIGHT_FILE), &lbytes)?;
+            crate::atomic::write_file(&tmp.join(ATLAS_FILE), &abytes)?;
+            crate::atomic::write_file(&tmp.join(MANIFEST_FILE), &mbytes)
+        })
+        .map_err(|source| PackError::Write {
+            path: dir.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Bytes each part occupies once loaded for rendering (the paper's Table 2 figures).
+    pub fn memory(&self) -> Memory {
+        Memory {
+            atlas_bytes: self.atlas.pixels.len() as u64,
+            stroke_bytes: (self.manifest.strokes.len() as u64)
+                * (self.atlas.cell_width as u64 * self.atlas.cell_height as u64),
+            table_bytes: (self.light.table.data.len() * 4) as u64,
+            env_sh_bytes: (self.light.env_sh.len() * 3 * 4) as u64,
+            zonal_bytes: (self.light.zonal.len() * 3 * 8) as u64,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct Memory {
+    pub atlas_bytes: u64,
+    pub stroke_bytes: u64,
+    pub table_bytes: u64,
+    pub env_sh_bytes: u64,
+    pub zonal_bytes: u64,
+}
+
+/// A manifest must not point outside its pack (`../../etc/passwd`).
+fn check_inside(dir: &Path, name: &str, mpath: &Path) -> Result<(), PackError> {
+    let p = Path::new(name);
+    let ok = p.components().count() == 1
+        && matches!(p.components().next(), Some(std::path::Component::Normal(_)));
+    if ok {
+        Ok(())
+    } else {
+        Err(PackError::Manifest {
+            path: mpath.to_path_buf(),
+            message: format!(
+                "file name \"{name}\" must be a plain file name inside {}",
+                dir.display()
+            ),
+        })
+    }
+}
+
+fn validate_light(
+    light: &LightData,
+    m: &manifest::Manifest,
+    file_len: u64,
+    path: &Path,
+) -> Result<(), PackError> {
+    let mismatch = |message: String| PackError::Mismatch {
+        path: path.to_path_buf(),
+        message,
+    };
+    if file_len != m.light.bytes {
+        return Err(mismatch(format!(
+            "file is {file_len} bytes, manifest says {}",
+            m.light.bytes
+        )));
+    }
+    let o = &light.optics;
+    if o.bands != m.light.bands
+        || o.table_resolution != m.light.table_resolution
+        || o.orders != m.light.orders
+    {
+        return Err(mismatch(format!(
+            "bands/table resolution/orders are {}/{}/{}, manifest says {}/{}/{}",
+            o.bands,
+            o.table_resolution,
+            o.orders,
+            m.light.bands,
+            m.light.table_resolution,
+            m.light.orders
+        )));
+    }
+    if o.ior != m.light.ior {
+        return Err(mismatch(format!(
+            "ior is {:?}, manifest says {:?}",
+            o.ior, m.light.ior
+        )));
+    }
+    let bad = |message: String| PackError::Light {
+        path: path.to_path_buf(),
+        source: LightError::Decode(message),
+    };
+    if o.bands == 0 || o.bands > 16 {
+        return Err(bad(format!("{} SH bands is outside 1..=16", o.bands)));
+    }
+    let t = &light.table;
+    if t.bands != o.bands || t.resolution != o.table_resolution {
+        return Err(bad(format!(
+            "table is {} bands at {}², optics settings say {} at {}²",
+            t.bands, t.resolution, o.bands, o.table_resolution
+        )));
+    }
+    match TransferTable::expected_len(t.resolution, t.bands) {
+        Some(n) if n == t.data.len() => {}
+        Some(n) => {
+            return Err(bad(format!(
+                "table holds {} values, its shape needs {n}",
+                t.data.len()
+            )));
+        }
+        None => return Err(bad("table shape overflows".into())),
+    }
+    let coeffs = (o.bands * o.bands) as usize;
+    if light.env_sh.len() != coeffs {
+        return Err(bad(format!(
+            "{} environment coefficients, {} bands need {coeffs}",
+            light.env_sh.len(),
+            o.bands
+        )));
+    }
+    if light.zonal.len() != o.bands as usize {
+        return Err(bad(format!(
+            "{} zonal coefficients, {} bands need as many",
+            light.zonal.len(),
+            o.bands
+        )));
+    }
+    let finite = t.data.iter().all(|v| v.is_finite())
+        && light.env_sh.iter().flatten().all(|v| v.is_finite())
+        && light.zonal.iter().flatten().all(|v| v.is_finite())
+        && light.power_kept.iter().all(|v| v.is_finite())
+        && o.ior.iter().all(|v| v.is_finite() && *v > 1.0);
+    if !finite {
+        return Err(bad(
+            "a value is NaN, infinite, or an index of refraction is not above 1".into(),
+        ));
+    }
+    Ok(())
+}
+
+fn load_atlas(path: &Path, m: &manifest::Manifest) -> Result<Atlas, PackError> {
+    let err = |message: String| PackError::Atlas {
+        path: path.to_path_buf(),
+        message,
+    };
+    if !path.is_file() {
+        return Err(PackError::Missing {
+            path: path.to_path_buf(),
+        });
+    }
+    let a = &m.atlas;
+    if a.cell_width == 0 || a.cell_height == 0 || a.columns == 0 || a.rows == 0 {
+        return Err(err("the manifest gives a zero cell size or grid".into()));
+    }
+    let expected_w = a.columns.checked_mul(a.cell_width);
+    let expected_h = a.rows.checked_mul(a.cell_height);
+    let (Some(ew), Some(eh)) = (expected_w, expected_h) else {
+        return Err(err("the manifest's grid size overflows".into()));
+    };
+    let limits = crate::imageio::DecodeLimits {
+        max_side: MAX_ATLAS_SIDE,
+        max_alloc: 1 << 30,
+    };
+    // Any greyscale or colour PNG an artist saves is accepted: it is read as luma.
+    let g = crate::imageio::read_gray(path, limits).map_err(|e| err(e.to_string()))?;
+    let (h, w) = g.dim();
+    if w as u32 != ew || h as u32 != eh {
+        return Err(err(format!(
+            "image is {w}×{h}, but the manifest's grid of {}×{} cells of {}×{} px needs {ew}×{eh}",
+            a.columns, a.rows, a.cell_width, a.cell_height
+        )));
+    }
+    let atlas = Atlas {
+        cell_width: a.cell_width,
+        cell_height: a.cell_height,
+        columns: a.columns,
+        rows: a.rows,
+        pixels: g
+            .iter()
+            .map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)
+            .collect(),
+    };
+    if m.strokes.len() > atlas.cells() {
+        return Err(PackError::Mismatch {
+            path: path.to_path_buf(),
+            message: format!(
+                "{} strokes listed but the atlas has {} cells",
+                m.strokes.len(),
+                atlas.cells()
+            ),
+        });
+    }
+    for (i, s) in m.strokes.iter().enumerate() {
+        let [x, y, w, h] = s.cell;
+        let fits = x % a.cell_width == 0
+            && y % a.cell_height == 0
+            && w == a.cell_width
+            && h == a.cell_height
+            && x.checked_add(w).is_some_and(|r| r <= ew)
+            && y.checked_add(h).is_some_and(|b| b <= eh);
+        if !fits {
+            return Err(PackError::Mismatch {
+                path: path.to_path_buf(),
+                message: format!(
+                    "stroke {i}'s cell {:?} is not one of the atlas's {}×{} cells",
+                    s.cell, a.cell_width, a.cell_height
+                ),
+            });
+        }
+    }
+    Ok(atlas)
+}

@@ -1,0 +1,156 @@
+//! `manifest.json`: the human-readable part of a pack. An artist or a pipeline script can
+//! read it without rainbake; rainbake checks it strictly when loading.
+
+use serde::{Deserialize, Serialize};
+
+pub const PACK_FORMAT: &str = "rainbake-pack";
+pub const PACK_FORMAT_VERSION: u32 = 1;
+/// A manifest larger than this is refused before parsing (a real one is a few tens of KiB).
+pub const MAX_MANIFEST_BYTES: usize = 16 << 20;
+/// Most strokes a pack may list.
+pub const MAX_STROKES: usize = 65_536;
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Always "rainbake-pack".
+    pub format: String,
+    pub format_version: u32,
+    /// The rainbake that wrote the pack.
+    pub rainbake_version: String,
+    pub source: Source,
+    /// The settings used, as the baker recorded them (free-form, for people and scripts).
+    pub settings: serde_json::Value,
+    pub rain: RainInfo,
+    pub atlas: AtlasInfo,
+    pub light: LightInfo,
+    pub strokes: Vec<StrokeEntry>,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Source {
+    /// SHA-256 over the source frames' names and bytes, in order.
+    pub digest: String,
+    /// The source frames' file names, in the order they were used (index = source_frame).
+    pub frames: Vec<String>,
+    pub width: u32,
+    pub height: u32,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RainInfo {
+    /// Clip-level rain direction: degrees from vertical, positive clockwise on screen.
+    pub direction_deg: f64,
+    /// Confidence of the direction in [0, 1]; low means "no clear rain, vertical assumed".
+    pub direction_confidence: f64,
+    /// The rain colour C (linear RGB) the solver found (math.md §1).
+    pub color: [f32; 3],
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AtlasInfo {
+    pub file: String,
+    pub cell_width: u32,
+    pub cell_height: u32,
+    pub columns: u32,
+    pub rows: u32,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LightInfo {
+    pub file: String,
+    /// Size of light.bin in bytes: a quick check that the file is the one written.
+    pub bytes: u64,
+    pub bands: u32,
+    pub table_resolution: u32,
+    pub orders: u32,
+    pub ior: [f64; 3],
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StrokeEntry {
+    /// The stroke's rectangle in atlas.png: [x, y, width, height] in pixels.
+    pub cell: [u32; 4],
+    /// Index into `source.frames`.
+    pub source_frame: u32,
+    /// Centre of the stroke in the source frame, [x, y] pixels.
+    pub source_position: [f32; 2],
+    pub length_px: f32,
+    pub width_px: f32,
+    pub peak_alpha: f32,
+    pub score: f32,
+}
+
+/// Parses manifest bytes, with a size limit checked first. Structure only; the pack
+/// loader checks that the manifest agrees with the other files.
+pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
+    if bytes.len() > MAX_MANIFEST_BYTES {
+        return Err(format!(
+            "{} bytes is above the {MAX_MANIFEST_BYTES}-byte limit for a manifest",
+            bytes.len()
+        ));
+    }
+    // Read the version first, so an old or new pack gets "unsupported version" rather than
+    // a confusing complaint about a field that moved.
+    let value: serde_json::Value =
+        serde_json::from_slice(bytes).map_err(|e| format!("not valid JSON: {e}"))?;
+    match value.get("format").and_then(|v| v.as_str()) {
+        Some(PACK_FORMAT) => {}
+        Some(other) => return Err(format!("format is \"{other}\", expected \"{PACK_FORMAT}\"")),
+        None => {
+            return Err(format!(
+                "no \"format\": \"{PACK_FORMAT}\" key (not a rainbake manifest)"
+            ));
+        }
+    }
+    match value.get("format_version").and_then(|v| v.as_u64()) {
+        Some(v) if v == PACK_FORMAT_VERSION as u64 => {}
+        Some(v) => {
+            return Err(format!(
+                "format_version {v} is not supported (this rainbake reads version {PACK_FORMAT_VERSION})"
+            ));
+        }
+        None => return Err("no numeric \"format_version\"".into()),
+    }
+    let m: Manifest =
+        serde_json::from_value(value).map_err(|e| format!("invalid manifest: {e}"))?;
+    if m.strokes.len() > MAX_STROKES {
+        return Err(format!(
+            "{} strokes is above the limit of {MAX_STROKES}",
+            m.strokes.len()
+        ));
+    }
+    let finite = |x: f64| x.is_finite();
+    if !finite(m.rain.direction_deg)
+        || !finite(m.rain.direction_confidence)
+        || m.rain.color.iter().any(|c| !c.is_finite())
+    {
+        return Err("rain direction or colour is not a finite number".into());
+    }
+    for (i, s) in m.strokes.iter().enumerate() {
+        let vals = [
+            s.source_position[0],
+            s.source_position[1],
+            s.length_px,
+            s.width_px,
+            s.peak_alpha,
+            s.score,
+        ];
+        if vals.iter().any(|v| !v.is_finite()) {
+            return Err(format!("stroke {i}: a value is not a finite number"));
+        }
+        if s.source_frame as usize >= m.source.frames.len().max(1) && !m.source.frames.is_empty() {
+            return Err(format!(
+                "stroke {i}: source_frame {} but the source has {} frames",
+                s.source_frame,
+                m.source.frames.len()
+            ));
+        }
+    }
+    Ok(m)
+}
