@@ -1,0 +1,91 @@
+#!/usr/bin/env python3
+"""Reference implementations for rainbake's stroke operations (src/bake/strokes.rs).
+
+The Rust tests (tests/strokes.rs) write float32 .npy inputs to a temporary folder, run this
+script once per operation and compare the .npy it writes with their own results. Every
+output is float32 (labels included: exact below 2**24).
+
+    ref_morph.py rotate_cv  IN OUT ANGLE_DEG OUT_W OUT_H   cv2.warpAffine(getRotationMatrix2D)
+    ref_morph.py rotate_sk  IN OUT ANGLE_DEG OUT_W OUT_H   skimage.transform.warp, order 1
+    ref_morph.py erode      IN OUT RADIUS_X RADIUS_Y       cv2.erode, rectangle, default border
+    ref_morph.py dilate     IN OUT RADIUS_X RADIUS_Y       cv2.dilate, rectangle, default border
+    ref_morph.py vblur      IN OUT SIGMA RADIUS            cv2.GaussianBlur, ksize (1, 2r+1)
+    ref_morph.py label      IN OUT                         skimage.measure.label(connectivity=2)
+
+Rotation geometry (both rotate_* commands): the input's centre ((w-1)/2, (h-1)/2) maps to
+the output's centre ((OUT_W-1)/2, (OUT_H-1)/2); the rotation is getRotationMatrix2D's with
+ANGLE_DEG (counter-clockwise on screen for positive angles), bilinear, zero outside.
+"""
+
+import sys
+
+import numpy as np
+
+
+def rotation_matrix(angle_deg, w, h, out_w, out_h):
+    import cv2
+
+    centre = ((w - 1) / 2.0, (h - 1) / 2.0)
+    m = cv2.getRotationMatrix2D(centre, angle_deg, 1.0)
+    # Shift so the input centre lands on the (possibly larger) output's centre.
+    m[0, 2] += (out_w - 1) / 2.0 - centre[0]
+    m[1, 2] += (out_h - 1) / 2.0 - centre[1]
+    return m
+
+
+def main(argv):
+    op, src, dst = argv[1], argv[2], argv[3]
+    a = np.load(src).astype(np.float32)
+    if op == "rotate_cv":
+        import cv2
+
+        angle, out_w, out_h = float(argv[4]), int(argv[5]), int(argv[6])
+        m = rotation_matrix(angle, a.shape[1], a.shape[0], out_w, out_h)
+        out = cv2.warpAffine(
+            a,
+            m,
+            (out_w, out_h),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0.0,
+        )
+    elif op == "rotate_sk":
+        from skimage.transform import AffineTransform, warp
+
+        angle, out_w, out_h = float(argv[4]), int(argv[5]), int(argv[6])
+        m = rotation_matrix(angle, a.shape[1], a.shape[0], out_w, out_h)
+        forward = np.vstack([m, [0.0, 0.0, 1.0]])
+        # warp wants the map from output coordinates to input coordinates.
+        inverse = AffineTransform(matrix=np.linalg.inv(forward))
+        out = warp(
+            a.astype(np.float64),
+            inverse,
+            output_shape=(out_h, out_w),
+            order=1,
+            mode="constant",
+            cval=0.0,
+            preserve_range=True,
+        )
+    elif op in ("erode", "dilate"):
+        import cv2
+
+        rx, ry = int(argv[4]), int(argv[5])
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * rx + 1, 2 * ry + 1))
+        fn = cv2.erode if op == "erode" else cv2.dilate
+        out = fn(a, kernel)
+    elif op == "vblur":
+        import cv2
+
+        sigma, radius = float(argv[4]), int(argv[5])
+        out = cv2.GaussianBlur(a, (1, 2 * radius + 1), sigmaX=sigma, sigmaY=sigma)
+    elif op == "label":
+        from skimage.measure import label
+
+        out = label(a > 0.5, connectivity=2)
+    else:
+        raise SystemExit(f"ref_morph.py: unknown operation {op!r}")
+    np.save(dst, np.ascontiguousarray(out, dtype=np.float32))
+
+
+if __name__ == "__main__":
+    main(sys.argv)
