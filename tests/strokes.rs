@@ -367,10 +367,10 @@ struct Truth {
     length: f64,
 }
 
-fn nearest<'a>(
-    strokes: &'a [rainbake::bake::strokes::Stroke],
+fn nearest(
+    strokes: &[rainbake::bake::strokes::Stroke],
     p: (f64, f64),
-) -> Option<(&'a rainbake::bake::strokes::Stroke, f64)> {
+) -> Option<(&rainbake::bake::strokes::Stroke, f64)> {
     strokes
         .iter()
         .map(|s| {
@@ -469,7 +469,7 @@ fn extract_finds_clean_streaks_and_rejects_merged_border_and_edge() {
     draw_streak(&mut a, edge.0, edge.1, -60.0, 150.0, 7.0, 0.15);
 
     let settings = StrokeSettings::default();
-    let strokes = extract_strokes(&[a.clone()], &[theta], &settings, &NoProgress);
+    let strokes = extract_strokes(std::slice::from_ref(&a), &[theta], &settings, &NoProgress);
     let truths: Vec<Truth> = clean
         .iter()
         .map(|&c| Truth {
@@ -614,7 +614,7 @@ fn degenerate_inputs_give_no_strokes_and_no_nans() {
         for theta in [0.0, 45.0, 85.0] {
             let r = rotate(&a, theta);
             assert!(r.iter().all(|v| v.is_finite()));
-            let s = extract_strokes(&[a.clone()], &[theta], &settings, &NoProgress);
+            let s = extract_strokes(std::slice::from_ref(&a), &[theta], &settings, &NoProgress);
             assert!(s.iter().all(|s| s.matte.iter().all(|v| v.is_finite())));
         }
     }

@@ -358,18 +358,17 @@ fn extremum_1d(src: &[f32], r: usize, take_max: bool, out: &mut [f32]) {
             ident
         }
     };
-    let mut g = vec![ident; padded_len];
-    let mut hbuf = vec![ident; padded_len];
-    for start in (0..padded_len).step_by(k) {
-        let mut acc = ident;
-        for i in start..start + k {
-            acc = op(acc, at(i));
-            g[i] = acc;
+    let padded: Vec<f32> = (0..padded_len).map(at).collect();
+    let mut g = padded.clone();
+    let mut hbuf = padded;
+    for block in g.chunks_mut(k) {
+        for i in 1..block.len() {
+            block[i] = op(block[i - 1], block[i]);
         }
-        let mut acc = ident;
-        for i in (start..start + k).rev() {
-            acc = op(acc, at(i));
-            hbuf[i] = acc;
+    }
+    for block in hbuf.chunks_mut(k) {
+        for i in (0..block.len() - 1).rev() {
+            block[i] = op(block[i + 1], block[i]);
         }
     }
     for (i, o) in out.iter_mut().enumerate() {
