@@ -223,6 +223,7 @@ fn rotate_matches_cv2_warp_affine_on_the_interior() {
         let (worst, n) = max_abs_diff_where(&ours, &theirs, |y, x| {
             rot.is_inside(x as f64, y as f64, 3.0)
         });
+        eprintln!("rotate vs cv2, angle {angle}: max diff {worst:e} over {n} interior pixels");
         assert!(n > 1000, "angle {angle}: only {n} interior pixels compared");
         assert!(
             worst <= 1e-3,
@@ -245,6 +246,7 @@ fn rotate_matches_skimage_warp_everywhere_on_noise() {
             &[angle.to_string(), ow.to_string(), oh.to_string()],
         );
         let (worst, _) = max_abs_diff_where(&ours, &theirs, |_, _| true);
+        eprintln!("rotate vs skimage, angle {angle}: max diff {worst:e}");
         assert!(
             worst <= 1e-5,
             "angle {angle}: max |ours − skimage| = {worst}"
@@ -321,6 +323,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
         assert_eq!(r, (3.0 * sigma).ceil() as usize);
         let theirs = reference("vblur", &a, &[sigma.to_string(), r.to_string()]);
         let (worst, _) = max_abs_diff_where(&ours, &theirs, |_, _| true);
+        eprintln!("vertical_blur vs cv2, {h}×{w}, σ = {sigma}: max diff {worst:e}");
         assert!(
             worst <= 1e-5,
             "{h}×{w}, σ = {sigma}: max |ours − cv2| = {worst}"
@@ -389,6 +392,10 @@ fn check_found(
 ) {
     for t in truths {
         let (s, d) = nearest(strokes, t.centre).expect("no strokes at all");
+        eprintln!(
+            "streak at {:?}: position error {d:.2} px, length {:.2} (truth {}), width {:.2}, score {:.3}",
+            t.centre, s.length_px, t.length, s.width_px, s.score
+        );
         assert!(
             d <= 2.0,
             "streak at {:?}: nearest stroke {d:.2} px away",
