@@ -8,7 +8,7 @@ use std::process::Command;
 use ndarray::Array2;
 use rainbake::bake::strokes::{
     Rotation, StrokeSettings, Verdict, blur_radius, dilate, erode, extract_strokes,
-    frame_candidates, label_components, rotate, vertical_blur,
+    frame_candidates, label_components, remove_static_alpha, rotate, stroke_at, vertical_blur,
 };
 use rainbake::progress::{CollectNotes, NoProgress};
 
@@ -710,4 +710,29 @@ fn extraction_is_deterministic_and_honours_count() {
     );
     assert_eq!((first[0].source_frame, first[1].source_frame), (0, 1));
     assert_eq!((first[2].source_frame, first[3].source_frame), (0, 1));
+}
+
+#[test]
+fn artist_override_cuts_a_rejected_component() {
+    // Two touching streaks (rejected as Merged automatically) can still be picked by hand.
+    let mut a = Array2::<f32>::zeros((96, 96));
+    draw_streak(&mut a, 40.0, 40.0, 0.0, 30.0, 3.0, 0.6);
+    draw_streak(&mut a, 43.0, 55.0, 0.0, 30.0, 3.0, 0.6);
+    let settings = StrokeSettings::default();
+    assert!(extract_strokes(std::slice::from_ref(&a), &[0.0], &settings, &NoProgress).is_empty());
+    let s = stroke_at(&a, 0.0, 3, [41.5, 47.5], &settings).expect("a component is there");
+    assert_eq!(s.source_frame, 3);
+    assert_eq!(
+        s.score, 0.0,
+        "a rejected component keeps its automatic score"
+    );
+    // Equal masses centred at (40, 40) and (43, 55): the α-weighted centre is their mean.
+    let (dx, dy) = (s.source_position[0] - 41.5, s.source_position[1] - 47.5);
+    assert!(dx.hypot(dy) < 1.0, "centre {:?}", s.source_position);
+    assert!(s.matte.iter().any(|&v| v > 0.5));
+    assert!(stroke_at(&a, 0.0, 0, [80.0, 80.0], &settings).is_none());
+    // Static removal needs three frames of one size.
+    assert!(remove_static_alpha(&[a.clone(), a.clone()]).is_none());
+    let same = remove_static_alpha(&[a.clone(), a.clone(), a.clone()]).unwrap();
+    assert!(same.iter().all(|f| f.iter().all(|&v| v == 0.0)));
 }

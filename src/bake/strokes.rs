@@ -956,6 +956,70 @@ pub fn frame_candidates(
         .collect()
 }
 
+/// Sanitised α with its per-pixel temporal median subtracted (clamped at 0), as
+/// [`extract_strokes`] does with `remove_static`; `None` when there are fewer than three
+/// frames or their sizes differ. Use it before [`frame_candidates`] / [`stroke_at`] to see
+/// a frame the way the automatic choice saw it.
+pub fn remove_static_alpha(frames: &[Array2<f32>]) -> Option<Vec<Array2<f32>>> {
+    if frames.len() < 3 || frames.iter().any(|a| a.dim() != frames[0].dim()) {
+        return None;
+    }
+    let clean: Vec<Array2<f32>> = frames.par_iter().map(sanitize).collect();
+    Some(remove_static(&clean))
+}
+
+/// An artist's override: cuts the component under (or nearest, within `settings.margin_px +
+/// 2` pixels, to) `position` (x, y in the original frame's pixels), whatever its verdict.
+/// `None` when no component is there. Its `score` is the automatic one (0 if it was
+/// rejected).
+///
+/// ```
+/// use ndarray::Array2;
+/// use rainbake::bake::strokes::{stroke_at, StrokeSettings};
+/// let a = Array2::<f32>::zeros((32, 32));
+/// assert!(stroke_at(&a, 0.0, 0, [16.0, 16.0], &StrokeSettings::default()).is_none());
+/// ```
+pub fn stroke_at(
+    alpha: &Array2<f32>,
+    angle_deg: f64,
+    frame: usize,
+    position: [f32; 2],
+    settings: &StrokeSettings,
+) -> Option<Stroke> {
+    if settings.validate().is_err() || !position.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let p = prepare(&sanitize(alpha), angle_deg, settings);
+    let (rx, ry) = p.rot.to_rotated(position[0] as f64, position[1] as f64);
+    let reach = (settings.margin_px + 2) as f64;
+    let mut best: Option<(f64, usize)> = None;
+    for (l, pixels) in p.components.iter().enumerate() {
+        let d = pixels
+            .iter()
+            .map(|&(y, x)| ((x as f64 - rx).powi(2) + (y as f64 - ry).powi(2)).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        if d <= reach && best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, l));
+        }
+    }
+    let (_, l) = best?;
+    let c = measure(&p, l, frame, settings);
+    let matte = cut(&p, l, &c, settings);
+    Some(to_stroke(c, matte))
+}
+
+fn to_stroke(c: Candidate, matte: Array2<f32>) -> Stroke {
+    Stroke {
+        matte,
+        source_frame: c.frame,
+        source_position: c.source_position,
+        length_px: c.length_px,
+        width_px: c.width_px,
+        peak_alpha: c.peak_alpha,
+        score: c.score,
+    }
+}
+
 fn rank(a: &Candidate, b: &Candidate) -> std::cmp::Ordering {
     b.score
         .total_cmp(&a.score)
@@ -1063,14 +1127,6 @@ pub fn extract_strokes(
     all.sort_by(|a, b| rank(&a.0, &b.0));
     all.truncate(settings.count);
     all.into_iter()
-        .map(|(c, matte)| Stroke {
-            matte,
-            source_frame: c.frame,
-            source_position: c.source_position,
-            length_px: c.length_px,
-            width_px: c.width_px,
-            peak_alpha: c.peak_alpha,
-            score: c.score,
-        })
+        .map(|(c, matte)| to_stroke(c, matte))
         .collect()
 }
