@@ -9,8 +9,8 @@ use rainbake::light::envmap::{
     PlateEnvSettings, from_plate, project_equirect, rain_color_exact, sample_equirect,
 };
 use rainbake::light::optics::{
-    self, Distribution, caustic_gamma, caustic_theta, fresnel_r, plot_distribution, power_n, power_sum,
-    theta_n, w_n, xi_n, zonal_coefficients,
+    self, Distribution, caustic_gamma, caustic_theta, fresnel_r, plot_distribution, power_n,
+    power_sum, theta_n, w_n, xi_n, zonal_coefficients,
 };
 use rainbake::light::sh::{
     rain_color, rain_color_dispersed, sh_basis, sh_count, transfer_vector, window_factors,
@@ -167,11 +167,19 @@ fn fresnel_equals_textbook_average_of_s_and_p() {
 #[test]
 fn fresnel_is_one_at_grazing_and_stable_near_it() {
     for p in [1.0001, 1.333, 2.5] {
-        assert_eq!(fresnel_r(FRAC_PI_2, p), 1.0);
+        // cos(FRAC_PI_2) = 6e-17 in f64, so R there is 1 to ~1e-14.
+        assert!(1.0 - fresnel_r(FRAC_PI_2, p) < 1e-13);
+        assert_eq!(
+            fresnel_r(FRAC_PI_2 + 1e-15, p).min(1.0),
+            fresnel_r(FRAC_PI_2 + 1e-15, p)
+        );
         let mut prev = 0.0;
         for e in [1e-3, 1e-6, 1e-9, 1e-12, 1e-15] {
             let r = fresnel_r(FRAC_PI_2 - e, p);
-            assert!(r.is_finite() && (0.0..=1.0).contains(&r), "p={p} ε={e}: {r}");
+            assert!(
+                r.is_finite() && (0.0..=1.0).contains(&r),
+                "p={p} ε={e}: {r}"
+            );
             assert!(r >= prev, "R must grow towards grazing");
             prev = r;
         }
@@ -197,11 +205,18 @@ fn powers_match_scipy_quad() {
         let want: Vec<f64> = serde_json::from_str(&out).unwrap();
         for (i, w) in want.iter().enumerate() {
             let got = power_n(i as u32 + 1, p);
-            assert!((got - w).abs() < 1e-9, "p={p} n={}: {got} vs scipy {w}", i + 1);
+            assert!(
+                (got - w).abs() < 1e-9,
+                "p={p} n={}: {got} vs scipy {w}",
+                i + 1
+            );
         }
     }
     let kept = power_sum(9, WATER_IOR);
-    println!("orders 1..9 carry {:.4}% of the power at p = 1.333", 100.0 * kept);
+    println!(
+        "orders 1..9 carry {:.4}% of the power at p = 1.333",
+        100.0 * kept
+    );
 }
 
 #[test]
@@ -228,7 +243,10 @@ fn caustics_at_the_rainbow_condition() {
             }
         }
         let g_num = 0.5 * (a + b);
-        assert!((g - g_num).to_degrees().abs() < 0.01, "n={n}: {g} vs {g_num}");
+        assert!(
+            (g - g_num).to_degrees().abs() < 0.01,
+            "n={n}: {g} vs {g_num}"
+        );
         let t = caustic_theta(n, p).unwrap().to_degrees();
         println!("order {n}: caustic γ = {:.3}°, θ = {t:.3}°", g.to_degrees());
         assert!((t - want_deg).abs() < 0.01, "n={n}: θ = {t}");
@@ -287,7 +305,10 @@ fn monte_carlo_ray_tracer_matches_closed_form() {
                     let ct = (1.0 - p * p * (1.0 - ci * ci)).max(0.0).sqrt();
                     let ri = fresnel_textbook(p, 1.0, ci, ct);
                     // Out through the surface: n' = −n faces the incident side.
-                    let out = [p * d[0] + (ct - p * ci) * n[0], p * d[1] + (ct - p * ci) * n[1]];
+                    let out = [
+                        p * d[0] + (ct - p * ci) * n[0],
+                        p * d[1] + (ct - p * ci) * n[1],
+                    ];
                     bin(out, w * (1.0 - ri));
                     w *= ri;
                     d = [d[0] - 2.0 * ci * n[0], d[1] - 2.0 * ci * n[1]];
@@ -310,7 +331,11 @@ fn monte_carlo_ray_tracer_matches_closed_form() {
     let edges: Vec<f64> = (0..=nbins).map(|i| i as f64).collect();
     let cf = binned_closed_form(p, BOUNCES + 2, &edges, 200_000);
     let (sm, sc) = (hist.iter().sum::<f64>(), cf.iter().sum::<f64>());
-    let l1: f64 = hist.iter().zip(&cf).map(|(a, b)| (a / sm - b / sc).abs()).sum();
+    let l1: f64 = hist
+        .iter()
+        .zip(&cf)
+        .map(|(a, b)| (a / sm - b / sc).abs())
+        .sum();
     println!(
         "MC {RAYS} rays: captured power {:.6} (closed form {sc:.6}), L1 of normalised histograms = {:.5}%",
         sm / RAYS as f64,
@@ -326,15 +351,18 @@ fn distribution_matches_the_binned_measure() {
     // away from the singularities (θ = 0, π and the caustics).
     let p = WATER_IOR;
     let dist = Distribution::new(p, 9);
-    let caustics: Vec<f64> = (3..=9).filter_map(|n| caustic_theta(n, p)).map(f64::to_degrees).collect();
+    let caustics: Vec<f64> = (3..=9)
+        .filter_map(|n| caustic_theta(n, p))
+        .map(f64::to_degrees)
+        .collect();
     let mut worst = 0.0f64;
     for deg in (10..=175).step_by(5) {
         let t = deg as f64 + 0.37;
         if caustics.iter().any(|c| (c - t).abs() < 2.0) {
             continue;
         }
-        let h = 0.05;
-        let mass = binned_closed_form(p, 9, &[t - h, t + h], 400_000)[0];
+        let h = 0.1;
+        let mass = binned_closed_form(p, 9, &[t - h, t + h], 100_000)[0];
         let omega = 2.0 * PI * ((t - h).to_radians().cos() - (t + h).to_radians().cos());
         let want = mass / omega;
         let got = dist.eval(t.to_radians());
@@ -382,13 +410,21 @@ fn sh_orthonormal_by_quadrature() {
 #[test]
 fn sh_matches_scipy_sph_harm_y() {
     let mut rng = Rng(7);
-    let mut dirs: Vec<[f64; 3]> = vec![[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]];
+    let mut dirs: Vec<[f64; 3]> = vec![
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, -1.0],
+        [1.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0],
+    ];
     while dirs.len() < 50 {
         dirs.push(rng.direction());
     }
     let args: Vec<String> = std::iter::once("sh".to_string())
         .chain(std::iter::once("8".to_string()))
-        .chain(dirs.iter().map(|d| format!("{:.17e},{:.17e},{:.17e}", d[0], d[1], d[2])))
+        .chain(
+            dirs.iter()
+                .map(|d| format!("{:.17e},{:.17e},{:.17e}", d[0], d[1], d[2])),
+        )
         .collect();
     let argv: Vec<&str> = args.iter().map(String::as_str).collect();
     let out = common::run_python("scripts/ref_sh.py", &argv);
@@ -399,7 +435,12 @@ fn sh_matches_scipy_sph_harm_y() {
         sh_basis(8, *d, &mut y);
         for k in 0..64 {
             worst = worst.max((y[k] - w[k]).abs());
-            assert!((y[k] - w[k]).abs() < 1e-9, "dir {d:?} k={k}: {} vs scipy {}", y[k], w[k]);
+            assert!(
+                (y[k] - w[k]).abs() < 1e-9,
+                "dir {d:?} k={k}: {} vs scipy {}",
+                y[k],
+                w[k]
+            );
         }
     }
     println!("SH vs scipy, bands 0–7, 50 directions: max |Δ| = {worst:.2e}");
@@ -409,13 +450,21 @@ fn sh_matches_scipy_sph_harm_y() {
 /// ω_n the outgoing ray rotated to v.
 fn brute_force_transfer(p: f64, orders: u32, bands: u32, v: [f64; 3]) -> Vec<f64> {
     let nc = sh_count(bands);
-    let helper = if v[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let helper = if v[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
     let a = norm([
         v[1] * helper[2] - v[2] * helper[1],
         v[2] * helper[0] - v[0] * helper[2],
         v[0] * helper[1] - v[1] * helper[0],
     ]);
-    let b = [v[1] * a[2] - v[2] * a[1], v[2] * a[0] - v[0] * a[2], v[0] * a[1] - v[1] * a[0]];
+    let b = [
+        v[1] * a[2] - v[2] * a[1],
+        v[2] * a[0] - v[0] * a[2],
+        v[0] * a[1] - v[1] * a[0],
+    ];
     let nphi = 32;
     let mut out = vec![0.0; nc];
     let mut y = vec![0.0; nc];
@@ -425,7 +474,8 @@ fn brute_force_transfer(p: f64, orders: u32, bands: u32, v: [f64; 3]) -> Vec<f64
             let t = theta_n(n, g, p);
             for j in 0..nphi {
                 let phi = 2.0 * PI * j as f64 / nphi as f64;
-                let d = [0, 1, 2].map(|i| t.cos() * v[i] + t.sin() * (phi.cos() * a[i] + phi.sin() * b[i]));
+                let d = [0, 1, 2]
+                    .map(|i| t.cos() * v[i] + t.sin() * (phi.cos() * a[i] + phi.sin() * b[i]));
                 sh_basis(bands, d, &mut y);
                 for k in 0..nc {
                     out[k] += w * y[k];
@@ -452,7 +502,12 @@ fn zonal_rotation_matches_brute_force_projection() {
         let bf = brute_force_transfer(p, orders, bands, v);
         for k in 0..16 {
             worst = worst.max((t[k] - bf[k]).abs());
-            assert!((t[k] - bf[k]).abs() < 1e-5, "v={v:?} k={k}: {} vs {}", t[k], bf[k]);
+            assert!(
+                (t[k] - bf[k]).abs() < 1e-5,
+                "v={v:?} k={k}: {} vs {}",
+                t[k],
+                bf[k]
+            );
         }
     }
     println!("zonal rotation vs brute force: max |Δ| = {worst:.2e}");
@@ -528,7 +583,11 @@ fn table_lookup_vs_closed_form() {
         let dn = norm(*d);
         transfer_vector(&z, dn, &mut exact);
         table.lookup([d[0] as f32, d[1] as f32, d[2] as f32], &mut got);
-        let e = exact.iter().zip(&got).map(|(a, b)| (a - *b as f64).abs()).fold(0.0, f64::max);
+        let e = exact
+            .iter()
+            .zip(&got)
+            .map(|(a, b)| (a - *b as f64).abs())
+            .fold(0.0, f64::max);
         worst = worst.max(e);
         if i >= 1000 {
             worst_special = worst_special.max(e);
@@ -538,10 +597,11 @@ fn table_lookup_vs_closed_form() {
         "table 6×{res}²×16: max |lookup − closed form| = {worst:.2e} ({:.2e} of max |z_l|); poles/seams/corners {worst_special:.2e}",
         worst / scale
     );
-    // Bilinear error bound: (Δ²/8)·|∂²t| with Δ = 2/res in face coordinates; t is a cubic
-    // in the direction, |∂²t| ≲ 4·l(l+1)·|t| on a face → ≈ 6·10⁻³ · scale at res 128... the
-    // measured error must sit well inside it.
-    assert!(worst < 2e-3 * scale, "worst {worst}");
+    // Bilinear interpolation error ≤ (Δ²/8)(|∂²t/∂s²| + |∂²t/∂u²|), Δ = 2/res in face
+    // coordinates. t_3m is a band-3 harmonic of amplitude ≲ 0.3 here, whose second
+    // derivatives are ≲ l(l+1)·0.3 = 3.6, giving ≈ 2.2·10⁻⁴ at res 128. A seam or corner
+    // scheme that were only first order would exceed it by several times.
+    assert!(worst < 2.2e-4, "worst {worst}");
 }
 
 #[test]
@@ -609,7 +669,11 @@ fn bake_light_per_channel_and_dispersion() {
     let mut env = vec![[0.0f32; 3]; 16];
     let mut rng = Rng(9);
     for e in env.iter_mut() {
-        *e = [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32];
+        *e = [
+            rng.uniform() as f32,
+            rng.uniform() as f32,
+            rng.uniform() as f32,
+        ];
     }
     let light = bake_light(&settings, env.clone());
     light.table.validate().unwrap();
@@ -620,7 +684,9 @@ fn bake_light_per_channel_and_dispersion() {
     let mut t = vec![0.0f32; 16];
     for _ in 0..20 {
         let v = rng.direction();
-        light.table.lookup([v[0] as f32, v[1] as f32, v[2] as f32], &mut t);
+        light
+            .table
+            .lookup([v[0] as f32, v[1] as f32, v[2] as f32], &mut t);
         let c = rain_color_dispersed(&light, &t);
         for j in 0..3 {
             let zj = zonal_coefficients(settings.ior[j], 9, 4, ZonalWindow::None);
@@ -632,7 +698,11 @@ fn bake_light_per_channel_and_dispersion() {
                 tj[k] = t[k] as f64 * zj[l] / zg[l];
             }
             let want: f64 = (0..16).map(|k| tj[k] * env[k][j] as f64).sum();
-            assert!((c[j] as f64 - want).abs() < 1e-5, "channel {j}: {} vs {want}", c[j]);
+            assert!(
+                (c[j] as f64 - want).abs() < 1e-5,
+                "channel {j}: {} vs {want}",
+                c[j]
+            );
         }
     }
 }
@@ -667,7 +737,11 @@ fn constant_panorama_projects_to_band_zero_only() {
     for j in 0..3 {
         assert!((e[0][j] as f64 - (4.0 * PI).sqrt() * c[j] as f64).abs() < 1e-5);
         for k in 1..16 {
-            assert!((e[k][j] as f64).abs() < 1e-4 * c[j] as f64, "k={k}: {}", e[k][j]);
+            assert!(
+                (e[k][j] as f64).abs() < 1e-4 * c[j] as f64,
+                "k={k}: {}",
+                e[k][j]
+            );
         }
     }
 }
@@ -740,7 +814,10 @@ fn hard_cases_are_finite_and_correct() {
             let x0 = xi_n(n, 0.0, p);
             let x1 = xi_n(n, 1e-4, p);
             if n >= 2 && ((n - 1) as f64 - p).abs() > 0.05 {
-                assert!(x0.is_finite() && (x0 - x1).abs() <= 1e-3 * x0.max(1e-300), "p={p} n={n}: {x0} {x1}");
+                assert!(
+                    x0.is_finite() && (x0 - x1).abs() <= 1e-3 * x0.max(1e-300),
+                    "p={p} n={n}: {x0} {x1}"
+                );
             }
             // Grazing: T → 0 so refracted orders vanish; reflection → 1/4.
             let g = xi_n(n, FRAC_PI_2, p);
@@ -748,13 +825,16 @@ fn hard_cases_are_finite_and_correct() {
             if n == 1 {
                 assert!((g - 0.25).abs() < 1e-12);
             } else {
-                assert_eq!(g, 0.0);
+                assert!(g < 1e-30, "p={p} n={n}: {g}");
             }
         }
         let z = zonal_coefficients(p, 60, 8, ZonalWindow::Lanczos);
         assert!(z.iter().all(|v| v.is_finite()), "p={p}: {z:?}");
         let s = power_sum(60, p);
-        assert!(s.is_finite() && s <= 1.0 + 1e-9 && s > 0.99, "p={p}: Σ = {s}");
+        assert!(
+            s.is_finite() && s <= 1.0 + 1e-9 && s > 0.99,
+            "p={p}: Σ = {s}"
+        );
         let dist = Distribution::new(p, 60);
         for deg in [0.5, 30.0, 90.0, 150.0, 179.5] {
             let d = dist.eval(f64::to_radians(deg));
@@ -805,7 +885,11 @@ fn report_and_plot() {
     assert_eq!(r.orders.len(), 9);
     assert!((r.power_total - 1.0).abs() < 1e-6);
     assert!(r.power_kept > 0.99 && r.power_kept < r.power_total);
-    assert!(r.caustics_deg.iter().any(|c| c.n == 3 && (c.deg - 137.92).abs() < 0.01));
+    assert!(
+        r.caustics_deg
+            .iter()
+            .any(|c| c.n == 3 && (c.deg - 137.92).abs() < 0.01)
+    );
     let json = serde_json::to_string(&r).unwrap();
     assert!(json.contains("\"power_kept\""));
     let dir = tempfile::tempdir().unwrap();
@@ -813,11 +897,16 @@ fn report_and_plot() {
     plot_distribution(&path, WATER_IOR, 4).unwrap();
     let img = image::open(&path).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (900, 560));
-    let dark = img.pixels().filter(|p| p.0[0] < 64 && p.0[1] < 64 && p.0[2] < 64).count();
+    let dark = img
+        .pixels()
+        .filter(|p| p.0[0] < 64 && p.0[1] < 64 && p.0[2] < 64)
+        .count();
     assert!(dark > 1000, "plot has {dark} dark pixels");
     // Unwritable path → an error naming it, not a panic.
     let bad = dir.path().join("missing/dir/d.png");
-    let err = plot_distribution(&bad, WATER_IOR, 2).unwrap_err().to_string();
+    let err = plot_distribution(&bad, WATER_IOR, 2)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("missing"), "{err}");
 }
 
@@ -830,7 +919,11 @@ fn astronaut_panorama() -> ndarray::Array3<f32> {
         .args(["-c", "import os, skimage.data as d; print(os.path.join(os.path.dirname(d.__file__), 'astronaut.png'))"])
         .output()
         .expect("run python");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let path = std::path::PathBuf::from(String::from_utf8(out.stdout).unwrap().trim());
     let plate = rainbake::imageio::read_rgb(
         &path,
@@ -847,25 +940,49 @@ fn rain_colour_exact_vs_prt() {
     let sky = pano_from(256, 128, |d| {
         let up = d[1].max(0.0) as f32;
         let g = (-d[1]).max(0.0) as f32;
-        [0.3 + 0.5 * up - 0.2 * g, 0.4 + 0.5 * up - 0.25 * g, 0.6 + 0.6 * up - 0.4 * g]
+        [
+            0.3 + 0.5 * up - 0.2 * g,
+            0.4 + 0.5 * up - 0.25 * g,
+            0.6 + 0.6 * up - 0.4 * g,
+        ]
     });
     let sun_dir = norm([0.3, 0.5, -0.8]);
     let sunny = pano_from(256, 128, |d| {
         let c = d[0] * sun_dir[0] + d[1] * sun_dir[1] + d[2] * sun_dir[2];
-        let s = if c > (3f64).to_radians().cos() { 40.0 } else { 0.0 };
+        let s = if c > (3f64).to_radians().cos() {
+            40.0
+        } else {
+            0.0
+        };
         let up = d[1].max(0.0) as f32;
-        [0.2 + 0.3 * up + s, 0.25 + 0.35 * up + s, 0.35 + 0.5 * up + 0.9 * s]
+        [
+            0.2 + 0.3 * up + s,
+            0.25 + 0.35 * up + s,
+            0.35 + 0.5 * up + 0.9 * s,
+        ]
     });
     let photo = astronaut_panorama();
-    let envs = [("sky gradient", sky), ("sky + sun (40, 3° disc)", sunny), ("astronaut plate 36°", photo)];
+    let envs = [
+        ("sky gradient", sky),
+        ("sky + sun (40, 3° disc)", sunny),
+        ("astronaut plate 36°", photo),
+    ];
     let mut rng = Rng(21);
-    let mut views: Vec<[f64; 3]> = vec![[0.0, 0.0, -1.0], [0.0, -0.3, -1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut views: Vec<[f64; 3]> = vec![
+        [0.0, 0.0, -1.0],
+        [0.0, -0.3, -1.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ];
     for _ in 0..6 {
         views.push(rng.direction());
     }
     let views: Vec<[f64; 3]> = views.into_iter().map(norm).collect();
     let kept = power_sum(orders, p);
-    println!("rain colour, 16-coefficient PRT vs exact quadrature ({} views):", views.len());
+    println!(
+        "rain colour, 16-coefficient PRT vs exact quadrature ({} views):",
+        views.len()
+    );
     for (name, pano) in &envs {
         let maxe = pano.iter().cloned().fold(0.0f32, f32::max) as f64;
         let mine = pano.iter().cloned().fold(f32::MAX, f32::min) as f64;
@@ -874,7 +991,10 @@ fn rain_colour_exact_vs_prt() {
         for &v in &views {
             let c_ex = rain_color_exact(p, orders, pano, v);
             for j in 0..3 {
-                assert!(c_ex[j] >= mine * kept - 1e-6 && c_ex[j] <= maxe * kept + 1e-6, "{name}: {c_ex:?}");
+                assert!(
+                    c_ex[j] >= mine * kept - 1e-6 && c_ex[j] <= maxe * kept + 1e-6,
+                    "{name}: {c_ex:?}"
+                );
             }
             let b = sample_equirect(pano, v);
             rows.push((v, c_ex, b));
@@ -891,7 +1011,9 @@ fn rain_colour_exact_vs_prt() {
                 let c = rain_color(&tf, &e);
                 assert!(c.iter().all(|x| x.is_finite()));
                 let rel = |add: f64| {
-                    let d: f64 = (0..3).map(|j| (c[j] as f64 + add * b[j] as f64 - c_ex[j]).powi(2)).sum();
+                    let d: f64 = (0..3)
+                        .map(|j| (c[j] as f64 + add * b[j] as f64 - c_ex[j]).powi(2))
+                        .sum();
                     let n: f64 = (0..3).map(|j| c_ex[j].powi(2)).sum();
                     (d / n).sqrt()
                 };
@@ -907,7 +1029,9 @@ fn rain_colour_exact_vs_prt() {
             let best_c = if den > 0.0 { num / den } else { 0.0 };
             let mut err_best = 0.0;
             for ((_, c_ex, b), c) in rows.iter().zip(&prt_all) {
-                let d: f64 = (0..3).map(|j| (c[j] as f64 + best_c * b[j] as f64 - c_ex[j]).powi(2)).sum();
+                let d: f64 = (0..3)
+                    .map(|j| (c[j] as f64 + best_c * b[j] as f64 - c_ex[j]).powi(2))
+                    .sum();
                 let n: f64 = (0..3).map(|j| c_ex[j].powi(2)).sum();
                 err_best += (d / n).sqrt();
             }

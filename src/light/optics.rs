@@ -327,7 +327,11 @@ impl Distribution {
                 });
             }
         }
-        Distribution { p, orders, branches }
+        Distribution {
+            p,
+            orders,
+            branches,
+        }
     }
 
     pub fn p(&self) -> f64 {
@@ -542,7 +546,9 @@ pub fn plot_distribution(path: &Path, p: f64, orders: u32) -> Result<(), PlotErr
             ymin
         }
     };
-    let thetas: Vec<f64> = (0..=samples).map(|i| 180.0 * i as f64 / samples as f64).collect();
+    let thetas: Vec<f64> = (0..=samples)
+        .map(|i| 180.0 * i as f64 / samples as f64)
+        .collect();
     let mut buf = vec![255u8; (W * H * 3) as usize];
     let mut ticks_px: Vec<(i32, i32, String, bool)> = Vec::new();
     {
@@ -600,7 +606,13 @@ pub fn plot_distribution(path: &Path, p: f64, orders: u32) -> Result<(), PlotErr
         // Frame.
         chart
             .draw_series(LineSeries::new(
-                [(0.0, ymin), (180.0, ymin), (180.0, ymax), (0.0, ymax), (0.0, ymin)],
+                [
+                    (0.0, ymin),
+                    (180.0, ymin),
+                    (180.0, ymax),
+                    (0.0, ymax),
+                    (0.0, ymin),
+                ],
                 BLACK,
             ))
             .map_err(|e| derr(&e))?;
@@ -614,12 +626,30 @@ pub fn plot_distribution(path: &Path, p: f64, orders: u32) -> Result<(), PlotErr
             blit_text(&mut buf, W, H, px - tw - 8, py - 4, label);
         }
     }
-    blit_text(&mut buf, W, H, ml, 12, &format!("D(theta), log scale, p = {p}, orders 1..{orders}"));
-    blit_text(&mut buf, W, H, (W as i32) / 2 - 60, H as i32 - 18, "theta (degrees)");
-    let img = image::RgbImage::from_raw(W, H, buf).ok_or_else(|| PlotError::Encode("buffer size".into()))?;
+    blit_text(
+        &mut buf,
+        W,
+        H,
+        ml,
+        12,
+        &format!("D(theta), log scale, p = {p}, orders 1..{orders}"),
+    );
+    blit_text(
+        &mut buf,
+        W,
+        H,
+        (W as i32) / 2 - 60,
+        H as i32 - 18,
+        "theta (degrees)",
+    );
+    let img = image::RgbImage::from_raw(W, H, buf)
+        .ok_or_else(|| PlotError::Encode("buffer size".into()))?;
     let mut bytes = Vec::new();
     image::DynamicImage::ImageRgb8(img)
-        .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
         .map_err(|e| PlotError::Encode(e.to_string()))?;
     crate::atomic::write_file(path, &bytes).map_err(|source| PlotError::Write {
         path: path.to_path_buf(),

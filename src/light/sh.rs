@@ -59,7 +59,9 @@ impl ShBasis {
             for m in 0..l.saturating_sub(1) {
                 let (lf, mf) = (l as f64, m as f64);
                 let a = ((4.0 * lf * lf - 1.0) / (lf * lf - mf * mf)).sqrt();
-                let b = (((lf - 1.0) * (lf - 1.0) - mf * mf) / (4.0 * (lf - 1.0) * (lf - 1.0) - 1.0)).sqrt();
+                let b = (((lf - 1.0) * (lf - 1.0) - mf * mf)
+                    / (4.0 * (lf - 1.0) * (lf - 1.0) - 1.0))
+                    .sqrt();
                 ab[sh_index(l, m as i32)] = (a, b);
             }
         }
@@ -219,7 +221,11 @@ pub fn rain_color_dispersed(light: &LightData, t: &[f32]) -> [f32; 3] {
         let l = (k as f64).sqrt().floor() as usize;
         let z = light.zonal.get(l).copied().unwrap_or([1.0; 3]);
         for j in 0..3 {
-            let scale = if z[1].abs() > 1e-300 { z[j] / z[1] } else { 1.0 };
+            let scale = if z[1].abs() > 1e-300 {
+                z[j] / z[1]
+            } else {
+                1.0
+            };
             c[j] += *tk as f64 * scale * e[j] as f64;
         }
     }
@@ -254,7 +260,12 @@ mod tests {
             c22 * (x * x - yy * yy),
         ];
         for k in 0..9 {
-            assert!((y[k] - want[k]).abs() < 1e-12, "k={k}: {} vs {}", y[k], want[k]);
+            assert!(
+                (y[k] - want[k]).abs() < 1e-12,
+                "k={k}: {} vs {}",
+                y[k],
+                want[k]
+            );
         }
     }
 

@@ -47,13 +47,23 @@ pub const FACE_NAMES: [&str; 6] = ["+X", "-X", "+Y", "-Y", "+Z", "-Z"];
 pub fn cube_face_uv(d: [f64; 3]) -> (usize, f64, f64) {
     let [x, y, z] = d;
     let (ax, ay, az) = (x.abs(), y.abs(), z.abs());
-    if !(ax.is_finite() && ay.is_finite() && az.is_finite()) || (ax == 0.0 && ay == 0.0 && az == 0.0) {
+    if !(ax.is_finite() && ay.is_finite() && az.is_finite())
+        || (ax == 0.0 && ay == 0.0 && az == 0.0)
+    {
         return (4, 0.5, 0.5);
     }
     let (face, sc, tc, ma) = if ax >= ay && ax >= az {
-        if x > 0.0 { (0, -z, -y, ax) } else { (1, z, -y, ax) }
+        if x > 0.0 {
+            (0, -z, -y, ax)
+        } else {
+            (1, z, -y, ax)
+        }
     } else if ay >= az {
-        if y > 0.0 { (2, x, z, ay) } else { (3, x, -z, ay) }
+        if y > 0.0 {
+            (2, x, z, ay)
+        } else {
+            (3, x, -z, ay)
+        }
     } else if z > 0.0 {
         (4, x, -y, az)
     } else {
@@ -120,9 +130,10 @@ impl TransferTable {
 
     /// Interpolated transfer vector for direction `dir` into `out[..bands²]`: bilinear
     /// between the four nearest texel centres of the face. Near an edge, a tap that falls
-    /// off the face is replaced by the texel of the neighbouring face that contains the
-    /// tap's direction (its centre extended onto the face's plane), so interpolation runs
-    /// across seams and corners instead of clamping. A zero or non-finite `dir` reads as +Z.
+    /// off the face takes the value at its centre extended onto the face's plane, read
+    /// bilinearly (clamp-to-edge) from the neighbouring face that holds that direction, so
+    /// interpolation runs across seams instead of clamping; the diagonal tap off a cube
+    /// corner (where three faces meet) is extrapolated from its two neighbours. A zero or non-finite `dir` reads as +Z.
     ///
     /// # Panics
     /// If `out` is shorter than bands², or the table does not pass [`Self::validate`]'s
@@ -152,15 +163,65 @@ impl TransferTable {
             if w == 0.0 {
                 continue;
             }
-            let (f, r, c) = if (0..res).contains(&cx) && (0..res).contains(&cy) {
-                (face, cy as usize, cx as usize)
+            let (inx, iny) = ((0..res).contains(&cx), (0..res).contains(&cy));
+            if inx && iny {
+                let w = w as f32;
+                for (o, t) in out
+                    .iter_mut()
+                    .zip(self.texel(face, cy as usize, cx as usize))
+                {
+                    *o += w * t;
+                }
+            } else if inx || iny {
+                self.accumulate_off_face(face, cx, cy, w as f32, out);
             } else {
-                let sc = 2.0 * (cx as f64 + 0.5) / res as f64 - 1.0;
-                let tc = 2.0 * (cy as f64 + 0.5) / res as f64 - 1.0;
-                self.direction_to_texel(face_point(face, sc, tc))
-            };
-            let w = w as f32;
-            for (o, t) in out.iter_mut().zip(self.texel(f, r, c)) {
+                // Diagonal tap off a corner, where only three faces meet: extrapolate
+                // f(c + e1 + e2) ≈ f(c + e1) + f(c + e2) − f(c), still second order.
+                let (ix, iy) = (cx.clamp(0, res - 1), cy.clamp(0, res - 1));
+                let w = w as f32;
+                self.accumulate_off_face(face, cx, iy, w, out);
+                self.accumulate_off_face(face, ix, cy, w, out);
+                for (o, t) in out
+                    .iter_mut()
+                    .zip(self.texel(face, iy as usize, ix as usize))
+                {
+                    *o -= w * t;
+                }
+            }
+        }
+    }
+
+    /// Adds `weight ×` the value of the off-face tap (cx, cy) of `face`: the tap's centre
+    /// extended onto the face's plane, read bilinearly (clamped) from the face that holds
+    /// that direction. Second-order accurate across a seam.
+    fn accumulate_off_face(&self, face: usize, cx: i64, cy: i64, weight: f32, out: &mut [f32]) {
+        let res = self.resolution as f64;
+        let sc = 2.0 * (cx as f64 + 0.5) / res - 1.0;
+        let tc = 2.0 * (cy as f64 + 0.5) / res - 1.0;
+        let (f2, u2, v2) = cube_face_uv(face_point(face, sc, tc));
+        self.accumulate_clamped(f2, u2, v2, weight, out);
+    }
+
+    /// Adds `weight ×` the clamp-to-edge bilinear sample of one face at (u, v) to `out`.
+    fn accumulate_clamped(&self, face: usize, u: f64, v: f64, weight: f32, out: &mut [f32]) {
+        let res = self.resolution as usize;
+        let hi = (res - 1) as f64;
+        let x = (u * res as f64 - 0.5).clamp(0.0, hi);
+        let y = (v * res as f64 - 0.5).clamp(0.0, hi);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(res - 1), (y0 + 1).min(res - 1));
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        for (c, r, w) in [
+            (x0, y0, (1.0 - fx) * (1.0 - fy)),
+            (x1, y0, fx * (1.0 - fy)),
+            (x0, y1, (1.0 - fx) * fy),
+            (x1, y1, fx * fy),
+        ] {
+            let w = w * weight;
+            if w == 0.0 {
+                continue;
+            }
+            for (o, t) in out.iter_mut().zip(self.texel(face, r, c)) {
                 *o += w * t;
             }
         }
@@ -192,7 +253,10 @@ impl TransferTable {
             ));
         }
         if let Some(i) = self.data.iter().position(|v| !v.is_finite()) {
-            return Err(format!("transfer table value {i} is {} (not finite)", self.data[i]));
+            return Err(format!(
+                "transfer table value {i} is {} (not finite)",
+                self.data[i]
+            ));
         }
         Ok(())
     }
