@@ -2,6 +2,9 @@
 //! Fresnel, analytic rainbow angles, a ray tracer written here, scipy, hand-derived SH
 //! coefficients, and direct quadrature.
 
+// Index loops over (k, channel) mirror the formulas' subscripts.
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use rainbake::bake::transfer::{bake_light, bake_table};
@@ -690,7 +693,7 @@ fn bake_light_per_channel_and_dispersion() {
         let c = rain_color_dispersed(&light, &t);
         for j in 0..3 {
             let zj = zonal_coefficients(settings.ior[j], 9, 4, ZonalWindow::None);
-            let mut tj = vec![0.0; 16];
+            let mut tj = [0.0; 16];
             // Same texel interpolation: scale the green lookup's bands instead of re-baking.
             let zg = zonal_coefficients(settings.ior[1], 9, 4, ZonalWindow::None);
             for k in 0..16 {

@@ -35,7 +35,7 @@ pub fn fresnel_r(gamma: f64, p: f64) -> f64 {
     let sg = gamma.sin().abs();
     let cg = gamma.cos().abs();
     let sb = sg / p;
-    if !(sb < 1.0) {
+    if sb.is_nan() || sb >= 1.0 {
         return 1.0;
     }
     let cb = (1.0 - sb * sb).sqrt();
@@ -43,7 +43,7 @@ pub fn fresnel_r(gamma: f64, p: f64) -> f64 {
     // R = [(1−p²)² m² + (1−m²)² p²] / [m(1+p²) + p(1+m²)]², times cos⁴γ / cos⁴γ.
     let num = (1.0 - p2).powi(2) * cb2 * cg2 + (cg2 - cb2).powi(2) * p2;
     let den = cb * cg * (1.0 + p2) + p * (cg2 + cb2);
-    if !(den > 0.0) {
+    if den.is_nan() || den <= 0.0 {
         return 1.0;
     }
     (num / (den * den)).clamp(0.0, 1.0)
@@ -215,7 +215,7 @@ pub fn power_sum(orders: u32, p: f64) -> f64 {
 /// `cos²γ = (p² − 1)/((n−1)² − 1)` (appendix B). Orders 1 and 2 have none; an order has
 /// one only when p ≤ n − 1.
 pub fn caustic_gamma(n: u32, p: f64) -> Option<f64> {
-    if n < 3 || !(p > 1.0) {
+    if n < 3 || p.is_nan() || p <= 1.0 {
         return None;
     }
     let k = (n - 1) as f64;
