@@ -1,1 +1,354 @@
-//! (being written)
+//! The principal rain direction of a frame from the spectrum of its rain matte α
+//! (math.md §2).
+//!
+//! # Angle convention
+//!
+//! An angle θ is in degrees from the vertical, positive clockwise as seen on screen, in
+//! (−90°, 90°]. In pixel coordinates (x to the right, y down) the unit direction of fall is
+//!
+//! ```text
+//! D = (dx, dy) = (−sin θ, cos θ)
+//! ```
+//!
+//! so θ > 0 means the streak's top leans right: the rain falls from the upper right to the
+//! lower left. θ = 0 is vertical rain. See [`direction_vector`].
+//!
+//! # Method
+//!
+//! Streaks along D put their spectral energy on the line through the origin of the
+//! frequency plane perpendicular to D (math.md §2). The finder removes the mean of α,
+//! applies a separable Hann window (so the frame border adds no false cross), takes the 2-D
+//! FFT, and measures the salience s(ψ) of each radial line at angle ψ ∈ [0°, 180°): the
+//! mean of |F| sampled bilinearly at normalised frequencies ρ(cos ψ, sin ψ) (cycles per
+//! pixel, so non-square frames are isotropic) for ρ from a few bins above DC up to the
+//! Nyquist radius 0.5. The best line on a 0.5° grid is refined with argmin's Brent
+//! minimiser on the interpolated −s(ψ). With D ⟂ (cos ψ, sin ψ) the angle is θ = ψ (mod
+//! 180°), wrapped into (−90°, 90°].
+//!
+//! Confidence is the peak's prominence over the typical line, (s_max − median s) / s_max,
+//! in [0, 1]: a flat spectrum (no rain, pure noise) gives a value near 0, a clean streak
+//! field a value near 1. Below [`MIN_CONFIDENCE`] the angle falls back to vertical (0°).
+
+use argmin::core::{CostFunction, Error as ArgminError, Executor};
+use argmin::solver::brent::BrentOpt;
+use ndarray::Array2;
+use rustfft::num_complex::Complex32;
+use rustfft::{Fft, FftPlanner};
+use serde::Serialize;
+use std::sync::Arc;
+
+/// Below this confidence a frame's direction is not trusted and the angle is 0° (vertical).
+pub const MIN_CONFIDENCE: f64 = 0.2;
+
+/// Angular step of the coarse search over radial lines, in degrees.
+const COARSE_STEP_DEG: f64 = 0.5;
+
+/// Radii below this many frequency bins (of the shorter axis) are skipped: they hold the
+/// leakage of the window and the clip's large-scale structure, not streaks.
+const SKIP_BINS: f64 = 3.0;
+
+/// A rain direction and how much to trust it.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct DirectionEstimate {
+    /// Degrees from vertical, positive clockwise on screen, in (−90°, 90°].
+    pub angle_deg: f64,
+    /// Peak prominence of the spectral line, in [0, 1].
+    pub confidence: f64,
+}
+
+impl DirectionEstimate {
+    /// Vertical rain with no evidence behind it (the solver's initial D_k).
+    pub const VERTICAL: DirectionEstimate = DirectionEstimate {
+        angle_deg: 0.0,
+        confidence: 0.0,
+    };
+
+    /// The unit direction of fall `(dx, dy)` in pixel coordinates (x right, y down).
+    pub fn vector(&self) -> [f64; 2] {
+        direction_vector(self.angle_deg)
+    }
+}
+
+/// The unit direction of fall `(dx, dy) = (−sin θ, cos θ)` for an angle θ in degrees.
+///
+/// ```
+/// let d = rainbake::bake::direction::direction_vector(30.0);
+/// assert!((d[0] + 0.5).abs() < 1e-12 && (d[1] - 3f64.sqrt() / 2.0).abs() < 1e-12);
+/// ```
+pub fn direction_vector(angle_deg: f64) -> [f64; 2] {
+    let t = angle_deg.to_radians();
+    [-t.sin(), t.cos()]
+}
+
+/// Wraps any angle in degrees onto the line-angle range (−90°, 90°].
+pub fn wrap_line_angle(deg: f64) -> f64 {
+    let mut a = deg.rem_euclid(180.0);
+    if a > 90.0 {
+        a -= 180.0;
+    }
+    a
+}
+
+/// Estimates rain directions for frames of one size; the FFT plans, window and buffers are
+/// made once and reused for every frame.
+pub struct DirectionFinder {
+    width: usize,
+    height: usize,
+    fft_row: Arc<dyn Fft<f32>>,
+    fft_col: Arc<dyn Fft<f32>>,
+    window_x: Vec<f32>,
+    window_y: Vec<f32>,
+    /// Row-major (height, width) complex work image.
+    rows: Vec<Complex32>,
+    /// Column-major transpose of `rows` for the second pass.
+    cols: Vec<Complex32>,
+    scratch: Vec<Complex32>,
+    /// |F| in row-major (height, width) order, unshifted (index 0 is DC).
+    magnitude: Vec<f32>,
+}
+
+impl DirectionFinder {
+    /// Plans the FFTs for `width × height` mattes.
+    pub fn new(width: usize, height: usize) -> DirectionFinder {
+        let mut planner = FftPlanner::<f32>::new();
+        let fft_row = planner.plan_fft_forward(width.max(1));
+        let fft_col = planner.plan_fft_forward(height.max(1));
+        let scratch_len = fft_row
+            .get_inplace_scratch_len()
+            .max(fft_col.get_inplace_scratch_len());
+        let n = width * height;
+        DirectionFinder {
+            width,
+            height,
+            fft_row,
+            fft_col,
+            window_x: hann(width),
+            window_y: hann(height),
+            rows: vec![Complex32::new(0.0, 0.0); n],
+            cols: vec![Complex32::new(0.0, 0.0); n],
+            scratch: vec![Complex32::new(0.0, 0.0); scratch_len],
+            magnitude: vec![0.0; n],
+        }
+    }
+
+    /// The frame size this finder was planned for, `(width, height)`.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// The rain direction of one matte α shaped `(height, width)`. A matte of another size
+    /// re-plans the finder for that size. Non-finite values count as 0.
+    pub fn estimate(&mut self, alpha: &Array2<f32>) -> DirectionEstimate {
+        let (h, w) = alpha.dim();
+        if (w, h) != (self.width, self.height) {
+            *self = DirectionFinder::new(w, h);
+        }
+        // Too small for any radial line above the skipped radii.
+        if w < 8 || h < 8 {
+            return DirectionEstimate::VERTICAL;
+        }
+        if !self.spectrum(alpha) {
+            return DirectionEstimate::VERTICAL;
+        }
+        let steps = (180.0 / COARSE_STEP_DEG).round() as usize;
+        let profile: Vec<f64> = (0..steps)
+            .map(|s| self.salience(s as f64 * COARSE_STEP_DEG))
+            .collect();
+        let (best, &s_max) = profile
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .expect("at least one line");
+        if !(s_max > 0.0) {
+            return DirectionEstimate::VERTICAL;
+        }
+        let mut sorted = profile.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = 0.5 * (sorted[(steps - 1) / 2] + sorted[steps / 2]);
+        let confidence = ((s_max - median) / s_max).clamp(0.0, 1.0);
+        if confidence < MIN_CONFIDENCE {
+            return DirectionEstimate {
+                angle_deg: 0.0,
+                confidence,
+            };
+        }
+        let coarse = best as f64 * COARSE_STEP_DEG;
+        let psi = self.refine(coarse).unwrap_or(coarse);
+        DirectionEstimate {
+            angle_deg: wrap_line_angle(psi),
+            confidence,
+        }
+    }
+
+    /// Fills `magnitude` with |FFT(hann · (α − mean))|; false when α is flat.
+    fn spectrum(&mut self, alpha: &Array2<f32>) -> bool {
+        let (w, h) = (self.width, self.height);
+        let mut sum = 0.0f64;
+        for v in alpha.iter() {
+            if v.is_finite() {
+                sum += *v as f64;
+            }
+        }
+        let mean = (sum / (w * h) as f64) as f32;
+        let mut energy = 0.0f64;
+        for ((y, x), v) in alpha.indexed_iter() {
+            let v = if v.is_finite() { *v } else { 0.0 };
+            let z = (v - mean) * self.window_x[x] * self.window_y[y];
+            energy += (z as f64) * (z as f64);
+            self.rows[y * w + x] = Complex32::new(z, 0.0);
+        }
+        if !(energy > 1e-20) {
+            return false;
+        }
+        self.fft_row
+            .process_with_scratch(&mut self.rows, &mut self.scratch);
+        for y in 0..h {
+            for x in 0..w {
+                self.cols[x * h + y] = self.rows[y * w + x];
+            }
+        }
+        self.fft_col
+            .process_with_scratch(&mut self.cols, &mut self.scratch);
+        for x in 0..w {
+            for y in 0..h {
+                self.magnitude[y * w + x] = self.cols[x * h + y].norm();
+            }
+        }
+        true
+    }
+
+    /// |F| at fractional frequency indices (periodic, so negative frequencies wrap).
+    fn sample(&self, kx: f64, ky: f64) -> f64 {
+        let (w, h) = (self.width as isize, self.height as isize);
+        let x0 = kx.floor();
+        let y0 = ky.floor();
+        let fx = kx - x0;
+        let fy = ky - y0;
+        let xi = (x0 as isize).rem_euclid(w) as usize;
+        let yi = (y0 as isize).rem_euclid(h) as usize;
+        let xj = (xi + 1) % self.width;
+        let yj = (yi + 1) % self.height;
+        let m = |x: usize, y: usize| self.magnitude[y * self.width + x] as f64;
+        (1.0 - fy) * ((1.0 - fx) * m(xi, yi) + fx * m(xj, yi))
+            + fy * ((1.0 - fx) * m(xi, yj) + fx * m(xj, yj))
+    }
+
+    /// s(ψ): mean |F| along the radial line at ψ degrees (math.md §2).
+    fn salience(&self, psi_deg: f64) -> f64 {
+        let (w, h) = (self.width as f64, self.height as f64);
+        let (sin, cos) = psi_deg.to_radians().sin_cos();
+        let rho_min = SKIP_BINS / w.min(h);
+        let d_rho = 1.0 / w.max(h);
+        let n = ((0.5 - rho_min) / d_rho).floor() as usize + 1;
+        let mut acc = 0.0;
+        for r in 0..n {
+            let rho = rho_min + r as f64 * d_rho;
+            acc += self.sample(rho * cos * w, rho * sin * h);
+        }
+        acc / n as f64
+    }
+
+    /// Sub-degree refinement of the best coarse line with Brent's method on −s(ψ).
+    fn refine(&self, coarse_deg: f64) -> Result<f64, ArgminError> {
+        struct NegSalience<'a>(&'a DirectionFinder);
+        impl CostFunction for NegSalience<'_> {
+            type Param = f64;
+            type Output = f64;
+            fn cost(&self, psi: &f64) -> Result<f64, ArgminError> {
+                Ok(-self.0.salience(*psi))
+            }
+        }
+        let solver = BrentOpt::new(coarse_deg - COARSE_STEP_DEG, coarse_deg + COARSE_STEP_DEG)
+            .set_tolerance(1e-8, 1e-4);
+        let result = Executor::new(NegSalience(self), solver)
+            .configure(|state| state.max_iters(100))
+            .run()?;
+        let psi = result.state.best_param.unwrap_or(coarse_deg);
+        // Brent can settle on a worse local value than the grid point in a flat bracket.
+        if self.salience(psi) >= self.salience(coarse_deg) {
+            Ok(psi)
+        } else {
+            Ok(coarse_deg)
+        }
+    }
+}
+
+/// The symmetric Hann window of numpy's `hanning(n)`: 0.5 − 0.5 cos(2πi/(n − 1)).
+fn hann(n: usize) -> Vec<f32> {
+    if n <= 1 {
+        return vec![1.0; n];
+    }
+    (0..n)
+        .map(|i| {
+            (0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos()) as f32
+        })
+        .collect()
+}
+
+/// The clip-level direction: a confidence-weighted circular mean of the per-frame angles
+/// on doubled angles (a direction is a line, so θ and θ + 180° are the same). Its
+/// confidence is the weighted resultant's length over the frame count, so frames that
+/// disagree lower it. No frames or zero total confidence → vertical, confidence 0.
+///
+/// ```
+/// use rainbake::bake::direction::{clip_direction, DirectionEstimate};
+/// let d = |a| DirectionEstimate { angle_deg: a, confidence: 1.0 };
+/// let m = clip_direction(&[d(89.0), d(-89.0)]);
+/// assert!((m.angle_deg - 90.0).abs() < 1e-9);
+/// ```
+pub fn clip_direction(per_frame: &[DirectionEstimate]) -> DirectionEstimate {
+    let (mut c, mut s, mut wsum) = (0.0f64, 0.0f64, 0.0f64);
+    for e in per_frame {
+        let wgt = if e.confidence.is_finite() {
+            e.confidence.max(0.0)
+        } else {
+            0.0
+        };
+        let a = (2.0 * e.angle_deg).to_radians();
+        c += wgt * a.cos();
+        s += wgt * a.sin();
+        wsum += wgt;
+    }
+    let len = c.hypot(s);
+    if per_frame.is_empty() || !(wsum > 0.0) || len <= 1e-12 * wsum {
+        return DirectionEstimate::VERTICAL;
+    }
+    DirectionEstimate {
+        angle_deg: wrap_line_angle(0.5 * s.atan2(c).to_degrees()),
+        confidence: (len / per_frame.len() as f64).clamp(0.0, 1.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_maps_onto_half_open_range() {
+        assert_eq!(wrap_line_angle(90.0), 90.0);
+        assert_eq!(wrap_line_angle(-90.0), 90.0);
+        assert_eq!(wrap_line_angle(150.0), -30.0);
+        assert_eq!(wrap_line_angle(-30.0), -30.0);
+        assert_eq!(wrap_line_angle(180.0), 0.0);
+    }
+
+    #[test]
+    fn hann_matches_numpy_endpoints() {
+        let w = hann(5);
+        assert_eq!(w[0], 0.0);
+        assert_eq!(w[2], 1.0);
+        assert!((w[1] - 0.5).abs() < 1e-7);
+    }
+
+    #[test]
+    fn clip_direction_weights_by_confidence() {
+        let e = |a, c| DirectionEstimate {
+            angle_deg: a,
+            confidence: c,
+        };
+        let m = clip_direction(&[e(10.0, 1.0), e(10.0, 1.0), e(-60.0, 0.0)]);
+        assert!((m.angle_deg - 10.0).abs() < 1e-9);
+        assert!((m.confidence - 2.0 / 3.0).abs() < 1e-9);
+        assert_eq!(clip_direction(&[]), DirectionEstimate::VERTICAL);
+    }
+}
