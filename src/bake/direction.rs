@@ -26,7 +26,9 @@
 //! 180°), wrapped into (−90°, 90°].
 //!
 //! Confidence is the peak's prominence over the typical line, (s_max − median s) / s_max,
-//! in [0, 1]: a flat spectrum (no rain, pure noise) gives a value near 0, a clean streak
+//! times a clearance factor `clamp(1 − 6σ / (s_max − median s), 0, 1)` with σ the robust
+//! (MAD) spread of the profile, so that it lies in [0, 1]: a flat spectrum (no rain, pure
+//! noise), whose best line is only a few σ above the median, gives about 0, a clean streak
 //! field a value near 1. Below [`MIN_CONFIDENCE`] the angle falls back to vertical (0°).
 
 use argmin::core::{CostFunction, Error as ArgminError, Executor};
@@ -39,6 +41,10 @@ use std::sync::Arc;
 
 /// Below this confidence a frame's direction is not trusted and the angle is 0° (vertical).
 pub const MIN_CONFIDENCE: f64 = 0.2;
+
+/// A peak less than this many robust standard deviations of the salience profile above
+/// its median counts as noise (the best line of a flat spectrum sits 2–4 above).
+const NOISE_SIGMAS: f64 = 6.0;
 
 /// Angular step of the coarse search over radial lines, in degrees.
 const COARSE_STEP_DEG: f64 = 0.5;
@@ -162,10 +168,19 @@ impl DirectionFinder {
         if !(s_max > 0.0) {
             return DirectionEstimate::VERTICAL;
         }
-        let mut sorted = profile.clone();
-        sorted.sort_by(f64::total_cmp);
-        let median = 0.5 * (sorted[(steps - 1) / 2] + sorted[steps / 2]);
-        let confidence = ((s_max - median) / s_max).clamp(0.0, 1.0);
+        let median = median_of(profile.clone());
+        let spread = 1.4826 * median_of(profile.iter().map(|s| (s - median).abs()).collect());
+        let lift = s_max - median;
+        // Prominence over the typical line, discounted unless the peak stands well clear
+        // of the profile's own fluctuation (a flat spectrum's best line is only a few
+        // robust standard deviations above its median).
+        let prominence = (lift / s_max).clamp(0.0, 1.0);
+        let clearance = if lift > 0.0 {
+            (1.0 - NOISE_SIGMAS * spread / lift).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let confidence = prominence * clearance;
         if confidence < MIN_CONFIDENCE {
             return DirectionEstimate {
                 angle_deg: 0.0,
@@ -271,6 +286,13 @@ impl DirectionFinder {
             Ok(coarse_deg)
         }
     }
+}
+
+/// Median of a non-empty vector (mean of the middle two for even lengths).
+fn median_of(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    0.5 * (v[(n - 1) / 2] + v[n / 2])
 }
 
 /// The symmetric Hann window of numpy's `hanning(n)`: 0.5 − 0.5 cos(2πi/(n − 1)).

@@ -32,7 +32,11 @@ pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
     };
     let (h, w, c) = first.dim();
     for f in frames {
-        assert_eq!(f.dim(), (h, w, c), "temporal_median: frames differ in shape");
+        assert_eq!(
+            f.dim(),
+            (h, w, c),
+            "temporal_median: frames differ in shape"
+        );
     }
     let k = frames.len();
     let views: Vec<ArrayView3<f32>> = frames.iter().map(|f| f.view()).collect();

@@ -107,7 +107,7 @@ impl Default for SolveSettings {
             background_iterations: 50,
             background_tolerance: 1e-5,
             init_color_threshold: 0.02,
-            init_color_percentile: 0.9,
+            init_color_percentile: 0.99,
             direction_min_confidence: MIN_CONFIDENCE,
             per_frame_color: false,
             update_direction: true,
@@ -439,8 +439,7 @@ impl AlphaProblem {
     pub fn gradient(&self, alpha: &[f64], out: &mut [f64]) {
         self.op.apply_normal(alpha, self.width, self.height, out);
         for i in 0..alpha.len() {
-            out[i] =
-                2.0 * (self.diag[i] as f64 * alpha[i] - self.b[i] as f64 + self.mu * out[i]);
+            out[i] = 2.0 * (self.diag[i] as f64 * alpha[i] - self.b[i] as f64 + self.mu * out[i]);
         }
     }
 
@@ -516,9 +515,7 @@ impl AlphaProblem {
                         alpha[i] = new as f32;
                         (alpha[i] as f64 - old).abs()
                     } else {
-                        let (dg, off) =
-                            self.op
-                                .border_row(alpha, x as isize, y as isize, wi, hi);
+                        let (dg, off) = self.op.border_row(alpha, x as isize, y as isize, wi, hi);
                         update(alpha, i, dg, off)
                     };
                     change = change.max(c);
@@ -727,7 +724,11 @@ pub fn alpha_step(
             }
             let s = a.as_slice_mut().expect("standard layout");
             for v in s.iter_mut() {
-                *v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
+                *v = if v.is_finite() {
+                    v.clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
             }
             p.solve_psor(
                 s,

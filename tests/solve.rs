@@ -1,0 +1,936 @@
+//! Tests of the rain solver (math.md §1, §2): temporal median, rain direction, EM steps.
+//! Expected values come from independent sources: a naive median, numpy, a NumPy FFT
+//! re-implementation of math.md §2, dense Gaussian elimination, finite differences of an
+//! energy written here from math.md, and synthetic clips with known S, α, C.
+
+use ndarray::{Array2, Array3};
+use proptest::prelude::*;
+use rainbake::bake::direction::{DirectionEstimate, DirectionFinder, clip_direction};
+use rainbake::bake::median::temporal_median;
+use rainbake::bake::solve::{
+    AlphaProblem, SolveError, SolveSettings, alpha_step, background_step, color_step, energy,
+    initial_alpha, solve, solve_alpha_lbfgs,
+};
+use rainbake::progress::NoProgress;
+use std::path::PathBuf;
+use std::process::Command;
+
+// ---------------------------------------------------------------------------------------
+// Helpers
+
+/// The venv python: RAINBAKE_PYTHON, else `<repo>/.venv/bin/python`. Missing → fail.
+fn python() -> PathBuf {
+    if let Ok(p) = std::env::var("RAINBAKE_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    assert!(
+        p.exists(),
+        "no Python: set RAINBAKE_PYTHON or run scripts/setup-venv.sh (looked for {})",
+        p.display()
+    );
+    p
+}
+
+fn run_python(script: &str, args: &[&str]) -> String {
+    let out = Command::new(python())
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "python failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn write_f32(path: &std::path::Path, values: impl Iterator<Item = f32>) {
+    let bytes: Vec<u8> = values.flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// SplitMix64: a small deterministic generator for test data.
+struct Rng(u64);
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.uniform()
+    }
+    fn normal(&mut self) -> f64 {
+        let u = self.uniform().max(1e-300);
+        let v = self.uniform();
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+/// A matte of streaks drawn as rotated rectangles (4×4 supersampled coverage × value).
+/// `angle_deg` follows the crate's convention: D = (−sin θ, cos θ) in pixel coordinates.
+fn streak_field(
+    w: usize,
+    h: usize,
+    angle_deg: f64,
+    count: usize,
+    length: f64,
+    width: f64,
+    rng: &mut Rng,
+) -> Array2<f32> {
+    let t = angle_deg.to_radians();
+    let d = (-t.sin(), t.cos());
+    let n = (-d.1, d.0);
+    let mut a = Array2::<f32>::zeros((h, w));
+    for _ in 0..count {
+        let cx = rng.range(-0.1 * w as f64, 1.1 * w as f64);
+        let cy = rng.range(-0.1 * h as f64, 1.1 * h as f64);
+        let value = rng.range(0.3, 0.8) as f32;
+        let reach = length / 2.0 + width;
+        let (x0, x1) = (
+            (cx - reach).floor().max(0.0) as usize,
+            ((cx + reach).ceil().max(0.0) as usize).min(w),
+        );
+        let (y0, y1) = (
+            (cy - reach).floor().max(0.0) as usize,
+            ((cy + reach).ceil().max(0.0) as usize).min(h),
+        );
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let mut cover = 0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let px = x as f64 + (sx as f64 + 0.5) / 4.0 - cx;
+                        let py = y as f64 + (sy as f64 + 0.5) / 4.0 - cy;
+                        let along = px * d.0 + py * d.1;
+                        let across = px * n.0 + py * n.1;
+                        if along.abs() <= length / 2.0 && across.abs() <= width / 2.0 {
+                            cover += 1;
+                        }
+                    }
+                }
+                let v = value * cover as f32 / 16.0;
+                if v > a[[y, x]] {
+                    a[[y, x]] = v;
+                }
+            }
+        }
+    }
+    a
+}
+
+/// A smooth, colourful background: a few low-frequency waves per channel in [0.1, 0.6].
+fn smooth_background(w: usize, h: usize, rng: &mut Rng) -> Array3<f32> {
+    let mut s = Array3::<f32>::zeros((h, w, 3));
+    for j in 0..3 {
+        let waves: Vec<(f64, f64, f64, f64)> = (0..3)
+            .map(|_| {
+                (
+                    rng.range(0.5, 2.0) / w as f64,
+                    rng.range(0.5, 2.0) / h as f64,
+                    rng.range(0.0, 6.28),
+                    rng.range(0.03, 0.08),
+                )
+            })
+            .collect();
+        let base = 0.2 + 0.12 * j as f64;
+        for y in 0..h {
+            for x in 0..w {
+                let mut v = base;
+                for &(fx, fy, ph, amp) in &waves {
+                    v += amp * (6.283 * (fx * x as f64 + fy * y as f64) + ph).sin();
+                }
+                s[[y, x, j]] = v.clamp(0.1, 0.6) as f32;
+            }
+        }
+    }
+    s
+}
+
+/// I_k = (1 − α_k) S + α_k C + noise (math.md §1 model).
+fn compose(
+    s: &Array3<f32>,
+    alpha: &[Array2<f32>],
+    c: [f32; 3],
+    noise: f64,
+    rng: &mut Rng,
+) -> Vec<Array3<f32>> {
+    let (h, w, _) = s.dim();
+    alpha
+        .iter()
+        .map(|a| {
+            Array3::from_shape_fn((h, w, 3), |(y, x, j)| {
+                let al = a[[y, x]];
+                ((1.0 - al) * s[[y, x, j]] + al * c[j]) + (noise * rng.normal()) as f32
+            })
+        })
+        .collect()
+}
+
+fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
+    let mse: f64 = a
+        .iter()
+        .zip(b.iter())
+        .map(|(x, y)| ((x - y) as f64).powi(2))
+        .sum::<f64>()
+        / a.len() as f64;
+    10.0 * (1.0 / mse).log10()
+}
+
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(180.0);
+    d.min(180.0 - d)
+}
+
+// ---------------------------------------------------------------------------------------
+// Median
+
+fn random_frames(k: usize, h: usize, w: usize, rng: &mut Rng) -> Vec<Array3<f32>> {
+    (0..k)
+        .map(|_| Array3::from_shape_fn((h, w, 3), |_| rng.uniform() as f32))
+        .collect()
+}
+
+#[test]
+fn median_matches_sorted_naive_median() {
+    let mut rng = Rng(1);
+    for k in [4, 5, 8, 9] {
+        let frames = random_frames(k, 7, 5, &mut rng);
+        let m = temporal_median(&frames);
+        for y in 0..7 {
+            for x in 0..5 {
+                for j in 0..3 {
+                    let mut v: Vec<f32> = frames.iter().map(|f| f[[y, x, j]]).collect();
+                    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                    let want = if k % 2 == 1 {
+                        v[k / 2]
+                    } else {
+                        (v[k / 2 - 1] + v[k / 2]) / 2.0
+                    };
+                    assert_eq!(m[[y, x, j]], want, "k={k} ({x},{y},{j})");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn median_matches_numpy_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = Rng(2);
+    for k in [6usize, 7] {
+        let (h, w) = (9, 11);
+        let frames = random_frames(k, h, w, &mut rng);
+        let input = dir.path().join(format!("frames{k}.f32"));
+        let output = dir.path().join(format!("median{k}.f32"));
+        write_f32(
+            &input,
+            frames
+                .iter()
+                .flat_map(|f| f.iter().copied().collect::<Vec<_>>()),
+        );
+        let script = "import numpy as np, sys\n\
+            k,h,w=int(sys.argv[3]),int(sys.argv[4]),int(sys.argv[5])\n\
+            a=np.fromfile(sys.argv[1],dtype='<f4').reshape(k,h,w,3)\n\
+            m=np.median(a,axis=0).astype('<f4')\n\
+            assert m.dtype==np.float32\n\
+            m.tofile(sys.argv[2])\n";
+        run_python(
+            script,
+            &[
+                input.to_str().unwrap(),
+                output.to_str().unwrap(),
+                &k.to_string(),
+                &h.to_string(),
+                &w.to_string(),
+            ],
+        );
+        let bytes = std::fs::read(&output).unwrap();
+        let numpy: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let ours = temporal_median(&frames);
+        assert_eq!(numpy.len(), ours.len());
+        for (a, b) in ours.iter().zip(&numpy) {
+            assert_eq!(a.to_bits(), b.to_bits(), "k={k}: {a} vs numpy {b}");
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Direction (math.md §2)
+
+// Real rain streaks are long; the spectral line of a streak L pixels long is about
+// 1/(L·ρ) radians wide, so sub-half-degree accuracy needs L in the tens of pixels.
+const DIR_W: usize = 256;
+const DIR_H: usize = 192;
+
+#[test]
+fn direction_of_synthetic_streaks_within_half_degree() {
+    let mut finder = DirectionFinder::new(DIR_W, DIR_H);
+    for (n, &angle) in [-30.0, 0.0, 12.5, 45.0, 85.0].iter().enumerate() {
+        let mut rng = Rng(100 + n as u64);
+        let a = streak_field(DIR_W, DIR_H, angle, 120, 80.0, 1.5, &mut rng);
+        let e = finder.estimate(&a);
+        assert!(
+            angle_diff(e.angle_deg, angle) <= 0.5,
+            "true {angle}°, estimated {:.3}° (confidence {:.3})",
+            e.angle_deg,
+            e.confidence
+        );
+        assert!(e.confidence > 0.5, "{angle}°: confidence {}", e.confidence);
+    }
+}
+
+#[test]
+fn direction_of_noise_is_low_confidence_vertical() {
+    let mut finder = DirectionFinder::new(DIR_W, DIR_H);
+    for seed in 0..4 {
+        let mut rng = Rng(200 + seed);
+        let a = Array2::from_shape_fn((DIR_H, DIR_W), |_| rng.uniform() as f32);
+        let e = finder.estimate(&a);
+        assert!(e.confidence < 0.2, "noise confidence {}", e.confidence);
+        assert_eq!(e.angle_deg, 0.0);
+    }
+    let flat = finder.estimate(&Array2::from_elem((DIR_H, DIR_W), 0.3));
+    assert_eq!(flat, DirectionEstimate::VERTICAL);
+    // A different size re-plans instead of failing.
+    let e = finder.estimate(&Array2::zeros((33, 17)));
+    assert_eq!(e.angle_deg, 0.0);
+    assert_eq!(finder.size(), (17, 33));
+}
+
+/// math.md §2 in NumPy, written independently: same definition of the salience (mean of
+/// bilinear |F| along radial lines from 3 bins to Nyquist), dense 0.001° refinement.
+const NUMPY_DIRECTION: &str = r#"
+import numpy as np, sys
+h, w = int(sys.argv[2]), int(sys.argv[3])
+a = np.fromfile(sys.argv[1], dtype='<f4').reshape(h, w).astype(np.float64)
+a = a - a.mean()
+F = np.abs(np.fft.fft2(a * np.outer(np.hanning(h), np.hanning(w))))
+rmin = 3.0 / min(w, h); dr = 1.0 / max(w, h)
+n = int(np.floor((0.5 - rmin) / dr)) + 1
+rho = rmin + np.arange(n) * dr
+def sal(psi):
+    p = np.deg2rad(np.atleast_1d(psi))[:, None]
+    kx = rho[None, :] * np.cos(p) * w; ky = rho[None, :] * np.sin(p) * h
+    x0 = np.floor(kx); y0 = np.floor(ky); fx = kx - x0; fy = ky - y0
+    xi = x0.astype(int) % w; yi = y0.astype(int) % h; xj = (xi + 1) % w; yj = (yi + 1) % h
+    v = (1 - fy) * ((1 - fx) * F[yi, xi] + fx * F[yi, xj]) + fy * ((1 - fx) * F[yj, xi] + fx * F[yj, xj])
+    return v.mean(axis=1)
+coarse = np.arange(360) * 0.5
+b = coarse[np.argmax(sal(coarse))]
+fine = b + np.linspace(-0.5, 0.5, 1001)
+psi = fine[np.argmax(sal(fine))] % 180.0
+print(psi - 180.0 if psi > 90.0 else psi)
+"#;
+
+#[test]
+fn direction_matches_numpy_reference() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut finder = DirectionFinder::new(DIR_W, DIR_H);
+    for (n, &angle) in [-63.0, -30.0, 7.3, 45.0, 85.0].iter().enumerate() {
+        let mut rng = Rng(300 + n as u64);
+        let a = streak_field(DIR_W, DIR_H, angle, 100, 60.0, 2.0, &mut rng);
+        let path = dir.path().join(format!("a{n}.f32"));
+        write_f32(&path, a.iter().copied());
+        let out = run_python(
+            NUMPY_DIRECTION,
+            &[
+                path.to_str().unwrap(),
+                &DIR_H.to_string(),
+                &DIR_W.to_string(),
+            ],
+        );
+        let numpy: f64 = out.trim().parse().unwrap();
+        let ours = finder.estimate(&a).angle_deg;
+        assert!(
+            angle_diff(ours, numpy) <= 0.2,
+            "true {angle}°: ours {ours:.3}°, numpy {numpy:.3}°"
+        );
+    }
+}
+
+#[test]
+fn clip_direction_is_a_line_mean() {
+    let e = |a: f64, c: f64| DirectionEstimate {
+        angle_deg: a,
+        confidence: c,
+    };
+    // Averaging 80° and −80° as lines gives 90°, not 0°.
+    let m = clip_direction(&[e(80.0, 1.0), e(-80.0, 1.0)]);
+    assert!(angle_diff(m.angle_deg, 90.0) < 1e-9);
+    // Hand value: weights 3 and 1 at 0° and 60°: atan2(sin120·1, 3 + cos120·1)/2.
+    let m = clip_direction(&[e(0.0, 0.75), e(60.0, 0.25)]);
+    let want = 0.5
+        * (0.25 * 120f64.to_radians().sin())
+            .atan2(0.75 + 0.25 * 120f64.to_radians().cos())
+            .to_degrees();
+    assert!((m.angle_deg - want).abs() < 1e-9);
+}
+
+// ---------------------------------------------------------------------------------------
+// α-step: box constraint and KKT conditions
+
+/// q(α) for one frame written from math.md §1 (data term + μ(D·∇α)² with bilinear taps +
+/// ε α²), in f64, independently of the solver's code.
+fn frame_energy(
+    frame: &Array3<f32>,
+    s: &Array3<f32>,
+    c: [f32; 3],
+    d: [f64; 2],
+    alpha: &[f64],
+    mu: f64,
+    eps: f64,
+) -> f64 {
+    let (h, w, _) = frame.dim();
+    let mut e = 0.0;
+    for y in 0..h {
+        for x in 0..w {
+            let a = alpha[y * w + x];
+            for j in 0..3 {
+                let r = frame[[y, x, j]] as f64 - (1.0 - a) * s[[y, x, j]] as f64 - a * c[j] as f64;
+                e += r * r;
+            }
+            e += eps * a * a;
+        }
+    }
+    // α(p + D) by bilinear interpolation over the taps with non-zero weight.
+    let (ax, ay) = (d[0].abs(), d[1].abs());
+    let sx: isize = if d[0] < 0.0 { -1 } else { 1 };
+    let sy: isize = if d[1] < 0.0 { -1 } else { 1 };
+    let taps = [
+        (0, 0, (1.0 - ax) * (1.0 - ay)),
+        (sx, 0, ax * (1.0 - ay)),
+        (0, sy, (1.0 - ax) * ay),
+        (sx, sy, ax * ay),
+    ];
+    for y in 0..h as isize {
+        for x in 0..w as isize {
+            let mut interp = 0.0;
+            let mut inside = true;
+            for &(tx, ty, wt) in &taps {
+                if wt.abs() <= 1e-12 {
+                    continue;
+                }
+                let (u, v) = (x + tx, y + ty);
+                if u < 0 || v < 0 || u >= w as isize || v >= h as isize {
+                    inside = false;
+                    break;
+                }
+                interp += wt * alpha[(v * w as isize + u) as usize];
+            }
+            if inside {
+                let g = interp - alpha[(y * w as isize + x) as usize];
+                e += mu * g * g;
+            }
+        }
+    }
+    e
+}
+
+fn kkt_case(angle: f64, seed: u64) {
+    let (h, w) = (10usize, 12usize);
+    let mut rng = Rng(seed);
+    let s = smooth_background(w, h, &mut rng);
+    let c = [0.8f32, 0.85, 0.9];
+    // Some pixels brighter than C (α wants > 1), some at C's colour (a = 0), some darker
+    // than S (α wants < 0).
+    let mut frame = Array3::from_shape_fn((h, w, 3), |(y, x, j)| {
+        let a = if (x + 2 * y) % 5 == 0 { 0.6 } else { 0.05 };
+        (1.0 - a) * s[[y, x, j]] + a * c[j] + 0.02 * rng.normal() as f32
+    });
+    let mut s2 = s.clone();
+    for y in 0..3 {
+        for x in 0..4 {
+            for j in 0..3 {
+                s2[[y, x, j]] = c[j];
+            }
+        }
+        for j in 0..3 {
+            frame[[y, 10, j]] = 1.0;
+            frame[[y + 5, 7, j]] = 0.0;
+        }
+    }
+    let settings = SolveSettings::default();
+    let d = rainbake::bake::direction::direction_vector(angle);
+    let p = AlphaProblem::new(&frame, &s2, c, d, &settings);
+    let mut alpha = p.pointwise();
+    let (_, change) = p.solve_psor(&mut alpha, 100_000, 1e-9, 1.0);
+    assert!(change <= 1e-7, "PSOR did not converge: {change}");
+    assert!(alpha.iter().all(|v| (0.0..=1.0).contains(v)));
+    // Gradient by central differences of the independent energy (exact for a quadratic
+    // up to round-off).
+    let a64: Vec<f64> = alpha.iter().map(|&v| v as f64).collect();
+    let hstep = 1e-3;
+    let (mut lower, mut upper, mut interior) = (0, 0, 0);
+    for i in 0..a64.len() {
+        let mut plus = a64.clone();
+        plus[i] += hstep;
+        let mut minus = a64.clone();
+        minus[i] -= hstep;
+        let g = (frame_energy(&frame, &s2, c, d, &plus, settings.mu, settings.epsilon)
+            - frame_energy(&frame, &s2, c, d, &minus, settings.mu, settings.epsilon))
+            / (2.0 * hstep);
+        let tol = 1e-4;
+        if a64[i] <= 0.0 {
+            lower += 1;
+            assert!(g >= -tol, "pixel {i} at 0 with gradient {g}");
+        } else if a64[i] >= 1.0 {
+            upper += 1;
+            assert!(g <= tol, "pixel {i} at 1 with gradient {g}");
+        } else {
+            interior += 1;
+            assert!(
+                g.abs() <= tol,
+                "interior pixel {i} (α={}) gradient {g}",
+                a64[i]
+            );
+        }
+    }
+    assert!(
+        lower > 0 && upper > 0 && interior > 0,
+        "{lower} {upper} {interior}"
+    );
+    // argmin's L-BFGS on the same problem may not beat the projected solver.
+    let lb = solve_alpha_lbfgs(&p, &p.pointwise(), 500, 1e4).unwrap();
+    assert!(p.cost(&alpha) <= p.cost(&lb) + 1e-6 * p.cost(&lb).abs().max(1.0));
+}
+
+#[test]
+fn alpha_step_satisfies_box_and_kkt() {
+    kkt_case(0.0, 11);
+    kkt_case(-37.0, 12);
+    kkt_case(45.0, 13);
+}
+
+// ---------------------------------------------------------------------------------------
+// S-step against a dense direct solve
+
+#[test]
+fn background_step_matches_dense_gaussian_elimination() {
+    let (h, w, k) = (4usize, 5usize, 4usize);
+    let mut rng = Rng(21);
+    let frames = random_frames(k, h, w, &mut rng);
+    let mut alpha: Vec<Array2<f32>> = (0..k)
+        .map(|_| Array2::from_shape_fn((h, w), |_| rng.uniform() as f32))
+        .collect();
+    // One pixel rained on in every frame (w_i = 0) must take its value from neighbours.
+    for a in alpha.iter_mut() {
+        a[[1, 2]] = 1.0;
+    }
+    let colors = vec![[0.9f32, 0.8, 0.7]; k];
+    let settings = SolveSettings {
+        background_iterations: 10_000,
+        background_tolerance: 1e-13,
+        ..SolveSettings::default()
+    };
+    let mut s = Array3::<f32>::zeros((h, w, 3));
+    background_step(&frames, &alpha, &colors, &mut s, &settings);
+    let n = h * w;
+    let lambda = settings.lambda;
+    for j in 0..3 {
+        // (diag(w) + λL) S_j = r_j built densely from math.md §1 step 4.
+        let mut m = vec![vec![0.0f64; n + 1]; n];
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let mut wi = 0.0;
+                let mut ri = 0.0;
+                for f in 0..k {
+                    let a = alpha[f][[y, x]] as f64;
+                    wi += (1.0 - a) * (1.0 - a);
+                    ri += (1.0 - a) * (frames[f][[y, x, j]] as f64 - a * colors[f][j] as f64);
+                }
+                m[i][i] += wi;
+                m[i][n] = ri;
+                let mut link = |q: usize| {
+                    m[i][i] += lambda;
+                    m[i][q] -= lambda;
+                };
+                if x > 0 {
+                    link(i - 1);
+                }
+                if x + 1 < w {
+                    link(i + 1);
+                }
+                if y > 0 {
+                    link(i - w);
+                }
+                if y + 1 < h {
+                    link(i + w);
+                }
+            }
+        }
+        // Gaussian elimination with partial pivoting.
+        for col in 0..n {
+            let piv = (col..n)
+                .max_by(|&a, &b| m[a][col].abs().partial_cmp(&m[b][col].abs()).unwrap())
+                .unwrap();
+            m.swap(col, piv);
+            for row in 0..n {
+                if row != col {
+                    let f = m[row][col] / m[col][col];
+                    for c2 in col..=n {
+                        m[row][c2] -= f * m[col][c2];
+                    }
+                }
+            }
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let exact = m[i][n] / m[i][i];
+                let got = s[[y, x, j]] as f64;
+                assert!(
+                    (got - exact).abs() <= 1e-5,
+                    "({x},{y},{j}): {got} vs {exact}"
+                );
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Energy never increases over α, S, C steps
+
+fn random_clip(k: usize, seed: u64) -> (Vec<Array3<f32>>, Array3<f32>, [f32; 3]) {
+    let (h, w) = (10usize, 12usize);
+    let mut rng = Rng(seed);
+    let s = Array3::from_shape_fn((h, w, 3), |_| rng.range(0.0, 0.7) as f32);
+    let c = [
+        rng.range(0.5, 1.0) as f32,
+        rng.range(0.5, 1.0) as f32,
+        rng.range(0.5, 1.0) as f32,
+    ];
+    let alpha: Vec<Array2<f32>> = (0..k)
+        .map(|_| {
+            Array2::from_shape_fn((h, w), |_| {
+                if rng.uniform() < 0.2 {
+                    rng.uniform() as f32
+                } else {
+                    0.0
+                }
+            })
+        })
+        .collect();
+    let frames = compose(&s, &alpha, c, 0.02, &mut rng);
+    (frames, s, c)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn energy_never_increases_over_alpha_background_color_steps(k in 4usize..=6, seed in 0u64..1_000_000) {
+        let (frames, _, _) = random_clip(k, seed);
+        let settings = SolveSettings::default();
+        let scale: f64 = frames.iter().flat_map(|f| f.iter()).map(|&v| (v as f64).powi(2)).sum::<f64>() + 1.0;
+        let tol = 1e-9 * scale;
+        let mut s = temporal_median(&frames);
+        let mut colors = vec![[0.9f32; 3]; k];
+        let mut alpha = initial_alpha(&frames, &s, &colors, &settings);
+        let mut dirs = vec![[0.0f64, 1.0]; k];
+        let mut e = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+        for _ in 0..3 {
+            alpha_step(&frames, &s, &colors, &dirs, &mut alpha, &settings);
+            let e1 = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+            prop_assert!(e1 <= e + tol, "alpha step raised E: {} -> {}", e, e1);
+            prop_assert!(alpha.iter().flat_map(|a| a.iter()).all(|v| (0.0..=1.0).contains(v)));
+            // Direction step: redefines E; not checked.
+            let mut f = DirectionFinder::new(12, 10);
+            dirs = alpha.iter().map(|a| f.estimate(a).vector()).collect();
+            let e2 = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+            background_step(&frames, &alpha, &colors, &mut s, &settings);
+            let e3 = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+            prop_assert!(e3 <= e2 + tol, "background step raised E: {} -> {}", e2, e3);
+            color_step(&frames, &alpha, &s, &mut colors, false, 1.0);
+            let e4 = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+            prop_assert!(e4 <= e3 + tol, "color step raised E: {} -> {}", e3, e4);
+            e = e4;
+        }
+    }
+
+    #[test]
+    fn solve_records_never_rise_except_at_direction_steps(k in 4usize..=5, seed in 0u64..1_000_000) {
+        let (frames, _, _) = random_clip(k, seed);
+        let sol = solve(&frames, &SolveSettings { max_iterations: 4, ..SolveSettings::default() }, &NoProgress).unwrap();
+        for pair in sol.energy.windows(2) {
+            if pair[1].step != "direction" {
+                prop_assert!(pair[1].total <= pair[0].total, "{} raised E: {} -> {}", pair[1].step, pair[0].total, pair[1].total);
+            }
+            let t = &pair[1];
+            prop_assert!((t.data + t.smooth_background + t.smooth_alpha + t.ridge - t.total).abs() <= 1e-9 * t.total.max(1.0));
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Synthetic clip with known S, α, C
+
+struct Synthetic {
+    frames: Vec<Array3<f32>>,
+    s: Array3<f32>,
+    alpha: Vec<Array2<f32>>,
+    c: [f32; 3],
+}
+
+fn synthetic(w: usize, h: usize, k: usize, angle: f64, streaks: usize, seed: u64) -> Synthetic {
+    let mut rng = Rng(seed);
+    let s = smooth_background(w, h, &mut rng);
+    let alpha: Vec<Array2<f32>> = (0..k)
+        .map(|_| streak_field(w, h, angle, streaks, 30.0, 2.0, &mut rng))
+        .collect();
+    let c = [0.85f32, 0.9, 0.95];
+    let frames = compose(&s, &alpha, c, 0.02, &mut rng);
+    Synthetic {
+        frames,
+        s,
+        alpha,
+        c,
+    }
+}
+
+fn alpha_rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
+    let mut acc = 0.0;
+    let mut n = 0usize;
+    for (x, y) in a.iter().zip(b) {
+        for (p, q) in x.iter().zip(y.iter()) {
+            acc += ((p - q) as f64).powi(2);
+            n += 1;
+        }
+    }
+    (acc / n as f64).sqrt()
+}
+
+#[test]
+fn solver_beats_median_on_synthetic_clip() {
+    let syn = synthetic(64, 48, 8, 10.0, 25, 31);
+    let sol = solve(&syn.frames, &SolveSettings::default(), &NoProgress).unwrap();
+    let p_solve = psnr(&sol.background, &syn.s);
+    let p_median = psnr(&sol.median, &syn.s);
+    assert!(
+        p_solve > p_median,
+        "background PSNR {p_solve:.2} dB vs median {p_median:.2} dB"
+    );
+    // Per-pixel α from the median background and the true colour (math.md §1 closed form,
+    // μ = 0, clamped).
+    let (h, w, _) = syn.s.dim();
+    let baseline: Vec<Array2<f32>> = syn
+        .frames
+        .iter()
+        .map(|f| {
+            Array2::from_shape_fn((h, w), |(y, x)| {
+                let (mut a, mut b) = (0.0f64, 0.0f64);
+                for j in 0..3 {
+                    let sm = sol.median[[y, x, j]] as f64;
+                    let cs = syn.c[j] as f64 - sm;
+                    a += cs * cs;
+                    b += cs * (f[[y, x, j]] as f64 - sm);
+                }
+                (b / (a + 1e-6)).clamp(0.0, 1.0) as f32
+            })
+        })
+        .collect();
+    let r_solve = alpha_rmse(&sol.alpha, &syn.alpha);
+    let r_base = alpha_rmse(&baseline, &syn.alpha);
+    assert!(
+        r_solve < r_base,
+        "α RMSE {r_solve:.4} vs median-based {r_base:.4}"
+    );
+    for j in 0..3 {
+        assert!(
+            (sol.color[j] - syn.c[j]).abs() < 0.03,
+            "C {:?} vs {:?}",
+            sol.color,
+            syn.c
+        );
+    }
+    assert!(
+        angle_diff(sol.direction.angle_deg, 10.0) < 2.0,
+        "{:?}",
+        sol.direction
+    );
+    eprintln!(
+        "synthetic: PSNR solve {p_solve:.2} dB, median {p_median:.2} dB; α RMSE solve {r_solve:.4}, median {r_base:.4}; C {:?}; direction {:?}; {} iterations, converged {}",
+        sol.color, sol.direction, sol.iterations, sol.converged
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// Hard cases
+
+fn all_finite(sol: &rainbake::bake::solve::Solution) -> bool {
+    sol.background.iter().all(|v| v.is_finite())
+        && sol
+            .alpha
+            .iter()
+            .flat_map(|a| a.iter())
+            .all(|v| v.is_finite() && (0.0..=1.0).contains(v))
+        && sol.color.iter().all(|v| v.is_finite())
+        && sol.energy.iter().all(|e| e.total.is_finite())
+}
+
+#[test]
+fn exactly_four_frames_solve_and_three_are_an_error() {
+    let syn = synthetic(32, 24, 4, 0.0, 15, 41);
+    let sol = solve(&syn.frames, &SolveSettings::default(), &NoProgress).unwrap();
+    assert!(all_finite(&sol));
+    assert_eq!(sol.alpha.len(), 4);
+    let err = solve(&syn.frames[..3], &SolveSettings::default(), &NoProgress).unwrap_err();
+    assert!(matches!(err, SolveError::TooFewFrames { count: 3 }));
+    assert!(err.to_string().contains("more than three frames"), "{err}");
+}
+
+#[test]
+fn bad_input_is_an_error_naming_the_frame() {
+    let syn = synthetic(16, 12, 5, 0.0, 5, 42);
+    let mut frames = syn.frames.clone();
+    frames[3][[2, 5, 1]] = f32::NAN;
+    match solve(&frames, &SolveSettings::default(), &NoProgress) {
+        Err(SolveError::NonFinite {
+            frame: 3,
+            x: 5,
+            y: 2,
+            channel: 1,
+            ..
+        }) => {}
+        other => panic!("{other:?}"),
+    }
+    let mut frames = syn.frames.clone();
+    frames[2] = Array3::zeros((12, 15, 3));
+    assert!(matches!(
+        solve(&frames, &SolveSettings::default(), &NoProgress),
+        Err(SolveError::SizeMismatch { frame: 2, .. })
+    ));
+    let bad = SolveSettings {
+        alpha_relaxation: 2.5,
+        ..SolveSettings::default()
+    };
+    assert!(matches!(
+        solve(&syn.frames, &bad, &NoProgress),
+        Err(SolveError::BadSetting {
+            name: "alpha_relaxation",
+            ..
+        })
+    ));
+}
+
+#[test]
+fn no_rain_gives_near_zero_alpha_and_guarded_color() {
+    let mut rng = Rng(51);
+    let s = smooth_background(32, 24, &mut rng);
+    let zero: Vec<Array2<f32>> = (0..6).map(|_| Array2::zeros((24, 32))).collect();
+    let frames = compose(&s, &zero, [0.0; 3], 0.005, &mut rng);
+    let notes = rainbake::progress::CollectNotes::default();
+    let sol = solve(&frames, &SolveSettings::default(), &notes).unwrap();
+    assert!(all_finite(&sol));
+    let mean_alpha: f64 = sol
+        .alpha
+        .iter()
+        .flat_map(|a| a.iter())
+        .map(|&v| v as f64)
+        .sum::<f64>()
+        / (6 * 24 * 32) as f64;
+    assert!(mean_alpha < 0.02, "mean α {mean_alpha}");
+    assert!(psnr(&sol.background, &s) > 40.0);
+    assert!(sol.direction.confidence < 0.2, "{:?}", sol.direction);
+}
+
+#[test]
+fn background_of_rain_colour_keeps_alpha_finite() {
+    let mut syn = synthetic(32, 24, 6, 0.0, 15, 61);
+    // The left half of the background is exactly the rain colour: a_i = 0 there.
+    for f in syn.frames.iter_mut() {
+        for y in 0..24 {
+            for x in 0..16 {
+                for j in 0..3 {
+                    f[[y, x, j]] = syn.c[j];
+                }
+            }
+        }
+    }
+    let sol = solve(&syn.frames, &SolveSettings::default(), &NoProgress).unwrap();
+    assert!(all_finite(&sol));
+}
+
+#[test]
+fn pixel_rained_on_in_every_frame_is_explained_and_finite() {
+    // A pixel at the rain colour in every frame is ambiguous under eq. 1 (α = 1 over any
+    // S, or α = 0 over S = C); either way the solve must stay finite and explain it. The
+    // w_i = 0 branch of the S-step itself is checked against the dense solve above.
+    let mut syn = synthetic(32, 24, 6, 0.0, 10, 71);
+    for (f, a) in syn.frames.iter_mut().zip(syn.alpha.iter_mut()) {
+        for y in 10..14 {
+            a[[y, 16]] = 1.0;
+            for j in 0..3 {
+                f[[y, 16, j]] = syn.c[j];
+            }
+        }
+    }
+    let sol = solve(&syn.frames, &SolveSettings::default(), &NoProgress).unwrap();
+    assert!(all_finite(&sol));
+    for (f, a) in syn.frames.iter().zip(&sol.alpha) {
+        for y in 10..14 {
+            let al = a[[y, 16]];
+            for j in 0..3 {
+                let model = (1.0 - al) * sol.background[[y, 16, j]] + al * sol.color[j];
+                assert!(
+                    (model - f[[y, 16, j]]).abs() < 0.1,
+                    "({y}, {j}): {model} vs {}",
+                    f[[y, 16, j]]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn saturated_and_black_frames_stay_finite() {
+    for v in [1.0f32, 0.0] {
+        let frames: Vec<Array3<f32>> = (0..5).map(|_| Array3::from_elem((16, 20, 3), v)).collect();
+        let sol = solve(&frames, &SolveSettings::default(), &NoProgress).unwrap();
+        assert!(all_finite(&sol));
+        assert!(sol.background.iter().all(|&b| (b - v).abs() < 1e-5));
+    }
+}
+
+#[test]
+fn steep_rain_directions_are_recovered() {
+    for (n, angle) in [45.0, 85.0].into_iter().enumerate() {
+        let syn = synthetic(64, 48, 6, angle, 40, 81 + n as u64);
+        let sol = solve(&syn.frames, &SolveSettings::default(), &NoProgress).unwrap();
+        assert!(all_finite(&sol));
+        assert!(
+            angle_diff(sol.direction.angle_deg, angle) < 2.0,
+            "{angle}°: {:?}",
+            sol.direction
+        );
+    }
+}
+
+#[test]
+fn per_frame_colour_option_solves() {
+    let syn = synthetic(32, 24, 5, 0.0, 15, 91);
+    let settings = SolveSettings {
+        per_frame_color: true,
+        ..SolveSettings::default()
+    };
+    let sol = solve(&syn.frames, &settings, &NoProgress).unwrap();
+    assert!(all_finite(&sol));
+    assert_eq!(sol.frame_colors.len(), 5);
+    for c in &sol.frame_colors {
+        for j in 0..3 {
+            assert!((c[j] - syn.c[j]).abs() < 0.15, "{c:?}");
+        }
+    }
+}
