@@ -136,7 +136,7 @@ fn smooth_background(w: usize, h: usize, rng: &mut Rng) -> Array3<f32> {
                 (
                     rng.range(0.5, 2.0) / w as f64,
                     rng.range(0.5, 2.0) / h as f64,
-                    rng.range(0.0, 6.28),
+                    rng.range(0.0, std::f64::consts::TAU),
                     rng.range(0.03, 0.08),
                 )
             })
@@ -146,7 +146,7 @@ fn smooth_background(w: usize, h: usize, rng: &mut Rng) -> Array3<f32> {
             for x in 0..w {
                 let mut v = base;
                 for &(fx, fy, ph, amp) in &waves {
-                    v += amp * (6.283 * (fx * x as f64 + fy * y as f64) + ph).sin();
+                    v += amp * (std::f64::consts::TAU * (fx * x as f64 + fy * y as f64) + ph).sin();
                 }
                 s[[y, x, j]] = v.clamp(0.1, 0.6) as f32;
             }
@@ -577,11 +577,12 @@ fn background_step_matches_dense_gaussian_elimination() {
                 .max_by(|&a, &b| m[a][col].abs().partial_cmp(&m[b][col].abs()).unwrap())
                 .unwrap();
             m.swap(col, piv);
-            for row in 0..n {
+            let pivot_row = m[col].clone();
+            for (row, r) in m.iter_mut().enumerate() {
                 if row != col {
-                    let f = m[row][col] / m[col][col];
-                    for c2 in col..=n {
-                        m[row][c2] -= f * m[col][c2];
+                    let f = r[col] / pivot_row[col];
+                    for (v, p) in r[col..].iter_mut().zip(&pivot_row[col..]) {
+                        *v -= f * p;
                     }
                 }
             }

@@ -165,7 +165,7 @@ impl DirectionFinder {
             .enumerate()
             .max_by(|a, b| a.1.total_cmp(b.1))
             .expect("at least one line");
-        if !(s_max > 0.0) {
+        if s_max.is_nan() || s_max <= 0.0 {
             return DirectionEstimate::VERTICAL;
         }
         let median = median_of(profile.clone());
@@ -212,7 +212,7 @@ impl DirectionFinder {
             energy += (z as f64) * (z as f64);
             self.rows[y * w + x] = Complex32::new(z, 0.0);
         }
-        if !(energy > 1e-20) {
+        if energy.is_nan() || energy <= 1e-20 {
             return false;
         }
         self.fft_row
@@ -332,7 +332,7 @@ pub fn clip_direction(per_frame: &[DirectionEstimate]) -> DirectionEstimate {
         wsum += wgt;
     }
     let len = c.hypot(s);
-    if per_frame.is_empty() || !(wsum > 0.0) || len <= 1e-12 * wsum {
+    if per_frame.is_empty() || wsum.is_nan() || wsum <= 0.0 || len <= 1e-12 * wsum {
         return DirectionEstimate::VERTICAL;
     }
     DirectionEstimate {

@@ -477,7 +477,7 @@ impl AlphaProblem {
         let mut done = 0;
         let update = |alpha: &mut [f32], i: usize, diag_g: f64, off: f64| -> f64 {
             let d = self.diag[i] as f64 + mu * diag_g;
-            if !(d > 0.0) {
+            if d.is_nan() || d <= 0.0 {
                 return 0.0;
             }
             let old = alpha[i] as f64;
@@ -902,7 +902,7 @@ fn screened_poisson_cg(
     while it < max_iter {
         apply_screened(weight, &p, w, h, lambda, &mut ap);
         let pap = dot(&p, &ap);
-        if !(pap > 0.0) {
+        if pap.is_nan() || pap <= 0.0 {
             break;
         }
         let step = rz / pap;
