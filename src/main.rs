@@ -39,14 +39,93 @@ enum Command {
 
 #[derive(clap::Args)]
 struct ExtractArgs {
-    /// Folder of frames (PNG 8/16-bit, JPEG, TIFF, OpenEXR), in natural order (frame2 before frame10).
+    /// Folder of frames (PNG 8/16-bit, JPEG, TIFF, OpenEXR), in natural order (frame2 before
+    /// frame10); other files are skipped with a note. At least 4 frames; the paper used 20.
     clip: PathBuf,
-    /// The pack directory to write (default: <CLIP name>.rainpack beside the clip).
+    /// The pack directory to write (default: <CLIP>.rainpack beside the clip). An existing
+    /// pack there is replaced only once the new one is complete.
     #[arg(short, long, value_name = "PACK")]
     output: Option<PathBuf>,
-    /// Write a JSON report of the run (direction, colour, energy per step, timings).
+    /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
+    /// after every solver step, iterations, stroke count, seconds per stage.
     #[arg(long, value_name = "FILE.json")]
     report: Option<PathBuf>,
+    /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG).
+    #[arg(long, value_name = "FILE")]
+    background: Option<PathBuf>,
+    /// Also write the rain matte α of every frame as 16-bit greyscale PNGs into DIR.
+    #[arg(long, value_name = "DIR")]
+    alpha: Option<PathBuf>,
+    /// Light the rain with this equirectangular panorama (.hdr, .exr, PNG/JPEG) instead of
+    /// the environment built from the clean plate.
+    #[arg(long, value_name = "PANORAMA")]
+    env: Option<PathBuf>,
+    /// Use only frames A to B (inclusive; the numbers in the file names when every name has
+    /// one, else 1-based positions).
+    #[arg(long, value_name = "A-B")]
+    frames: Option<rainbake::clip::FrameRange>,
+    /// Solve on linear light (decode sRGB; default) or on the stored values as the paper did.
+    #[arg(long, value_enum, default_value = "linear")]
+    encoding: EncodingArg,
+    /// Most EM iterations (each: α-step, direction, S-step, C-step).
+    #[arg(long, value_name = "N")]
+    iterations: Option<u32>,
+    /// Stop when the energy's relative decrease in an iteration falls below this.
+    #[arg(long, value_name = "TOL")]
+    tolerance: Option<f64>,
+    /// Weight λ of the background's smoothness (paper: 1/20).
+    #[arg(long)]
+    lambda: Option<f64>,
+    /// Weight μ of α's smoothness along the rain (paper: 1/4).
+    #[arg(long)]
+    mu: Option<f64>,
+    /// Number of strokes to keep in the atlas.
+    #[arg(long, value_name = "N")]
+    strokes: Option<usize>,
+    /// Horizontal field of view of the camera, in degrees, for the plate environment.
+    #[arg(long, value_name = "DEG", default_value_t = 36.0)]
+    hfov: f64,
+    /// Refractive index of the drops: one value, or three (R,G,B) for dispersion.
+    #[arg(long, value_name = "P[,P,P]")]
+    ior: Option<String>,
+    /// Scattering orders kept in the transfer function.
+    #[arg(long, value_name = "N")]
+    orders: Option<u32>,
+    /// SH bands (4 = 16 coefficients, the paper's choice).
+    #[arg(long, value_name = "L")]
+    bands: Option<u32>,
+    /// Cube-map face resolution of the transfer table (128 → 98,304 directions).
+    #[arg(long, value_name = "R")]
+    table_resolution: Option<u32>,
+    /// Zonal window against SH ringing (off by default, as in the paper).
+    #[arg(long, value_enum, default_value = "none")]
+    window: WindowArg,
+    /// No progress bars.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy)]
+enum EncodingArg {
+    Linear,
+    Encoded,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy)]
+enum WindowArg {
+    None,
+    Hann,
+    Lanczos,
+}
+
+impl From<WindowArg> for rainbake::light::ZonalWindow {
+    fn from(w: WindowArg) -> Self {
+        match w {
+            WindowArg::None => rainbake::light::ZonalWindow::None,
+            WindowArg::Hann => rainbake::light::ZonalWindow::Hann,
+            WindowArg::Lanczos => rainbake::light::ZonalWindow::Lanczos,
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -72,9 +151,15 @@ struct OpticsArgs {
     /// SH bands for the zonal coefficients (4 bands = 16 coefficients).
     #[arg(long, value_name = "L", default_value_t = 4)]
     bands: u32,
+    /// Zonal window against SH ringing (off by default, as in the paper).
+    #[arg(long, value_enum, default_value = "none")]
+    window: WindowArg,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Draw D(θ), the drop's outgoing distribution, on a log scale (the paper's Figure 3).
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -123,12 +208,185 @@ fn not_built(verb: &str, issue: u32) -> Result<(), Failure> {
     )))
 }
 
-fn extract(_a: ExtractArgs) -> Result<(), Failure> {
-    not_built("extract", 4)
+fn parse_ior(s: &str) -> Result<[f64; 3], Failure> {
+    let vals: Result<Vec<f64>, _> = s.split(',').map(|t| t.trim().parse::<f64>()).collect();
+    let bad = || {
+        Failure::Input(format!(
+            "--ior {s}: expected one number or three (R,G,B), each above 1, e.g. 1.333 or 1.331,1.333,1.337"
+        ))
+    };
+    let vals = vals.map_err(|_| bad())?;
+    let ior = match vals.as_slice() {
+        [p] => [*p; 3],
+        [r, g, b] => [*r, *g, *b],
+        _ => return Err(bad()),
+    };
+    if ior.iter().any(|p| !p.is_finite() || *p <= 1.0 || *p > 4.0) {
+        return Err(bad());
+    }
+    Ok(ior)
 }
 
-fn optics(_a: OpticsArgs) -> Result<(), Failure> {
-    not_built("optics", 3)
+fn check_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), Failure> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(Failure::Input(format!(
+            "{name} {v}: must be between {lo} and {hi}"
+        )))
+    }
+}
+
+fn extract(a: ExtractArgs) -> Result<(), Failure> {
+    use rainbake::bake::{self, EnvSource, ExtractSettings};
+    let mut settings = ExtractSettings::default();
+    if let Some(n) = a.iterations {
+        settings.solve.max_iterations = n;
+    }
+    if let Some(t) = a.tolerance {
+        check_range("--tolerance", t, 0.0, 1.0)?;
+        settings.solve.tolerance = t;
+    }
+    if let Some(l) = a.lambda {
+        check_range("--lambda", l, 0.0, 1e6)?;
+        settings.solve.lambda = l;
+    }
+    if let Some(m) = a.mu {
+        check_range("--mu", m, 0.0, 1e6)?;
+        settings.solve.mu = m;
+    }
+    if let Some(n) = a.strokes {
+        check_range("--strokes", n as f64, 0.0, 65_536.0)?;
+        settings.strokes.count = n;
+    }
+    check_range("--hfov", a.hfov, 1.0, 179.0)?;
+    settings.hfov_deg = a.hfov;
+    if let Some(s) = &a.ior {
+        settings.optics.ior = parse_ior(s)?;
+    }
+    if let Some(n) = a.orders {
+        check_range("--orders", n as f64, 1.0, 100.0)?;
+        settings.optics.orders = n;
+    }
+    if let Some(l) = a.bands {
+        check_range("--bands", l as f64, 1.0, 16.0)?;
+        settings.optics.bands = l;
+    }
+    if let Some(r) = a.table_resolution {
+        check_range("--table-resolution", r as f64, 1.0, 1024.0)?;
+        settings.optics.table_resolution = r;
+    }
+    settings.optics.window = a.window.into();
+
+    let bars = cli_progress::Bars::new(a.quiet);
+    let options = rainbake::clip::LoadOptions {
+        range: a.frames,
+        encoding: match a.encoding {
+            EncodingArg::Linear => rainbake::imageio::Encoding::Linear,
+            EncodingArg::Encoded => rainbake::imageio::Encoding::Encoded,
+        },
+        ..Default::default()
+    };
+    let t0 = std::time::Instant::now();
+    let clip = rainbake::clip::load(&a.clip, &options, &bars)
+        .map_err(|e| Failure::Input(e.to_string()))?;
+    let t_load = t0.elapsed().as_secs_f64();
+    let env = match &a.env {
+        Some(p) => EnvSource::Panorama(p.clone()),
+        None => EnvSource::Plate,
+    };
+    let mut out =
+        bake::extract(&clip, &settings, &env, &bars).map_err(|e| Failure::Input(e.to_string()))?;
+    bars.finish();
+
+    let pack_path = a
+        .output
+        .clone()
+        .unwrap_or_else(|| default_pack_path(&a.clip));
+    let t1 = std::time::Instant::now();
+    out.pack.save(&pack_path).map_err(pack_failure)?;
+    if let Some(path) = &a.background {
+        rainbake::imageio::write_rgb_auto(path, &out.solution.background)
+            .map_err(|e| Failure::Internal(e.to_string()))?;
+    }
+    if let Some(dir) = &a.alpha {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Failure::Internal(format!("{}: cannot create: {e}", dir.display())))?;
+        for (k, (alpha, src)) in out.solution.alpha.iter().zip(&clip.paths).enumerate() {
+            let stem = src
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| format!("{k:05}"));
+            rainbake::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), alpha)
+                .map_err(|e| Failure::Internal(e.to_string()))?;
+        }
+    }
+    let t_write = t1.elapsed().as_secs_f64();
+    if let Some(path) = &a.report {
+        let mut v =
+            serde_json::to_value(&out.report).map_err(|e| Failure::Internal(e.to_string()))?;
+        v["timings_s"]["load"] = t_load.into();
+        v["timings_s"]["write"] = t_write.into();
+        v["pack"] = pack_path.display().to_string().into();
+        let bytes = serde_json::to_vec_pretty(&v).map_err(|e| Failure::Internal(e.to_string()))?;
+        rainbake::atomic::write_file(path, &bytes)
+            .map_err(|e| Failure::Internal(format!("{}: cannot write: {e}", path.display())))?;
+    }
+    let r = &out.report;
+    println!(
+        "{}: {} frames {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
+        pack_path.display(),
+        r.frames,
+        r.width,
+        r.height,
+        r.direction_deg,
+        r.direction_confidence,
+        r.rain_color[0],
+        r.rain_color[1],
+        r.rain_color[2],
+        r.strokes,
+        r.iterations,
+        t0.elapsed().as_secs_f64()
+    );
+    for n in &r.notes {
+        println!("note: {n}");
+    }
+    Ok(())
+}
+
+/// `shots/rain_a/` → `shots/rain_a.rainpack`.
+fn default_pack_path(clip: &std::path::Path) -> PathBuf {
+    let name = clip
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| !n.is_empty() && n != "." && n != "..")
+        .unwrap_or_else(|| "rain".into());
+    clip.parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(format!("{name}.rainpack"))
+}
+
+fn optics(a: OpticsArgs) -> Result<(), Failure> {
+    check_range("--ior", a.ior, 1.000_001, 4.0)?;
+    check_range("--orders", a.orders as f64, 1.0, 100.0)?;
+    check_range("--bands", a.bands as f64, 1.0, 16.0)?;
+    let report = rainbake::light::optics::report(a.ior, a.orders, a.bands, a.window.into());
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| Failure::Internal(e.to_string()))?
+        );
+    } else {
+        print!("{report}");
+    }
+    if let Some(path) = &a.plot {
+        rainbake::light::optics::plot_distribution(path, a.ior, a.orders)
+            .map_err(|e| Failure::Internal(format!("{}: {e}", path.display())))?;
+        if !a.json {
+            println!("plot: {}", path.display());
+        }
+    }
+    Ok(())
 }
 
 fn render(_a: RenderArgs) -> Result<(), Failure> {

@@ -1,7 +1,251 @@
-//! The offline baker: from a clip of real rain to an asset pack (math.md §1, §2).
+//! The offline baker: from a clip of real rain to an asset pack (math.md §1, §2), in
+//! stages that each do one thing:
+//!
+//! 1. [`median`] — temporal median, the solver's initial background;
+//! 2. [`solve`] — EM on the energy of math.md §1 for α, S, C (with [`direction`] per frame);
+//! 3. [`strokes`] — rotate, erode, dilate, blur, label, score, cut into atlas cells;
+//! 4. [`transfer`] and [`crate::light`] — zonal coefficients, the transfer table, and the
+//!    environment's SH from the clean plate (or a panorama);
+//! 5. [`crate::pack`] — the asset pack an artist receives.
 
 pub mod direction;
 pub mod median;
 pub mod solve;
 pub mod strokes;
 pub mod transfer;
+
+use crate::clip::Clip;
+use crate::light::envmap::{self, PlateEnvSettings};
+use crate::light::{LightData, OpticsSettings};
+use crate::pack::manifest::{self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry};
+use crate::pack::{Atlas, Pack};
+use crate::progress::Progress;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Everything `extract` can be told. Recorded in the pack's manifest.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ExtractSettings {
+    pub solve: solve::SolveSettings,
+    pub strokes: strokes::StrokeSettings,
+    pub optics: OpticsSettings,
+    /// Horizontal field of view of the camera that shot the clip, for the environment map
+    /// built from the clean plate (math.md §5; the paper's footage: about 36°).
+    pub hfov_deg: f64,
+    pub plate_env: PlateEnvSettings,
+    /// Columns of the atlas grid.
+    pub atlas_columns: u32,
+}
+
+impl Default for ExtractSettings {
+    fn default() -> Self {
+        ExtractSettings {
+            solve: solve::SolveSettings::default(),
+            strokes: strokes::StrokeSettings::default(),
+            optics: OpticsSettings::default(),
+            hfov_deg: 36.0,
+            plate_env: PlateEnvSettings::default(),
+            atlas_columns: crate::pack::atlas::DEFAULT_COLUMNS,
+        }
+    }
+}
+
+/// Where the environment lighting comes from.
+#[derive(Clone, Debug)]
+pub enum EnvSource {
+    /// The extracted clean plate, mapped onto the sphere with `hfov_deg`.
+    Plate,
+    /// An equirectangular panorama (.hdr, .exr, or sRGB PNG/JPEG).
+    Panorama(PathBuf),
+}
+
+/// Seconds spent in each stage.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Timings {
+    pub solve: f64,
+    pub strokes: f64,
+    pub light: f64,
+    pub total: f64,
+}
+
+/// The machine-readable account of an extraction (`--report`).
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub frames: usize,
+    pub width: usize,
+    pub height: usize,
+    /// Clip direction: degrees from vertical, positive clockwise as seen on screen.
+    pub direction_deg: f64,
+    pub directions_deg: Vec<f64>,
+    pub direction_confidence: f64,
+    pub rain_color: [f32; 3],
+    pub energy: Vec<solve::EnergyRecord>,
+    pub iterations: u32,
+    pub converged: bool,
+    pub strokes: usize,
+    pub encoding: crate::imageio::Encoding,
+    pub env_source: String,
+    pub timings_s: Timings,
+    /// Human-readable remarks (e.g. "no rain found").
+    pub notes: Vec<String>,
+}
+
+/// What `extract` produces: the pack, the solver's solution (for `--background` and
+/// `--alpha`), and the report.
+pub struct Extraction {
+    pub pack: Pack,
+    pub solution: solve::Solution,
+    pub report: Report,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ExtractError {
+    #[error(transparent)]
+    Solve(#[from] solve::SolveError),
+    #[error(transparent)]
+    Env(#[from] envmap::EnvError),
+}
+
+/// Runs the whole bake on a loaded clip.
+pub fn extract(
+    clip: &Clip,
+    settings: &ExtractSettings,
+    env: &EnvSource,
+    progress: &dyn Progress,
+) -> Result<Extraction, ExtractError> {
+    let t0 = Instant::now();
+    let mut notes = Vec::new();
+    let solution = solve::solve(&clip.frames, &settings.solve, progress)?;
+    let t_solve = t0.elapsed().as_secs_f64();
+
+    let t1 = Instant::now();
+    let angles = solution.used_angles_deg.clone();
+    let per_frame: Vec<f64> = solution.directions.iter().map(|d| d.angle_deg).collect();
+    let cut = strokes::extract_strokes(&solution.alpha, &angles, &settings.strokes, progress);
+    if cut.is_empty() {
+        let msg = "no rain strokes found: the clip's α is (nearly) empty; the pack has no strokes"
+            .to_string();
+        progress.note(&msg);
+        notes.push(msg);
+    }
+    let t_strokes = t1.elapsed().as_secs_f64();
+
+    let t2 = Instant::now();
+    progress.stage("light", 0);
+    let bands = settings.optics.bands;
+    let (env_sh, env_source) = match env {
+        EnvSource::Plate => {
+            let pano =
+                envmap::from_plate(&solution.background, settings.hfov_deg, &settings.plate_env);
+            (
+                envmap::project_equirect(&pano, bands),
+                format!("clean plate, hfov {}°", settings.hfov_deg),
+            )
+        }
+        EnvSource::Panorama(path) => {
+            let pano = envmap::load_panorama(path)?;
+            (
+                envmap::project_equirect(&pano, bands),
+                format!("panorama {}", path.display()),
+            )
+        }
+    };
+    let light: LightData = transfer::bake_light(&settings.optics, env_sh);
+    let t_light = t2.elapsed().as_secs_f64();
+
+    let mattes: Vec<_> = cut.iter().map(|s| s.matte.clone()).collect();
+    let atlas = Atlas::from_mattes(
+        &mattes,
+        settings.strokes.cell_width,
+        settings.strokes.cell_height,
+        settings.atlas_columns,
+    );
+    let entries = cut
+        .iter()
+        .enumerate()
+        .map(|(i, s)| StrokeEntry {
+            cell: atlas.cell_rect(i),
+            source_frame: s.source_frame as u32,
+            source_position: s.source_position,
+            length_px: s.length_px,
+            width_px: s.width_px,
+            peak_alpha: s.peak_alpha,
+            score: s.score,
+        })
+        .collect();
+    let frames = clip
+        .paths
+        .iter()
+        .map(|p| {
+            p.file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    let manifest = Manifest {
+        format: manifest::PACK_FORMAT.into(),
+        format_version: manifest::PACK_FORMAT_VERSION,
+        rainbake_version: env!("CARGO_PKG_VERSION").into(),
+        source: Source {
+            digest: clip.digest.clone(),
+            frames,
+            width: clip.width as u32,
+            height: clip.height as u32,
+        },
+        settings: serde_json::to_value(settings).unwrap_or(serde_json::Value::Null),
+        rain: RainInfo {
+            direction_deg: solution.direction.angle_deg,
+            direction_confidence: solution.direction.confidence,
+            color: solution.color,
+        },
+        atlas: AtlasInfo {
+            file: crate::pack::ATLAS_FILE.into(),
+            cell_width: atlas.cell_width,
+            cell_height: atlas.cell_height,
+            columns: atlas.columns,
+            rows: atlas.rows,
+        },
+        light: LightInfo {
+            file: crate::pack::LIGHT_FILE.into(),
+            bytes: 0, // filled in by Pack::save
+            bands: light.optics.bands,
+            table_resolution: light.optics.table_resolution,
+            orders: light.optics.orders,
+            ior: light.optics.ior,
+        },
+        strokes: entries,
+    };
+    let report = Report {
+        frames: clip.len(),
+        width: clip.width,
+        height: clip.height,
+        direction_deg: solution.direction.angle_deg,
+        directions_deg: per_frame,
+        direction_confidence: solution.direction.confidence,
+        rain_color: solution.color,
+        energy: solution.energy.clone(),
+        iterations: solution.iterations,
+        converged: solution.converged,
+        strokes: cut.len(),
+        encoding: clip.encoding,
+        env_source,
+        timings_s: Timings {
+            solve: t_solve,
+            strokes: t_strokes,
+            light: t_light,
+            total: t0.elapsed().as_secs_f64(),
+        },
+        notes,
+    };
+    Ok(Extraction {
+        pack: Pack {
+            manifest,
+            atlas,
+            light,
+        },
+        solution,
+        report,
+    })
+}

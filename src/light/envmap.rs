@@ -208,7 +208,8 @@ pub fn project_equirect(pano: &Array3<f32>, bands: u32) -> Vec<[f32; 3]> {
 }
 
 /// How a clean plate becomes an environment panorama ([`from_plate`]).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct PlateEnvSettings {
     /// A plate pixel with any channel above this is a light source (default 0.98).
     pub saturation_threshold: f32,
