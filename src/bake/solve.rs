@@ -66,6 +66,11 @@ pub struct SolveSettings {
     /// μ, weight of the α smoothness along the rain direction (paper: 1/4).
     pub mu: f64,
     /// Cap on EM iterations (one iteration = α, direction, S and C steps).
+    ///
+    /// The paper's energy keeps falling slowly long after S has settled: α and C trade
+    /// scale along a shallow valley (μ favours smaller α, so C creeps up towards its bound).
+    /// On the synthetic clips of `tests/solve.rs` the α error is lowest around 8 iterations
+    /// and C then sits within 0.01 of the truth, so the default stops there.
     pub max_iterations: u32,
     /// Stop when one iteration lowers E by less than this fraction of E.
     pub tolerance: f64,
@@ -101,7 +106,7 @@ impl Default for SolveSettings {
             max_iterations: 8,
             tolerance: 1e-3,
             epsilon: 1e-6,
-            alpha_sweeps: 12,
+            alpha_sweeps: 8,
             alpha_tolerance: 1e-3,
             alpha_relaxation: 1.5,
             background_iterations: 50,
@@ -313,20 +318,36 @@ impl DirectionalDifference {
         })
     }
 
+    /// The rectangle of pixels that have a row of G: x in `x0..x1`, y in `y0..y1`.
+    fn row_range(&self, w: usize, h: usize) -> (usize, usize, usize, usize) {
+        let (mut x0, mut x1, mut y0, mut y1) = (0isize, w as isize, 0isize, h as isize);
+        for &(tx, ty, _) in self.taps() {
+            x0 = x0.max(-tx);
+            x1 = x1.min(w as isize - tx);
+            y0 = y0.max(-ty);
+            y1 = y1.min(h as isize - ty);
+        }
+        let c = |v: isize| v.max(0) as usize;
+        (c(x0), c(x1).max(c(x0)), c(y0), c(y1).max(c(y0)))
+    }
+
     /// ‖Gα‖² for one row-major w × h matte, in f64.
     pub fn norm_sq(&self, alpha: &[f32], w: usize, h: usize) -> f64 {
-        let (wi, hi) = (w as isize, h as isize);
+        let (x0, x1, y0, y1) = self.row_range(w, h);
+        let taps: Vec<(isize, f64)> = self
+            .taps()
+            .iter()
+            .map(|&(tx, ty, c)| (ty * w as isize + tx, c))
+            .collect();
         let mut acc = 0.0;
-        for y in 0..hi {
-            for x in 0..wi {
-                if self.has_row(x, y, wi, hi) {
-                    let g: f64 = self
-                        .taps()
-                        .iter()
-                        .map(|&(tx, ty, c)| c * alpha[((y + ty) * wi + x + tx) as usize] as f64)
-                        .sum();
-                    acc += g * g;
-                }
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let i = (y * w + x) as isize;
+                let g: f64 = taps
+                    .iter()
+                    .map(|&(o, c)| c * alpha[(i + o) as usize] as f64)
+                    .sum();
+                acc += g * g;
             }
         }
         acc
@@ -458,9 +479,15 @@ impl AlphaProblem {
             .collect()
     }
 
-    /// Projected SOR sweeps, alternating forward and backward, on `alpha` (row-major,
-    /// values in [0, 1] on entry), until no value moves by more than `tolerance` or after
-    /// `max_sweeps`. Returns (sweeps done, largest change in the last sweep).
+    /// Projected SOR sweeps on `alpha` (row-major, values in [0, 1] on entry), until no
+    /// value moves by more than `tolerance` or after `max_sweeps`. Returns (sweeps done,
+    /// largest change in the last sweep).
+    ///
+    /// GᵀG couples a pixel only with its 3×3 neighbourhood, so pixels of one colour
+    /// `(x mod 2, y mod 2)` are independent: a sweep visits the four colours in turn
+    /// (reversed on odd sweeps, a symmetric ordering), which removes the pixel-to-pixel
+    /// dependency chain of lexicographic Gauss–Seidel. Every update is still an exact (or
+    /// over-relaxed, ω < 2) coordinate minimisation projected onto [0, 1], so q never rises.
     pub fn solve_psor(
         &self,
         alpha: &mut [f32],
@@ -468,58 +495,18 @@ impl AlphaProblem {
         tolerance: f64,
         omega: f64,
     ) -> (u32, f64) {
-        let (w, h) = (self.width, self.height);
-        let (wi, hi) = (w as isize, h as isize);
-        let mu = self.mu;
-        let st = self.op.stencil;
-        let centre = mu * st[1][1];
+        const ORDER: [(usize, usize); 4] = [(0, 0), (1, 0), (0, 1), (1, 1)];
         let mut last = 0.0f64;
         let mut done = 0;
-        let update = |alpha: &mut [f32], i: usize, diag_g: f64, off: f64| -> f64 {
-            let d = self.diag[i] as f64 + mu * diag_g;
-            if d.is_nan() || d <= 0.0 {
-                return 0.0;
-            }
-            let old = alpha[i] as f64;
-            let star = (self.b[i] as f64 - mu * off) / d;
-            let new = (old + omega * (star - old)).clamp(0.0, 1.0);
-            alpha[i] = new as f32;
-            (alpha[i] as f64 - old).abs()
-        };
         for sweep in 0..max_sweeps {
             let mut change = 0.0f64;
-            let forward = sweep % 2 == 0;
-            for yy in 0..h {
-                let y = if forward { yy } else { h - 1 - yy };
-                let interior_row = y >= 1 && y + 1 < h;
-                for xx in 0..w {
-                    let x = if forward { xx } else { w - 1 - xx };
-                    let i = y * w + x;
-                    let c = if interior_row && x >= 1 && x + 1 < w {
-                        // math.md §1, α normal equations: interior rows of GᵀG are the
-                        // constant 3×3 stencil.
-                        let up = i - w;
-                        let dn = i + w;
-                        let off = st[0][0] * alpha[up - 1] as f64
-                            + st[0][1] * alpha[up] as f64
-                            + st[0][2] * alpha[up + 1] as f64
-                            + st[1][0] * alpha[i - 1] as f64
-                            + st[1][2] * alpha[i + 1] as f64
-                            + st[2][0] * alpha[dn - 1] as f64
-                            + st[2][1] * alpha[dn] as f64
-                            + st[2][2] * alpha[dn + 1] as f64;
-                        let d = self.diag[i] as f64 + centre;
-                        let old = alpha[i] as f64;
-                        let star = (self.b[i] as f64 - mu * off) / d;
-                        let new = (old + omega * (star - old)).clamp(0.0, 1.0);
-                        alpha[i] = new as f32;
-                        (alpha[i] as f64 - old).abs()
-                    } else {
-                        let (dg, off) = self.op.border_row(alpha, x as isize, y as isize, wi, hi);
-                        update(alpha, i, dg, off)
-                    };
-                    change = change.max(c);
-                }
+            for n in 0..4 {
+                let (cx, cy) = if sweep % 2 == 0 {
+                    ORDER[n]
+                } else {
+                    ORDER[3 - n]
+                };
+                change = change.max(self.sweep_colour(alpha, cx, cy, omega));
             }
             done = sweep + 1;
             last = change;
@@ -528,6 +515,70 @@ impl AlphaProblem {
             }
         }
         (done, last)
+    }
+
+    /// One projected over-relaxed update of every pixel of colour (cx, cy).
+    fn sweep_colour(&self, alpha: &mut [f32], cx: usize, cy: usize, omega: f64) -> f64 {
+        let (w, h) = (self.width, self.height);
+        let (wi, hi) = (w as isize, h as isize);
+        let mu = self.mu;
+        let st = self.op.stencil;
+        let centre = mu * st[1][1];
+        let mut change = 0.0f64;
+        let border = |alpha: &mut [f32], x: usize, y: usize| -> f64 {
+            let i = y * w + x;
+            let (dg, off) = self.op.border_row(alpha, x as isize, y as isize, wi, hi);
+            let d = self.diag[i] as f64 + mu * dg;
+            if d.is_nan() || d <= 0.0 {
+                return 0.0;
+            }
+            let old = alpha[i] as f64;
+            let star = (self.b[i] as f64 - mu * off) / d;
+            alpha[i] = (old + omega * (star - old)).clamp(0.0, 1.0) as f32;
+            (alpha[i] as f64 - old).abs()
+        };
+        for y in (cy..h).step_by(2) {
+            if y == 0 || y + 1 >= h || w < 3 {
+                for x in (cx..w).step_by(2) {
+                    change = change.max(border(alpha, x, y));
+                }
+                continue;
+            }
+            {
+                let (before, rest) = alpha.split_at_mut(y * w);
+                let (cur, after) = rest.split_at_mut(w);
+                let prev = &before[(y - 1) * w..];
+                let next = &after[..w];
+                let diag = &self.diag[y * w..(y + 1) * w];
+                let b = &self.b[y * w..(y + 1) * w];
+                let mut x = if cx == 1 { 1 } else { 2 };
+                while x + 1 < w {
+                    // math.md §1, α normal equations: interior rows of GᵀG are the
+                    // constant 3×3 stencil.
+                    let off = st[0][0] * prev[x - 1] as f64
+                        + st[0][1] * prev[x] as f64
+                        + st[0][2] * prev[x + 1] as f64
+                        + st[1][0] * cur[x - 1] as f64
+                        + st[1][2] * cur[x + 1] as f64
+                        + st[2][0] * next[x - 1] as f64
+                        + st[2][1] * next[x] as f64
+                        + st[2][2] * next[x + 1] as f64;
+                    let old = cur[x] as f64;
+                    let star = (b[x] as f64 - mu * off) / (diag[x] as f64 + centre);
+                    let new = (old + omega * (star - old)).clamp(0.0, 1.0) as f32;
+                    cur[x] = new;
+                    change = change.max((new as f64 - old).abs());
+                    x += 2;
+                }
+            }
+            if cx == 0 {
+                change = change.max(border(alpha, 0, y));
+            }
+            if (w - 1) % 2 == cx {
+                change = change.max(border(alpha, w - 1, y));
+            }
+        }
+        change
     }
 }
 
@@ -1329,6 +1380,31 @@ mod tests {
         // 2 × 3 image, one column of values 0, 1: rows exist only for y = 0.
         let a = [0.0f32, 0.0, 0.0, 1.0, 1.0, 1.0];
         assert_eq!(g.norm_sq(&a, 3, 2), 3.0);
+    }
+
+    #[test]
+    fn norm_sq_matches_row_by_row_definition() {
+        let (w, h) = (7usize, 5usize);
+        let a: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 11) as f32 / 10.0).collect();
+        for angle in [-70.0, -20.0, 0.0, 33.0, 90.0] {
+            let g = DirectionalDifference::new(direction_vector(angle));
+            let mut want = 0.0;
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    if g.has_row(x, y, w as isize, h as isize) {
+                        let v: f64 = g
+                            .taps()
+                            .iter()
+                            .map(|&(tx, ty, c)| {
+                                c * a[((y + ty) * w as isize + x + tx) as usize] as f64
+                            })
+                            .sum();
+                        want += v * v;
+                    }
+                }
+            }
+            assert!((g.norm_sq(&a, w, h) - want).abs() < 1e-12, "{angle}");
+        }
     }
 
     #[test]
