@@ -12,7 +12,10 @@ fn repo() -> PathBuf {
 }
 
 fn rainbake(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rainbake")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(args)
+        .output()
+        .unwrap();
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -44,14 +47,25 @@ fn extract(clip: &Path, out: &Path) -> Run {
         alpha.as_os_str(),
     ]);
     assert_eq!(code, 0, "{err}");
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     let background = imageio::read_rgb(&bg, Encoding::Linear, DecodeLimits::default()).unwrap();
-    let mut names: Vec<_> = std::fs::read_dir(&alpha).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut names: Vec<_> = std::fs::read_dir(&alpha)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     names.sort();
-    let alpha = names.iter().map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap()).collect();
+    let alpha = names
+        .iter()
+        .map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap())
+        .collect();
     // The pack it wrote loads and validates.
     rainbake::pack::Pack::load(&pack).unwrap();
-    Run { report, background, alpha }
+    Run {
+        report,
+        background,
+        alpha,
+    }
 }
 
 struct Truth {
@@ -63,24 +77,50 @@ struct Truth {
 }
 
 fn truth(name: &str) -> Truth {
-    let clip = rainbake::clip::load(&repo().join("data").join(name), &Default::default(), &rainbake::progress::NoProgress).unwrap();
+    let clip = rainbake::clip::load(
+        &repo().join("data").join(name),
+        &Default::default(),
+        &rainbake::progress::NoProgress,
+    )
+    .unwrap();
     let dir = repo().join("data/truth").join(name);
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("truth.json")).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("truth.json")).unwrap()).unwrap();
     let c = json["rain_color"].as_array().unwrap();
     let alpha = (1..=clip.len())
-        .map(|k| imageio::read_gray(&dir.join(format!("alpha_{k:04}.png")), DecodeLimits::default()).unwrap())
+        .map(|k| {
+            imageio::read_gray(
+                &dir.join(format!("alpha_{k:04}.png")),
+                DecodeLimits::default(),
+            )
+            .unwrap()
+        })
         .collect();
     Truth {
-        background: imageio::read_rgb(&dir.join("background.png"), Encoding::Linear, DecodeLimits::default()).unwrap(),
+        background: imageio::read_rgb(
+            &dir.join("background.png"),
+            Encoding::Linear,
+            DecodeLimits::default(),
+        )
+        .unwrap(),
         frames: clip.frames,
         alpha,
-        color: [c[0].as_f64().unwrap() as f32, c[1].as_f64().unwrap() as f32, c[2].as_f64().unwrap() as f32],
+        color: [
+            c[0].as_f64().unwrap() as f32,
+            c[1].as_f64().unwrap() as f32,
+            c[2].as_f64().unwrap() as f32,
+        ],
         direction_deg: json["direction_deg"].as_f64().unwrap(),
     }
 }
 
 fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let mse = a.iter().zip(b.iter()).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>() / a.len() as f64;
+    let mse = a
+        .iter()
+        .zip(b.iter())
+        .map(|(x, y)| ((x - y) as f64).powi(2))
+        .sum::<f64>()
+        / a.len() as f64;
     10.0 * (1.0 / mse).log10()
 }
 
@@ -92,7 +132,11 @@ fn median(frames: &[Array3<f32>]) -> Array3<f32> {
         let mut v: Vec<f32> = frames.iter().map(|f| f[[y, x, j]]).collect();
         v.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let n = v.len();
-        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
     })
 }
 
@@ -107,7 +151,11 @@ fn pointwise_alpha(frame: &Array3<f32>, s: &Array3<f32>, c: [f32; 3]) -> Array2<
             a += d * d;
             b += d * (frame[[y, x, j]] - s[[y, x, j]]) as f64;
         }
-        if a > 1e-12 { (b / a).clamp(0.0, 1.0) as f32 } else { 0.0 }
+        if a > 1e-12 {
+            (b / a).clamp(0.0, 1.0) as f32
+        } else {
+            0.0
+        }
     })
 }
 
@@ -135,7 +183,11 @@ fn score(name: &str) -> (Truth, Run, f64, f64, f64, f64) {
     let psnr_ours = psnr(&run.background, &t.background);
     let psnr_median = psnr(&med, &t.background);
     let rmse_ours = alpha_rmse(&run.alpha, &t.alpha);
-    let pointwise: Vec<_> = t.frames.iter().map(|f| pointwise_alpha(f, &med, t.color)).collect();
+    let pointwise: Vec<_> = t
+        .frames
+        .iter()
+        .map(|f| pointwise_alpha(f, &med, t.color))
+        .collect();
     let rmse_pointwise = alpha_rmse(&pointwise, &t.alpha);
     println!(
         "{name}: background PSNR {psnr_ours:.2} dB (median {psnr_median:.2} dB); α RMSE {rmse_ours:.4} (per-pixel from median {rmse_pointwise:.4}); direction {:.3}° (truth {})",
@@ -147,23 +199,52 @@ fn score(name: &str) -> (Truth, Run, f64, f64, f64, f64) {
 #[test]
 fn heavy_rain_beats_the_temporal_median_by_six_db() {
     let (t, run, ours, median, rmse, rmse_pointwise) = score("sample-clip");
-    assert!(ours >= median + 6.0, "background {ours:.2} dB vs median {median:.2} dB");
-    assert!(rmse < rmse_pointwise, "α RMSE {rmse} vs per-pixel {rmse_pointwise}");
+    assert!(
+        ours >= median + 6.0,
+        "background {ours:.2} dB vs median {median:.2} dB"
+    );
+    assert!(
+        rmse < rmse_pointwise,
+        "α RMSE {rmse} vs per-pixel {rmse_pointwise}"
+    );
     let d = run.report["direction_deg"].as_f64().unwrap();
-    assert!(angle_diff(d, t.direction_deg) <= 0.5, "direction {d} vs {}", t.direction_deg);
+    assert!(
+        angle_diff(d, t.direction_deg) <= 0.5,
+        "direction {d} vs {}",
+        t.direction_deg
+    );
     // The report has what the issue names, one energy entry per step.
     let r = &run.report;
-    for key in ["frames", "width", "height", "directions_deg", "direction_confidence", "rain_color", "iterations", "strokes", "timings_s"] {
+    for key in [
+        "frames",
+        "width",
+        "height",
+        "directions_deg",
+        "direction_confidence",
+        "rain_color",
+        "iterations",
+        "strokes",
+        "timings_s",
+    ] {
         assert!(!r[key].is_null(), "report lacks {key}");
     }
     assert_eq!(r["frames"], 20);
     assert_eq!(r["directions_deg"].as_array().unwrap().len(), 20);
     let energy = r["energy"].as_array().unwrap();
-    assert!(energy.len() >= 5 && energy.iter().all(|e| e["total"].is_f64() && e["data"].is_f64()));
+    assert!(
+        energy.len() >= 5
+            && energy
+                .iter()
+                .all(|e| e["total"].is_f64() && e["data"].is_f64())
+    );
     // The solver's rain colour is close to the colour the rain was drawn with.
     let c = r["rain_color"].as_array().unwrap();
     for j in 0..3 {
-        assert!((c[j].as_f64().unwrap() - t.color[j] as f64).abs() < 0.05, "rain colour {c:?} vs {:?}", t.color);
+        assert!(
+            (c[j].as_f64().unwrap() - t.color[j] as f64).abs() < 0.05,
+            "rain colour {c:?} vs {:?}",
+            t.color
+        );
     }
     assert!(r["strokes"].as_u64().unwrap() > 0);
 }
@@ -171,10 +252,20 @@ fn heavy_rain_beats_the_temporal_median_by_six_db() {
 #[test]
 fn light_rain_is_no_worse_than_the_median() {
     let (t, run, ours, median, rmse, rmse_pointwise) = score("sample-clip-light");
-    assert!(ours >= median - 1.0 || ours >= 45.0, "background {ours:.2} dB vs median {median:.2} dB");
-    assert!(rmse < rmse_pointwise, "α RMSE {rmse} vs per-pixel {rmse_pointwise}");
+    assert!(
+        ours >= median - 1.0 || ours >= 45.0,
+        "background {ours:.2} dB vs median {median:.2} dB"
+    );
+    assert!(
+        rmse < rmse_pointwise,
+        "α RMSE {rmse} vs per-pixel {rmse_pointwise}"
+    );
     let d = run.report["direction_deg"].as_f64().unwrap();
-    assert!(angle_diff(d, t.direction_deg) <= 0.5, "direction {d} vs {}", t.direction_deg);
+    assert!(
+        angle_diff(d, t.direction_deg) <= 0.5,
+        "direction {d} vs {}",
+        t.direction_deg
+    );
 }
 
 fn write_clip(dir: &Path, frames: &[Array3<f32>]) {
@@ -188,14 +279,27 @@ fn write_clip(dir: &Path, frames: &[Array3<f32>]) {
 fn a_clip_without_rain_gives_no_strokes_and_says_so() {
     let tmp = tempfile::tempdir().unwrap();
     let frames: Vec<_> = (0..5)
-        .map(|_| Array3::from_shape_fn((48, 64, 3), |(y, x, c)| 0.2 + 0.5 * (x as f32 / 64.0) + 0.1 * (y as f32 / 48.0) + 0.05 * c as f32))
+        .map(|_| {
+            Array3::from_shape_fn((48, 64, 3), |(y, x, c)| {
+                0.2 + 0.5 * (x as f32 / 64.0) + 0.1 * (y as f32 / 48.0) + 0.05 * c as f32
+            })
+        })
         .collect();
     let clip = tmp.path().join("dry");
     write_clip(&clip, &frames);
     let pack = tmp.path().join("dry.rainpack");
-    let (code, out, err) = rainbake(&["extract".as_ref(), clip.as_os_str(), "-o".as_ref(), pack.as_os_str(), "-q".as_ref()]);
+    let (code, out, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "-q".as_ref(),
+    ]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("0 strokes") && out.contains("no rain"), "{out}");
+    assert!(
+        out.contains("0 strokes") && out.contains("no rain"),
+        "{out}"
+    );
     let p = rainbake::pack::Pack::load(&pack).unwrap();
     assert!(p.manifest.strokes.is_empty());
     assert!(p.manifest.rain.direction_confidence < 0.2);
@@ -205,13 +309,23 @@ fn a_clip_without_rain_gives_no_strokes_and_says_so() {
 #[test]
 fn three_frames_exit_2_and_write_nothing() {
     let tmp = tempfile::tempdir().unwrap();
-    let frames: Vec<_> = (0..3).map(|_| Array3::from_elem((16, 16, 3), 0.5f32)).collect();
+    let frames: Vec<_> = (0..3)
+        .map(|_| Array3::from_elem((16, 16, 3), 0.5f32))
+        .collect();
     let clip = tmp.path().join("short");
     write_clip(&clip, &frames);
     let pack = tmp.path().join("short.rainpack");
-    let (code, _, err) = rainbake(&["extract".as_ref(), clip.as_os_str(), "-o".as_ref(), pack.as_os_str()]);
+    let (code, _, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+    ]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("more than three frames") && err.contains("short"), "{err}");
+    assert!(
+        err.contains("more than three frames") && err.contains("short"),
+        "{err}"
+    );
     assert!(!pack.exists());
 }
 
@@ -222,12 +336,25 @@ fn a_failed_extract_leaves_an_existing_pack_untouched() {
     std::fs::create_dir_all(&pack).unwrap();
     std::fs::write(pack.join("manifest.json"), b"precious").unwrap();
     let clip = tmp.path().join("bad");
-    write_clip(&clip, &(0..4).map(|_| Array3::from_elem((16, 16, 3), 0.5f32)).collect::<Vec<_>>());
+    write_clip(
+        &clip,
+        &(0..4)
+            .map(|_| Array3::from_elem((16, 16, 3), 0.5f32))
+            .collect::<Vec<_>>(),
+    );
     std::fs::write(clip.join("f002.png"), b"\x89PNG\r\n\x1a\nbroken").unwrap();
-    let (code, _, err) = rainbake(&["extract".as_ref(), clip.as_os_str(), "-o".as_ref(), pack.as_os_str()]);
+    let (code, _, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+    ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("f002.png"), "{err}");
-    assert_eq!(std::fs::read(pack.join("manifest.json")).unwrap(), b"precious");
+    assert_eq!(
+        std::fs::read(pack.join("manifest.json")).unwrap(),
+        b"precious"
+    );
 }
 
 #[test]
@@ -235,7 +362,9 @@ fn panned_frames_and_saturated_frames_still_give_a_result() {
     // A camera that pans 2 px per frame breaks the static-camera model: the extraction must
     // still finish with finite outputs (the report tells the story), not crash.
     let tmp = tempfile::tempdir().unwrap();
-    let base = Array3::from_shape_fn((40, 60, 3), |(y, x, c)| (0.5 + 0.4 * ((x as f32 * 0.3).sin() * (y as f32 * 0.2).cos())) * (0.8 + 0.1 * c as f32));
+    let base = Array3::from_shape_fn((40, 60, 3), |(y, x, c)| {
+        (0.5 + 0.4 * ((x as f32 * 0.3).sin() * (y as f32 * 0.2).cos())) * (0.8 + 0.1 * c as f32)
+    });
     let mut frames: Vec<_> = (0..6)
         .map(|k| Array3::from_shape_fn((40, 40, 3), |(y, x, c)| base[[y, x + 2 * k, c]]))
         .collect();
@@ -245,9 +374,23 @@ fn panned_frames_and_saturated_frames_still_give_a_result() {
     write_clip(&clip, &frames);
     let report = tmp.path().join("r.json");
     let pack = tmp.path().join("pan.rainpack");
-    let (code, _, err) = rainbake(&["extract".as_ref(), clip.as_os_str(), "-o".as_ref(), pack.as_os_str(), "--report".as_ref(), report.as_os_str(), "-q".as_ref()]);
+    let (code, _, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "--report".as_ref(),
+        report.as_os_str(),
+        "-q".as_ref(),
+    ]);
     assert_eq!(code, 0, "{err}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    assert!(r["energy"].as_array().unwrap().iter().all(|e| e["total"].as_f64().is_some_and(f64::is_finite)));
+    assert!(
+        r["energy"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|e| e["total"].as_f64().is_some_and(f64::is_finite))
+    );
     rainbake::pack::Pack::load(&pack).unwrap();
 }

@@ -123,7 +123,8 @@ fn a_pack_written_and_read_back_is_identical_field_by_field() {
     assert_eq!(read.atlas, written.atlas);
     // The matte values survive the 8-bit atlas to within one quantisation step.
     let m = read.atlas.matte(3);
-    let expected = ((5 * 7 + 9 * 3 + 3) % 256) as f32 / 255.0;
+    // Pixel (x 5, y 9) of matte 3 holds (7x + 3y + k) mod 256 = 65.
+    let expected = 65.0 / 255.0;
     assert!((m[[9, 5]] - expected).abs() <= 0.5 / 255.0 + 1e-6);
 }
 
