@@ -24,4 +24,6 @@ export RAINBAKE_PYTHON="$root/.venv/bin/python"
 
 cargo fmt --check
 cargo clippy --all-targets --locked -- -D warnings
-cargo test --all-targets --locked
+# Library, binary, integration and doc tests (benches are compiled by clippy above and
+# run with `cargo bench`).
+cargo test --locked
