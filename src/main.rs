@@ -33,7 +33,8 @@ enum Command {
     Inspect(InspectArgs),
     /// Raindrop optics: power per scattering order, caustics, zonal SH coefficients.
     Optics(OpticsArgs),
-    /// Render lit rain from a pack over plate frames, as a scene file describes.
+    /// Render lit rain from a pack over plate frames, as a scene file describes
+    /// (not built yet: arrives with issue 5; exits 1 without doing anything).
     Render(RenderArgs),
 }
 
@@ -164,13 +165,18 @@ struct OpticsArgs {
 
 #[derive(clap::Args)]
 struct RenderArgs {
+    /// A pack directory written by `rainbake extract`.
     pack: PathBuf,
+    /// The scene: camera, rain, lighting, plate, depth and effects (TOML).
     #[arg(long, value_name = "FILE.toml")]
     scene: PathBuf,
+    /// Folder for the rendered frames.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Render only frames A to B (inclusive).
     #[arg(long, value_name = "A-B")]
     frames: Option<String>,
+    /// Render on the GPU (wgpu) or with the CPU twin.
     #[arg(long, value_name = "gpu|cpu", default_value = "gpu")]
     device: String,
 }
