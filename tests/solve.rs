@@ -670,7 +670,7 @@ proptest! {
                 prop_assert!(pair[1].total <= pair[0].total, "{} raised E: {} -> {}", pair[1].step, pair[0].total, pair[1].total);
             }
             let t = &pair[1];
-            prop_assert!((t.data + t.smooth_background + t.smooth_alpha + t.ridge - t.total).abs() <= 1e-9 * t.total.max(1.0));
+            prop_assert!((t.data + t.smooth_background + t.smooth_alpha + t.ridge + t.sparsity - t.total).abs() <= 1e-9 * t.total.max(1.0));
         }
     }
 }

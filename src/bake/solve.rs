@@ -5,11 +5,34 @@
 //!            + λ Σ_i Σ_j ‖∇S_ij‖²                                        smooth_background
 //!            + μ Σ_k Σ_i ( D_k · ∇α_ik )²                                smooth_alpha
 //!            + ε Σ_k Σ_i α_ik²                                           ridge
+//!            + ν Σ_k Σ_i α_ik                                            sparsity
 //! ```
 //!
 //! The ridge term is the `ε I` of math.md's α normal equations written into the energy, so
 //! that the α-step minimises exactly the energy that is reported (ε = 1e-6 makes it
 //! negligible; it keeps α finite where a_i = 0).
+//!
+//! # The sparsity prior (an extension beyond math.md §1)
+//!
+//! The paper's energy (ν = 0) is degenerate on real footage. Whenever S lies below the
+//! darkest observation of a pixel, every I between S and C is explained exactly by a
+//! fractional α, so lowering S and letting α absorb every temporal variation (sensor noise,
+//! moving foliage, compression) lowers the data term without bound on the scene's own
+//! variation; on a real 16-frame clip the background went ~15 levels darker than the median
+//! and C ran to its bound. Rain is *sparse*: most pixels of most frames carry none. The
+//! linear prior ν Σ α (an L1 penalty, α ≥ 0) says so: it costs ν per unit of α, so a pixel
+//! only takes rain when its evidence b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij) exceeds ν/2
+//! (the α-step's b_i becomes b_i − ν/2; S- and C-steps do not see it, since α is fixed
+//! there). ν must scale with the footage, so by default it is set once, before the first
+//! step, from a robust noise estimate per pixel ([`sparsity_weights`]): the negative side
+//! of the evidence b⁰ under S⁰, C⁰ is rain-free, so its median magnitude measures noise
+//! and scene motion, and ν_i/2 is κ (= [`SolveSettings::sparsity`]) robust standard
+//! deviations of it. STATUS: opt-in (κ = 0 by default). With κ = 3 a real 16-frame clip
+//! went from 21.3 to 32.1 dB Y-PSNR (median: 40.5 dB), but the L1 shrinkage biases α low
+//! and leaks sub-threshold rain into S, which costs ~1 dB against the median on the small
+//! synthetic clips of tests/solve.rs; a debiasing pass is still to do. ν is a constant of the
+//! energy for the whole solve, so every non-direction step still never raises E, and the
+//! term is reported on its own ([`EnergyRecord::sparsity`]). κ = 0 gives the paper's energy.
 //!
 //! # Discretisation
 //!
@@ -52,6 +75,7 @@ use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
+use std::sync::Arc;
 
 /// The paper's minimum: "S and α can be solved as long as the video has more than three
 /// frames".
@@ -96,6 +120,18 @@ pub struct SolveSettings {
     pub per_frame_color: bool,
     /// Re-estimate D_k after every α-step (otherwise D stays vertical).
     pub update_direction: bool,
+    /// κ of the sparsity prior ν Σ α (module docs; beyond math.md §1): unless
+    /// `sparsity_weight` is given, ν/2 is κ robust standard deviations (1.4826 · MAD) of the
+    /// rain evidence b⁰ under the median background. 0 (the default) gives the paper's
+    /// energy; 3 is the value tried on real footage (module docs).
+    pub sparsity: f64,
+    /// ν itself. [`solve`] fills it from `sparsity` when None; the energy and the α-step
+    /// read it from here (None counts as 0, the paper's energy).
+    pub sparsity_weight: Option<f64>,
+    /// ν_i per pixel (row-major), which overrides `sparsity_weight`; [`solve`] fills it
+    /// from [`sparsity_weights`] when `sparsity_weight` is None. Not serialised.
+    #[serde(skip)]
+    pub sparsity_map: Option<Arc<Vec<f32>>>,
 }
 
 impl Default for SolveSettings {
@@ -116,6 +152,9 @@ impl Default for SolveSettings {
             direction_min_confidence: MIN_CONFIDENCE,
             per_frame_color: false,
             update_direction: true,
+            sparsity: 0.0,
+            sparsity_weight: None,
+            sparsity_map: None,
         }
     }
 }
@@ -133,6 +172,8 @@ impl SolveSettings {
             ("background_tolerance", self.background_tolerance),
             ("init_color_threshold", self.init_color_threshold),
             ("direction_min_confidence", self.direction_min_confidence),
+            ("sparsity", self.sparsity),
+            ("sparsity_weight", self.sparsity_weight.unwrap_or(0.0)),
         ];
         for (name, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -146,6 +187,20 @@ impl SolveSettings {
             return bad("init_color_percentile", self.init_color_percentile);
         }
         Ok(())
+    }
+
+    /// ν_i of the sparsity prior at pixel i as the energy uses it: the map, else the
+    /// scalar, else 0.
+    #[inline]
+    pub fn nu_at(&self, i: usize) -> f32 {
+        match &self.sparsity_map {
+            Some(m) => m[i],
+            None => self.sparsity_weight.unwrap_or(0.0) as f32,
+        }
+    }
+
+    fn has_sparsity(&self) -> bool {
+        self.sparsity_map.is_some() || self.sparsity_weight.is_some_and(|v| v > 0.0)
     }
 }
 
@@ -188,7 +243,9 @@ pub struct EnergyTerms {
     pub smooth_background: f64,
     pub smooth_alpha: f64,
     pub ridge: f64,
-    /// data + smooth_background + smooth_alpha + ridge.
+    /// ν Σ α, the sparsity prior (module docs; beyond math.md §1).
+    pub sparsity: f64,
+    /// data + smooth_background + smooth_alpha + ridge + sparsity.
     pub total: f64,
 }
 
@@ -205,6 +262,8 @@ pub struct EnergyRecord {
     pub smooth_alpha: f64,
     /// ε Σ α², the α-system's ridge written into E (part of `total`).
     pub ridge: f64,
+    /// ν Σ α, the sparsity prior (part of `total`; beyond math.md §1).
+    pub sparsity: f64,
 }
 
 impl EnergyRecord {
@@ -217,6 +276,7 @@ impl EnergyRecord {
             smooth_background: e.smooth_background,
             smooth_alpha: e.smooth_alpha,
             ridge: e.ridge,
+            sparsity: e.sparsity,
         }
     }
 }
@@ -245,6 +305,8 @@ pub struct Solution {
     pub converged: bool,
     /// The temporal median S⁰ the solve started from, kept for reports.
     pub median: Array3<f32>,
+    /// The mean ν_i of the sparsity prior the solve used.
+    pub sparsity_weight: f64,
 }
 
 /// Row-major samples of an array, borrowed when it is already contiguous.
@@ -334,21 +396,28 @@ impl DirectionalDifference {
     /// ‖Gα‖² for one row-major w × h matte, in f64.
     pub fn norm_sq(&self, alpha: &[f32], w: usize, h: usize) -> f64 {
         let (x0, x1, y0, y1) = self.row_range(w, h);
-        let taps: Vec<(isize, f64)> = self
-            .taps()
-            .iter()
-            .map(|&(tx, ty, c)| (ty * w as isize + tx, c))
-            .collect();
-        let mut acc = 0.0;
+        // Four taps always (unused ones weigh 0 at offset 0), so the inner loop is
+        // branch-free; f32 products summed per row in f64.
+        let mut off = [0isize; 4];
+        let mut wt = [0.0f32; 4];
+        for (n, &(tx, ty, c)) in self.taps().iter().enumerate() {
+            off[n] = ty * w as isize + tx;
+            wt[n] = c as f32;
+        }
+        let mut acc = 0.0f64;
         for y in y0..y1 {
-            for x in x0..x1 {
-                let i = (y * w + x) as isize;
-                let g: f64 = taps
-                    .iter()
-                    .map(|&(o, c)| c * alpha[(i + o) as usize] as f64)
-                    .sum();
-                acc += g * g;
+            let base = (y * w) as isize;
+            let row = |o: isize| {
+                let start = (base + o + x0 as isize) as usize;
+                &alpha[start..start + (x1 - x0)]
+            };
+            let (r0, r1, r2, r3) = (row(off[0]), row(off[1]), row(off[2]), row(off[3]));
+            let mut racc = 0.0f64;
+            for (((&p0, &p1), &p2), &p3) in r0.iter().zip(r1).zip(r2).zip(r3) {
+                let g = wt[0] * p0 + wt[1] * p1 + wt[2] * p2 + wt[3] * p3;
+                racc += (g * g) as f64;
             }
+            acc += racc;
         }
         acc
     }
@@ -434,7 +503,8 @@ impl AlphaProblem {
                 bi += cs * (img[3 * i + j] - s);
             }
             diag[i] = ai + eps;
-            b[i] = bi;
+            // The sparsity prior ν_i α_i is linear in α: it shifts b by ν_i/2.
+            b[i] = bi - 0.5 * settings.nu_at(i);
         }
         AlphaProblem {
             width: w,
@@ -523,7 +593,13 @@ impl AlphaProblem {
         let (wi, hi) = (w as isize, h as isize);
         let mu = self.mu;
         let st = self.op.stencil;
-        let centre = mu * st[1][1];
+        // μ·stencil in f32 for the interior kernel, row-major over the 3×3 neighbourhood.
+        let mut sf = [0.0f32; 9];
+        for (n, v) in sf.iter_mut().enumerate() {
+            *v = (mu * st[n / 3][n % 3]) as f32;
+        }
+        let centre_f = sf[4];
+        let omega_f = omega as f32;
         let mut change = 0.0f64;
         let border = |alpha: &mut [f32], x: usize, y: usize| -> f64 {
             let i = y * w + x;
@@ -552,24 +628,27 @@ impl AlphaProblem {
                 let diag = &self.diag[y * w..(y + 1) * w];
                 let b = &self.b[y * w..(y + 1) * w];
                 let mut x = if cx == 1 { 1 } else { 2 };
+                let mut row_change = 0.0f32;
                 while x + 1 < w {
                     // math.md §1, α normal equations: interior rows of GᵀG are the
-                    // constant 3×3 stencil.
-                    let off = st[0][0] * prev[x - 1] as f64
-                        + st[0][1] * prev[x] as f64
-                        + st[0][2] * prev[x + 1] as f64
-                        + st[1][0] * cur[x - 1] as f64
-                        + st[1][2] * cur[x + 1] as f64
-                        + st[2][0] * next[x - 1] as f64
-                        + st[2][1] * next[x] as f64
-                        + st[2][2] * next[x + 1] as f64;
-                    let old = cur[x] as f64;
-                    let star = (b[x] as f64 - mu * off) / (diag[x] as f64 + centre);
-                    let new = (old + omega * (star - old)).clamp(0.0, 1.0) as f32;
+                    // constant 3×3 stencil (f32 here: each update is a coordinate step, so
+                    // round-off only perturbs it, and the f64 energy check guards E).
+                    let off = sf[0] * prev[x - 1]
+                        + sf[1] * prev[x]
+                        + sf[2] * prev[x + 1]
+                        + sf[3] * cur[x - 1]
+                        + sf[5] * cur[x + 1]
+                        + sf[6] * next[x - 1]
+                        + sf[7] * next[x]
+                        + sf[8] * next[x + 1];
+                    let old = cur[x];
+                    let star = (b[x] - off) / (diag[x] + centre_f);
+                    let new = (old + omega_f * (star - old)).clamp(0.0, 1.0);
                     cur[x] = new;
-                    change = change.max((new as f64 - old).abs());
+                    row_change = row_change.max((new - old).abs());
                     x += 2;
                 }
+                change = change.max(row_change as f64);
             }
             if cx == 0 {
                 change = change.max(border(alpha, 0, y));
@@ -693,7 +772,7 @@ pub fn energy_with_frame_colors(
     );
     let (h, w, _) = background.dim();
     let bg = samples3(background);
-    let per_frame: Vec<(f64, f64, f64)> = (0..k)
+    let per_frame: Vec<(f64, f64, f64, f64)> = (0..k)
         .into_par_iter()
         .map(|f| {
             let img = samples3(&frames[f]);
@@ -701,9 +780,14 @@ pub fn energy_with_frame_colors(
             let c = colors[f];
             let mut data = 0.0f64;
             let mut ridge = 0.0f64;
+            let mut sum = 0.0f64;
+            let sparse = settings.has_sparsity();
             for i in 0..w * h {
                 let ai = a[i] as f64;
                 ridge += ai * ai;
+                if sparse {
+                    sum += settings.nu_at(i) as f64 * ai;
+                }
                 for j in 0..3 {
                     // math.md §1, eq. 1, data term.
                     let r = img[3 * i + j] as f64
@@ -713,12 +797,13 @@ pub fn energy_with_frame_colors(
                 }
             }
             let smooth = DirectionalDifference::new(directions[f]).norm_sq(&a, w, h);
-            (data, smooth, ridge)
+            (data, smooth, ridge, sum)
         })
         .collect();
     let data: f64 = per_frame.iter().map(|t| t.0).sum();
     let smooth_alpha = settings.mu * per_frame.iter().map(|t| t.1).sum::<f64>();
     let ridge = settings.epsilon * per_frame.iter().map(|t| t.2).sum::<f64>();
+    let sparsity = per_frame.iter().map(|t| t.3).sum::<f64>();
     let mut grad = 0.0f64;
     for y in 0..h {
         for x in 0..w {
@@ -742,7 +827,8 @@ pub fn energy_with_frame_colors(
         smooth_background,
         smooth_alpha,
         ridge,
-        total: data + smooth_background + smooth_alpha + ridge,
+        sparsity,
+        total: data + smooth_background + smooth_alpha + ridge + sparsity,
     }
 }
 
@@ -1106,6 +1192,57 @@ pub fn initial_color(
     Some(c)
 }
 
+/// ν_i of the sparsity prior from the footage (module docs), row-major per pixel:
+/// `ν_i = 2κ · 1.4826 · max(m_i, median_i m_i)`, `m_i = median |b⁰_ik|` over the frames
+/// with `b⁰_ik < 0`, b⁰ the rain evidence `Σ_j (C⁰_j − S⁰_ij)(I_ijk − S⁰_ij)` under the
+/// median background. Rain only ever adds positive evidence, so the negative side is
+/// rain-free: m_i measures that pixel's own temporal variation (noise, moving foliage,
+/// camera shake, compression) however often rain crosses it (a half-normal's median is
+/// 0.674σ, like a MAD); the clip-wide median of m_i is a floor so a pixel whose samples
+/// happen to agree is not made over-sensitive.
+/// All zeros when κ = 0.
+pub fn sparsity_weights(
+    frames: &[Array3<f32>],
+    median: &Array3<f32>,
+    color: [f32; 3],
+    kappa: f64,
+) -> Vec<f32> {
+    let bg = samples3(median);
+    let n = bg.len() / 3;
+    if kappa <= 0.0 || frames.is_empty() {
+        return vec![0.0; n];
+    }
+    let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
+    let mut m = vec![0.0f32; n];
+    m.par_chunks_mut(1024).enumerate().for_each_init(
+        || Vec::with_capacity(imgs.len()),
+        |buf: &mut Vec<f32>, (c, chunk)| {
+            for (o, v) in chunk.iter_mut().enumerate() {
+                let i = c * 1024 + o;
+                buf.clear();
+                buf.extend(imgs.iter().filter_map(|img| {
+                    let b: f32 = (0..3)
+                        .map(|j| (color[j] - bg[3 * i + j]) * (img[3 * i + j] - bg[3 * i + j]))
+                        .sum();
+                    (b < 0.0).then_some(-b)
+                }));
+                *v = if buf.is_empty() {
+                    0.0
+                } else {
+                    let mid = buf.len() / 2;
+                    *buf.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
+                };
+            }
+        },
+    );
+    let mut sorted = m.clone();
+    let mid = sorted.len() / 2;
+    let floor = *sorted.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1;
+    let scale = (2.0 * kappa * 1.4826) as f32;
+    m.iter_mut().for_each(|v| *v = scale * v.max(floor));
+    m
+}
+
 /// Checks the frames: count, shape, equal sizes, finite values.
 pub fn validate_frames(frames: &[Array3<f32>]) -> Result<(), SolveError> {
     if frames.len() < MIN_FRAMES {
@@ -1229,6 +1366,21 @@ pub fn solve(
         }
     };
     let mut colors = vec![c0; k];
+    // The sparsity prior's ν is fixed for the whole solve, so E is one function throughout.
+    let mut resolved = settings.clone();
+    if settings.sparsity_weight.is_none() && settings.sparsity_map.is_none() {
+        resolved.sparsity_map = Some(Arc::new(sparsity_weights(
+            frames,
+            &median,
+            c0,
+            settings.sparsity,
+        )));
+    }
+    let nu = match &resolved.sparsity_map {
+        Some(m) => m.iter().map(|&v| v as f64).sum::<f64>() / m.len().max(1) as f64,
+        None => resolved.sparsity_weight.unwrap_or(0.0),
+    };
+    let settings = &resolved;
     let mut alpha = initial_alpha(frames, &background, &colors, settings);
     let mut used_angles = vec![0.0f64; k];
     let mut dirs: Vec<[f64; 2]> = used_angles.iter().map(|&a| direction_vector(a)).collect();
@@ -1340,6 +1492,7 @@ pub fn solve(
         iterations,
         converged,
         median,
+        sparsity_weight: nu,
     })
 }
 
