@@ -312,7 +312,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     let t1 = std::time::Instant::now();
     out.pack.save(&pack_path).map_err(pack_failure)?;
     if let Some(path) = &a.background {
-        rainbake::imageio::write_rgb_auto(path, &out.solution.background)
+        rainbake::imageio::write_rgb_auto(path, &out.background_linear)
             .map_err(|e| Failure::Internal(e.to_string()))?;
     }
     if let Some(dir) = &a.alpha {

@@ -95,7 +95,10 @@ pub struct Report {
 /// `--alpha`), and the report.
 pub struct Extraction {
     pub pack: Pack,
+    /// The solver's solution, in the values it solved on (see [`Extraction::background_linear`]).
     pub solution: solve::Solution,
+    /// The clean plate in linear light, whatever encoding the solver worked on.
+    pub background_linear: ndarray::Array3<f32>,
     pub report: Report,
 }
 
@@ -131,13 +134,27 @@ pub fn extract(
     }
     let t_strokes = t1.elapsed().as_secs_f64();
 
+    // With `--encoding encoded` the solver worked on stored sRGB values; light and every
+    // output are linear, so decode the plate and the colour here, once.
+    let encoded = clip.encoding == crate::imageio::Encoding::Encoded;
+    let background_linear = if encoded {
+        solution.background.mapv(crate::imageio::srgb_to_linear)
+    } else {
+        solution.background.clone()
+    };
+    let rain_color = if encoded {
+        solution.color.map(crate::imageio::srgb_to_linear)
+    } else {
+        solution.color
+    };
+
     let t2 = Instant::now();
     progress.stage("light", 0);
     let bands = settings.optics.bands;
     let (env_sh, env_source) = match env {
         EnvSource::Plate => {
             let pano =
-                envmap::from_plate(&solution.background, settings.hfov_deg, &settings.plate_env);
+                envmap::from_plate(&background_linear, settings.hfov_deg, &settings.plate_env);
             (
                 envmap::project_equirect(&pano, bands),
                 format!("clean plate, hfov {}°", settings.hfov_deg),
@@ -198,7 +215,7 @@ pub fn extract(
         rain: RainInfo {
             direction_deg: solution.direction.angle_deg,
             direction_confidence: solution.direction.confidence,
-            color: solution.color,
+            color: rain_color,
         },
         atlas: AtlasInfo {
             file: crate::pack::ATLAS_FILE.into(),
@@ -224,7 +241,7 @@ pub fn extract(
         direction_deg: solution.direction.angle_deg,
         directions_deg: per_frame,
         direction_confidence: solution.direction.confidence,
-        rain_color: solution.color,
+        rain_color,
         energy: solution.energy.clone(),
         iterations: solution.iterations,
         converged: solution.converged,
@@ -246,6 +263,7 @@ pub fn extract(
             light,
         },
         solution,
+        background_linear,
         report,
     })
 }
