@@ -1556,7 +1556,13 @@ mod tests {
                     }
                 }
             }
-            assert!((g.norm_sq(&a, w, h) - want).abs() < 1e-12, "{angle}");
+            // norm_sq forms each difference in f32 (the speed of the hot loop), so it agrees
+            // with this f64 definition to f32 rounding, not to f64's.
+            let got = g.norm_sq(&a, w, h);
+            assert!(
+                (got - want).abs() <= 1e-6 * want.max(1.0),
+                "{angle}: {got} vs {want}"
+            );
         }
     }
 
