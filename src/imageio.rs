@@ -133,20 +133,13 @@ fn map_decode(path: &Path, e: image::ImageError) -> ImageIoError {
     }
 }
 
-/// Reads an RGB image as f32 `(h, w, 3)`. sRGB formats are decoded to linear light when
-/// `encoding` is [`Encoding::Linear`]; EXR and HDR are taken as linear. Non-finite values
-/// are an error (they would poison every sum downstream).
-pub fn read_rgb(
+/// Decodes an image after checking its header against `limits` (so the error says what was
+/// wrong), with the same limits set on the decoder itself.
+fn decode_limited(
     path: &Path,
-    encoding: Encoding,
     limits: DecodeLimits,
-) -> Result<Array3<f32>, ImageIoError> {
-    let reader = open_reader(path)?;
-    let format = reader.format().expect("checked in open_reader");
-    // Check the header against the side limit first, so the error says what was wrong.
-    let (w, h) = open_reader(path)?
-        .into_dimensions()
-        .map_err(|e| map_decode(path, e))?;
+) -> Result<(image::DynamicImage, image::ImageFormat), ImageIoError> {
+    let (w, h) = read_dimensions(path)?;
     if w > limits.max_side || h > limits.max_side {
         return Err(ImageIoError::TooLarge {
             path: path.to_path_buf(),
@@ -155,13 +148,26 @@ pub fn read_rgb(
             limit: limits.max_side,
         });
     }
-    let mut reader = reader;
+    let mut reader = open_reader(path)?;
+    let format = reader.format().expect("checked in open_reader");
     let mut l = image::Limits::default();
     l.max_image_width = Some(limits.max_side);
     l.max_image_height = Some(limits.max_side);
     l.max_alloc = Some(limits.max_alloc);
     reader.limits(l);
     let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    Ok((img, format))
+}
+
+/// Reads an RGB image as f32 `(h, w, 3)`. sRGB formats are decoded to linear light when
+/// `encoding` is [`Encoding::Linear`]; EXR and HDR are taken as linear. Non-finite values
+/// are an error (they would poison every sum downstream).
+pub fn read_rgb(
+    path: &Path,
+    encoding: Encoding,
+    limits: DecodeLimits,
+) -> Result<Array3<f32>, ImageIoError> {
+    let (img, format) = decode_limited(path, limits)?;
     let rgb = img.to_rgb32f();
     let (w, h) = (rgb.width() as usize, rgb.height() as usize);
     let mut data = rgb.into_raw();
@@ -187,22 +193,7 @@ pub fn read_rgb(
 /// normalised to [0, 1] for integer formats and as stored for float formats. No transfer
 /// curve is applied: single-channel inputs are mattes or depths, not colours.
 pub fn read_gray(path: &Path, limits: DecodeLimits) -> Result<ndarray::Array2<f32>, ImageIoError> {
-    let (w, h) = read_dimensions(path)?;
-    if w > limits.max_side || h > limits.max_side {
-        return Err(ImageIoError::TooLarge {
-            path: path.to_path_buf(),
-            width: w,
-            height: h,
-            limit: limits.max_side,
-        });
-    }
-    let mut reader = open_reader(path)?;
-    let mut l = image::Limits::default();
-    l.max_image_width = Some(limits.max_side);
-    l.max_image_height = Some(limits.max_side);
-    l.max_alloc = Some(limits.max_alloc);
-    reader.limits(l);
-    let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    let (img, _) = decode_limited(path, limits)?;
     let g = img.to_luma32f();
     let (w, h) = (g.width() as usize, g.height() as usize);
     Ok(ndarray::Array2::from_shape_vec((h, w), g.into_raw()).expect("shape from decoder"))

@@ -3,6 +3,8 @@
 //! re-implementation of math.md §2, dense Gaussian elimination, finite differences of an
 //! energy written here from math.md, and synthetic clips with known S, α, C.
 
+mod common;
+
 use ndarray::{Array2, Array3};
 use proptest::prelude::*;
 use rainbake::bake::direction::{DirectionEstimate, DirectionFinder, clip_direction};
@@ -12,25 +14,12 @@ use rainbake::bake::solve::{
     initial_alpha, solve, solve_alpha_lbfgs,
 };
 use rainbake::progress::NoProgress;
-use std::path::PathBuf;
 use std::process::Command;
 
 // ---------------------------------------------------------------------------------------
 // Helpers
 
-/// The venv python: RAINBAKE_PYTHON, else `<repo>/.venv/bin/python`. Missing → fail.
-fn python() -> PathBuf {
-    if let Ok(p) = std::env::var("RAINBAKE_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
-    assert!(
-        p.exists(),
-        "no Python: set RAINBAKE_PYTHON or run scripts/setup-venv.sh (looked for {})",
-        p.display()
-    );
-    p
-}
+use common::python;
 
 fn run_python(script: &str, args: &[&str]) -> String {
     let out = Command::new(python())

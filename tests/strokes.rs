@@ -2,7 +2,9 @@
 //! (scripts/ref_morph.py, run with the venv's Python) and against synthetic α fields whose
 //! streaks are drawn here with known geometry.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::Command;
 
 use ndarray::Array2;
@@ -15,18 +17,7 @@ use rainbake::progress::{CollectNotes, NoProgress};
 // ---------------------------------------------------------------------------------------
 // Python reference plumbing
 
-fn python() -> PathBuf {
-    if let Ok(p) = std::env::var("RAINBAKE_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
-    assert!(
-        p.exists(),
-        "no Python for the reference tests: set RAINBAKE_PYTHON or create {} (scripts/setup-venv.sh)",
-        p.display()
-    );
-    p
-}
+use common::python;
 
 /// Writes a float32 .npy (format 1.0: magic, header length, a Python-dict header padded to
 /// 64 bytes, raw little-endian data in C order).
