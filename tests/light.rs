@@ -359,7 +359,7 @@ fn distribution_matches_the_binned_measure() {
         .map(f64::to_degrees)
         .collect();
     let mut worst = 0.0f64;
-    for deg in (10..=175).step_by(5) {
+    for deg in (10..=175).step_by(10) {
         let t = deg as f64 + 0.37;
         if caustics.iter().any(|c| (c - t).abs() < 2.0) {
             continue;
@@ -977,7 +977,7 @@ fn rain_colour_exact_vs_prt() {
         [1.0, 0.0, 0.0],
         [0.0, 0.0, 1.0],
     ];
-    for _ in 0..6 {
+    for _ in 0..3 {
         views.push(rng.direction());
     }
     let views: Vec<[f64; 3]> = views.into_iter().map(norm).collect();

@@ -132,21 +132,27 @@ pub fn project_equirect(pano: &Array3<f32>, bands: u32) -> Vec<[f32; 3]> {
             || vec![0.0f64; 3 * nc],
             |mut acc, r| {
                 // Column Fourier sums of this row, per channel.
+                let row = pano.index_axis(ndarray::Axis(0), r);
+                let owned;
+                let px: &[f32] = match row.as_slice() {
+                    Some(sl) => sl,
+                    None => {
+                        owned = row.iter().copied().collect::<Vec<f32>>();
+                        &owned
+                    }
+                };
                 let mut f = vec![[0.0f64; 3]; nb];
                 let mut g = vec![[0.0f64; 3]; nb];
-                for c in 0..w {
-                    let e = [
-                        pano[[r, c, 0]] as f64,
-                        pano[[r, c, 1]] as f64,
-                        pano[[r, c, 2]] as f64,
-                    ];
-                    for k in 0..nb {
-                        let (ck, sk) = trig[k][c];
+                for k in 0..nb {
+                    let (mut fk, mut gk) = ([0.0f64; 3], [0.0f64; 3]);
+                    for (e, &(ck, sk)) in px.chunks_exact(3).zip(&trig[k]) {
                         for j in 0..3 {
-                            f[k][j] += e[j] * ck;
-                            g[k][j] += e[j] * sk;
+                            fk[j] += e[j] as f64 * ck;
+                            gk[j] += e[j] as f64 * sk;
                         }
                     }
+                    f[k] = fk;
+                    g[k] = gk;
                 }
                 let u0 = (PI * r as f64 / h as f64).cos();
                 let u1 = (PI * (r + 1) as f64 / h as f64).cos();

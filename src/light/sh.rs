@@ -179,6 +179,10 @@ pub fn window_factors(window: ZonalWindow, bands: u32) -> Vec<f64> {
 /// Transfer vector of a zonal transfer function rotated to the view direction `v`:
 /// `t_lm(v) = sqrt(4π/(2l+1)) z_l Y_lm(v)` (math.md §4), bands = `zonal.len()`.
 ///
+/// `v` is the unit vector from the eye through the drop. Scattering angle θ = 0 (light
+/// passing straight through) then pairs with the environment direction ω = v, i.e. the
+/// radiance straight behind the drop: `Σ t_lm(v) e_lm = ∫ D(∠(ω, v)) E(ω) dω`.
+///
 /// # Panics
 /// If `out.len() < zonal.len()²`.
 pub fn transfer_vector(zonal: &[f64], v: [f64; 3], out: &mut [f64]) {
