@@ -25,26 +25,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 // ---------- small independent tools ----------
 
-/// splitmix64: a deterministic generator for test inputs.
-struct Rng(u64);
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn direction(&mut self) -> [f64; 3] {
-        let z = 2.0 * self.uniform() - 1.0;
-        let phi = 2.0 * PI * self.uniform();
-        let s = (1.0 - z * z).max(0.0).sqrt();
-        [s * phi.cos(), s * phi.sin(), z]
-    }
-}
+use common::Rng;
 
 /// Gauss–Legendre on [−1, 1] by Golub–Welsch-free Newton iteration (written here, not the
 /// library's).
