@@ -117,6 +117,17 @@ pub fn xi_n(n: u32, gamma: f64, p: f64) -> f64 {
     w * (2.0 * gamma).sin() / den
 }
 
+/// P_n(t) and P_n'(t) by the three-term recurrence (n ≥ 1, |t| < 1).
+fn legendre_with_derivative(n: usize, t: f64) -> (f64, f64) {
+    let (mut p0, mut p1) = (1.0, t);
+    for k in 2..=n {
+        let p2 = ((2 * k - 1) as f64 * t * p1 - (k - 1) as f64 * p0) / k as f64;
+        p0 = p1;
+        p1 = p2;
+    }
+    (p1, n as f64 * (t * p1 - p0) / (t * t - 1.0))
+}
+
 /// Gauss–Legendre nodes and weights on [−1, 1] (Newton on the three-term recurrence).
 fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
     let mut x = vec![0.0; n];
@@ -124,26 +135,14 @@ fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
     for i in 0..n {
         let mut t = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
         for _ in 0..100 {
-            let (mut p0, mut p1) = (1.0, t);
-            for k in 2..=n {
-                let p2 = ((2 * k - 1) as f64 * t * p1 - (k - 1) as f64 * p0) / k as f64;
-                p0 = p1;
-                p1 = p2;
-            }
-            let dp = n as f64 * (t * p1 - p0) / (t * t - 1.0);
-            let dt = p1 / dp;
+            let (p, dp) = legendre_with_derivative(n, t);
+            let dt = p / dp;
             t -= dt;
             if dt.abs() < 1e-16 {
                 break;
             }
         }
-        let (mut p0, mut p1) = (1.0, t);
-        for k in 2..=n {
-            let p2 = ((2 * k - 1) as f64 * t * p1 - (k - 1) as f64 * p0) / k as f64;
-            p0 = p1;
-            p1 = p2;
-        }
-        let dp = n as f64 * (t * p1 - p0) / (t * t - 1.0);
+        let (_, dp) = legendre_with_derivative(n, t);
         x[i] = t;
         w[i] = 2.0 / ((1.0 - t * t) * dp * dp);
     }
