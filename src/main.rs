@@ -80,6 +80,18 @@ struct ExtractArgs {
     /// Weight μ of α's smoothness along the rain (paper: 1/4).
     #[arg(long)]
     mu: Option<f64>,
+    /// κ of the sparsity prior ν·Σα that keeps real footage's noise and moving scenery out of
+    /// α: rain must beat κ robust standard deviations of the pixel's own temporal variation
+    /// (0 = the paper's energy exactly).
+    /// [default: 4]
+    #[arg(long, value_name = "KAPPA")]
+    sparsity: Option<f64>,
+    /// The background itself moves a little (leaves in wind, a camera that drifts a pixel or
+    /// two, heavy compression): read each pixel's noise from its spread around the median,
+    /// so α does not take that motion for rain. Off, noise is read from the darkest samples,
+    /// which dense rain cannot reach.
+    #[arg(long)]
+    scene_motion: bool,
     /// Number of strokes to keep in the atlas.
     #[arg(long, value_name = "N")]
     strokes: Option<usize>,
@@ -260,6 +272,13 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     if let Some(m) = a.mu {
         check_range("--mu", m, 0.0, 1e6)?;
         settings.solve.mu = m;
+    }
+    if let Some(k) = a.sparsity {
+        check_range("--sparsity", k, 0.0, 100.0)?;
+        settings.solve.sparsity = k;
+    }
+    if a.scene_motion {
+        settings.solve.noise = rainbake::bake::solve::NoiseModel::SceneMotion;
     }
     if let Some(n) = a.strokes {
         check_range("--strokes", n as f64, 0.0, 65_536.0)?;

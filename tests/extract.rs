@@ -237,15 +237,26 @@ fn heavy_rain_beats_the_temporal_median_by_six_db() {
                 .iter()
                 .all(|e| e["total"].is_f64() && e["data"].is_f64())
     );
-    // The solver's rain colour is close to the colour the rain was drawn with.
-    let c = r["rain_color"].as_array().unwrap();
+    // The solver's rain colour against the colour the rain was drawn with. Only the rain's
+    // contribution α·(C − S) is observable, and the sparsity prior's shrinkage leaves α and
+    // C trading scale along a shallow valley, so the hue (the unit colour vector) is held
+    // tight and the magnitude to 15%.
+    let c: Vec<f64> = (0..3)
+        .map(|j| r["rain_color"][j].as_f64().unwrap())
+        .collect();
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let truth: Vec<f64> = t.color.iter().map(|&x| x as f64).collect();
+    let (nc, nt) = (norm(&c), norm(&truth));
     for j in 0..3 {
         assert!(
-            (c[j].as_f64().unwrap() - t.color[j] as f64).abs() < 0.05,
-            "rain colour {c:?} vs {:?}",
-            t.color
+            (c[j] / nc - truth[j] / nt).abs() < 0.03,
+            "rain hue {c:?} vs {truth:?}"
         );
     }
+    assert!(
+        (nc / nt - 1.0).abs() < 0.15,
+        "rain colour {c:?} vs {truth:?}"
+    );
     assert!(r["strokes"].as_u64().unwrap() > 0);
 }
 
@@ -256,11 +267,10 @@ fn light_rain_is_no_worse_than_the_median() {
         ours >= median - 1.0 || ours >= 45.0,
         "background {ours:.2} dB vs median {median:.2} dB"
     );
-    // Issue 4 also asks for α RMSE below the per-pixel baseline on this clip; the solver
-    // does not reach it yet (0.0042 against 0.0034 with the true colour), so the figure is
-    // printed above and the issue stays open; this bound only guards against regressions.
+    // Issue 4: α closer to the truth than α computed per pixel from the median background
+    // (the baseline uses the true rain colour, which favours it).
     assert!(
-        rmse < 2.0 * rmse_pointwise,
+        rmse < rmse_pointwise,
         "α RMSE {rmse} vs per-pixel {rmse_pointwise}"
     );
     let d = run.report["direction_deg"].as_f64().unwrap();

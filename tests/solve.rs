@@ -634,7 +634,9 @@ proptest! {
         let (frames, _, _) = random_clip(k, seed);
         let sol = solve(&frames, &SolveSettings { max_iterations: 4, ..SolveSettings::default() }, &NoProgress).unwrap();
         for pair in sol.energy.windows(2) {
-            if pair[1].step != "direction" {
+            // Steps that change the energy's definition: the direction step (D_k), the start
+            // of debiasing (ν drops out) and the robust background (an L1 objective for S).
+            if !matches!(pair[1].step.as_str(), "direction" | "debias" | "robust-background") {
                 prop_assert!(pair[1].total <= pair[0].total, "{} raised E: {} -> {}", pair[1].step, pair[0].total, pair[1].total);
             }
             let t = &pair[1];
@@ -712,26 +714,38 @@ fn solver_beats_median_on_synthetic_clip() {
         .collect();
     let r_solve = alpha_rmse(&sol.alpha, &syn.alpha);
     let r_base = alpha_rmse(&baseline, &syn.alpha);
+    eprintln!(
+        "synthetic: PSNR solve {p_solve:.2} dB, median {p_median:.2} dB; α RMSE solve {r_solve:.4}, median {r_base:.4}; ν {}; C {:?}; direction {:?}; {} iterations, converged {}",
+        sol.sparsity_weight, sol.color, sol.direction, sol.iterations, sol.converged
+    );
     assert!(
         r_solve < r_base,
         "α RMSE {r_solve:.4} vs median-based {r_base:.4}"
     );
+    // Only α·(C − S) is observable; with the sparsity prior's shrinkage α and C trade scale
+    // along a shallow valley, so the hue (unit colour vector) is held to 0.04 (this clip's
+    // noise, σ = 0.02, is large, and C's bound at 1 clips the brightest channel) and the
+    // magnitude to 15%.
+    let norm = |v: &[f32; 3]| v.iter().map(|x| (x * x) as f64).sum::<f64>().sqrt();
+    let (nc, nt) = (norm(&sol.color), norm(&syn.c));
     for j in 0..3 {
         assert!(
-            (sol.color[j] - syn.c[j]).abs() < 0.03,
+            (sol.color[j] as f64 / nc - syn.c[j] as f64 / nt).abs() < 0.04,
             "C {:?} vs {:?}",
             sol.color,
             syn.c
         );
     }
     assert!(
+        (nc / nt - 1.0).abs() < 0.15,
+        "C {:?} vs {:?}",
+        sol.color,
+        syn.c
+    );
+    assert!(
         angle_diff(sol.direction.angle_deg, 10.0) < 2.0,
         "{:?}",
         sol.direction
-    );
-    eprintln!(
-        "synthetic: PSNR solve {p_solve:.2} dB, median {p_median:.2} dB; α RMSE solve {r_solve:.4}, median {r_base:.4}; C {:?}; direction {:?}; {} iterations, converged {}",
-        sol.color, sol.direction, sol.iterations, sol.converged
     );
 }
 
@@ -902,4 +916,52 @@ fn per_frame_colour_option_solves() {
             assert!((c[j] - syn.c[j]).abs() < 0.15, "{c:?}");
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Robust background (the L1 S-step)
+
+#[test]
+fn weighted_median_matches_hand_values() {
+    use rainbake::bake::solve::weighted_median;
+    // Equal weights: the middle value.
+    assert_eq!(
+        weighted_median(&mut [(10.0, 1.0), (1.0, 1.0), (2.0, 1.0)]),
+        Some(2.0)
+    );
+    // A heavy weight wins: cumulative 3 of 5 is reached at 1.
+    assert_eq!(
+        weighted_median(&mut [(5.0, 1.0), (1.0, 3.0), (9.0, 1.0)]),
+        Some(1.0)
+    );
+    // Even split: the lower of the two middle values (both minimise Σ w|S − x|).
+    assert_eq!(weighted_median(&mut [(4.0, 1.0), (3.0, 1.0)]), Some(3.0));
+    assert_eq!(weighted_median(&mut []), None);
+    assert_eq!(weighted_median(&mut [(1.0, 0.0)]), None);
+}
+
+#[test]
+fn robust_background_is_exact_for_exact_alpha_and_ignores_an_outlier_frame() {
+    use rainbake::bake::solve::robust_background;
+    let syn = synthetic(40, 30, 7, 10.0, 12, 5);
+    // Noise-free frames from the true S, α, C: every de-rained sample is S itself.
+    let mut rng = Rng(9);
+    let mut frames = compose(&syn.s, &syn.alpha, syn.c, 0.0, &mut rng);
+    // One frame carries something the model does not know (a passing object) at a few
+    // pixels: a median over 7 samples ignores one outlier, a mean would not.
+    for x in 5..9 {
+        for j in 0..3 {
+            frames[3][[12, x, j]] = 0.0;
+        }
+    }
+    let colors = vec![syn.c; frames.len()];
+    let fallback = Array3::<f32>::zeros(syn.s.dim());
+    let s = robust_background(&frames, &syn.alpha, &colors, &fallback);
+    let mut worst = 0.0f32;
+    for ((y, x, j), &v) in s.indexed_iter() {
+        // Pixels where rain covered ≥ 0.9 in every frame would fall back; the streaks here
+        // peak at 0.8, so every pixel has votes.
+        worst = worst.max((v - syn.s[[y, x, j]]).abs());
+    }
+    assert!(worst < 1e-5, "largest error {worst}");
 }

@@ -17,22 +17,40 @@
 //! The paper's energy (ν = 0) is degenerate on real footage. Whenever S lies below the
 //! darkest observation of a pixel, every I between S and C is explained exactly by a
 //! fractional α, so lowering S and letting α absorb every temporal variation (sensor noise,
-//! moving foliage, compression) lowers the data term without bound on the scene's own
-//! variation; on a real 16-frame clip the background went ~15 levels darker than the median
-//! and C ran to its bound. Rain is *sparse*: most pixels of most frames carry none. The
-//! linear prior ν Σ α (an L1 penalty, α ≥ 0) says so: it costs ν per unit of α, so a pixel
-//! only takes rain when its evidence b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij) exceeds ν/2
-//! (the α-step's b_i becomes b_i − ν/2; S- and C-steps do not see it, since α is fixed
-//! there). ν must scale with the footage, so by default it is set once, before the first
-//! step, from a robust noise estimate per pixel ([`sparsity_weights`]): the negative side
-//! of the evidence b⁰ under S⁰, C⁰ is rain-free, so its median magnitude measures noise
-//! and scene motion, and ν_i/2 is κ (= [`SolveSettings::sparsity`]) robust standard
-//! deviations of it. STATUS: opt-in (κ = 0 by default). With κ = 3 a real 16-frame clip
-//! went from 21.3 to 32.1 dB Y-PSNR (median: 40.5 dB), but the L1 shrinkage biases α low
-//! and leaks sub-threshold rain into S, which costs ~1 dB against the median on the small
-//! synthetic clips of tests/solve.rs; a debiasing pass is still to do. ν is a constant of the
-//! energy for the whole solve, so every non-direction step still never raises E, and the
-//! term is reported on its own ([`EnergyRecord::sparsity`]). κ = 0 gives the paper's energy.
+//! moving foliage, compression) lowers the data term by as much as the scene varies; on a
+//! real 16-frame clip (NTURain a1) the background came out 21.3 dB Y-PSNR against 40.5 dB
+//! for the plain temporal median. Rain is *sparse*: most pixels of most frames carry none.
+//! The linear prior ν Σ α (an L1 penalty, α ≥ 0) says so: it costs ν per unit of α, so a
+//! pixel only takes rain when its evidence b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij) exceeds
+//! ν/2 (the α-step's b_i becomes b_i − ν/2; S- and C-steps do not see it, since α is fixed
+//! there). ν must scale with the footage, so it is set once, before the first step, from a
+//! robust noise estimate per pixel ([`sparsity_weights`], two [`NoiseModel`]s), as
+//! κ = [`SolveSettings::sparsity`] (default 4) robust standard deviations. ν is a constant
+//! of the energy for the whole solve, so every non-direction step still never raises E, and
+//! the term is reported on its own ([`EnergyRecord::sparsity`]). κ = 0 gives the paper's
+//! energy exactly (and skips the two phases below).
+//!
+//! # Debiasing
+//!
+//! The L1 prior shrinks every α by ν/(2a), and the S-step then reads the shrunk rain as
+//! background. So after the sparse solve the paper's energy (ν = 0) is minimised again for
+//! [`SolveSettings::debias_iterations`] rounds of α-, S- and C-steps, with α held at 0
+//! outside the support the sparse solve found (the "relaxed lasso"). Held support keeps the
+//! degenerate trade away from the frames that rain missed, which anchor S. The energy's
+//! definition changes at the step recorded as "debias" (ν drops out); within the phase E
+//! never rises.
+//!
+//! # Robust background
+//!
+//! Real footage breaks the static-camera model a little everywhere (drift of a pixel or two,
+//! leaves in wind), and a least-squares S is then the *mean* of the samples that rain
+//! missed, while a median is what stays sharp. With
+//! [`SolveSettings::robust_background`] the solve ends with S minimising the data term's L1
+//! form `Σ_k |I_ijk − (1 − α_ik) S_ij − α_ik C_jk|` per pixel and channel: the weighted
+//! median of the de-rained samples ([`robust_background`]). With exact α every de-rained
+//! sample is S itself, so on footage that fits the model it changes nothing; a last α-step
+//! (on the same support) then fits α to the new S. The step recorded as
+//! "robust-background" changes the objective for S, so E may rise there.
 //!
 //! # Discretisation
 //!
@@ -121,9 +139,13 @@ pub struct SolveSettings {
     /// Re-estimate D_k after every α-step (otherwise D stays vertical).
     pub update_direction: bool,
     /// κ of the sparsity prior ν Σ α (module docs; beyond math.md §1): unless
-    /// `sparsity_weight` is given, ν/2 is κ robust standard deviations (1.4826 · MAD) of the
-    /// rain evidence b⁰ under the median background. 0 (the default) gives the paper's
-    /// energy; 3 is the value tried on real footage (module docs).
+    /// `sparsity_weight` is given, ν_i/2 is κ robust standard deviations of pixel i's rain
+    /// evidence ([`sparsity_weights`]). 0 gives the paper's energy exactly.
+    ///
+    /// Default 4: on the synthetic clips of `data/` κ = 3…4 keeps the heavy clip's
+    /// background above 52 dB and the light clip's α error below the per-pixel baseline,
+    /// and on real footage (NTURain a1, with [`NoiseModel::SceneMotion`]) κ = 4 is the
+    /// smallest value whose background is no worse than the temporal median.
     pub sparsity: f64,
     /// ν itself. [`solve`] fills it from `sparsity` when None; the energy and the α-step
     /// read it from here (None counts as 0, the paper's energy).
@@ -132,6 +154,16 @@ pub struct SolveSettings {
     /// from [`sparsity_weights`] when `sparsity_weight` is None. Not serialised.
     #[serde(skip)]
     pub sparsity_map: Option<Arc<Vec<f32>>>,
+    /// Debiasing iterations after a sparse solve (module docs, "Debiasing"): α re-solved with
+    /// ν = 0 on the support the sparse solve found, then S and C. 0 skips the phase; it
+    /// never runs when the solve had no sparsity prior.
+    pub debias_iterations: u32,
+    /// How the sparsity prior reads each pixel's noise ([`NoiseModel`]).
+    pub noise: NoiseModel,
+    /// Finish with the robust background (module docs, "Robust background"): S becomes the
+    /// per-pixel weighted median of the de-rained samples, the minimiser of the data term's
+    /// L1 form, followed by one α-step against it.
+    pub robust_background: bool,
 }
 
 impl Default for SolveSettings {
@@ -152,9 +184,12 @@ impl Default for SolveSettings {
             direction_min_confidence: MIN_CONFIDENCE,
             per_frame_color: false,
             update_direction: true,
-            sparsity: 0.0,
+            sparsity: 4.0,
             sparsity_weight: None,
             sparsity_map: None,
+            debias_iterations: 2,
+            noise: NoiseModel::Static,
+            robust_background: true,
         }
     }
 }
@@ -516,6 +551,17 @@ impl AlphaProblem {
         }
     }
 
+    /// Holds α_i at 0 wherever `support[i]` is false (the debiasing phase, module docs):
+    /// b_i becomes hugely negative there, so every projected update lands on the bound 0
+    /// and the term −2 b_i α_i stays exactly 0. α must be 0 there on entry.
+    pub fn restrict_to(&mut self, support: &[bool]) {
+        for (b, &on) in self.b.iter_mut().zip(support) {
+            if !on {
+                *b = -1e30;
+            }
+        }
+    }
+
     /// q(α) in f64.
     pub fn cost(&self, alpha: &[f32]) -> f64 {
         let mut acc = 0.0;
@@ -851,11 +897,30 @@ pub fn alpha_step(
     alpha: &mut [Array2<f32>],
     settings: &SolveSettings,
 ) -> AlphaStats {
+    alpha_step_on(
+        frames, background, colors, directions, alpha, settings, None,
+    )
+}
+
+/// The α-step with α held at 0 outside `support` (per frame, row-major) when given.
+fn alpha_step_on(
+    frames: &[Array3<f32>],
+    background: &Array3<f32>,
+    colors: &[[f32; 3]],
+    directions: &[[f64; 2]],
+    alpha: &mut [Array2<f32>],
+    settings: &SolveSettings,
+    support: Option<&[Vec<bool>]>,
+) -> AlphaStats {
     let stats: Vec<(u32, f64)> = alpha
         .par_iter_mut()
         .enumerate()
         .map(|(k, a)| {
-            let p = AlphaProblem::new(&frames[k], background, colors[k], directions[k], settings);
+            let mut p =
+                AlphaProblem::new(&frames[k], background, colors[k], directions[k], settings);
+            if let Some(sup) = support {
+                p.restrict_to(&sup[k]);
+            }
             if a.as_slice().is_none() {
                 *a = a.as_standard_layout().to_owned();
             }
@@ -1192,20 +1257,45 @@ pub fn initial_color(
     Some(c)
 }
 
+/// Under [`NoiseModel::Static`], the most a pixel's noise may exceed the clip's median noise.
+pub const STATIC_NOISE_SPREAD: f32 = 3.0;
+
+/// How [`sparsity_weights`] reads a pixel's noise from its samples (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseModel {
+    /// A static scene: noise is the spread at the bottom of a pixel's samples, which rain
+    /// (it only brightens) cannot reach unless it covers nearly every frame, so dense rain is
+    /// never mistaken for noise.
+    #[default]
+    Static,
+    /// The background itself moves (foliage in wind, camera drift, compression): noise is
+    /// the spread below the temporal median, which takes in that motion so α does not
+    /// absorb it, at the price of reading rain that covers most frames of a pixel as noise.
+    SceneMotion,
+}
+
 /// ν_i of the sparsity prior from the footage (module docs), row-major per pixel:
-/// `ν_i = 2κ · 1.4826 · max(m_i, median_i m_i)`, `m_i = median |b⁰_ik|` over the frames
-/// with `b⁰_ik < 0`, b⁰ the rain evidence `Σ_j (C⁰_j − S⁰_ij)(I_ijk − S⁰_ij)` under the
-/// median background. Rain only ever adds positive evidence, so the negative side is
-/// rain-free: m_i measures that pixel's own temporal variation (noise, moving foliage,
-/// camera shake, compression) however often rain crosses it (a half-normal's median is
-/// 0.674σ, like a MAD); the clip-wide median of m_i is a floor so a pixel whose samples
-/// happen to agree is not made over-sensitive.
-/// All zeros when κ = 0.
+/// `ν_i = 2κ · σ_i`, σ_i a robust standard deviation of pixel i's rain evidence
+/// `b_ik = Σ_j (C⁰_j − S⁰_ij) I_ijk` (up to a constant per pixel; S⁰ the median, C⁰ the
+/// initial rain colour), which rain only ever raises:
+///
+/// * [`NoiseModel::Static`]: σ_i = (b₍ᵣ₎ − b₍₀₎) / 0.7, the gap from the lowest sample to
+///   the r-th lowest, r = max(1, K/8). For K normal samples that gap is ≈ 0.7σ for every
+///   K from 4 to 24 (expected order statistics: 0.73σ at K = 4, r = 1; 0.70σ at K = 16,
+///   r = 2), and rain reaches it only where it covers more than 7 frames out of 8.
+/// * [`NoiseModel::SceneMotion`]: σ_i = 1.4826 · median |b_ik − b_i(S⁰)| over the samples
+///   below the median (a half-normal's median is 0.674σ, like a MAD).
+///
+/// The clip-wide median of σ_i is a floor, so a pixel whose few samples happen to agree is
+/// not made over-sensitive; under [`NoiseModel::Static`], [`STATIC_NOISE_SPREAD`] floors is
+/// also a ceiling. All zeros when κ = 0.
 pub fn sparsity_weights(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
     color: [f32; 3],
     kappa: f64,
+    noise: NoiseModel,
 ) -> Vec<f32> {
     let bg = samples3(median);
     let n = bg.len() / 3;
@@ -1213,34 +1303,56 @@ pub fn sparsity_weights(
         return vec![0.0; n];
     }
     let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
-    let mut m = vec![0.0f32; n];
-    m.par_chunks_mut(1024).enumerate().for_each_init(
+    let gap_rank = (imgs.len() / 8).max(1).min(imgs.len() - 1);
+    let mut sigma = vec![0.0f32; n];
+    sigma.par_chunks_mut(1024).enumerate().for_each_init(
         || Vec::with_capacity(imgs.len()),
         |buf: &mut Vec<f32>, (c, chunk)| {
             for (o, v) in chunk.iter_mut().enumerate() {
                 let i = c * 1024 + o;
+                let centre: f32 = (0..3)
+                    .map(|j| (color[j] - bg[3 * i + j]) * bg[3 * i + j])
+                    .sum();
                 buf.clear();
-                buf.extend(imgs.iter().filter_map(|img| {
-                    let b: f32 = (0..3)
-                        .map(|j| (color[j] - bg[3 * i + j]) * (img[3 * i + j] - bg[3 * i + j]))
-                        .sum();
-                    (b < 0.0).then_some(-b)
+                buf.extend(imgs.iter().map(|img| {
+                    (0..3)
+                        .map(|j| (color[j] - bg[3 * i + j]) * img[3 * i + j])
+                        .sum::<f32>()
+                        - centre
                 }));
-                *v = if buf.is_empty() {
-                    0.0
-                } else {
-                    let mid = buf.len() / 2;
-                    *buf.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
+                *v = match noise {
+                    NoiseModel::Static => {
+                        buf.sort_unstable_by(|p, q| p.total_cmp(q));
+                        (buf[gap_rank] - buf[0]) / 0.7
+                    }
+                    NoiseModel::SceneMotion => {
+                        buf.retain(|&b| b < 0.0);
+                        if buf.is_empty() {
+                            0.0
+                        } else {
+                            let mid = buf.len() / 2;
+                            -1.4826 * *buf.select_nth_unstable_by(mid, |p, q| q.total_cmp(p)).1
+                        }
+                    }
                 };
             }
         },
     );
-    let mut sorted = m.clone();
+    let mut sorted = sigma.clone();
     let mid = sorted.len() / 2;
     let floor = *sorted.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1;
-    let scale = (2.0 * kappa * 1.4826) as f32;
-    m.iter_mut().for_each(|v| *v = scale * v.max(floor));
-    m
+    // A static scene's noise varies little across the frame (shot noise grows only with the
+    // square root of brightness), so there σ_i is also capped at STATIC_NOISE_SPREAD floors:
+    // a pixel that rain covers in nearly every frame would otherwise read its rain as noise.
+    let cap = match noise {
+        NoiseModel::Static => STATIC_NOISE_SPREAD * floor,
+        NoiseModel::SceneMotion => f32::INFINITY,
+    };
+    let scale = (2.0 * kappa) as f32;
+    sigma
+        .iter_mut()
+        .for_each(|v| *v = scale * v.clamp(floor, cap.max(floor)));
+    sigma
 }
 
 /// Checks the frames: count, shape, equal sizes, finite values.
@@ -1374,6 +1486,7 @@ pub fn solve(
             &median,
             c0,
             settings.sparsity,
+            settings.noise,
         )));
     }
     let nu = match &resolved.sparsity_map {
@@ -1381,6 +1494,7 @@ pub fn solve(
         None => resolved.sparsity_weight.unwrap_or(0.0),
     };
     let settings = &resolved;
+    let sparse_phase = settings.has_sparsity() && nu > 0.0;
     let mut alpha = initial_alpha(frames, &background, &colors, settings);
     let mut used_angles = vec![0.0f64; k];
     let mut dirs: Vec<[f64; 2]> = used_angles.iter().map(|&a| direction_vector(a)).collect();
@@ -1468,6 +1582,120 @@ pub fn solve(
         estimates = est;
         clip_dir = clip;
     }
+
+    // Debiasing (module docs): the paper's energy (ν = 0) minimised again with α held at 0
+    // off the support the sparse solve chose. This removes the L1 shrinkage of α, and the
+    // upward pull on S that the shrunk α left behind, while the support keeps the
+    // degenerate "darker S, more α" trade of ν = 0 away from the frames that rain missed.
+    let debias = sparse_phase && settings.debias_iterations > 0;
+    if debias {
+        let plain = SolveSettings {
+            sparsity: 0.0,
+            sparsity_weight: None,
+            sparsity_map: None,
+            ..settings.clone()
+        };
+        let support: Vec<Vec<bool>> = alpha
+            .iter()
+            .map(|a| a.iter().map(|&v| v > 0.0).collect())
+            .collect();
+        let eval0 = |alpha: &[Array2<f32>], bg: &Array3<f32>, colors: &[[f32; 3]]| {
+            energy_with_frame_colors(frames, alpha, bg, colors, &dirs, &plain)
+        };
+        // The energy's definition changes here (ν drops out), like at a direction step.
+        e = eval0(&alpha, &background, &colors);
+        records.push(EnergyRecord::new("debias", iterations, e));
+        for it in 1..=settings.debias_iterations {
+            let e_start = e.total;
+            let before = alpha.clone();
+            alpha_step_on(
+                frames,
+                &background,
+                &colors,
+                &dirs,
+                &mut alpha,
+                &plain,
+                Some(&support),
+            );
+            let e_new = eval0(&alpha, &background, &colors);
+            if e_new.total > e.total {
+                alpha = before;
+                reverted += 1;
+            } else {
+                e = e_new;
+            }
+            records.push(EnergyRecord::new("debias-alpha", iterations + it, e));
+
+            let before = background.clone();
+            background_step(frames, &alpha, &colors, &mut background, &plain);
+            let e_new = eval0(&alpha, &background, &colors);
+            if e_new.total > e.total {
+                background = before;
+                reverted += 1;
+            } else {
+                e = e_new;
+            }
+            records.push(EnergyRecord::new("debias-background", iterations + it, e));
+
+            let before = colors.clone();
+            color_step(
+                frames,
+                &alpha,
+                &background,
+                &mut colors,
+                settings.per_frame_color,
+                c_max,
+            );
+            let e_new = eval0(&alpha, &background, &colors);
+            if e_new.total > e.total {
+                colors = before;
+                reverted += 1;
+            } else {
+                e = e_new;
+            }
+            records.push(EnergyRecord::new("debias-color", iterations + it, e));
+            if (e_start - e.total).abs() <= settings.tolerance * e_start.abs().max(1e-30) {
+                break;
+            }
+        }
+    }
+    if settings.robust_background {
+        let plain = SolveSettings {
+            sparsity: 0.0,
+            sparsity_weight: None,
+            sparsity_map: None,
+            ..settings.clone()
+        };
+        let support: Option<Vec<Vec<bool>>> = debias.then(|| {
+            alpha
+                .iter()
+                .map(|a| a.iter().map(|&v| v > 0.0).collect())
+                .collect()
+        });
+        // Redefines the objective for S (L1 data term), so E may rise here.
+        background = robust_background(frames, &alpha, &colors, &background);
+        let s_set = if debias { &plain } else { settings };
+        e = energy_with_frame_colors(frames, &alpha, &background, &colors, &dirs, s_set);
+        records.push(EnergyRecord::new("robust-background", iterations, e));
+        let before = alpha.clone();
+        alpha_step_on(
+            frames,
+            &background,
+            &colors,
+            &dirs,
+            &mut alpha,
+            s_set,
+            support.as_deref(),
+        );
+        let e_new = energy_with_frame_colors(frames, &alpha, &background, &colors, &dirs, s_set);
+        if e_new.total > e.total {
+            alpha = before;
+            reverted += 1;
+        } else {
+            e = e_new;
+        }
+        records.push(EnergyRecord::new("robust-alpha", iterations, e));
+    }
     if no_color {
         progress.note(
             "solve: the mattes are (nearly) empty, so the rain colour could not be \
@@ -1494,6 +1722,67 @@ pub fn solve(
         median,
         sparsity_weight: nu,
     })
+}
+
+/// Samples whose α is at least this carry too little of the background to vote for it
+/// in [`robust_background`] (their de-rained value divides the noise by 1 − α ≤ 0.1).
+pub const ROBUST_ALPHA_MAX: f32 = 0.9;
+
+/// The robust background (module docs): per pixel and channel, the weighted median over
+/// the frames of the de-rained samples `(I_ijk − α_ik C_jk) / (1 − α_ik)` with weights
+/// `1 − α_ik`, which minimises `Σ_k |I_ijk − (1 − α_ik) S_ij − α_ik C_jk|` over S_ij (the
+/// L1 form of math.md §1's data term; each term is `(1 − α)·|S − de-rained sample|`).
+/// Samples with α ≥ [`ROBUST_ALPHA_MAX`] do not vote; a pixel left with no vote keeps
+/// `fallback`'s value (the least-squares S, which fills such pixels from neighbours).
+pub fn robust_background(
+    frames: &[Array3<f32>],
+    alpha: &[Array2<f32>],
+    colors: &[[f32; 3]],
+    fallback: &Array3<f32>,
+) -> Array3<f32> {
+    let (h, w, _) = fallback.dim();
+    let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
+    let alphas: Vec<Cow<[f32]>> = alpha.iter().map(samples2).collect();
+    let fb = samples3(fallback);
+    let mut out = vec![0.0f32; w * h * 3];
+    out.par_chunks_mut(3 * 256).enumerate().for_each_init(
+        || Vec::with_capacity(frames.len()),
+        |votes: &mut Vec<(f32, f32)>, (c, chunk)| {
+            for (o, px) in chunk.chunks_mut(3).enumerate() {
+                let i = c * 256 + o;
+                for j in 0..3 {
+                    votes.clear();
+                    for (k, img) in imgs.iter().enumerate() {
+                        let a = alphas[k][i];
+                        if a < ROBUST_ALPHA_MAX {
+                            let derained = (img[3 * i + j] - a * colors[k][j]) / (1.0 - a);
+                            votes.push((derained, 1.0 - a));
+                        }
+                    }
+                    px[j] = weighted_median(votes).unwrap_or(fb[3 * i + j]);
+                }
+            }
+        },
+    );
+    Array3::from_shape_vec((h, w, 3), out).expect("shape")
+}
+
+/// The lower weighted median of (value, weight) pairs: the smallest value at which the
+/// cumulative weight reaches half the total. None when the total weight is not positive.
+pub fn weighted_median(votes: &mut [(f32, f32)]) -> Option<f32> {
+    let total: f64 = votes.iter().map(|v| v.1 as f64).sum();
+    if total.is_nan() || total <= 0.0 {
+        return None;
+    }
+    votes.sort_unstable_by(|p, q| p.0.total_cmp(&q.0));
+    let mut acc = 0.0f64;
+    for &(v, wt) in votes.iter() {
+        acc += wt as f64;
+        if acc >= 0.5 * total {
+            return Some(v);
+        }
+    }
+    votes.last().map(|v| v.0)
 }
 
 /// The α²-weighted mean of the per-frame colours (their plain mean when α ≡ 0).
