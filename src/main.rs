@@ -92,6 +92,11 @@ struct ExtractArgs {
     /// which dense rain cannot reach.
     #[arg(long)]
     scene_motion: bool,
+    /// Solve the frames as they are, even when the camera drifts (by default a drift of a
+    /// quarter pixel or more is measured by phase correlation and the frames are aligned
+    /// onto the middle one; the report gives the shift of every frame).
+    #[arg(long)]
+    no_align: bool,
     /// Number of strokes to keep in the atlas.
     #[arg(long, value_name = "N")]
     strokes: Option<usize>,
@@ -277,6 +282,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         check_range("--sparsity", k, 0.0, 100.0)?;
         settings.solve.sparsity = k;
     }
+    settings.align = !a.no_align;
     if a.scene_motion {
         settings.solve.noise = rainbake::bake::solve::NoiseModel::SceneMotion;
     }

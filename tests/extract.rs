@@ -407,3 +407,47 @@ fn panned_frames_and_saturated_frames_still_give_a_result() {
     );
     rainbake::pack::Pack::load(&pack).unwrap();
 }
+
+#[test]
+fn a_panning_camera_is_measured_reported_and_aligned() {
+    // Six crops of a photograph 2 px apart: the content moves by −2 px per frame.
+    let tmp = tempfile::tempdir().unwrap();
+    let photo = rainbake::imageio::read_rgb(
+        &repo().join("data/truth/sample-clip/background.png"),
+        rainbake::imageio::Encoding::Linear,
+        rainbake::imageio::DecodeLimits::default(),
+    )
+    .unwrap();
+    let frames: Vec<_> = (0..6)
+        .map(|k| {
+            Array3::from_shape_fn((96, 128, 3), |(y, x, c)| photo[[60 + y, 40 + x + 2 * k, c]])
+        })
+        .collect();
+    let clip = tmp.path().join("pan");
+    write_clip(&clip, &frames);
+    let report = tmp.path().join("r.json");
+    let pack = tmp.path().join("pan.rainpack");
+    let (code, _, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "--report".as_ref(),
+        report.as_os_str(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("the camera moves"), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["aligned"], true);
+    let reference = r["reference_frame"].as_u64().unwrap() as f64;
+    for (k, s) in r["camera_shift_px"].as_array().unwrap().iter().enumerate() {
+        let dx = s["px"][0].as_f64().unwrap();
+        let dy = s["px"][1].as_f64().unwrap();
+        // The frames go through 16-bit sRGB PNGs; 0.15 px is the estimator's precision on
+        // 96×128 frames (tests/align.rs measures it to 0.04 px on binned photographs).
+        assert!(
+            (dx + 2.0 * (k as f64 - reference)).abs() < 0.15 && dy.abs() < 0.15,
+            "frame {k}: shift ({dx}, {dy})"
+        );
+    }
+}

@@ -1,6 +1,7 @@
 //! The offline baker: from a clip of real rain to an asset pack (math.md §1, §2), in
 //! stages that each do one thing:
 //!
+//! 0. [`align`] — camera drift: frames translated onto the middle frame's grid;
 //! 1. [`median`] — temporal median, the solver's initial background;
 //! 2. [`solve`] — EM on the energy of math.md §1 for α, S, C (with [`direction`] per frame);
 //! 3. [`strokes`] — rotate, erode, dilate, blur, label, score, cut into atlas cells;
@@ -8,6 +9,7 @@
 //!    environment's SH from the clean plate (or a panorama);
 //! 5. [`crate::pack`] — the asset pack an artist receives.
 
+pub mod align;
 pub mod direction;
 pub mod median;
 pub mod solve;
@@ -36,6 +38,15 @@ pub struct ExtractSettings {
     pub plate_env: PlateEnvSettings,
     /// Columns of the atlas grid.
     pub atlas_columns: u32,
+    /// Estimate the camera's drift per frame and align the frames onto the middle one
+    /// before solving ([`align`]); off, the frames are solved as they are (the drift is
+    /// still measured and reported).
+    #[serde(default = "yes")]
+    pub align: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for ExtractSettings {
@@ -47,6 +58,7 @@ impl Default for ExtractSettings {
             hfov_deg: 36.0,
             plate_env: PlateEnvSettings::default(),
             atlas_columns: crate::pack::atlas::DEFAULT_COLUMNS,
+            align: true,
         }
     }
 }
@@ -63,6 +75,7 @@ pub enum EnvSource {
 /// Seconds spent in each stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Timings {
+    pub align: f64,
     pub solve: f64,
     pub strokes: f64,
     pub light: f64,
@@ -80,6 +93,14 @@ pub struct Report {
     pub directions_deg: Vec<f64>,
     pub direction_confidence: f64,
     pub rain_color: [f32; 3],
+    /// The camera's translation of every frame against the reference frame, in pixels
+    /// (x right, y down), and the correlation peak that measured it.
+    pub camera_shift_px: Vec<align::Shift>,
+    /// Whether the frames were aligned before solving (α, the background and the strokes
+    /// are then on the reference frame's pixel grid).
+    pub aligned: bool,
+    /// The frame (0-based) the others were aligned to.
+    pub reference_frame: usize,
     pub energy: Vec<solve::EnergyRecord>,
     pub iterations: u32,
     pub converged: bool,
@@ -119,8 +140,46 @@ pub fn extract(
 ) -> Result<Extraction, ExtractError> {
     let t0 = Instant::now();
     let mut notes = Vec::new();
-    let solution = solve::solve(&clip.frames, &settings.solve, progress)?;
-    let t_solve = t0.elapsed().as_secs_f64();
+    solve::validate_frames(&clip.frames)?;
+    progress.stage("align", 0);
+    let reference = clip.frames.len() / 2;
+    let shifts = align::estimate_shifts(&clip.frames, reference);
+    let drift = shifts
+        .iter()
+        .map(|s| s.px[0].abs().max(s.px[1].abs()))
+        .fold(0.0f64, f64::max);
+    let moved = drift >= align::MIN_SHIFT_PX;
+    let aligned_frames;
+    let frames: &[ndarray::Array3<f32>] = if moved && settings.align {
+        aligned_frames = align::align(&clip.frames, &shifts);
+        &aligned_frames
+    } else {
+        &clip.frames
+    };
+    if moved {
+        let msg = if settings.align {
+            format!(
+                "the camera moves: up to {drift:.1} px against frame {} (translation by phase \
+                 correlation); frames were aligned onto it before solving, so α, the \
+                 background and the strokes are on that frame's grid (--no-align to solve \
+                 the frames as they are)",
+                reference + 1
+            )
+        } else {
+            format!(
+                "the camera moves: up to {drift:.1} px against frame {}; the frames were \
+                 solved unaligned (--no-align), so scene edges may appear in α",
+                reference + 1
+            )
+        };
+        progress.note(&msg);
+        notes.push(msg);
+    }
+    let t_align = t0.elapsed().as_secs_f64();
+
+    let t_s = Instant::now();
+    let solution = solve::solve(frames, &settings.solve, progress)?;
+    let t_solve = t_s.elapsed().as_secs_f64();
 
     let t1 = Instant::now();
     let angles = solution.used_angles_deg.clone();
@@ -242,6 +301,9 @@ pub fn extract(
         directions_deg: per_frame,
         direction_confidence: solution.direction.confidence,
         rain_color,
+        camera_shift_px: shifts,
+        aligned: moved && settings.align,
+        reference_frame: reference,
         energy: solution.energy.clone(),
         iterations: solution.iterations,
         converged: solution.converged,
@@ -249,6 +311,7 @@ pub fn extract(
         encoding: clip.encoding,
         env_source,
         timings_s: Timings {
+            align: t_align,
             solve: t_solve,
             strokes: t_strokes,
             light: t_light,
