@@ -107,12 +107,15 @@ pub struct SolveSettings {
     pub lambda: f64,
     /// μ, weight of the α smoothness along the rain direction (paper: 1/4).
     pub mu: f64,
-    /// Cap on EM iterations (one iteration = α, direction, S and C steps).
+    /// Cap on EM iterations (one iteration = α, direction, S and C steps), before the
+    /// debiasing and robust phases.
     ///
-    /// The paper's energy keeps falling slowly long after S has settled: α and C trade
-    /// scale along a shallow valley (μ favours smaller α, so C creeps up towards its bound).
-    /// On the synthetic clips of `tests/solve.rs` the α error is lowest around 8 iterations
-    /// and C then sits within 0.01 of the truth, so the default stops there.
+    /// The energy keeps falling slowly long after S has settled: α and C trade scale along
+    /// a shallow valley (μ and the sparsity prior favour smaller α, so C creeps up towards
+    /// its bound). On the sample clips of `data/` the α error is lowest at 3–4 iterations
+    /// (heavy clip: α RMSE 0.011 at 4, 0.028 at 8, background 50.0 and 53.1 dB; light clip
+    /// α RMSE 0.0019 at 4), and each iteration costs about a ninth of the solve, so the
+    /// default stops at 4.
     pub max_iterations: u32,
     /// Stop when one iteration lowers E by less than this fraction of E.
     pub tolerance: f64,
@@ -171,7 +174,7 @@ impl Default for SolveSettings {
         SolveSettings {
             lambda: 1.0 / 20.0,
             mu: 1.0 / 4.0,
-            max_iterations: 8,
+            max_iterations: 4,
             tolerance: 1e-3,
             epsilon: 1e-6,
             alpha_sweeps: 8,
