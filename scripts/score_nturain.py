@@ -1,0 +1,65 @@
+"""Scores an extracted background on NTURain-style data (a `rain/` and a `gt/` folder of
+the same frames), the way issue 4 asks: PSNR of the luma against the per-pixel temporal
+median of the `gt/` frames, next to the temporal median of the rainy frames.
+
+Luma is BT.601 studio range (Y = 16 + (65.481 R + 128.553 G + 24.966 B)/255, as MATLAB's
+rgb2ycbcr), the convention of the rain-removal literature: with it the rainy median scores
+41.8 dB on ../shared/data/nturain-a1, the figure its README quotes (41.7); full-range
+BT.601 luma gives 40.5 dB for the same images.
+
+With --report (rainbake's report.json of an extract that aligned the frames), the frames
+are first moved by the report's camera shifts (OpenCV warpAffine, bilinear), so the
+reference is on the same pixel grid as the aligned background.
+
+Usage: python scripts/score_nturain.py CLIP_DIR BACKGROUND.png [--report REPORT.json]
+"""
+import argparse
+import glob
+import json
+
+import cv2
+import numpy as np
+
+ap = argparse.ArgumentParser()
+ap.add_argument("clip", help="folder with rain/ and gt/ subfolders of frames")
+ap.add_argument("background", help="rainbake's --background output (16-bit or 8-bit PNG)")
+ap.add_argument("--report", help="rainbake's --report; use its camera shifts when aligned")
+a = ap.parse_args()
+
+
+def frames(sub):
+    paths = sorted(glob.glob(f"{a.clip}/{sub}/*.jpg") + glob.glob(f"{a.clip}/{sub}/*.png"))
+    return [cv2.imread(p)[..., ::-1].astype(np.float64) for p in paths]
+
+
+gt, rain = frames("gt"), frames("rain")
+if a.report:
+    r = json.load(open(a.report))
+    if r.get("aligned"):
+        def move(img, d):
+            m = np.float32([[1, 0, d[0]], [0, 1, d[1]]])
+            return cv2.warpAffine(img, m, (img.shape[1], img.shape[0]),
+                                  flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_REPLICATE)
+        shifts = [s["px"] for s in r["camera_shift_px"]]
+        gt = [move(f, d) for f, d in zip(gt, shifts)]
+        rain = [move(f, d) for f, d in zip(rain, shifts)]
+
+bg = cv2.imread(a.background, cv2.IMREAD_UNCHANGED)[..., ::-1].astype(np.float64)
+bg *= 255.0 / (65535.0 if bg.max() > 255 else 255.0)
+
+
+def luma(img):
+    return 16.0 + (65.481 * img[..., 0] + 128.553 * img[..., 1] + 24.966 * img[..., 2]) / 255.0
+
+
+ref = luma(np.median(np.stack(gt), 0))
+
+
+def psnr(img):
+    return 10 * np.log10(255.0 ** 2 / np.mean((luma(img) - ref) ** 2))
+
+
+print(json.dumps({"median_of_rainy_frames_db": round(psnr(np.median(np.stack(rain), 0)), 2),
+                  "background_db": round(psnr(bg), 2),
+                  "aligned_reference": bool(a.report and json.load(open(a.report)).get("aligned"))}))
