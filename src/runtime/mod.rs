@@ -1,1 +1,466 @@
-//! The thin runtime: renders lit rain strokes over plate frames (issue 5).
+//! The thin runtime (issue 5): renders physically lit rain strokes from a pack over plate
+//! frames, as a scene file describes (math.md §4, §6, §7).
+//!
+//! Data flow per frame t: [`particles::quads`] (a pure function of the seed and t) →
+//! colour per drop from PRT ([`cpu::Lighting`]) → the stroke pass, on the GPU
+//! ([`gpu::GpuRenderer`], `shaders/rain.wgsl`) or its CPU twin ([`cpu::rasterize`]) → the
+//! rain layer composited over the plate ([`cpu::composite`]) → PNG or EXR.
+//!
+//! ```no_run
+//! use rainbake::runtime::{Device, Renderer, scene::Scene};
+//! let pack = rainbake::pack::Pack::load("rain.rainpack".as_ref()).unwrap();
+//! let scene = Scene::load("scene.toml".as_ref()).unwrap();
+//! let mut r = Renderer::new(&pack, &scene, Device::Cpu).unwrap();
+//! let frame = r.render_frame(7).unwrap(); // linear RGB and the rain's own α
+//! # let _ = frame;
+//! ```
+
+pub mod cpu;
+pub mod gpu;
+pub mod particles;
+pub mod scene;
+
+use crate::imageio::{DecodeLimits, Encoding};
+use crate::light::table::TransferTable;
+use crate::pack::{Atlas, Pack};
+use ndarray::{Array2, Array3};
+use particles::{Camera, Particle, Quad, Rain, StrokeShape};
+use scene::{Depth, Plate, Scene, SceneError};
+use std::path::{Path, PathBuf};
+
+/// Where the stroke pass runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Device {
+    /// wgpu, headless (any Vulkan/Metal/DX12 adapter, lavapipe included).
+    Gpu,
+    /// The CPU twin (`cpu.rs`).
+    Cpu,
+}
+
+/// Output file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// 8-bit sRGB PNG (the rain α is not stored).
+    Png,
+    /// 32-bit float linear OpenEXR: channels R, G, B and the rain's own α as `rain.A`.
+    Exr,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error(transparent)]
+    Gpu(#[from] gpu::GpuError),
+    /// A plate, depth or panorama file that is missing or wrong.
+    #[error("{path}: {message}")]
+    Input { path: PathBuf, message: String },
+    /// A frame outside the plate.
+    #[error("frame {index}: {message}")]
+    Frame { index: u64, message: String },
+    #[error("{path}: cannot write: {message}")]
+    Write { path: PathBuf, message: String },
+}
+
+impl RuntimeError {
+    /// True when the user's input is at fault (the CLI's exit code 2).
+    pub fn is_input(&self) -> bool {
+        matches!(
+            self,
+            RuntimeError::Scene(_) | RuntimeError::Input { .. } | RuntimeError::Frame { .. }
+        )
+    }
+}
+
+/// A rendered frame: linear RGB `(h, w, 3)` and the rain's own α `(h, w)`,
+/// `1 − Π(1 − α_i)` over the strokes that survived the depth test.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub rgb: Array3<f32>,
+    pub alpha: Array2<f32>,
+}
+
+enum PlateFrames {
+    Folder { dir: PathBuf, files: Vec<PathBuf> },
+    Color { rgb: [f32; 3], count: u64 },
+}
+
+enum DepthFrames {
+    None,
+    One(Array2<f32>),
+    Folder { files: Vec<PathBuf>, scale: f64 },
+}
+
+enum Backend {
+    Cpu,
+    Gpu(Box<gpu::GpuRenderer>),
+}
+
+/// Renders frames of one scene with one pack.
+pub struct Renderer {
+    camera: Camera,
+    rain: Rain,
+    shapes: Vec<StrokeShape>,
+    atlas: Atlas,
+    table: TransferTable,
+    lighting: cpu::Lighting,
+    compensation: f32,
+    plate: PlateFrames,
+    depth: DepthFrames,
+    backend: Backend,
+    env_sh: Vec<[f32; 3]>,
+}
+
+fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::Input {
+        path: path.to_path_buf(),
+        message: message.to_string(),
+    }
+}
+
+fn list_folder(dir: &Path) -> Result<Vec<PathBuf>, RuntimeError> {
+    let (files, _) = crate::clip::list_frames(dir).map_err(|e| input(dir, e))?;
+    if files.is_empty() {
+        return Err(input(dir, "holds no image files (PNG, JPEG, TIFF, EXR)"));
+    }
+    Ok(files)
+}
+
+/// Reads a depth image as camera depth in metres: a 16-bit greyscale PNG (metres = the
+/// integer × `scale`) or a float image such as EXR (metres = value × `scale`). Values that
+/// are zero, negative or not finite mean "no surface" and become `f32::MAX`.
+pub fn load_depth(
+    path: &Path,
+    scale: f64,
+    width: u32,
+    height: u32,
+) -> Result<Array2<f32>, RuntimeError> {
+    let reader = image::ImageReader::open(path)
+        .map_err(|e| input(path, format!("cannot read: {e}")))?
+        .with_guessed_format()
+        .map_err(|e| input(path, format!("cannot read: {e}")))?;
+    let format = reader.format();
+    let (w, h) = reader
+        .into_dimensions()
+        .map_err(|e| input(path, format!("not a readable image: {e}")))?;
+    if w != width || h != height {
+        return Err(input(
+            path,
+            format!("depth is {w}×{h}, the camera is {width}×{height}"),
+        ));
+    }
+    let raw: Vec<f32> = if format == Some(image::ImageFormat::Png) {
+        let img = image::ImageReader::open(path)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| input(path, format!("cannot read: {e}")))?
+            .decode()
+            .map_err(|e| input(path, format!("corrupt image: {e}")))?;
+        match img {
+            image::DynamicImage::ImageLuma16(g) => {
+                g.into_raw().into_iter().map(|v| v as f32).collect()
+            }
+            image::DynamicImage::ImageLumaA16(g) => {
+                g.into_raw().chunks(2).map(|v| v[0] as f32).collect()
+            }
+            _ => {
+                return Err(input(
+                    path,
+                    "a depth PNG must be 16-bit greyscale (value × depth.scale = metres)",
+                ));
+            }
+        }
+    } else {
+        crate::imageio::read_gray(path, DecodeLimits::default())
+            .map_err(|e| input(path, e))?
+            .into_raw_vec_and_offset()
+            .0
+    };
+    let m = raw
+        .into_iter()
+        .map(|v| {
+            let d = v as f64 * scale;
+            if d.is_finite() && d > 0.0 {
+                d as f32
+            } else {
+                f32::MAX
+            }
+        })
+        .collect();
+    Ok(Array2::from_shape_vec((height as usize, width as usize), m).expect("shape checked"))
+}
+
+impl Renderer {
+    /// Prepares a scene: particles, lighting (the pack's environment or the scene's
+    /// panorama), the plate and depth sources, and the device.
+    pub fn new(pack: &Pack, scene: &Scene, device: Device) -> Result<Renderer, RuntimeError> {
+        let camera = Camera::from_scene(scene);
+        let shapes = particles::stroke_shapes(pack);
+        let rain = Rain::from_scene(scene, shapes.len() as u32);
+        let bands = pack.light.optics.bands;
+        let env_sh = if scene.lighting.env == "pack" {
+            pack.light.env_sh.clone()
+        } else {
+            let p = PathBuf::from(&scene.lighting.env);
+            let pano = crate::light::envmap::load_panorama(&p).map_err(|e| input(&p, e))?;
+            crate::light::envmap::project_equirect(&pano, bands)
+        };
+        let lighting = cpu::Lighting::new(&pack.light, &env_sh, scene.lighting.prt);
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        let plate = match scene.plate() {
+            Plate::Frames(dir) => {
+                let files = list_folder(&dir)?;
+                PlateFrames::Folder { dir, files }
+            }
+            Plate::Color { rgb, count } => PlateFrames::Color { rgb, count },
+        };
+        let depth = match scene.depth() {
+            Depth::None => DepthFrames::None,
+            Depth::Image { path, scale } => DepthFrames::One(load_depth(&path, scale, w, h)?),
+            Depth::Folder { path, scale } => DepthFrames::Folder {
+                files: list_folder(&path)?,
+                scale,
+            },
+        };
+        let compensation = scene.lighting.compensation as f32;
+        let backend = match device {
+            Device::Cpu => Backend::Cpu,
+            Device::Gpu => Backend::Gpu(Box::new(gpu::GpuRenderer::new(
+                w,
+                h,
+                &pack.atlas,
+                &pack.light.table,
+                &lighting,
+                compensation,
+                !matches!(depth, DepthFrames::None),
+            )?)),
+        };
+        Ok(Renderer {
+            camera,
+            rain,
+            shapes,
+            atlas: pack.atlas.clone(),
+            table: pack.light.table.clone(),
+            lighting,
+            compensation,
+            plate,
+            depth,
+            backend,
+            env_sh,
+        })
+    }
+
+    /// Frames the plate has (a folder's file count, or a solid colour's `count`).
+    pub fn frame_count(&self) -> u64 {
+        match &self.plate {
+            PlateFrames::Folder { files, .. } => files.len() as u64,
+            PlateFrames::Color { count, .. } => *count,
+        }
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    pub fn rain(&self) -> &Rain {
+        &self.rain
+    }
+
+    pub fn lighting(&self) -> &cpu::Lighting {
+        &self.lighting
+    }
+
+    /// The environment SH the rain is lit by.
+    pub fn env_sh(&self) -> &[[f32; 3]] {
+        &self.env_sh
+    }
+
+    pub fn compensation(&self) -> f32 {
+        self.compensation
+    }
+
+    /// The device in words ("cpu" or the GPU adapter).
+    pub fn device_name(&self) -> String {
+        match &self.backend {
+            Backend::Cpu => "cpu".into(),
+            Backend::Gpu(g) => g.adapter().to_string(),
+        }
+    }
+
+    /// The GPU renderer, when the stroke pass runs there (benchmarks use it directly).
+    pub fn gpu(&mut self) -> Option<&mut gpu::GpuRenderer> {
+        match &mut self.backend {
+            Backend::Gpu(g) => Some(g),
+            Backend::Cpu => None,
+        }
+    }
+
+    /// Every particle of frame `index`, in id order, culled or not.
+    pub fn particles(&self, index: u64) -> Vec<Particle> {
+        particles::particles(&self.rain, &self.camera, index)
+    }
+
+    /// The draw list of frame `index` (far to near) and the particle id of each quad.
+    pub fn quads(&self, index: u64) -> (Vec<Quad>, Vec<u64>) {
+        particles::quads(
+            &self.rain,
+            &self.camera,
+            &self.shapes,
+            (self.atlas.cell_width, self.atlas.cell_height),
+            index,
+        )
+    }
+
+    /// Rain colour C of each quad (the CPU twin's; the GPU computes its own in the vertex
+    /// stage with the same arithmetic).
+    pub fn colors(&self, quads: &[Quad]) -> Vec<[f32; 3]> {
+        use rayon::prelude::*;
+        quads
+            .par_iter()
+            .map_init(Vec::new, |s, q| self.lighting.color(&self.table, q.dir, s))
+            .collect()
+    }
+
+    /// The plate of frame `index`, linear RGB.
+    pub fn plate(&self, index: u64) -> Result<Array3<f32>, RuntimeError> {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let n = self.frame_count();
+        if index >= n {
+            return Err(RuntimeError::Frame {
+                index,
+                message: format!("the plate has {n} frames (0 to {})", n.saturating_sub(1)),
+            });
+        }
+        match &self.plate {
+            PlateFrames::Color { rgb, .. } => {
+                Ok(Array3::from_shape_fn((h, w, 3), |(_, _, c)| rgb[c]))
+            }
+            PlateFrames::Folder { dir, files } => {
+                let path = &files[index as usize];
+                let img = crate::imageio::read_rgb(path, Encoding::Linear, DecodeLimits::default())
+                    .map_err(|e| input(path, e))?;
+                let (ih, iw, _) = img.dim();
+                if (iw, ih) != (w, h) {
+                    return Err(input(
+                        path,
+                        format!(
+                            "plate frame is {iw}×{ih} but the scene's camera is {w}×{h} (plate folder {})",
+                            dir.display()
+                        ),
+                    ));
+                }
+                Ok(img)
+            }
+        }
+    }
+
+    /// The plate depth of frame `index` (metres, `f32::MAX` for no surface), if any.
+    pub fn depth(&self, index: u64) -> Result<Option<Array2<f32>>, RuntimeError> {
+        match &self.depth {
+            DepthFrames::None => Ok(None),
+            DepthFrames::One(d) => Ok(Some(d.clone())),
+            DepthFrames::Folder { files, scale } => {
+                let path = files
+                    .get(index as usize)
+                    .ok_or_else(|| RuntimeError::Frame {
+                        index,
+                        message: format!("the depth folder has {} frames", files.len()),
+                    })?;
+                load_depth(path, *scale, self.camera.width, self.camera.height).map(Some)
+            }
+        }
+    }
+
+    /// Renders frame `index` (0-based into the plate).
+    pub fn render_frame(&mut self, index: u64) -> Result<Frame, RuntimeError> {
+        let plate = self.plate(index)?;
+        let depth = self.depth(index)?;
+        let (quads, _) = self.quads(index);
+        self.render_quads(&quads, &plate, depth.as_ref())
+    }
+
+    /// Renders a given draw list over a given plate (tests and benchmarks feed their own).
+    pub fn render_quads(
+        &mut self,
+        quads: &[Quad],
+        plate: &Array3<f32>,
+        depth: Option<&Array2<f32>>,
+    ) -> Result<Frame, RuntimeError> {
+        let layer = match &mut self.backend {
+            Backend::Gpu(g) => g.render(quads, plate, depth)?,
+            Backend::Cpu => {
+                let colors = self.colors(quads);
+                cpu::rasterize(quads, &colors, &self.atlas, plate, depth, self.compensation)
+            }
+        };
+        let (rgb, alpha) = cpu::composite(&layer, plate);
+        Ok(Frame { rgb, alpha })
+    }
+
+    /// The particles and quads of frame `index` as JSON, with everything an independent
+    /// implementation needs to redo the frame (camera, lighting weights, compensation).
+    pub fn dump(&self, index: u64) -> serde_json::Value {
+        let parts = self.particles(index);
+        let (quads, ids) = self.quads(index);
+        let k = &self.camera.intrinsics;
+        let light = &self.lighting;
+        serde_json::json!({
+            "frame": index,
+            "camera": {
+                "width": self.camera.width, "height": self.camera.height,
+                "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                "exposure_s": self.camera.exposure_s, "fps": self.camera.fps,
+                "near": self.camera.near, "far": self.camera.far,
+            },
+            "atlas": {
+                "cell_width": self.atlas.cell_width, "cell_height": self.atlas.cell_height,
+                "columns": self.atlas.columns,
+            },
+            "strokes": self.shapes.iter().map(|s| [s.length_px, s.width_px]).collect::<Vec<_>>(),
+            "lighting": {
+                "prt": light.prt, "bands": light.bands, "env_sh": self.env_sh,
+                "compensation": self.compensation,
+            },
+            "particles": parts,
+            "quads": quads,
+            "quad_ids": ids,
+        })
+    }
+}
+
+/// Writes a frame atomically: PNG (8-bit sRGB of the RGB) or EXR (linear f32 R, G, B and
+/// the rain's α as channel `rain.A`).
+pub fn write_frame(frame: &Frame, path: &Path, format: Format) -> Result<(), RuntimeError> {
+    let werr = |m: String| RuntimeError::Write {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    match format {
+        Format::Png => {
+            crate::imageio::write_png_srgb(path, &frame.rgb).map_err(|e| werr(e.to_string()))
+        }
+        Format::Exr => {
+            use exr::prelude::*;
+            let (h, w, _) = frame.rgb.dim();
+            let chan = |name: &str, v: Vec<f32>| AnyChannel::new(name, FlatSamples::F32(v));
+            let plane = |j: usize| frame.rgb.iter().skip(j).step_by(3).copied().collect();
+            let channels = AnyChannels::sort(SmallVec::from_vec(vec![
+                chan("R", plane(0)),
+                chan("G", plane(1)),
+                chan("B", plane(2)),
+                chan("rain.A", frame.alpha.iter().copied().collect()),
+            ]));
+            let layer = Layer::new(
+                (w, h),
+                LayerAttributes::default(),
+                exr::image::Encoding::FAST_LOSSLESS,
+                channels,
+            );
+            let mut bytes = std::io::Cursor::new(Vec::new());
+            Image::from_layer(layer)
+                .write()
+                .to_buffered(&mut bytes)
+                .map_err(|e| werr(e.to_string()))?;
+            crate::atomic::write_file(path, bytes.get_ref()).map_err(|e| werr(e.to_string()))
+        }
+    }
+}

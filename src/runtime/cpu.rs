@@ -1,0 +1,242 @@
+//! The CPU twin: the executable specification of `shaders/rain.wgsl`, and the fallback
+//! renderer (`--device cpu`). Every stage here has its WGSL counterpart with the same
+//! arithmetic, in the same order; tests compare the two pixel by pixel.
+//!
+//! # The compositing model
+//!
+//! Strokes are drawn far to near (the order [`crate::runtime::particles::quads`] returns),
+//! each with the premultiplied "over" operator into a rain layer that starts transparent:
+//!
+//! ```text
+//! src   = (α·C',  α)          C' = C + c·B          (math.md §4, B = the plate pixel)
+//! layer = src + (1 − src.a)·layer
+//! out   = layer.rgb + (1 − layer.a)·B,    rain α = layer.a = 1 − Π(1 − α_i)
+//! ```
+//!
+//! "Over" is associative, so this equals blending every stroke directly over the plate,
+//! `out = α C' + (1 − α) B` one stroke at a time; keeping the layer separate gives the
+//! rain's own α for compositors and leaves the plate bit for bit where no rain falls.
+
+use crate::light::LightData;
+use crate::light::sh::ShBasis;
+use crate::light::table::TransferTable;
+use crate::pack::Atlas;
+use crate::runtime::particles::Quad;
+use crate::runtime::scene::Prt;
+use ndarray::{Array2, Array3};
+use rayon::prelude::*;
+
+/// The lighting both twins use: per SH coefficient k, three weights (one per channel) that
+/// turn the drop's transfer data into colour, `C_j = Σ_k x_k(v) · W_k,j` (math.md §4).
+///
+/// * Table: `x_k = t_k(v)`, the bilinear cube-map lookup of the table baked for the green
+///   index, and `W_k,j = e_k,j · z_l,j / z_l,1` (zonal rotation is linear in z_l, so band l
+///   of channel j is the green band rescaled; a band with z_l,1 = 0 is left unscaled).
+/// * Closed form: `x_k = Y_k(v)` and `W_k,j = sqrt(4π/(2l+1)) z_l,j e_k,j`, i.e.
+///   `t_lm(v) = sqrt(4π/(2l+1)) z_l Y_lm(v)` folded into the weights.
+#[derive(Clone, Debug)]
+pub struct Lighting {
+    pub prt: Prt,
+    pub bands: u32,
+    /// bands² weights, linear RGB.
+    pub weights: Vec<[f32; 3]>,
+    basis: ShBasis,
+}
+
+impl Lighting {
+    /// Weights from the pack's light data and an environment's SH (the pack's own or a
+    /// panorama's), for the chosen PRT.
+    pub fn new(light: &LightData, env_sh: &[[f32; 3]], prt: Prt) -> Lighting {
+        let bands = light.optics.bands;
+        let n = (bands * bands) as usize;
+        let weights = (0..n)
+            .map(|k| {
+                let l = (k as f64).sqrt().floor() as usize;
+                let z = light.zonal.get(l).copied().unwrap_or([0.0; 3]);
+                let e = env_sh.get(k).copied().unwrap_or([0.0; 3]);
+                let mut w = [0.0f32; 3];
+                for j in 0..3 {
+                    let f = match prt {
+                        Prt::Table => {
+                            if z[1].abs() > 1e-300 {
+                                z[j] / z[1]
+                            } else {
+                                1.0
+                            }
+                        }
+                        // math.md §4: Funk–Hecke factor of the zonal kernel.
+                        Prt::ClosedForm => {
+                            (4.0 * std::f64::consts::PI / (2 * l + 1) as f64).sqrt() * z[j]
+                        }
+                    };
+                    w[j] = (f * e[j] as f64) as f32;
+                }
+                w
+            })
+            .collect();
+        Lighting {
+            prt,
+            bands,
+            weights,
+            basis: ShBasis::new(bands),
+        }
+    }
+
+    /// Rain colour C for a drop seen along the unit world direction `dir`.
+    pub fn color(&self, table: &TransferTable, dir: [f32; 3], scratch: &mut Vec<f64>) -> [f32; 3] {
+        let n = self.weights.len();
+        scratch.resize(n, 0.0);
+        match self.prt {
+            Prt::Table => {
+                let mut t = vec![0.0f32; n];
+                table.lookup(dir, &mut t);
+                for (d, s) in scratch.iter_mut().zip(&t) {
+                    *d = *s as f64;
+                }
+            }
+            Prt::ClosedForm => {
+                self.basis
+                    .eval([dir[0] as f64, dir[1] as f64, dir[2] as f64], scratch);
+            }
+        }
+        let mut c = [0.0f64; 3];
+        for (x, w) in scratch.iter().zip(&self.weights) {
+            for j in 0..3 {
+                c[j] += x * w[j] as f64;
+            }
+        }
+        [c[0] as f32, c[1] as f32, c[2] as f32]
+    }
+}
+
+/// Bilinear sample of atlas cell `cell` at cell-pixel coordinates (x, y) measured between
+/// texel centres (texel (0,0)'s centre is at (0,0)), clamped to the cell's edge so a
+/// stroke never bleeds into its neighbour.
+pub fn sample_matte(atlas: &Atlas, cell: u32, x: f32, y: f32) -> f32 {
+    let (cw, ch) = (atlas.cell_width as i32, atlas.cell_height as i32);
+    let cols = atlas.columns.max(1);
+    let ox = ((cell % cols) * atlas.cell_width) as i32;
+    let oy = ((cell / cols) * atlas.cell_height) as i32;
+    let x = x.clamp(0.0, (cw - 1) as f32);
+    let y = y.clamp(0.0, (ch - 1) as f32);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let (x0, y0) = (x0 as i32, y0 as i32);
+    let (x1, y1) = ((x0 + 1).min(cw - 1), (y0 + 1).min(ch - 1));
+    let w = atlas.width() as usize;
+    let at =
+        |xx: i32, yy: i32| atlas.pixels[(oy + yy) as usize * w + (ox + xx) as usize] as f32 / 255.0;
+    let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+    let bot = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+    top * (1.0 - fy) + bot * fy
+}
+
+/// Matte α of `q` at the pixel whose centre is `p` (pixel coordinates), or 0 outside the
+/// quad. The stroke's cell is stretched over the quad: columns across, rows along `axis`.
+pub fn quad_alpha(atlas: &Atlas, q: &Quad, p: [f32; 2]) -> f32 {
+    let d = [p[0] - q.center[0], p[1] - q.center[1]];
+    let a = d[0] * q.axis[0] + d[1] * q.axis[1];
+    let b = d[0] * q.axis[1] - d[1] * q.axis[0];
+    if a.abs() > q.half[0] || b.abs() > q.half[1] {
+        return 0.0;
+    }
+    let col = (b / q.half[1] + 1.0) * 0.5 * atlas.cell_width as f32;
+    let row = (a / q.half[0] + 1.0) * 0.5 * atlas.cell_height as f32;
+    sample_matte(atlas, q.cell, col - 0.5, row - 0.5) * q.alpha_scale
+}
+
+/// Pixel bounds [x0, x1) × [y0, y1) a quad can touch inside a `width` × `height` image.
+pub fn quad_bounds(q: &Quad, width: u32, height: u32) -> (usize, usize, usize, usize) {
+    let ex = (q.axis[0] * q.half[0]).abs() + (q.axis[1] * q.half[1]).abs();
+    let ey = (q.axis[1] * q.half[0]).abs() + (q.axis[0] * q.half[1]).abs();
+    let clampx = |v: f32| (v.max(0.0) as usize).min(width as usize);
+    let clampy = |v: f32| (v.max(0.0) as usize).min(height as usize);
+    (
+        clampx((q.center[0] - ex).floor()),
+        clampx((q.center[0] + ex).ceil() + 1.0),
+        clampy((q.center[1] - ey).floor()),
+        clampy((q.center[1] + ey).ceil() + 1.0),
+    )
+}
+
+/// Draws the quads in order into a premultiplied RGBA rain layer (row-major, width ×
+/// height), as the fragment stage and the blend state do on the GPU. `colors[i]` is quad
+/// i's C; `depth` holds the plate's camera depth per pixel (metres; `f32::MAX` where there
+/// is no surface), and a fragment whose drop is deeper is discarded (math.md §6).
+pub fn rasterize(
+    quads: &[Quad],
+    colors: &[[f32; 3]],
+    atlas: &Atlas,
+    plate: &Array3<f32>,
+    depth: Option<&Array2<f32>>,
+    compensation: f32,
+) -> Vec<[f32; 4]> {
+    let (h, w, _) = plate.dim();
+    let mut layer = vec![[0.0f32; 4]; w * h];
+    if w == 0 || h == 0 {
+        return layer;
+    }
+    const BAND: usize = 8;
+    let bounds: Vec<_> = quads
+        .iter()
+        .map(|q| quad_bounds(q, w as u32, h as u32))
+        .collect();
+    layer
+        .par_chunks_mut(w * BAND)
+        .enumerate()
+        .for_each(|(band, rows)| {
+            let r0 = band * BAND;
+            let r1 = r0 + rows.len() / w;
+            for (i, q) in quads.iter().enumerate() {
+                let (x0, x1, y0, y1) = bounds[i];
+                if y1 <= r0 || y0 >= r1 || x0 >= x1 {
+                    continue;
+                }
+                let c = colors[i];
+                for y in y0.max(r0)..y1.min(r1) {
+                    for x in x0..x1 {
+                        if let Some(dm) = depth
+                            && q.depth > dm[[y, x]]
+                        {
+                            continue;
+                        }
+                        let alpha = quad_alpha(atlas, q, [x as f32 + 0.5, y as f32 + 0.5]);
+                        if alpha <= 0.0 {
+                            continue;
+                        }
+                        let b = [plate[[y, x, 0]], plate[[y, x, 1]], plate[[y, x, 2]]];
+                        let dst = &mut rows[(y - r0) * w + x];
+                        let keep = 1.0 - alpha;
+                        for j in 0..3 {
+                            // math.md §4: C' = C + c·B, premultiplied by α.
+                            let src = alpha * (c[j] + compensation * b[j]);
+                            dst[j] = src + keep * dst[j];
+                        }
+                        dst[3] = alpha + keep * dst[3];
+                    }
+                }
+            }
+        });
+    layer
+}
+
+/// `out = layer.rgb + (1 − layer.a)·B` and the rain's α (see the module doc).
+pub fn composite(layer: &[[f32; 4]], plate: &Array3<f32>) -> (Array3<f32>, Array2<f32>) {
+    let (h, w, _) = plate.dim();
+    let mut rgb = plate.clone();
+    let mut alpha = Array2::<f32>::zeros((h, w));
+    for y in 0..h {
+        for x in 0..w {
+            let l = layer[y * w + x];
+            if l == [0.0; 4] {
+                continue;
+            }
+            let keep = 1.0 - l[3];
+            for j in 0..3 {
+                rgb[[y, x, j]] = l[j] + keep * plate[[y, x, j]];
+            }
+            alpha[[y, x]] = l[3];
+        }
+    }
+    (rgb, alpha)
+}

@@ -1,0 +1,677 @@
+//! The wgpu renderer: headless, one render pass of instanced quads (`shaders/rain.wgsl`)
+//! into a transparent Rgba16Float rain layer, read back to the host.
+//!
+//! Resources (all plain, nothing filtered, so any Vulkan/Metal/DX12 driver and lavapipe
+//! behave alike): the atlas as an R8Unorm texture read with `textureLoad` and bilinear
+//! arithmetic in the shader (the same as `cpu::sample_matte`); the transfer table and the
+//! colour weights as storage buffers (f32 textures are not filterable everywhere; the
+//! shader ports `TransferTable::lookup`, seams and corners included); the plate as an
+//! Rgba32Float texture and the depth as R32Float, both read with `textureLoad`.
+
+use crate::light::table::TransferTable;
+use crate::pack::Atlas;
+use crate::runtime::cpu::Lighting;
+use crate::runtime::particles::Quad;
+use crate::runtime::scene::Prt;
+use ndarray::{Array2, Array3};
+use std::sync::{Arc, Mutex};
+
+/// The shader, compiled into the binary.
+pub const RAIN_WGSL: &str = include_str!("../../shaders/rain.wgsl");
+
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error(
+        "no GPU adapter ({0}). Render with `--device cpu`, or install a Vulkan driver \
+         (e.g. `apt-get install mesa-vulkan-drivers libvulkan1` for the lavapipe CPU driver)"
+    )]
+    NoAdapter(String),
+    #[error("the GPU refused the device: {0}. Render with `--device cpu`")]
+    Device(String),
+    #[error("the GPU cannot hold this scene: {0}. Render with `--device cpu`")]
+    Limits(String),
+    #[error("GPU error: {0}")]
+    Validation(String),
+    #[error("cannot read the frame back from the GPU: {0}")]
+    Readback(String),
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    size: [f32; 2],
+    compensation: f32,
+    bands: u32,
+    table_res: u32,
+    prt: u32,
+    has_depth: u32,
+    cell_w: u32,
+    cell_h: u32,
+    atlas_cols: u32,
+    _pad: [u32; 2],
+}
+
+/// Bytes the renderer keeps on the GPU, per resource.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct GpuMemory {
+    pub table_bytes: u64,
+    pub weights_bytes: u64,
+    pub atlas_bytes: u64,
+    pub plate_bytes: u64,
+    pub depth_bytes: u64,
+    pub target_bytes: u64,
+    pub instance_bytes: u64,
+}
+
+pub struct GpuRenderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::RenderPipeline,
+    bare_pipeline: wgpu::RenderPipeline,
+    bind_group: wgpu::BindGroup,
+    plate_tex: wgpu::Texture,
+    depth_tex: wgpu::Texture,
+    target: wgpu::Texture,
+    target_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    instances: wgpu::Buffer,
+    width: u32,
+    height: u32,
+    has_depth: bool,
+    padded_row: u32,
+    memory: GpuMemory,
+    adapter: String,
+    errors: Arc<Mutex<Vec<String>>>,
+}
+
+const INSTANCE_ATTRS: [wgpu::VertexAttribute; 7] = wgpu::vertex_attr_array![
+    0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32, 4 => Float32,
+    5 => Float32x3, 6 => Uint32
+];
+
+fn texture(
+    device: &wgpu::Device,
+    label: &str,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    })
+}
+
+fn write_tex(queue: &wgpu::Queue, tex: &wgpu::Texture, bytes: &[u8], bpp: u32) {
+    let size = tex.size();
+    queue.write_texture(
+        wgpu::TexelCopyTextureInfo {
+            texture: tex,
+            mip_level: 0,
+            origin: wgpu::Origin3d::ZERO,
+            aspect: wgpu::TextureAspect::All,
+        },
+        bytes,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(size.width * bpp),
+            rows_per_image: Some(size.height),
+        },
+        size,
+    );
+}
+
+/// IEEE binary16 → f32 (the render target's texels).
+pub fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h as u32) & 0x8000) << 16;
+    let exp = ((h >> 10) & 0x1f) as u32;
+    let man = (h & 0x3ff) as u32;
+    let bits = match exp {
+        0 if man == 0 => sign,
+        0 => {
+            // Subnormal: value = man · 2^−24.
+            let v = man as f32 * (1.0 / 16_777_216.0);
+            return if sign != 0 { -v } else { v };
+        }
+        31 => sign | 0x7f80_0000 | (man << 13),
+        e => sign | ((e + 112) << 23) | (man << 13),
+    };
+    f32::from_bits(bits)
+}
+
+impl GpuRenderer {
+    /// Opens a headless device and uploads the atlas and the lighting. `table` is needed
+    /// only for [`Prt::Table`].
+    pub fn new(
+        width: u32,
+        height: u32,
+        atlas: &Atlas,
+        table: &TransferTable,
+        lighting: &Lighting,
+        compensation: f32,
+        has_depth: bool,
+    ) -> Result<GpuRenderer, GpuError> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        let info = adapter.get_info();
+        let alimits = adapter.limits();
+        let need = |what: &str, have: u64, want: u64| {
+            if want > have {
+                Err(GpuError::Limits(format!(
+                    "{what} needs {want}, the adapter allows {have}"
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        let table_bytes = if lighting.prt == Prt::Table {
+            (table.data.len() * 4) as u64
+        } else {
+            16
+        };
+        need(
+            "the transfer table's storage buffer",
+            alimits.max_storage_buffer_binding_size,
+            table_bytes,
+        )?;
+        need(
+            "the frame width",
+            alimits.max_texture_dimension_2d as u64,
+            width.max(height).max(atlas.width()).max(atlas.height()) as u64,
+        )?;
+        let mut limits = wgpu::Limits::downlevel_defaults().using_resolution(alimits.clone());
+        limits.max_storage_buffer_binding_size = alimits.max_storage_buffer_binding_size;
+        limits.max_buffer_size = alimits.max_buffer_size;
+        limits.max_storage_buffers_per_shader_stage = 2;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("rainbake"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits,
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::Device(e.to_string()))?;
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        {
+            let errors = errors.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut v) = errors.lock() {
+                    v.push(e.to_string());
+                }
+            }));
+        }
+
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("rain.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(RAIN_WGSL.into()),
+        });
+
+        use wgpu::ShaderStages as S;
+        let tex_entry = |binding: u32| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: S::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let storage_entry = |binding: u32| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: S::VERTEX,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only: true },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("rain"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: S::VERTEX | S::FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                storage_entry(1),
+                storage_entry(2),
+                tex_entry(3),
+                tex_entry(4),
+                tex_entry(5),
+            ],
+        });
+
+        use wgpu::util::DeviceExt;
+        let params = Params {
+            size: [width as f32, height as f32],
+            compensation,
+            bands: lighting.bands,
+            table_res: table.resolution,
+            prt: match lighting.prt {
+                Prt::Table => 0,
+                Prt::ClosedForm => 1,
+            },
+            has_depth: has_depth as u32,
+            cell_w: atlas.cell_width,
+            cell_h: atlas.cell_height,
+            atlas_cols: atlas.columns.max(1),
+            _pad: [0; 2],
+        };
+        let params_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::bytes_of(&params),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let table_data: &[f32] = if lighting.prt == Prt::Table && !table.data.is_empty() {
+            &table.data
+        } else {
+            &[0.0; 4]
+        };
+        let table_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("transfer table"),
+            contents: bytemuck::cast_slice(table_data),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let mut w4: Vec<[f32; 4]> = lighting
+            .weights
+            .iter()
+            .map(|w| [w[0], w[1], w[2], 0.0])
+            .collect();
+        if w4.is_empty() {
+            w4.push([0.0; 4]);
+        }
+        let weights_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("colour weights"),
+            contents: bytemuck::cast_slice(&w4),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let copy_dst = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
+        let atlas_tex = texture(
+            &device,
+            "atlas",
+            atlas.width().max(1),
+            atlas.height().max(1),
+            wgpu::TextureFormat::R8Unorm,
+            copy_dst,
+        );
+        if atlas.width() > 0 && atlas.height() > 0 {
+            // R8 rows need no padding for write_texture (only buffer copies do).
+            write_tex(&queue, &atlas_tex, &atlas.pixels, 1);
+        }
+        let plate_tex = texture(
+            &device,
+            "plate",
+            width,
+            height,
+            wgpu::TextureFormat::Rgba32Float,
+            copy_dst,
+        );
+        let (dw, dh) = if has_depth { (width, height) } else { (1, 1) };
+        let depth_tex = texture(
+            &device,
+            "depth",
+            dw,
+            dh,
+            wgpu::TextureFormat::R32Float,
+            copy_dst,
+        );
+        let target = texture(
+            &device,
+            "rain layer",
+            width,
+            height,
+            wgpu::TextureFormat::Rgba16Float,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let target_view = target.create_view(&Default::default());
+        let view = |t: &wgpu::Texture| t.create_view(&Default::default());
+        let (av, pv, dv) = (view(&atlas_tex), view(&plate_tex), view(&depth_tex));
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("rain"),
+            layout: &layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: params_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: table_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: weights_buf.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: wgpu::BindingResource::TextureView(&av),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: wgpu::BindingResource::TextureView(&pv),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: wgpu::BindingResource::TextureView(&dv),
+                },
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("rain"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        // Premultiplied "over", the same in colour and alpha (cpu.rs module doc).
+        let over = wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::One,
+            dst_factor: wgpu::BlendFactor::OneMinusSrcAlpha,
+            operation: wgpu::BlendOperation::Add,
+        };
+        let make_pipeline = |vs: &str, fs: &str| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(fs),
+                layout: Some(&pipeline_layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some(vs),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<Quad>() as u64,
+                        step_mode: wgpu::VertexStepMode::Instance,
+                        attributes: &INSTANCE_ATTRS,
+                    })],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleStrip,
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: None,
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: wgpu::TextureFormat::Rgba16Float,
+                        blend: Some(wgpu::BlendState {
+                            color: over,
+                            alpha: over,
+                        }),
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipeline = make_pipeline("vs_main", "fs_main");
+        let bare_pipeline = make_pipeline("vs_bare", "fs_bare");
+        let padded_row = (width * 8).div_ceil(256) * 256;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: padded_row as u64 * height as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        let instances = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("instances"),
+            size: 64 * std::mem::size_of::<Quad>() as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let memory = GpuMemory {
+            table_bytes: table_data.len() as u64 * 4,
+            weights_bytes: w4.len() as u64 * 16,
+            atlas_bytes: atlas.pixels.len() as u64,
+            plate_bytes: width as u64 * height as u64 * 16,
+            depth_bytes: dw as u64 * dh as u64 * 4,
+            target_bytes: width as u64 * height as u64 * 8,
+            instance_bytes: instances.size(),
+        };
+        let r = GpuRenderer {
+            device,
+            queue,
+            pipeline,
+            bare_pipeline,
+            bind_group,
+            plate_tex,
+            depth_tex,
+            target,
+            target_view,
+            readback,
+            instances,
+            width,
+            height,
+            has_depth,
+            padded_row,
+            memory,
+            adapter: format!("{} ({:?}, {})", info.name, info.backend, info.driver),
+            errors,
+        };
+        r.check()?;
+        Ok(r)
+    }
+
+    /// The adapter in words (name, backend, driver).
+    pub fn adapter(&self) -> &str {
+        &self.adapter
+    }
+
+    pub fn memory(&self) -> GpuMemory {
+        self.memory
+    }
+
+    fn check(&self) -> Result<(), GpuError> {
+        let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
+        let mut e = self
+            .errors
+            .lock()
+            .map_err(|_| GpuError::Validation("poisoned".into()))?;
+        if e.is_empty() {
+            Ok(())
+        } else {
+            Err(GpuError::Validation(std::mem::take(&mut *e).join("; ")))
+        }
+    }
+
+    fn upload_instances(&mut self, quads: &[Quad]) {
+        let need = std::mem::size_of_val(quads) as u64;
+        if need > self.instances.size() {
+            self.instances = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("instances"),
+                size: need.next_power_of_two(),
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.memory.instance_bytes = self.instances.size();
+        }
+        if !quads.is_empty() {
+            self.queue
+                .write_buffer(&self.instances, 0, bytemuck::cast_slice(quads));
+        }
+    }
+
+    /// Uploads the plate and depth (depth: `f32::MAX` where there is no surface) for
+    /// the next [`Self::draw`].
+    pub fn set_plate(&mut self, plate: &Array3<f32>, depth: Option<&Array2<f32>>) {
+        let (h, w, _) = plate.dim();
+        if w as u32 != self.width || h as u32 != self.height {
+            return;
+        }
+        let mut rgba = Vec::with_capacity(w * h * 4);
+        for y in 0..h {
+            for x in 0..w {
+                rgba.extend_from_slice(&[
+                    plate[[y, x, 0]],
+                    plate[[y, x, 1]],
+                    plate[[y, x, 2]],
+                    1.0,
+                ]);
+            }
+        }
+        write_tex(
+            &self.queue,
+            &self.plate_tex,
+            bytemuck::cast_slice(&rgba),
+            16,
+        );
+        if self.has_depth
+            && let Some(d) = depth
+        {
+            let v: Vec<f32> = d.iter().copied().collect();
+            write_tex(&self.queue, &self.depth_tex, bytemuck::cast_slice(&v), 4);
+        }
+    }
+
+    /// Draws the quads in order (the rain pipeline, or with `bare` the benchmark's
+    /// constant-colour pipeline) and waits for the GPU to finish. No readback.
+    pub fn draw(&mut self, quads: &[Quad], bare: bool) -> Result<(), GpuError> {
+        self.upload_instances(quads);
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("rain"),
+            });
+        {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("rain"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &self.target_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            if !quads.is_empty() {
+                pass.set_pipeline(if bare {
+                    &self.bare_pipeline
+                } else {
+                    &self.pipeline
+                });
+                pass.set_bind_group(0, &self.bind_group, &[]);
+                pass.set_vertex_buffer(0, self.instances.slice(..));
+                pass.draw(0..4, 0..quads.len() as u32);
+            }
+        }
+        self.queue.submit([enc.finish()]);
+        self.check()
+    }
+
+    /// Copies the rain layer back: premultiplied RGBA per pixel, row-major.
+    pub fn read_layer(&mut self) -> Result<Vec<[f32; 4]>, GpuError> {
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.target,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(self.padded_row),
+                    rows_per_image: Some(self.height),
+                },
+            },
+            self.target.size(),
+        );
+        self.queue.submit([enc.finish()]);
+        let slice = self.readback.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
+        rx.recv()
+            .map_err(|e| GpuError::Readback(e.to_string()))?
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut out = vec![[0.0f32; 4]; w * h];
+        {
+            let data = slice
+                .get_mapped_range()
+                .map_err(|e| GpuError::Readback(e.to_string()))?;
+            let bytes: &[u8] = &data;
+            for y in 0..h {
+                let row = &bytes[y * self.padded_row as usize..][..w * 8];
+                for x in 0..w {
+                    let px = &row[x * 8..x * 8 + 8];
+                    for j in 0..4 {
+                        out[y * w + x][j] =
+                            f16_to_f32(u16::from_le_bytes([px[2 * j], px[2 * j + 1]]));
+                    }
+                }
+            }
+        }
+        self.readback.unmap();
+        self.check()?;
+        Ok(out)
+    }
+
+    /// One frame's rain layer: uploads plate and depth, draws, reads back.
+    pub fn render(
+        &mut self,
+        quads: &[Quad],
+        plate: &Array3<f32>,
+        depth: Option<&Array2<f32>>,
+    ) -> Result<Vec<[f32; 4]>, GpuError> {
+        self.set_plate(plate, depth);
+        self.draw(quads, false)?;
+        self.read_layer()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::f16_to_f32;
+
+    #[test]
+    fn half_floats_decode() {
+        // Bit patterns from the IEEE 754 binary16 table.
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
+        assert_eq!(f16_to_f32(0x7bff), 65504.0);
+        assert_eq!(f16_to_f32(0x0001), 5.960_464_5e-8);
+        assert_eq!(f16_to_f32(0x0000), 0.0);
+        assert!(f16_to_f32(0x7c00).is_infinite());
+    }
+}

@@ -1,0 +1,392 @@
+//! Deterministic particles (math.md §7): frame t is a pure function of (seed, t), so any
+//! frame renders the same whether or not the frames before it were rendered.
+//!
+//! Every particle id draws its random numbers from a counter-based hash (SplitMix64 of
+//! seed, id and a draw index): no generator state is carried between particles or frames.
+//! Positions are uniform in a box in front of the camera; each drop falls at its terminal
+//! velocity and is wrapped to the box's top when it leaves the bottom, by modular
+//! arithmetic on the fall distance (so frame t needs no history).
+//!
+//! Frames: the box lives in the "yaw frame", the world turned by the camera's yaw about
+//! +y and centred on the camera (x right, y up, −z ahead). Camera coordinates come from it
+//! by the pitch and roll; world directions (for the lighting) by the yaw.
+
+use crate::pack::Pack;
+use crate::runtime::scene::{Intrinsics, Scene};
+
+/// The SplitMix64 finaliser (Steele, Lea & Flood 2014): a bijective 64-bit mix.
+#[inline]
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The `k`-th random 64-bit word of particle `id` under `seed`.
+#[inline]
+pub fn draw(seed: u64, id: u64, k: u64) -> u64 {
+    splitmix64(splitmix64(seed ^ splitmix64(id)).wrapping_add(k))
+}
+
+/// The `k`-th uniform number in [0, 1) of particle `id`.
+#[inline]
+pub fn uniform(seed: u64, id: u64, k: u64) -> f64 {
+    (draw(seed, id, k) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Terminal fall speed of a drop of diameter `d_mm` in m/s (math.md §7, Atlas et al.
+/// 1973), never negative (the fit crosses zero near 0.1 mm).
+pub fn terminal_velocity(d_mm: f64) -> f64 {
+    (9.65 - 10.3 * (-0.6 * d_mm).exp()).max(0.0)
+}
+
+/// The virtual camera: intrinsics, pose, shutter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    pub intrinsics: Intrinsics,
+    pub exposure_s: f64,
+    pub fps: f64,
+    /// Yaw-frame → camera rotation (rows): Rz(−roll)·Rx(−pitch).
+    pub to_camera: [[f64; 3]; 3],
+    /// Yaw-frame → world rotation (rows): Ry(yaw).
+    pub to_world: [[f64; 3]; 3],
+    /// Particles with a camera depth at or below this are culled (metres).
+    pub near: f64,
+    /// Particles deeper than this are culled (metres).
+    pub far: f64,
+}
+
+fn mat_mul(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut m = [[0.0; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    m
+}
+
+fn apply(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+impl Camera {
+    pub fn from_scene(scene: &Scene) -> Camera {
+        let p = &scene.camera.pose;
+        let (pitch, roll, yaw) = (
+            p.pitch_deg.to_radians(),
+            p.roll_deg.to_radians(),
+            p.yaw_deg.to_radians(),
+        );
+        // Camera-to-yaw-frame is Rx(pitch)·Rz(roll); its inverse is the transpose.
+        let rx_t = [
+            [1.0, 0.0, 0.0],
+            [0.0, pitch.cos(), pitch.sin()],
+            [0.0, -pitch.sin(), pitch.cos()],
+        ];
+        let rz_t = [
+            [roll.cos(), roll.sin(), 0.0],
+            [-roll.sin(), roll.cos(), 0.0],
+            [0.0, 0.0, 1.0],
+        ];
+        let ry = [
+            [yaw.cos(), 0.0, yaw.sin()],
+            [0.0, 1.0, 0.0],
+            [-yaw.sin(), 0.0, yaw.cos()],
+        ];
+        Camera {
+            width: scene.camera.width,
+            height: scene.camera.height,
+            intrinsics: scene.intrinsics(),
+            exposure_s: scene.camera.exposure_s,
+            fps: scene.camera.fps,
+            to_camera: mat_mul(rz_t, rx_t),
+            to_world: ry,
+            near: scene.rain.near,
+            far: scene.rain.far,
+        }
+    }
+
+    /// Pixel coordinates (x right, y down; pixel centres at +½) of a camera-space point in
+    /// front of the camera (camera looks along −z).
+    pub fn project(&self, p: [f64; 3]) -> [f64; 2] {
+        let k = &self.intrinsics;
+        let z = -p[2];
+        [k.cx + k.fx * p[0] / z, k.cy - k.fy * p[1] / z]
+    }
+}
+
+/// The particle volume: a box in the yaw frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Volume {
+    /// Lower corner (x, y, z) in metres.
+    pub min: [f64; 3],
+    /// Size along x, y, z in metres.
+    pub size: [f64; 3],
+}
+
+impl Volume {
+    /// The scene's box: z from −far to −near; width and height as given, or by default
+    /// the frustum's cross-section at `far` (so the far plane is filled edge to edge).
+    pub fn from_scene(scene: &Scene) -> Volume {
+        let r = &scene.rain;
+        let k = scene.intrinsics();
+        let [w, h] = r.extent.unwrap_or_else(|| {
+            let (cw, ch) = (scene.camera.width as f64, scene.camera.height as f64);
+            let tx = k.cx.max(cw - k.cx) / k.fx;
+            let ty = k.cy.max(ch - k.cy) / k.fy;
+            [2.0 * r.far * tx, 2.0 * r.far * ty]
+        });
+        Volume {
+            min: [-0.5 * w, -0.5 * h, -r.far],
+            size: [w, h, r.far - r.near],
+        }
+    }
+}
+
+/// What the particle system needs from the pack's strokes: the stroke's length and width
+/// in its cell, in cell pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StrokeShape {
+    pub length_px: f32,
+    pub width_px: f32,
+}
+
+/// Stroke shapes from a pack's manifest, clamped to the cell (a hand-edited manifest
+/// cannot make a stroke longer than its cell or of zero size).
+pub fn stroke_shapes(pack: &Pack) -> Vec<StrokeShape> {
+    let (cw, ch) = (pack.atlas.cell_width as f32, pack.atlas.cell_height as f32);
+    pack.manifest
+        .strokes
+        .iter()
+        .map(|s| StrokeShape {
+            length_px: s.length_px.clamp(1.0, ch),
+            width_px: s.width_px.clamp(0.5, cw),
+        })
+        .collect()
+}
+
+/// The rain: a count, a seed, sizes and speed, in a volume.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rain {
+    pub count: u64,
+    pub seed: u64,
+    pub diameter_mm: [f64; 2],
+    pub speed_scale: f64,
+    pub volume: Volume,
+    /// Mattes to choose from.
+    pub mattes: u32,
+}
+
+impl Rain {
+    pub fn from_scene(scene: &Scene, mattes: u32) -> Rain {
+        Rain {
+            count: scene.rain.count.unwrap_or(0),
+            seed: scene.rain.seed,
+            diameter_mm: scene.rain.diameter_mm,
+            speed_scale: scene.rain.speed_scale,
+            volume: Volume::from_scene(scene),
+            mattes,
+        }
+    }
+}
+
+/// One drop during one frame's exposure.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Particle {
+    pub id: u64,
+    /// Index of the stroke (atlas cell) it wears.
+    pub matte: u32,
+    pub diameter_m: f64,
+    /// Camera-space position when the shutter opens and when it closes (metres).
+    pub start: [f64; 3],
+    pub end: [f64; 3],
+    /// Unit world-space direction from the eye through the drop (for PRT, math.md §4).
+    pub view_dir: [f64; 3],
+}
+
+/// Particle `id` during frame `frame`: a pure function of (seed, id, frame).
+pub fn particle(rain: &Rain, camera: &Camera, id: u64, frame: u64) -> Particle {
+    let s = rain.seed;
+    let vol = &rain.volume;
+    let [d0, d1] = rain.diameter_mm;
+    let d_mm = d0 + (d1 - d0) * uniform(s, id, 3);
+    let matte =
+        ((uniform(s, id, 4) * rain.mattes as f64) as u32).min(rain.mattes.saturating_sub(1));
+    // math.md §7: v(d), scaled by the artist's speed_scale.
+    let v = terminal_velocity(d_mm) * rain.speed_scale;
+    let t = frame as f64 / camera.fps;
+    let x = vol.min[0] + vol.size[0] * uniform(s, id, 0);
+    let y0 = vol.size[1] * uniform(s, id, 1);
+    let z = vol.min[2] + vol.size[2] * uniform(s, id, 2);
+    // Wrapped fall: position in the box's height, modulo the height.
+    let y = vol.min[1] + (y0 - v * t).rem_euclid(vol.size[1].max(f64::MIN_POSITIVE));
+    let p0 = [x, y, z];
+    let p1 = [x, y - v * camera.exposure_s, z];
+    let mid = [x, y - 0.5 * v * camera.exposure_s, z];
+    let w = apply(&camera.to_world, mid);
+    let len = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    Particle {
+        id,
+        matte,
+        diameter_m: d_mm * 1e-3,
+        start: apply(&camera.to_camera, p0),
+        end: apply(&camera.to_camera, p1),
+        view_dir: if len > 0.0 {
+            [w[0] / len, w[1] / len, w[2] / len]
+        } else {
+            [0.0, 0.0, -1.0]
+        },
+    }
+}
+
+/// A drop's stroke on screen: an oriented rectangle in pixel coordinates, with the cell
+/// stretched over it. Shared verbatim by the CPU twin and the GPU's instance buffer.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+pub struct Quad {
+    /// Centre in pixels.
+    pub center: [f32; 2],
+    /// Unit vector along the streak, pointing the way the drop moves on screen (cell rows
+    /// increase along it).
+    pub axis: [f32; 2],
+    /// Half length along `axis` and half width across it, in pixels.
+    pub half: [f32; 2],
+    /// Multiplies the matte's α (thin drops keep their coverage, math.md §7).
+    pub alpha_scale: f32,
+    /// Camera depth of the drop (metres), for the plate-depth test and the draw order.
+    pub depth: f32,
+    /// Unit world direction from the eye through the drop.
+    pub dir: [f32; 3],
+    /// Atlas cell.
+    pub cell: u32,
+}
+
+/// Projects a particle to its stroke quad, or `None` when it is culled: an end behind the
+/// camera or at/before the near plane (no giant quads), beyond the far plane, non-finite,
+/// or entirely off screen.
+///
+/// Length: the screen distance the drop travels during the exposure plus its projected
+/// diameter (a sphere moving a distance L paints a streak L + d long); the stroke's length
+/// in its cell is stretched to it. Width: the projected diameter, with the stroke's width
+/// in its cell mapped onto it; below one pixel the quad stays one pixel wide and α is
+/// scaled by the width, so the coverage (α × area) is kept.
+pub fn project(
+    p: &Particle,
+    camera: &Camera,
+    shape: StrokeShape,
+    cell: (u32, u32),
+) -> Option<Quad> {
+    let (z0, z1) = (-p.start[2], -p.end[2]);
+    let ok = |z: f64| z.is_finite() && z > camera.near && z <= camera.far;
+    if !(ok(z0) && ok(z1)) {
+        return None;
+    }
+    let s0 = camera.project(p.start);
+    let s1 = camera.project(p.end);
+    let zm = 0.5 * (z0 + z1);
+    let k = &camera.intrinsics;
+    let diameter_px = (k.fx * k.fy).sqrt() * p.diameter_m / zm;
+    let (dx, dy) = (s1[0] - s0[0], s1[1] - s0[1]);
+    let travel = (dx * dx + dy * dy).sqrt();
+    let axis = if travel > 1e-9 {
+        [dx / travel, dy / travel]
+    } else {
+        [0.0, 1.0]
+    };
+    let w_eff = diameter_px.max(1.0);
+    let alpha_scale = diameter_px.min(1.0);
+    let streak = travel + w_eff;
+    let half_len = 0.5 * cell.1 as f64 * streak / shape.length_px as f64;
+    let half_wid = 0.5 * cell.0 as f64 * w_eff / shape.width_px as f64;
+    let center = [0.5 * (s0[0] + s1[0]), 0.5 * (s0[1] + s1[1])];
+    let vals = [center[0], center[1], half_len, half_wid, alpha_scale];
+    if vals.iter().any(|v| !v.is_finite()) || alpha_scale <= 0.0 {
+        return None;
+    }
+    // Off screen: the quad's bounding box misses the image.
+    let ex = (axis[0] * half_len).abs() + (axis[1] * half_wid).abs();
+    let ey = (axis[1] * half_len).abs() + (axis[0] * half_wid).abs();
+    if center[0] + ex < 0.0
+        || center[0] - ex > camera.width as f64
+        || center[1] + ey < 0.0
+        || center[1] - ey > camera.height as f64
+    {
+        return None;
+    }
+    Some(Quad {
+        center: [center[0] as f32, center[1] as f32],
+        axis: [axis[0] as f32, axis[1] as f32],
+        half: [half_len as f32, half_wid as f32],
+        alpha_scale: alpha_scale as f32,
+        depth: zm as f32,
+        dir: [
+            p.view_dir[0] as f32,
+            p.view_dir[1] as f32,
+            p.view_dir[2] as f32,
+        ],
+        cell: p.matte,
+    })
+}
+
+/// Every particle of frame `frame`, in id order.
+pub fn particles(rain: &Rain, camera: &Camera, frame: u64) -> Vec<Particle> {
+    if rain.mattes == 0 {
+        return Vec::new();
+    }
+    (0..rain.count)
+        .map(|id| particle(rain, camera, id, frame))
+        .collect()
+}
+
+/// The draw list of frame `frame`: visible quads sorted far to near (ties by particle
+/// id), the compositing order both the CPU twin and the GPU use. Returns the quads and the
+/// id of the particle each came from.
+pub fn quads(
+    rain: &Rain,
+    camera: &Camera,
+    shapes: &[StrokeShape],
+    cell: (u32, u32),
+    frame: u64,
+) -> (Vec<Quad>, Vec<u64>) {
+    use rayon::prelude::*;
+    if rain.mattes == 0 || shapes.is_empty() {
+        return (Vec::new(), Vec::new());
+    }
+    let mut list: Vec<(Quad, u64)> = (0..rain.count)
+        .into_par_iter()
+        .filter_map(|id| {
+            let p = particle(rain, camera, id, frame);
+            let shape = shapes[(p.matte as usize).min(shapes.len() - 1)];
+            project(&p, camera, shape, cell).map(|q| (q, id))
+        })
+        .collect();
+    list.sort_by(|a, b| b.0.depth.total_cmp(&a.0.depth).then(a.1.cmp(&b.1)));
+    list.into_iter().unzip()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn terminal_velocity_matches_the_fit_by_hand() {
+        // 9.65 − 10.3·e^(−1.2) = 9.65 − 10.3 × 0.301194 = 6.5477
+        assert!((terminal_velocity(2.0) - 6.5477).abs() < 1e-3);
+        assert_eq!(terminal_velocity(0.05), 0.0);
+    }
+
+    #[test]
+    fn uniform_draws_are_spread() {
+        // Mean of U[0,1) over 10k ids: 0.5 ± 4σ, σ = 1/sqrt(12·10⁴) = 0.0029.
+        let m: f64 = (0..10_000).map(|i| uniform(7, i, 0)).sum::<f64>() / 1e4;
+        assert!((m - 0.5).abs() < 0.012, "{m}");
+    }
+}
