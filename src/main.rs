@@ -33,8 +33,8 @@ enum Command {
     Inspect(InspectArgs),
     /// Raindrop optics: power per scattering order, caustics, zonal SH coefficients.
     Optics(OpticsArgs),
-    /// Render lit rain from a pack over plate frames, as a scene file describes
-    /// (not built yet: arrives with issue 5; exits 1 without doing anything).
+    /// Render lit rain from a pack over plate frames, as a scene file describes (PNG or EXR
+    /// per frame, on the GPU through wgpu or with the CPU twin).
     Render(RenderArgs),
 }
 
@@ -167,18 +167,31 @@ struct OpticsArgs {
 struct RenderArgs {
     /// A pack directory written by `rainbake extract`.
     pack: PathBuf,
-    /// The scene: camera, rain, lighting, plate, depth and effects (TOML).
+    /// The scene: camera, rain, lighting, plate and depth (TOML; see data/scene.toml).
     #[arg(long, value_name = "FILE.toml")]
     scene: PathBuf,
-    /// Folder for the rendered frames.
+    /// Folder for the rendered frames (frame_00000.png, ...), created if missing.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Render only frames A to B (inclusive).
+    /// Render only frames A to B (inclusive, 0-based into the plate; default: all).
+    /// Each frame is a pure function of the seed and its index, so ranges can be split
+    /// across machines.
     #[arg(long, value_name = "A-B")]
-    frames: Option<String>,
-    /// Render on the GPU (wgpu) or with the CPU twin.
-    #[arg(long, value_name = "gpu|cpu", default_value = "gpu")]
+    frames: Option<rainbake::clip::FrameRange>,
+    /// Render on the GPU (wgpu; any Vulkan/Metal/DX12 adapter, or Mesa's lavapipe) or
+    /// with the CPU twin.
+    #[arg(long, value_name = "DEVICE", default_value = "gpu", value_parser = ["gpu", "cpu"])]
     device: String,
+    /// png: 8-bit sRGB. exr: linear float R, G, B plus the rain's own α as `rain.A`.
+    #[arg(long, value_name = "FORMAT", default_value = "png", value_parser = ["png", "exr"])]
+    format: String,
+    /// Also write every rendered frame's particles and stroke quads as JSON (debugging,
+    /// and the input of scripts/ref_composite.py).
+    #[arg(long, value_name = "FILE.json")]
+    dump_particles: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 /// A failure the CLI reports: bad input (exit 2) or anything else (exit 1).
@@ -206,12 +219,6 @@ fn main() -> ExitCode {
             ExitCode::from(1)
         }
     }
-}
-
-fn not_built(verb: &str, issue: u32) -> Result<(), Failure> {
-    Err(Failure::Internal(format!(
-        "`rainbake {verb}` is not built yet (it arrives with issue {issue}); nothing was done"
-    )))
 }
 
 fn parse_ior(s: &str) -> Result<[f64; 3], Failure> {
@@ -395,8 +402,70 @@ fn optics(a: OpticsArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn render(_a: RenderArgs) -> Result<(), Failure> {
-    not_built("render", 5)
+fn render(a: RenderArgs) -> Result<(), Failure> {
+    use rainbake::progress::Progress;
+    use rainbake::runtime::{Device, Format, Renderer, RuntimeError, scene::Scene, write_frame};
+    let rt = |e: RuntimeError| {
+        if e.is_input() {
+            Failure::Input(e.to_string())
+        } else {
+            Failure::Internal(e.to_string())
+        }
+    };
+    let pack = Pack::load(&a.pack).map_err(pack_failure)?;
+    let scene = Scene::load(&a.scene).map_err(|e| Failure::Input(e.to_string()))?;
+    let device = if a.device == "cpu" {
+        Device::Cpu
+    } else {
+        Device::Gpu
+    };
+    let (format, ext) = if a.format == "exr" {
+        (Format::Exr, "exr")
+    } else {
+        (Format::Png, "png")
+    };
+    let t0 = std::time::Instant::now();
+    let mut renderer = Renderer::new(&pack, &scene, device).map_err(rt)?;
+    let n = renderer.frame_count();
+    let (first, last) = match a.frames {
+        Some(r) => (r.first, r.last),
+        None => (0, n.saturating_sub(1)),
+    };
+    if last >= n {
+        return Err(Failure::Input(format!(
+            "--frames {first}-{last}: the plate has {n} frames (0 to {})",
+            n.saturating_sub(1)
+        )));
+    }
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| Failure::Internal(format!("{}: cannot create: {e}", a.out.display())))?;
+    let bars = cli_progress::Bars::new(a.quiet);
+    bars.stage("render", last - first + 1);
+    let mut dumps = Vec::new();
+    for index in first..=last {
+        let frame = renderer.render_frame(index).map_err(rt)?;
+        let path = a.out.join(format!("frame_{index:05}.{ext}"));
+        write_frame(&frame, &path, format).map_err(rt)?;
+        if a.dump_particles.is_some() {
+            dumps.push(renderer.dump(index));
+        }
+        bars.advance(1);
+    }
+    bars.finish();
+    if let Some(path) = &a.dump_particles {
+        let v = serde_json::json!({ "device": renderer.device_name(), "frames": dumps });
+        let bytes = serde_json::to_vec(&v).map_err(|e| Failure::Internal(e.to_string()))?;
+        rainbake::atomic::write_file(path, &bytes)
+            .map_err(|e| Failure::Internal(format!("{}: cannot write: {e}", path.display())))?;
+    }
+    println!(
+        "{}: {} frames ({first}-{last}) on {} in {:.2} s",
+        a.out.display(),
+        last - first + 1,
+        renderer.device_name(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
 }
 
 fn pack_failure(e: rainbake::pack::PackError) -> Failure {

@@ -10,7 +10,7 @@ use rainbake::pack::manifest::{
     self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
 };
 use rainbake::pack::{Atlas, Pack};
-use rainbake::runtime::particles::{self, Camera, Particle};
+use rainbake::runtime::particles::{self, Camera, Particle, StrokeShape};
 use rainbake::runtime::scene::Scene;
 use rainbake::runtime::{Device, Frame, Renderer};
 use std::path::{Path, PathBuf};
@@ -19,9 +19,14 @@ use std::process::Command;
 /// A pack with `strokes` synthetic streak mattes (a Gaussian profile across, a taper
 /// along), real optics (p = 1.333, 9 orders, 4 bands) and a 16² table.
 fn test_pack(strokes: usize, env_sh: Vec<[f32; 3]>) -> Pack {
+    test_pack_orders(strokes, env_sh, 9)
+}
+
+/// [`test_pack`] keeping `orders` scattering orders.
+fn test_pack_orders(strokes: usize, env_sh: Vec<[f32; 3]>, orders: u32) -> Pack {
     let optics = OpticsSettings {
         ior: [1.331, 1.333, 1.337],
-        orders: 9,
+        orders,
         bands: 4,
         window: ZonalWindow::None,
         table_resolution: 16,
@@ -79,7 +84,7 @@ fn test_pack(strokes: usize, env_sh: Vec<[f32; 3]>) -> Pack {
             bytes: 0,
             bands: 4,
             table_resolution: 16,
-            orders: 9,
+            orders,
             ior: optics.ior,
         },
         strokes: entries,
@@ -194,4 +199,369 @@ fn gpu_and_cpu_twin_agree_on_a_fixed_scene() {
         assert!(p >= 40.0, "{prt}: RGB PSNR {p:.1} dB");
         assert!(pa >= 40.0, "{prt}: α PSNR {pa:.1} dB");
     }
+}
+
+fn plate_path(index: usize) -> PathBuf {
+    repo().join(format!("data/sample-clip/frame_{:04}.png", index + 1))
+}
+
+#[test]
+fn cpu_twin_matches_an_independent_numpy_composite() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut pack = test_pack(12, sky_env());
+    pack.save(&dir.path().join("p.rainpack")).unwrap();
+    let s = fixed_scene("closed_form", 1500);
+    let mut r = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+    let frame = r.render_frame(3).unwrap();
+    let dump = dir.path().join("dump.json");
+    std::fs::write(&dump, serde_json::to_vec(&r.dump(3)).unwrap()).unwrap();
+    let out = dir.path().join("ref.f32");
+    let atlas = dir.path().join("p.rainpack/atlas.png");
+    let stdout = common::run_python(
+        "scripts/ref_composite.py",
+        &[
+            dump.to_str().unwrap(),
+            atlas.to_str().unwrap(),
+            plate_path(3).to_str().unwrap(),
+            out.to_str().unwrap(),
+        ],
+    );
+    let info: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    // The reference culls and projects on its own; it must keep the same drops (it does
+    // not cull off-screen quads, which draw nothing, so it may keep more).
+    let (quads, _) = r.quads(3);
+    assert!(info["quads"].as_u64().unwrap() as usize >= quads.len());
+    let bytes = std::fs::read(&out).unwrap();
+    let vals: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    let (h, w) = (240, 320);
+    assert_eq!(vals.len(), h * w * 4);
+    let rgb = Array3::from_shape_fn((h, w, 3), |(y, x, c)| vals[(y * w + x) * 4 + c]);
+    let alpha = Array3::from_shape_fn((h, w, 1), |(y, x, _)| vals[(y * w + x) * 4 + 3]);
+    let covered = frame.alpha.iter().filter(|v| **v > 0.05).count();
+    assert!(covered > 200, "only {covered} pixels of rain");
+    let p = psnr(&frame.rgb, &rgb);
+    let pa = psnr(&frame.alpha.clone().insert_axis(ndarray::Axis(2)), &alpha);
+    eprintln!(
+        "CPU vs NumPy: RGB PSNR {p:.1} dB, α PSNR {pa:.1} dB over {} quads",
+        quads.len()
+    );
+    assert!(p >= 40.0, "RGB PSNR {p:.1} dB");
+    assert!(pa >= 40.0, "α PSNR {pa:.1} dB");
+}
+
+fn solid_scene(count: u64, color: [f32; 3], prt: &str, c: f64) -> Scene {
+    scene(&format!(
+        r#"
+[camera]
+width = 160
+height = 120
+hfov_deg = 45
+exposure_s = 0.02
+[rain]
+count = {count}
+near = 0.4
+far = 8
+seed = 5
+[lighting]
+prt = "{prt}"
+compensation = {c}
+[plate]
+color = [{}, {}, {}]
+count = 12
+"#,
+        color[0], color[1], color[2]
+    ))
+}
+
+fn renderers(pack: &Pack, s: &Scene) -> Vec<Renderer> {
+    let mut v = vec![Renderer::new(pack, s, Device::Cpu).unwrap()];
+    v.extend(gpu_renderer(pack, s));
+    v
+}
+
+#[test]
+fn no_strokes_give_the_plate_back_bit_for_bit() {
+    let plate = rainbake::imageio::read_rgb(
+        &plate_path(2),
+        rainbake::imageio::Encoding::Linear,
+        Default::default(),
+    )
+    .unwrap();
+    // No particles, and a pack without strokes (particles, but nothing to wear).
+    for (strokes, count) in [(12, 0), (0, 1500)] {
+        let pack = test_pack(strokes, sky_env());
+        let s = fixed_scene("table", count);
+        for mut r in renderers(&pack, &s) {
+            let f = r.render_frame(2).unwrap();
+            assert!(f.rgb == plate, "{}: plate changed", r.device_name());
+            assert!(f.alpha.iter().all(|a| *a == 0.0));
+        }
+    }
+}
+
+#[test]
+fn a_white_environment_over_black_gives_strokes_of_colour_sum_of_p_n_times_alpha() {
+    // e_00 = sqrt(4π), all else 0: radiance 1 from every direction (math.md §4 check).
+    let mut env = vec![[0.0f32; 3]; 16];
+    env[0] = [(4.0 * std::f32::consts::PI).sqrt(); 3];
+    // Two orders only, so Σ P_n is far from 1 and the check discriminates.
+    let pack = test_pack_orders(12, env, 2);
+    let ior = [1.331, 1.333, 1.337];
+    let want: Vec<f64> = ior
+        .iter()
+        .map(|&p| rainbake::light::optics::power_sum(2, p))
+        .collect();
+    assert!(want.iter().all(|p| *p < 0.99 && *p > 0.5), "{want:?}");
+    for prt in ["table", "closed_form"] {
+        let s = solid_scene(2000, [0.0; 3], prt, 0.0);
+        for mut r in renderers(&pack, &s) {
+            let gpu = r.device_name() != "cpu";
+            let f = r.render_frame(4).unwrap();
+            let covered = f.alpha.iter().filter(|a| **a > 0.05).count();
+            assert!(covered > 100, "only {covered} rain pixels");
+            // f16 storage on the GPU: ~2^-11 relative per blend.
+            let tol = if gpu { 4e-3 } else { 2e-5 };
+            let mut worst = 0.0f64;
+            for ((y, x), a) in f.alpha.indexed_iter() {
+                for (j, p) in want.iter().enumerate() {
+                    let e = (f.rgb[[y, x, j]] as f64 - p * *a as f64).abs();
+                    worst = worst.max(e);
+                }
+            }
+            eprintln!(
+                "{prt} on {}: worst |rgb − ΣP_n·α| = {worst:.2e}",
+                r.device_name()
+            );
+            assert!(worst <= tol, "{prt} on {}: {worst}", r.device_name());
+        }
+    }
+}
+
+#[test]
+fn particles_behind_the_camera_or_on_the_near_plane_are_culled() {
+    let s = solid_scene(1, [0.0; 3], "table", 0.7);
+    let cam = Camera::from_scene(&s);
+    let shape = StrokeShape {
+        length_px: 40.0,
+        width_px: 2.0,
+    };
+    let drop = |z0: f64, z1: f64| Particle {
+        id: 0,
+        matte: 0,
+        diameter_m: 2e-3,
+        start: [0.01, 0.0, z0],
+        end: [0.01, -0.1, z1],
+        view_dir: [0.0, 0.0, -1.0],
+    };
+    let near = s.rain.near;
+    assert!(
+        particles::project(&drop(1.0, 1.0), &cam, shape, (16, 64)).is_none(),
+        "behind"
+    );
+    assert!(
+        particles::project(&drop(-near, -near), &cam, shape, (16, 64)).is_none(),
+        "on near"
+    );
+    assert!(
+        particles::project(&drop(-0.1, 0.2), &cam, shape, (16, 64)).is_none(),
+        "crossing"
+    );
+    assert!(
+        particles::project(&drop(-1e-6, -1e-6), &cam, shape, (16, 64)).is_none(),
+        "at eye"
+    );
+    assert!(
+        particles::project(&drop(-9.0, -9.0), &cam, shape, (16, 64)).is_none(),
+        "beyond far"
+    );
+    // Just in front of the near plane: drawn, and no bigger than its physics says: the
+    // streak of a 0.1 m fall seen at depth d is fy·0.1/d px long (plus the drop).
+    let d = near * 1.001;
+    let q = particles::project(&drop(-d, -d), &cam, shape, (16, 64)).expect("in front");
+    let k = s.intrinsics();
+    let streak = k.fy * 0.1 / d + k.fx * 2e-3 / d;
+    let half_len = 0.5 * 64.0 * streak / 40.0;
+    assert!(
+        (q.half[0] as f64 - half_len).abs() < 1e-2 * half_len,
+        "{q:?} vs {half_len}"
+    );
+}
+
+#[test]
+fn a_frame_renders_the_same_alone_or_inside_a_range() {
+    let pack = test_pack(12, sky_env());
+    let s = fixed_scene("table", 1500);
+    let mut alone = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+    let f7 = alone.render_frame(7).unwrap();
+    let mut seq = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+    let frames: Vec<Frame> = (0..10).map(|i| seq.render_frame(i).unwrap()).collect();
+    assert!(frames[7] == f7);
+    // The rain moves between frames (so equality above is not trivial).
+    assert!(frames[8].alpha != f7.alpha);
+    assert_eq!(alone.quads(7), seq.quads(7));
+}
+
+fn write_depth(path: &Path, w: u32, h: u32, f: impl Fn(u32, u32) -> u16) {
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| {
+        image::Luma([f(x, y)])
+    });
+    img.save(path).unwrap();
+}
+
+#[test]
+fn fragments_behind_the_plate_depth_are_discarded() {
+    let dir = tempfile::tempdir().unwrap();
+    let depth = dir.path().join("depth.png");
+    // Left half: a wall at 0.1 m, nearer than any drop; right half: 60 m, beyond all.
+    write_depth(&depth, 320, 240, |x, _| if x < 160 { 100 } else { 60_000 });
+    let pack = test_pack(12, sky_env());
+    let plain = fixed_scene("table", 1500);
+    let mut walled = plain.clone();
+    walled.depth = Some(rainbake::runtime::scene::DepthSpec {
+        image: Some(depth),
+        folder: None,
+        scale: 0.001,
+    });
+    let plate = rainbake::imageio::read_rgb(
+        &plate_path(5),
+        rainbake::imageio::Encoding::Linear,
+        Default::default(),
+    )
+    .unwrap();
+    for (mut a, mut b) in renderers(&pack, &plain)
+        .into_iter()
+        .zip(renderers(&pack, &walled))
+    {
+        let fa = a.render_frame(5).unwrap();
+        let fb = b.render_frame(5).unwrap();
+        let left = ndarray::s![.., ..160, ..];
+        let right = ndarray::s![.., 160.., ..];
+        assert!(
+            fb.rgb.slice(left) == plate.slice(left),
+            "{}: rain in front of the wall",
+            b.device_name()
+        );
+        assert!(
+            fa.rgb.slice(left) != plate.slice(left),
+            "no rain at all on the left"
+        );
+        assert!(
+            fb.rgb.slice(right) == fa.rgb.slice(right),
+            "{}: far surface",
+            b.device_name()
+        );
+    }
+}
+
+fn rainbake(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+const CLI_SCENE: &str = r#"[camera]
+width = 160
+height = 120
+hfov_deg = 45
+
+[rain]
+count = 500
+seed = 3
+
+[plate]
+color = [0.2, 0.3, 0.4]
+count = 4
+"#;
+
+#[test]
+fn render_cli_writes_frames_and_rejects_bad_scenes_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let pack_dir = dir.path().join("p.rainpack");
+    test_pack(12, sky_env()).save(&pack_dir).unwrap();
+    let scene_path = dir.path().join("scene.toml");
+    let out = dir.path().join("out");
+    let dump = dir.path().join("dump.json");
+    std::fs::write(&scene_path, CLI_SCENE).unwrap();
+    let run = |extra: &[&str]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "render".as_ref(),
+            pack_dir.as_os_str(),
+            "--scene".as_ref(),
+            scene_path.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--device".as_ref(),
+            "cpu".as_ref(),
+            "--quiet".as_ref(),
+        ];
+        args.extend(extra.iter().map(|s| std::ffi::OsStr::new(*s)));
+        rainbake(&args)
+    };
+    let (code, _, err) = run(&[
+        "--frames",
+        "1-2",
+        "--format",
+        "exr",
+        "--dump-particles",
+        dump.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.join("frame_00001.exr").is_file() && out.join("frame_00002.exr").is_file());
+    assert!(!out.join("frame_00000.exr").exists());
+    let d: serde_json::Value = serde_json::from_slice(&std::fs::read(&dump).unwrap()).unwrap();
+    assert_eq!(d["frames"].as_array().unwrap().len(), 2);
+    // The EXR carries the rain's α as its own channel.
+    let img = exr::prelude::read_all_flat_layers_from_file(out.join("frame_00001.exr")).unwrap();
+    let names: Vec<String> = img.layer_data[0]
+        .channel_data
+        .list
+        .iter()
+        .map(|c| c.name.to_string())
+        .collect();
+    assert!(names.contains(&"rain.A".to_string()), "{names:?}");
+
+    // A frame range past the plate is bad input.
+    let (code, _, err) = run(&["--frames", "3-4"]);
+    assert_eq!(code, 2, "{err}");
+
+    // An unknown key: exit 2, the key and its line named.
+    std::fs::write(
+        &scene_path,
+        CLI_SCENE.replace("seed = 3", "seed = 3\nsped_scale = 2"),
+    )
+    .unwrap();
+    let (code, _, err) = run(&[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("sped_scale") && err.contains("line 9"),
+        "{err}"
+    );
+
+    // A negative count: exit 2, the key and its line named.
+    std::fs::write(&scene_path, CLI_SCENE.replace("count = 500", "count = -5")).unwrap();
+    let (code, _, err) = run(&[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("line 7") && err.contains("-5"), "{err}");
+
+    // A range error found after parsing names its dotted key and line.
+    std::fs::write(
+        &scene_path,
+        CLI_SCENE.replace("hfov_deg = 45", "hfov_deg = 0"),
+    )
+    .unwrap();
+    let (code, _, err) = run(&[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("camera.hfov_deg") && err.contains("line 4"),
+        "{err}"
+    );
 }

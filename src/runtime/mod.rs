@@ -109,6 +109,7 @@ pub struct Renderer {
     depth: DepthFrames,
     backend: Backend,
     env_sh: Vec<[f32; 3]>,
+    zonal: Vec<[f64; 3]>,
 }
 
 fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
@@ -246,6 +247,7 @@ impl Renderer {
             depth,
             backend,
             env_sh,
+            zonal: pack.light.zonal.clone(),
         })
     }
 
@@ -418,6 +420,7 @@ impl Renderer {
             "strokes": self.shapes.iter().map(|s| [s.length_px, s.width_px]).collect::<Vec<_>>(),
             "lighting": {
                 "prt": light.prt, "bands": light.bands, "env_sh": self.env_sh,
+                "zonal": self.zonal,
                 "compensation": self.compensation,
             },
             "particles": parts,

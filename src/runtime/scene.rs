@@ -620,7 +620,7 @@ color = [0.1, 0.2, 0.3]
         let text = GOOD.replace("count = 100", "count = 100\ncolour = 3");
         let e = Scene::parse(&text, Path::new("s.toml")).unwrap_err();
         let m = e.to_string();
-        assert!(m.contains("colour") && m.contains("line 10"), "{m}");
+        assert!(m.contains("colour") && m.contains("line 9"), "{m}");
     }
 
     #[test]
@@ -634,6 +634,6 @@ color = [0.1, 0.2, 0.3]
         let m = Scene::parse(&text, Path::new("s.toml"))
             .unwrap_err()
             .to_string();
-        assert!(m.contains("rain.far") && m.contains("line 10"), "{m}");
+        assert!(m.contains("rain.far") && m.contains("line 9"), "{m}");
     }
 }
