@@ -1,7 +1,8 @@
 // The rain stroke pass (math.md §4, §6, §7). src/runtime/cpu.rs is its executable
 // specification: every function below has a twin there with the same arithmetic.
 //
-// One instance per stroke quad (computed by src/runtime/particles.rs), drawn far to near
+// A compute pass lights each drop once (cs_colors); then one instance per stroke quad
+// (computed by src/runtime/particles.rs), drawn far to near
 // with premultiplied "over" blending into a transparent Rgba16Float rain layer; the host
 // composites the layer over the plate (out = layer.rgb + (1 − layer.a)·B).
 
@@ -20,13 +21,19 @@ struct Params {
 };
 
 @group(0) @binding(0) var<uniform> params: Params;
+// Compute stage (cs_colors): the drop colours, once per instance.
 // TransferTable::data: ((face * res + row) * res + col) * bands² + k.
 @group(0) @binding(1) var<storage, read> table: array<f32>;
 // Per coefficient k: the colour weights W_k (rgb, a unused); see cpu.rs `Lighting`.
 @group(0) @binding(2) var<storage, read> weights: array<vec4<f32>>;
+// The instance buffer read as floats: 12 per quad (particles.rs `Quad`), dir at 8..11.
+@group(0) @binding(6) var<storage, read> quads_in: array<f32>;
+@group(0) @binding(7) var<storage, read_write> colors_out: array<vec4<f32>>;
+// Render stages.
 @group(0) @binding(3) var atlas: texture_2d<f32>;
 @group(0) @binding(4) var plate: texture_2d<f32>;
 @group(0) @binding(5) var depth_map: texture_2d<f32>;
+@group(0) @binding(8) var<storage, read> colors: array<vec4<f32>>;
 
 struct Instance {
     @location(0) center: vec2<f32>,
@@ -216,18 +223,38 @@ fn sh_put(l: u32, m: u32, n: f32, cr: f32, si: f32) -> vec3<f32> {
     return r * cr * weights[base + m].xyz + r * si * weights[base - m].xyz;
 }
 
-// ---- Vertex stage: expand the quad, light the drop ------------------------------------
+// ---- Vertex stage: expand the quad -----------------------------------------------------
+
+// ---- Compute stage: one colour per drop (the lookup is too costly to repeat per vertex)
+
+@compute @workgroup_size(64)
+fn cs_colors(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= arrayLength(&colors_out) || i * 12u + 11u >= arrayLength(&quads_in)) {
+        return;
+    }
+    let dir = vec3<f32>(quads_in[i * 12u + 8u], quads_in[i * 12u + 9u], quads_in[i * 12u + 10u]);
+    var c = vec3<f32>(0.0);
+    if (params.prt == 0u) {
+        c = table_color(dir);
+    } else {
+        c = sh_color(dir);
+    }
+    colors_out[i] = vec4<f32>(c, 0.0);
+}
+
+// Grows each quad by this many pixels so rasteriser snapping (1/256 px in Vulkan) never
+// drops a pixel that the exact in-quad test of the fragment stage keeps.
+const MARGIN: f32 = 0.125;
 
 @vertex
-fn vs_main(@builtin(vertex_index) vi: u32, inst: Instance) -> VsOut {
-    // Corners of a triangle strip, grown by a pixel so that rasteriser snapping never
-    // drops a pixel the exact in-quad test of the fragment stage keeps.
+fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32, inst: Instance) -> VsOut {
     let sx = select(-1.0, 1.0, (vi & 1u) == 1u);
     let sy = select(-1.0, 1.0, (vi & 2u) == 2u);
     let perp = vec2<f32>(inst.axis.y, -inst.axis.x);
     let p = inst.center
-        + sx * (inst.half_size.y + 1.0) * perp
-        + sy * (inst.half_size.x + 1.0) * inst.axis;
+        + sx * (inst.half_size.y + MARGIN) * perp
+        + sy * (inst.half_size.x + MARGIN) * inst.axis;
     var out: VsOut;
     out.pos = vec4<f32>(p.x / params.size.x * 2.0 - 1.0, 1.0 - p.y / params.size.y * 2.0, 0.0, 1.0);
     out.center = inst.center;
@@ -236,11 +263,7 @@ fn vs_main(@builtin(vertex_index) vi: u32, inst: Instance) -> VsOut {
     out.alpha_scale = inst.alpha_scale;
     out.depth = inst.depth;
     out.cell = inst.cell;
-    if (params.prt == 0u) {
-        out.color = table_color(inst.dir);
-    } else {
-        out.color = sh_color(inst.dir);
-    }
+    out.color = colors[ii].xyz;
     return out;
 }
 
@@ -317,8 +340,8 @@ fn vs_bare(@builtin(vertex_index) vi: u32, inst: Instance) -> VsOut {
     let sy = select(-1.0, 1.0, (vi & 2u) == 2u);
     let perp = vec2<f32>(inst.axis.y, -inst.axis.x);
     let p = inst.center
-        + sx * (inst.half_size.y + 1.0) * perp
-        + sy * (inst.half_size.x + 1.0) * inst.axis;
+        + sx * (inst.half_size.y + MARGIN) * perp
+        + sy * (inst.half_size.x + MARGIN) * inst.axis;
     var out: VsOut;
     out.pos = vec4<f32>(p.x / params.size.x * 2.0 - 1.0, 1.0 - p.y / params.size.y * 2.0, 0.0, 1.0);
     out.center = inst.center;

@@ -565,3 +565,50 @@ fn render_cli_writes_frames_and_rejects_bad_scenes_with_exit_2() {
         "{err}"
     );
 }
+
+#[test]
+fn thin_drops_keep_their_coverage_as_reduced_alpha() {
+    // Coverage Σα of one drop's stroke must scale with its projected width: linearly below
+    // a pixel (the quad stays 1 px wide, α shrinks), and as width × streak length above.
+    let pack = test_pack(1, sky_env());
+    let s = solid_scene(0, [0.0; 3], "table", 0.0);
+    let mut r = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+    let cam = r.camera().clone();
+    let k = s.intrinsics();
+    let depth = 4.0;
+    let shape = particles::stroke_shapes(&pack)[0];
+    let black = Array3::<f32>::zeros((120, 160, 3));
+    let mut coverage = |px: f64| {
+        let p = Particle {
+            id: 0,
+            matte: 0,
+            diameter_m: px * depth / k.fx,
+            start: [0.0, 0.05, -depth],
+            end: [0.0, -0.05, -depth],
+            view_dir: [0.0, 0.0, -1.0],
+        };
+        let q = particles::project(&p, &cam, shape, (16, 64)).unwrap();
+        let f = r.render_quads(&[q], &black, None).unwrap();
+        f.alpha.iter().map(|a| *a as f64).sum::<f64>()
+    };
+    let travel = k.fy * 0.1 / depth; // the streak's screen length, px
+    let (c025, c05, c1a, c1b, c2) = (
+        coverage(0.25),
+        coverage(0.5),
+        coverage(0.999),
+        coverage(1.001),
+        coverage(2.0),
+    );
+    assert!(c05 > 1.0, "{c05}");
+    assert!((c025 / c05 - 0.5).abs() < 1e-3, "{c025} {c05}");
+    assert!(
+        (c1a / c1b - 1.0).abs() < 0.01,
+        "jump at one pixel: {c1a} {c1b}"
+    );
+    let want = 2.0 * (travel + 2.0) / (travel + 1.0);
+    assert!(
+        (c2 / c1b / want - 1.0).abs() < 0.05,
+        "{} vs {want}",
+        c2 / c1b
+    );
+}

@@ -68,7 +68,16 @@ pub struct GpuRenderer {
     queue: wgpu::Queue,
     pipeline: wgpu::RenderPipeline,
     bare_pipeline: wgpu::RenderPipeline,
-    bind_group: wgpu::BindGroup,
+    color_pipeline: wgpu::ComputePipeline,
+    render_layout: wgpu::BindGroupLayout,
+    compute_layout: wgpu::BindGroupLayout,
+    render_group: wgpu::BindGroup,
+    compute_group: wgpu::BindGroup,
+    params_buf: wgpu::Buffer,
+    table_buf: wgpu::Buffer,
+    weights_buf: wgpu::Buffer,
+    colors: wgpu::Buffer,
+    views: [wgpu::TextureView; 3],
     plate_tex: wgpu::Texture,
     depth_tex: wgpu::Texture,
     target: wgpu::Texture,
@@ -130,6 +139,74 @@ fn write_tex(queue: &wgpu::Queue, tex: &wgpu::Texture, bytes: &[u8], bpp: u32) {
         },
         size,
     );
+}
+
+/// The instance buffer (vertex input of the stroke pass, storage input of the colour
+/// pass) and the per-drop colours, for `capacity` quads.
+fn instance_buffers(device: &wgpu::Device, capacity: usize) -> (wgpu::Buffer, wgpu::Buffer) {
+    let capacity = capacity.max(64) as u64;
+    let instances = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("instances"),
+        size: capacity * std::mem::size_of::<Quad>() as u64,
+        usage: wgpu::BufferUsages::VERTEX
+            | wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let colors = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("drop colours"),
+        size: capacity * 16,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    (instances, colors)
+}
+
+/// The stroke pass's and the colour pass's bind groups. `bufs`: params, table, weights,
+/// instances, colours; `views`: atlas, plate, depth.
+fn bind_groups(
+    device: &wgpu::Device,
+    render_layout: &wgpu::BindGroupLayout,
+    compute_layout: &wgpu::BindGroupLayout,
+    bufs: [&wgpu::Buffer; 5],
+    views: &[wgpu::TextureView; 3],
+) -> (wgpu::BindGroup, wgpu::BindGroup) {
+    fn buf(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+        wgpu::BindGroupEntry {
+            binding,
+            resource: b.as_entire_binding(),
+        }
+    }
+    fn tex(binding: u32, v: &wgpu::TextureView) -> wgpu::BindGroupEntry<'_> {
+        wgpu::BindGroupEntry {
+            binding,
+            resource: wgpu::BindingResource::TextureView(v),
+        }
+    }
+    let [params, table, weights, instances, colors] = bufs;
+    let render = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("strokes"),
+        layout: render_layout,
+        entries: &[
+            buf(0, params),
+            tex(3, &views[0]),
+            tex(4, &views[1]),
+            tex(5, &views[2]),
+            buf(8, colors),
+        ],
+    });
+    let compute = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("drop colours"),
+        layout: compute_layout,
+        entries: &[
+            buf(0, params),
+            buf(1, table),
+            buf(2, weights),
+            buf(6, instances),
+            buf(7, colors),
+        ],
+    });
+    (render, compute)
 }
 
 /// IEEE binary16 → f32 (the render target's texels).
@@ -200,7 +277,7 @@ impl GpuRenderer {
         let mut limits = wgpu::Limits::downlevel_defaults().using_resolution(alimits.clone());
         limits.max_storage_buffer_binding_size = alimits.max_storage_buffer_binding_size;
         limits.max_buffer_size = alimits.max_buffer_size;
-        limits.max_storage_buffers_per_shader_stage = 2;
+        limits.max_storage_buffers_per_shader_stage = 4;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("rainbake"),
             required_features: wgpu::Features::empty(),
@@ -234,34 +311,45 @@ impl GpuRenderer {
             },
             count: None,
         };
-        let storage_entry = |binding: u32| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: S::VERTEX,
+        let storage_entry =
+            |binding: u32, visibility: S, read_only: bool| wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            };
+        let uniform_entry = |visibility: S| wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility,
             ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only: true },
+                ty: wgpu::BufferBindingType::Uniform,
                 has_dynamic_offset: false,
                 min_binding_size: None,
             },
             count: None,
         };
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("rain"),
+        let compute_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("drop colours"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: S::VERTEX | S::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                storage_entry(1),
-                storage_entry(2),
+                uniform_entry(S::COMPUTE),
+                storage_entry(1, S::COMPUTE, true),
+                storage_entry(2, S::COMPUTE, true),
+                storage_entry(6, S::COMPUTE, true),
+                storage_entry(7, S::COMPUTE, false),
+            ],
+        });
+        let render_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("strokes"),
+            entries: &[
+                uniform_entry(S::VERTEX | S::FRAGMENT),
                 tex_entry(3),
                 tex_entry(4),
                 tex_entry(5),
+                storage_entry(8, S::VERTEX, true),
             ],
         });
 
@@ -349,41 +437,25 @@ impl GpuRenderer {
         );
         let target_view = target.create_view(&Default::default());
         let view = |t: &wgpu::Texture| t.create_view(&Default::default());
-        let (av, pv, dv) = (view(&atlas_tex), view(&plate_tex), view(&depth_tex));
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("rain"),
-            layout: &layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: params_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: table_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: weights_buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: wgpu::BindingResource::TextureView(&av),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: wgpu::BindingResource::TextureView(&pv),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 5,
-                    resource: wgpu::BindingResource::TextureView(&dv),
-                },
-            ],
-        });
+        let views = [view(&atlas_tex), view(&plate_tex), view(&depth_tex)];
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("rain"),
-            bind_group_layouts: &[Some(&layout)],
+            label: Some("strokes"),
+            bind_group_layouts: &[Some(&render_layout)],
             immediate_size: 0,
+        });
+        let compute_pipeline_layout =
+            device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("drop colours"),
+                bind_group_layouts: &[Some(&compute_layout)],
+                immediate_size: 0,
+            });
+        let color_pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("cs_colors"),
+            layout: Some(&compute_pipeline_layout),
+            module: &shader,
+            entry_point: Some("cs_colors"),
+            compilation_options: Default::default(),
+            cache: None,
         });
         // Premultiplied "over", the same in colour and alpha (cpu.rs module doc).
         let over = wgpu::BlendComponent {
@@ -438,12 +510,14 @@ impl GpuRenderer {
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        let instances = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("instances"),
-            size: 64 * std::mem::size_of::<Quad>() as u64,
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let (instances, colors) = instance_buffers(&device, 64);
+        let (render_group, compute_group) = bind_groups(
+            &device,
+            &render_layout,
+            &compute_layout,
+            [&params_buf, &table_buf, &weights_buf, &instances, &colors],
+            &views,
+        );
         let memory = GpuMemory {
             table_bytes: table_data.len() as u64 * 4,
             weights_bytes: w4.len() as u64 * 16,
@@ -451,14 +525,23 @@ impl GpuRenderer {
             plate_bytes: width as u64 * height as u64 * 16,
             depth_bytes: dw as u64 * dh as u64 * 4,
             target_bytes: width as u64 * height as u64 * 8,
-            instance_bytes: instances.size(),
+            instance_bytes: instances.size() + colors.size(),
         };
         let r = GpuRenderer {
             device,
             queue,
             pipeline,
             bare_pipeline,
-            bind_group,
+            color_pipeline,
+            render_layout,
+            compute_layout,
+            render_group,
+            compute_group,
+            params_buf,
+            table_buf,
+            weights_buf,
+            colors,
+            views,
             plate_tex,
             depth_tex,
             target,
@@ -502,13 +585,21 @@ impl GpuRenderer {
     fn upload_instances(&mut self, quads: &[Quad]) {
         let need = std::mem::size_of_val(quads) as u64;
         if need > self.instances.size() {
-            self.instances = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("instances"),
-                size: need.next_power_of_two(),
-                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            self.memory.instance_bytes = self.instances.size();
+            let (i, c) = instance_buffers(&self.device, quads.len().next_power_of_two());
+            let (r, g) = bind_groups(
+                &self.device,
+                &self.render_layout,
+                &self.compute_layout,
+                [&self.params_buf, &self.table_buf, &self.weights_buf, &i, &c],
+                &self.views,
+            );
+            (
+                self.instances,
+                self.colors,
+                self.render_group,
+                self.compute_group,
+            ) = (i, c, r, g);
+            self.memory.instance_bytes = self.instances.size() + self.colors.size();
         }
         if !quads.is_empty() {
             self.queue
@@ -518,10 +609,18 @@ impl GpuRenderer {
 
     /// Uploads the plate and depth (depth: `f32::MAX` where there is no surface) for
     /// the next [`Self::draw`].
-    pub fn set_plate(&mut self, plate: &Array3<f32>, depth: Option<&Array2<f32>>) {
+    pub fn set_plate(
+        &mut self,
+        plate: &Array3<f32>,
+        depth: Option<&Array2<f32>>,
+    ) -> Result<(), GpuError> {
         let (h, w, _) = plate.dim();
-        if w as u32 != self.width || h as u32 != self.height {
-            return;
+        let depth_ok = depth.is_none_or(|d| d.dim() == (h, w));
+        if w as u32 != self.width || h as u32 != self.height || !depth_ok {
+            return Err(GpuError::Validation(format!(
+                "a {w}×{h} plate (or its depth) given to a {}×{} renderer",
+                self.width, self.height
+            )));
         }
         let mut rgba = Vec::with_capacity(w * h * 4);
         for y in 0..h {
@@ -546,6 +645,7 @@ impl GpuRenderer {
             let v: Vec<f32> = d.iter().copied().collect();
             write_tex(&self.queue, &self.depth_tex, bytemuck::cast_slice(&v), 4);
         }
+        Ok(())
     }
 
     /// Draws the quads in order (the rain pipeline, or with `bare` the benchmark's
@@ -557,6 +657,15 @@ impl GpuRenderer {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("rain"),
             });
+        if !bare && !quads.is_empty() {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("drop colours"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.color_pipeline);
+            pass.set_bind_group(0, &self.compute_group, &[]);
+            pass.dispatch_workgroups((quads.len() as u32).div_ceil(64), 1, 1);
+        }
         {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("rain"),
@@ -580,7 +689,7 @@ impl GpuRenderer {
                 } else {
                     &self.pipeline
                 });
-                pass.set_bind_group(0, &self.bind_group, &[]);
+                pass.set_bind_group(0, &self.render_group, &[]);
                 pass.set_vertex_buffer(0, self.instances.slice(..));
                 pass.draw(0..4, 0..quads.len() as u32);
             }
@@ -653,7 +762,7 @@ impl GpuRenderer {
         plate: &Array3<f32>,
         depth: Option<&Array2<f32>>,
     ) -> Result<Vec<[f32; 4]>, GpuError> {
-        self.set_plate(plate, depth);
+        self.set_plate(plate, depth)?;
         self.draw(quads, false)?;
         self.read_layer()
     }

@@ -387,6 +387,16 @@ impl Renderer {
         plate: &Array3<f32>,
         depth: Option<&Array2<f32>>,
     ) -> Result<Frame, RuntimeError> {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let (ph, pw, pc) = plate.dim();
+        if (pw, ph) != (w, h) || pc < 3 || depth.is_some_and(|d| d.dim() != (h, w)) {
+            return Err(RuntimeError::Frame {
+                index: 0,
+                message: format!(
+                    "a {pw}×{ph}×{pc} plate (or its depth) does not fit the {w}×{h} camera"
+                ),
+            });
+        }
         let layer = match &mut self.backend {
             Backend::Gpu(g) => g.render(quads, plate, depth)?,
             Backend::Cpu => {

@@ -1,0 +1,233 @@
+//! The runtime's frame time (issue 5): the paper's Table 3 sweep (10k to 80k visible
+//! strokes at 640×480) for rainbake's stroke pass and for a bare instanced-quad pipeline
+//! drawing the same quads (constant colour, no texture or table reads) in the same run;
+//! table lookup against closed-form PRT (time, and how far apart their colours are); the
+//! GPU memory of the PRT data and the atlas (the paper's Table 2).
+//!
+//! `cargo bench --bench render` (set RAINBAKE_BENCH_QUICK=1 for a short sweep). Times are
+//! the GPU pass, submit to completion, without readback; `frame/...` adds the readback and
+//! the host composite.
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use ndarray::{Array2, Array3};
+use rainbake::bake::transfer::bake_light;
+use rainbake::light::OpticsSettings;
+use rainbake::pack::manifest::{
+    self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
+};
+use rainbake::pack::{Atlas, Pack};
+use rainbake::runtime::particles::Quad;
+use rainbake::runtime::scene::Scene;
+use rainbake::runtime::{Device, Renderer};
+use std::path::Path;
+use std::time::Duration;
+
+/// A pack as `extract` makes it: 64 strokes of 16×64, the default 128² table, 4 bands.
+fn pack() -> Pack {
+    let optics = OpticsSettings::default();
+    let mut env = vec![[0.0f32; 3]; 16];
+    env[0] = [1.6, 1.7, 1.9];
+    env[2] = [0.2, 0.15, 0.1];
+    env[3] = [0.3, 0.2, 0.1];
+    env[6] = [-0.1, -0.1, -0.05];
+    let light = bake_light(&optics, env);
+    let mattes: Vec<Array2<f32>> = (0..64)
+        .map(|k| {
+            let sigma = 1.0 + 0.1 * (k % 8) as f32;
+            Array2::from_shape_fn((64, 16), |(y, x)| {
+                let across = (-(x as f32 - 7.5).powi(2) / (2.0 * sigma * sigma)).exp();
+                let t = (y as f32 + 0.5 - 32.0).abs() / 24.0;
+                0.7 * across * (1.0 - t * t).max(0.0)
+            })
+        })
+        .collect();
+    let atlas = Atlas::from_mattes(&mattes, 16, 64, 8);
+    let strokes = (0..64)
+        .map(|i| StrokeEntry {
+            cell: atlas.cell_rect(i),
+            source_frame: 0,
+            source_position: [0.0, 0.0],
+            length_px: 48.0,
+            width_px: 2.0 * (1.0 + 0.1 * (i % 8) as f32),
+            peak_alpha: 0.7,
+            score: 1.0,
+        })
+        .collect();
+    Pack {
+        manifest: Manifest {
+            format: manifest::PACK_FORMAT.into(),
+            format_version: manifest::PACK_FORMAT_VERSION,
+            rainbake_version: "bench".into(),
+            source: Source {
+                digest: String::new(),
+                frames: vec![],
+                width: 640,
+                height: 480,
+            },
+            settings: serde_json::json!({}),
+            rain: RainInfo {
+                direction_deg: 0.0,
+                direction_confidence: 1.0,
+                color: [0.8; 3],
+            },
+            atlas: AtlasInfo {
+                file: "atlas.png".into(),
+                cell_width: 16,
+                cell_height: 64,
+                columns: 8,
+                rows: 8,
+            },
+            light: LightInfo {
+                file: "light.bin".into(),
+                bytes: 0,
+                bands: 4,
+                table_resolution: 128,
+                orders: 9,
+                ior: optics.ior,
+            },
+            strokes,
+        },
+        atlas,
+        light,
+    }
+}
+
+fn scene(prt: &str, count: u64) -> Scene {
+    Scene::parse(
+        &format!(
+            r#"
+[camera]
+width = 640
+height = 480
+hfov_deg = 40
+exposure_s = 0.016
+[rain]
+count = {count}
+near = 1.0
+far = 15.0
+seed = 9
+[lighting]
+prt = "{prt}"
+[plate]
+color = [0.3, 0.32, 0.35]
+"#
+        ),
+        Path::new("bench.toml"),
+    )
+    .unwrap()
+}
+
+/// Exactly `n` visible quads (the lowest particle ids that survive culling), far to near.
+fn visible_quads(r: &Renderer, n: usize) -> Vec<Quad> {
+    let (quads, ids) = r.quads(0);
+    assert!(quads.len() >= n, "only {} visible", quads.len());
+    let mut sorted = ids.clone();
+    sorted.sort_unstable();
+    let cut = sorted[n - 1];
+    quads
+        .into_iter()
+        .zip(ids)
+        .filter(|(_, id)| *id <= cut)
+        .map(|(q, _)| q)
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let quick = std::env::var_os("RAINBAKE_BENCH_QUICK").is_some();
+    let pack = pack();
+    let plate = Array3::from_elem((480, 640, 3), 0.3f32);
+    // Enough particles that 80k of them are on screen (about a third of the box is).
+    let mut table = match Renderer::new(&pack, &scene("table", 400_000), Device::Gpu) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("render bench needs a GPU adapter: {e}");
+            return;
+        }
+    };
+    let mut closed = Renderer::new(&pack, &scene("closed_form", 400_000), Device::Gpu).unwrap();
+    eprintln!("device: {}", table.device_name());
+    let mem_t = table.gpu().unwrap().memory();
+    let mem_c = closed.gpu().unwrap().memory();
+    eprintln!(
+        "GPU memory: table {} B (closed form: {} B), colour weights {} B, atlas {} B \
+         (64 strokes × 1024 B), plate {} B, target {} B",
+        mem_t.table_bytes,
+        mem_c.table_bytes,
+        mem_t.weights_bytes,
+        mem_t.atlas_bytes,
+        mem_t.plate_bytes,
+        mem_t.target_bytes
+    );
+
+    let all = visible_quads(&table, 80_000);
+    // Table against closed form: per-drop colour and the rendered frame.
+    {
+        let ct = table.colors(&all);
+        let cc = closed.colors(&all);
+        let (mut max, mut sum, mut mean_c) = (0.0f64, 0.0f64, 0.0f64);
+        for (a, b) in ct.iter().zip(&cc) {
+            for j in 0..3 {
+                let d = (a[j] - b[j]).abs() as f64;
+                max = max.max(d);
+                sum += d;
+                mean_c += b[j] as f64;
+            }
+        }
+        let n = (ct.len() * 3) as f64;
+        let ft = table.render_quads(&all, &plate, None).unwrap();
+        let fc = closed.render_quads(&all, &plate, None).unwrap();
+        let mse: f64 = ft
+            .rgb
+            .iter()
+            .zip(fc.rgb.iter())
+            .map(|(a, b)| ((a - b) as f64).powi(2))
+            .sum::<f64>()
+            / ft.rgb.len() as f64;
+        eprintln!(
+            "table vs closed form over {} drops: |ΔC| mean {:.2e}, max {:.2e} (mean C {:.3}); \
+             frame PSNR {:.1} dB",
+            ct.len(),
+            sum / n,
+            max,
+            mean_c / n,
+            10.0 * (1.0 / mse.max(1e-30)).log10()
+        );
+    }
+
+    let mut g = c.benchmark_group("stroke_pass_640x480");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(if quick { 1 } else { 3 }));
+    let counts: Vec<usize> = if quick {
+        vec![10_000, 80_000]
+    } else {
+        (1..=8).map(|k| k * 10_000).collect()
+    };
+    for &n in &counts {
+        let quads = visible_quads(&table, n);
+        table.render_quads(&quads, &plate, None).unwrap();
+        let gpu = table.gpu().unwrap();
+        g.bench_with_input(BenchmarkId::new("rain_table", n), &quads, |b, q| {
+            b.iter(|| gpu.draw(q, false).unwrap())
+        });
+        g.bench_with_input(BenchmarkId::new("bare_quads", n), &quads, |b, q| {
+            b.iter(|| gpu.draw(q, true).unwrap())
+        });
+        if n == 40_000 || (quick && n == 80_000) {
+            closed.render_quads(&quads, &plate, None).unwrap();
+            let gc = closed.gpu().unwrap();
+            g.bench_with_input(BenchmarkId::new("rain_closed_form", n), &quads, |b, q| {
+                b.iter(|| gc.draw(q, false).unwrap())
+            });
+            g.bench_with_input(
+                BenchmarkId::new("frame_with_readback", n),
+                &quads,
+                |b, q| b.iter(|| table.render_quads(q, &plate, None).unwrap()),
+            );
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
