@@ -149,13 +149,14 @@ fn bench(c: &mut Criterion) {
     let mem_t = table.gpu().unwrap().memory();
     let mem_c = closed.gpu().unwrap().memory();
     eprintln!(
-        "GPU memory: table {} B (closed form: {} B), colour weights {} B, atlas {} B \
-         (64 strokes × 1024 B), plate {} B, target {} B",
+        "memory: transfer table in the pack {} B (6 faces × 128² × 16 f32); on the GPU: colour \
+         cube {} B (closed form: {} B), colour weights {} B, atlas {} B (64 strokes × 1024 B), \
+         rain layer {} B",
+        pack.light.table.data.len() * 4,
         mem_t.table_bytes,
         mem_c.table_bytes,
         mem_t.weights_bytes,
         mem_t.atlas_bytes,
-        mem_t.plate_bytes,
         mem_t.target_bytes
     );
 

@@ -3,12 +3,12 @@
 //
 // A compute pass lights each drop once (cs_colors); then one instance per stroke quad
 // (computed by src/runtime/particles.rs), drawn far to near
-// with premultiplied "over" blending into a transparent Rgba16Float rain layer; the host
-// composites the layer over the plate (out = layer.rgb + (1 − layer.a)·B).
+// with premultiplied "over" blending into a transparent Rgba16Float rain layer (L, A); the
+// host composites it over the plate: out = L + (1 − A + c·A)·B (cpu.rs module doc).
 
 struct Params {
     size: vec2<f32>,        // target width, height in pixels
-    compensation: f32,      // c in C' = C + c·B
+    compensation: f32,      // c (unused here: applied in the host composite)
     bands: u32,
     table_res: u32,
     prt: u32,               // 0: table lookup, 1: closed-form zonal rotation
@@ -22,16 +22,16 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 // Compute stage (cs_colors): the drop colours, once per instance.
-// TransferTable::data: ((face * res + row) * res + col) * bands² + k.
+// Table: the colour cube, TransferTable layout with 4 values (R, G, B, 0) per texel:
+// ((face * res + row) * res + col) * 4 + j.
 @group(0) @binding(1) var<storage, read> table: array<f32>;
-// Per coefficient k: the colour weights W_k (rgb, a unused); see cpu.rs `Lighting`.
+// Closed form: per coefficient k, the colour weights W_k (rgb, a unused); cpu.rs `Lighting`.
 @group(0) @binding(2) var<storage, read> weights: array<vec4<f32>>;
 // The instance buffer read as floats: 12 per quad (particles.rs `Quad`), dir at 8..11.
 @group(0) @binding(6) var<storage, read> quads_in: array<f32>;
 @group(0) @binding(7) var<storage, read_write> colors_out: array<vec4<f32>>;
 // Render stages.
 @group(0) @binding(3) var atlas: texture_2d<f32>;
-@group(0) @binding(4) var plate: texture_2d<f32>;
 @group(0) @binding(5) var depth_map: texture_2d<f32>;
 @group(0) @binding(8) var<storage, read> colors: array<vec4<f32>>;
 
@@ -92,17 +92,11 @@ fn face_point(face: u32, sc: f32, tc: f32) -> vec3<f32> {
     }
 }
 
-// Colour of one texel: Σ_k t_k W_k (the lookup is linear, so colour is interpolated
-// instead of the transfer vector; the same sum in another order).
+// Colour of one texel of the colour cube.
 fn texel_color(face: u32, row: u32, col: u32) -> vec3<f32> {
-    let nc = params.bands * params.bands;
     let res = params.table_res;
-    let o = ((face * res + row) * res + col) * nc;
-    var c = vec3<f32>(0.0);
-    for (var k = 0u; k < nc; k = k + 1u) {
-        c = c + table[o + k] * weights[k].xyz;
-    }
-    return c;
+    let o = ((face * res + row) * res + col) * 4u;
+    return vec3<f32>(table[o], table[o + 1u], table[o + 2u]);
 }
 
 fn clamped_color(face: u32, u: f32, v: f32) -> vec3<f32> {
@@ -315,9 +309,9 @@ fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     if (alpha <= 0.0) {
         discard;
     }
-    let bg = textureLoad(plate, ip, 0).rgb;
-    // math.md §4: C' = C + c·B, premultiplied; the blend adds (1 − α)·dst.
-    return vec4<f32>(alpha * (v.color + params.compensation * bg), alpha);
+    // Premultiplied; the blend adds (1 − α)·dst. The c·B of C' = C + c·B (math.md §4) is
+    // added once per pixel in the host composite (cpu.rs module doc).
+    return vec4<f32>(alpha * v.color, alpha);
 }
 
 // ---- The benchmark's baseline: the same quads, a constant colour, no texture reads ------

@@ -5,17 +5,24 @@
 //! # The compositing model
 //!
 //! Strokes are drawn far to near (the order [`crate::runtime::particles::quads`] returns),
-//! each with the premultiplied "over" operator into a rain layer that starts transparent:
+//! each with the premultiplied "over" operator. Per stroke, math.md §4 asks for
 //!
 //! ```text
-//! src   = (α·C',  α)          C' = C + c·B          (math.md §4, B = the plate pixel)
-//! layer = src + (1 − src.a)·layer
-//! out   = layer.rgb + (1 − layer.a)·B,    rain α = layer.a = 1 − Π(1 − α_i)
+//! C' = C + c·B,   out = α C' + (1 − α)·out_before      (B = the plate pixel)
 //! ```
 //!
-//! "Over" is associative, so this equals blending every stroke directly over the plate,
-//! `out = α C' + (1 − α) B` one stroke at a time; keeping the layer separate gives the
-//! rain's own α for compositors and leaves the plate bit for bit where no rain falls.
+//! Unrolled over strokes i (far to near) with A = 1 − Π(1 − α_i) this is
+//!
+//! ```text
+//! out = Σ_i α_i (C_i + c B) Π_{j>i} (1 − α_j) + (1 − A) B  =  L + (1 − A + c A)·B,
+//! L   = Σ_i α_i C_i Π_{j>i} (1 − α_j)
+//! ```
+//!
+//! because Σ_i α_i Π_{j>i}(1 − α_j) = A. So both twins draw only the rain layer (L, A) —
+//! `layer = (α C, α) + (1 − α)·layer` from transparent — and the plate enters once, in
+//! [`composite`]. The stroke pass never reads the plate; the rain's own α (A) comes for
+//! free; pixels without rain keep the plate bit for bit. (scripts/ref_composite.py applies
+//! C' = C + c·B stroke by stroke, as written, and agrees.)
 
 use crate::light::LightData;
 use crate::light::sh::ShBasis;
@@ -32,6 +39,10 @@ use rayon::prelude::*;
 /// * Table: `x_k = t_k(v)`, the bilinear cube-map lookup of the table baked for the green
 ///   index, and `W_k,j = e_k,j · z_l,j / z_l,1` (zonal rotation is linear in z_l, so band l
 ///   of channel j is the green band rescaled; a band with z_l,1 = 0 is left unscaled).
+///   The environment is fixed for a scene, so the table is multiplied by W once, texel by
+///   texel, into a colour cube map (RGB + padding per texel); the bilinear lookup is
+///   linear, so looking up the colour cube equals Σ_k lookup(t)_k W_k, with 4 numbers per
+///   texel read instead of bands².
 /// * Closed form: `x_k = Y_k(v)` and `W_k,j = sqrt(4π/(2l+1)) z_l,j e_k,j`, i.e.
 ///   `t_lm(v) = sqrt(4π/(2l+1)) z_l Y_lm(v)` folded into the weights.
 #[derive(Clone, Debug)]
@@ -40,6 +51,9 @@ pub struct Lighting {
     pub bands: u32,
     /// bands² weights, linear RGB.
     pub weights: Vec<[f32; 3]>,
+    /// With [`Prt::Table`]: the colour cube, a table of "2 bands" whose 4 values per texel
+    /// are R, G, B, 0 (same face layout and lookup as the transfer table).
+    pub color_table: Option<TransferTable>,
     basis: ShBasis,
 }
 
@@ -73,32 +87,28 @@ impl Lighting {
                 }
                 w
             })
-            .collect();
+            .collect::<Vec<[f32; 3]>>();
+        let color_table = (prt == Prt::Table).then(|| color_cube(&light.table, &weights));
         Lighting {
             prt,
             bands,
             weights,
+            color_table,
             basis: ShBasis::new(bands),
         }
     }
 
     /// Rain colour C for a drop seen along the unit world direction `dir`.
-    pub fn color(&self, table: &TransferTable, dir: [f32; 3], scratch: &mut Vec<f64>) -> [f32; 3] {
+    pub fn color(&self, dir: [f32; 3], scratch: &mut Vec<f64>) -> [f32; 3] {
+        if let Some(t) = &self.color_table {
+            let mut c = [0.0f32; 4];
+            t.lookup(dir, &mut c);
+            return [c[0], c[1], c[2]];
+        }
         let n = self.weights.len();
         scratch.resize(n, 0.0);
-        match self.prt {
-            Prt::Table => {
-                let mut t = vec![0.0f32; n];
-                table.lookup(dir, &mut t);
-                for (d, s) in scratch.iter_mut().zip(&t) {
-                    *d = *s as f64;
-                }
-            }
-            Prt::ClosedForm => {
-                self.basis
-                    .eval([dir[0] as f64, dir[1] as f64, dir[2] as f64], scratch);
-            }
-        }
+        self.basis
+            .eval([dir[0] as f64, dir[1] as f64, dir[2] as f64], scratch);
         let mut c = [0.0f64; 3];
         for (x, w) in scratch.iter().zip(&self.weights) {
             for j in 0..3 {
@@ -106,6 +116,29 @@ impl Lighting {
             }
         }
         [c[0] as f32, c[1] as f32, c[2] as f32]
+    }
+}
+
+/// The colour cube: per texel of `table`, `Σ_k t_k W_k` (f64 sums) as R, G, B, 0.
+pub fn color_cube(table: &TransferTable, weights: &[[f32; 3]]) -> TransferTable {
+    let nc = table.coefficients().max(1);
+    let data = table
+        .data
+        .par_chunks(nc)
+        .flat_map_iter(|t| {
+            let mut c = [0.0f64; 3];
+            for (tk, w) in t.iter().zip(weights) {
+                for j in 0..3 {
+                    c[j] += *tk as f64 * w[j] as f64;
+                }
+            }
+            [c[0] as f32, c[1] as f32, c[2] as f32, 0.0]
+        })
+        .collect();
+    TransferTable {
+        resolution: table.resolution,
+        bands: 2,
+        data,
     }
 }
 
@@ -159,19 +192,20 @@ pub fn quad_bounds(q: &Quad, width: u32, height: u32) -> (usize, usize, usize, u
     )
 }
 
-/// Draws the quads in order into a premultiplied RGBA rain layer (row-major, width ×
-/// height), as the fragment stage and the blend state do on the GPU. `colors[i]` is quad
-/// i's C; `depth` holds the plate's camera depth per pixel (metres; `f32::MAX` where there
-/// is no surface), and a fragment whose drop is deeper is discarded (math.md §6).
+/// Draws the quads in order into the premultiplied RGBA rain layer (L, A) (row-major,
+/// width × height), as the fragment stage and the blend state do on the GPU. `colors[i]`
+/// is quad i's C; `depth` holds the plate's camera depth per pixel (metres; `f32::MAX`
+/// where there is no surface), and a fragment whose drop is deeper is discarded
+/// (math.md §6).
 pub fn rasterize(
     quads: &[Quad],
     colors: &[[f32; 3]],
     atlas: &Atlas,
-    plate: &Array3<f32>,
+    width: usize,
+    height: usize,
     depth: Option<&Array2<f32>>,
-    compensation: f32,
 ) -> Vec<[f32; 4]> {
-    let (h, w, _) = plate.dim();
+    let (h, w) = (height, width);
     let mut layer = vec![[0.0f32; 4]; w * h];
     if w == 0 || h == 0 {
         return layer;
@@ -204,13 +238,10 @@ pub fn rasterize(
                         if alpha <= 0.0 {
                             continue;
                         }
-                        let b = [plate[[y, x, 0]], plate[[y, x, 1]], plate[[y, x, 2]]];
                         let dst = &mut rows[(y - r0) * w + x];
                         let keep = 1.0 - alpha;
                         for j in 0..3 {
-                            // math.md §4: C' = C + c·B, premultiplied by α.
-                            let src = alpha * (c[j] + compensation * b[j]);
-                            dst[j] = src + keep * dst[j];
+                            dst[j] = alpha * c[j] + keep * dst[j];
                         }
                         dst[3] = alpha + keep * dst[3];
                     }
@@ -220,8 +251,12 @@ pub fn rasterize(
     layer
 }
 
-/// `out = layer.rgb + (1 − layer.a)·B` and the rain's α (see the module doc).
-pub fn composite(layer: &[[f32; 4]], plate: &Array3<f32>) -> (Array3<f32>, Array2<f32>) {
+/// `out = L + (1 − A + c·A)·B` and the rain's α A (module doc; math.md §4, C' = C + c·B).
+pub fn composite(
+    layer: &[[f32; 4]],
+    plate: &Array3<f32>,
+    compensation: f32,
+) -> (Array3<f32>, Array2<f32>) {
     let (h, w, _) = plate.dim();
     let mut rgb = plate.clone();
     let mut alpha = Array2::<f32>::zeros((h, w));
@@ -231,7 +266,7 @@ pub fn composite(layer: &[[f32; 4]], plate: &Array3<f32>) -> (Array3<f32>, Array
             if l == [0.0; 4] {
                 continue;
             }
-            let keep = 1.0 - l[3];
+            let keep = 1.0 - l[3] + compensation * l[3];
             for j in 0..3 {
                 rgb[[y, x, j]] = l[j] + keep * plate[[y, x, j]];
             }

@@ -3,17 +3,19 @@
 //!
 //! Resources (all plain, nothing filtered, so any Vulkan/Metal/DX12 driver and lavapipe
 //! behave alike): the atlas as an R8Unorm texture read with `textureLoad` and bilinear
-//! arithmetic in the shader (the same as `cpu::sample_matte`); the transfer table and the
-//! colour weights as storage buffers (f32 textures are not filterable everywhere; the
-//! shader ports `TransferTable::lookup`, seams and corners included); the plate as an
-//! Rgba32Float texture and the depth as R32Float, both read with `textureLoad`.
+//! arithmetic in the shader (the same as `cpu::sample_matte`); the colour cube (the transfer
+//! table multiplied by the scene's environment, see `cpu::Lighting`) and the colour weights
+//! as storage buffers (f32 textures are not filterable everywhere; the shader ports
+//! `TransferTable::lookup`, seams and corners included); the depth as R32Float read with
+//! `textureLoad`. The plate never goes to the GPU: it enters in the host composite
+//! (`cpu::composite`, whose module doc shows why that equals C' = C + c·B per stroke).
 
 use crate::light::table::TransferTable;
 use crate::pack::Atlas;
 use crate::runtime::cpu::Lighting;
 use crate::runtime::particles::Quad;
 use crate::runtime::scene::Prt;
-use ndarray::{Array2, Array3};
+use ndarray::Array2;
 use std::sync::{Arc, Mutex};
 
 /// The shader, compiled into the binary.
@@ -57,7 +59,6 @@ pub struct GpuMemory {
     pub table_bytes: u64,
     pub weights_bytes: u64,
     pub atlas_bytes: u64,
-    pub plate_bytes: u64,
     pub depth_bytes: u64,
     pub target_bytes: u64,
     pub instance_bytes: u64,
@@ -77,8 +78,7 @@ pub struct GpuRenderer {
     table_buf: wgpu::Buffer,
     weights_buf: wgpu::Buffer,
     colors: wgpu::Buffer,
-    views: [wgpu::TextureView; 3],
-    plate_tex: wgpu::Texture,
+    views: [wgpu::TextureView; 2],
     depth_tex: wgpu::Texture,
     target: wgpu::Texture,
     target_view: wgpu::TextureView,
@@ -163,13 +163,13 @@ fn instance_buffers(device: &wgpu::Device, capacity: usize) -> (wgpu::Buffer, wg
 }
 
 /// The stroke pass's and the colour pass's bind groups. `bufs`: params, table, weights,
-/// instances, colours; `views`: atlas, plate, depth.
+/// instances, colours; `views`: atlas, depth.
 fn bind_groups(
     device: &wgpu::Device,
     render_layout: &wgpu::BindGroupLayout,
     compute_layout: &wgpu::BindGroupLayout,
     bufs: [&wgpu::Buffer; 5],
-    views: &[wgpu::TextureView; 3],
+    views: &[wgpu::TextureView; 2],
 ) -> (wgpu::BindGroup, wgpu::BindGroup) {
     fn buf(binding: u32, b: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
         wgpu::BindGroupEntry {
@@ -190,8 +190,7 @@ fn bind_groups(
         entries: &[
             buf(0, params),
             tex(3, &views[0]),
-            tex(4, &views[1]),
-            tex(5, &views[2]),
+            tex(5, &views[1]),
             buf(8, colors),
         ],
     });
@@ -228,13 +227,12 @@ pub fn f16_to_f32(h: u16) -> f32 {
 }
 
 impl GpuRenderer {
-    /// Opens a headless device and uploads the atlas and the lighting. `table` is needed
-    /// only for [`Prt::Table`].
+    /// Opens a headless device and uploads the atlas and the lighting (the colour cube for
+    /// [`Prt::Table`], the weights for [`Prt::ClosedForm`]).
     pub fn new(
         width: u32,
         height: u32,
         atlas: &Atlas,
-        table: &TransferTable,
         lighting: &Lighting,
         compensation: f32,
         has_depth: bool,
@@ -259,13 +257,15 @@ impl GpuRenderer {
                 Ok(())
             }
         };
-        let table_bytes = if lighting.prt == Prt::Table {
-            (table.data.len() * 4) as u64
-        } else {
-            16
+        let empty = TransferTable {
+            resolution: 1,
+            bands: 2,
+            data: vec![0.0; 4],
         };
+        let table = lighting.color_table.as_ref().unwrap_or(&empty);
+        let table_bytes = (table.data.len() * 4) as u64;
         need(
-            "the transfer table's storage buffer",
+            "the colour cube's storage buffer",
             alimits.max_storage_buffer_binding_size,
             table_bytes,
         )?;
@@ -347,7 +347,6 @@ impl GpuRenderer {
             entries: &[
                 uniform_entry(S::VERTEX | S::FRAGMENT),
                 tex_entry(3),
-                tex_entry(4),
                 tex_entry(5),
                 storage_entry(8, S::VERTEX, true),
             ],
@@ -374,10 +373,10 @@ impl GpuRenderer {
             contents: bytemuck::bytes_of(&params),
             usage: wgpu::BufferUsages::UNIFORM,
         });
-        let table_data: &[f32] = if lighting.prt == Prt::Table && !table.data.is_empty() {
-            &table.data
-        } else {
+        let table_data: &[f32] = if table.data.is_empty() {
             &[0.0; 4]
+        } else {
+            &table.data
         };
         let table_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("transfer table"),
@@ -410,14 +409,6 @@ impl GpuRenderer {
             // R8 rows need no padding for write_texture (only buffer copies do).
             write_tex(&queue, &atlas_tex, &atlas.pixels, 1);
         }
-        let plate_tex = texture(
-            &device,
-            "plate",
-            width,
-            height,
-            wgpu::TextureFormat::Rgba32Float,
-            copy_dst,
-        );
         let (dw, dh) = if has_depth { (width, height) } else { (1, 1) };
         let depth_tex = texture(
             &device,
@@ -437,7 +428,7 @@ impl GpuRenderer {
         );
         let target_view = target.create_view(&Default::default());
         let view = |t: &wgpu::Texture| t.create_view(&Default::default());
-        let views = [view(&atlas_tex), view(&plate_tex), view(&depth_tex)];
+        let views = [view(&atlas_tex), view(&depth_tex)];
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("strokes"),
             bind_group_layouts: &[Some(&render_layout)],
@@ -522,7 +513,6 @@ impl GpuRenderer {
             table_bytes: table_data.len() as u64 * 4,
             weights_bytes: w4.len() as u64 * 16,
             atlas_bytes: atlas.pixels.len() as u64,
-            plate_bytes: width as u64 * height as u64 * 16,
             depth_bytes: dw as u64 * dh as u64 * 4,
             target_bytes: width as u64 * height as u64 * 8,
             instance_bytes: instances.size() + colors.size(),
@@ -542,7 +532,6 @@ impl GpuRenderer {
             weights_buf,
             colors,
             views,
-            plate_tex,
             depth_tex,
             target,
             target_view,
@@ -607,38 +596,20 @@ impl GpuRenderer {
         }
     }
 
-    /// Uploads the plate and depth (depth: `f32::MAX` where there is no surface) for
-    /// the next [`Self::draw`].
-    pub fn set_plate(
-        &mut self,
-        plate: &Array3<f32>,
-        depth: Option<&Array2<f32>>,
-    ) -> Result<(), GpuError> {
-        let (h, w, _) = plate.dim();
-        let depth_ok = depth.is_none_or(|d| d.dim() == (h, w));
-        if w as u32 != self.width || h as u32 != self.height || !depth_ok {
+    /// Uploads the plate's depth (metres, `f32::MAX` where there is no surface) for the
+    /// next [`Self::draw`]; ignored when the renderer was made without depth.
+    pub fn set_depth(&mut self, depth: Option<&Array2<f32>>) -> Result<(), GpuError> {
+        if let Some(d) = depth
+            && d.dim() != (self.height as usize, self.width as usize)
+        {
             return Err(GpuError::Validation(format!(
-                "a {w}×{h} plate (or its depth) given to a {}×{} renderer",
-                self.width, self.height
+                "a {}×{} depth given to a {}×{} renderer",
+                d.dim().1,
+                d.dim().0,
+                self.width,
+                self.height
             )));
         }
-        let mut rgba = Vec::with_capacity(w * h * 4);
-        for y in 0..h {
-            for x in 0..w {
-                rgba.extend_from_slice(&[
-                    plate[[y, x, 0]],
-                    plate[[y, x, 1]],
-                    plate[[y, x, 2]],
-                    1.0,
-                ]);
-            }
-        }
-        write_tex(
-            &self.queue,
-            &self.plate_tex,
-            bytemuck::cast_slice(&rgba),
-            16,
-        );
         if self.has_depth
             && let Some(d) = depth
         {
@@ -755,14 +726,13 @@ impl GpuRenderer {
         Ok(out)
     }
 
-    /// One frame's rain layer: uploads plate and depth, draws, reads back.
+    /// One frame's rain layer (L, A): uploads the depth, draws, reads back.
     pub fn render(
         &mut self,
         quads: &[Quad],
-        plate: &Array3<f32>,
         depth: Option<&Array2<f32>>,
     ) -> Result<Vec<[f32; 4]>, GpuError> {
-        self.set_plate(plate, depth)?;
+        self.set_depth(depth)?;
         self.draw(quads, false)?;
         self.read_layer()
     }

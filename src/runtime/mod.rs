@@ -4,7 +4,8 @@
 //! Data flow per frame t: [`particles::quads`] (a pure function of the seed and t) →
 //! colour per drop from PRT ([`cpu::Lighting`]) → the stroke pass, on the GPU
 //! ([`gpu::GpuRenderer`], `shaders/rain.wgsl`) or its CPU twin ([`cpu::rasterize`]) → the
-//! rain layer composited over the plate ([`cpu::composite`]) → PNG or EXR.
+//! rain layer composited over the plate with C' = C + c·B ([`cpu::composite`]) → PNG or
+//! EXR.
 //!
 //! ```no_run
 //! use rainbake::runtime::{Device, Renderer, scene::Scene};
@@ -21,7 +22,6 @@ pub mod particles;
 pub mod scene;
 
 use crate::imageio::{DecodeLimits, Encoding};
-use crate::light::table::TransferTable;
 use crate::pack::{Atlas, Pack};
 use ndarray::{Array2, Array3};
 use particles::{Camera, Particle, Quad, Rain, StrokeShape};
@@ -102,7 +102,6 @@ pub struct Renderer {
     rain: Rain,
     shapes: Vec<StrokeShape>,
     atlas: Atlas,
-    table: TransferTable,
     lighting: cpu::Lighting,
     compensation: f32,
     plate: PlateFrames,
@@ -229,7 +228,6 @@ impl Renderer {
                 w,
                 h,
                 &pack.atlas,
-                &pack.light.table,
                 &lighting,
                 compensation,
                 !matches!(depth, DepthFrames::None),
@@ -240,7 +238,6 @@ impl Renderer {
             rain,
             shapes,
             atlas: pack.atlas.clone(),
-            table: pack.light.table.clone(),
             lighting,
             compensation,
             plate,
@@ -318,7 +315,7 @@ impl Renderer {
         use rayon::prelude::*;
         quads
             .par_iter()
-            .map_init(Vec::new, |s, q| self.lighting.color(&self.table, q.dir, s))
+            .map_init(Vec::new, |s, q| self.lighting.color(q.dir, s))
             .collect()
     }
 
@@ -398,13 +395,13 @@ impl Renderer {
             });
         }
         let layer = match &mut self.backend {
-            Backend::Gpu(g) => g.render(quads, plate, depth)?,
+            Backend::Gpu(g) => g.render(quads, depth)?,
             Backend::Cpu => {
                 let colors = self.colors(quads);
-                cpu::rasterize(quads, &colors, &self.atlas, plate, depth, self.compensation)
+                cpu::rasterize(quads, &colors, &self.atlas, w, h, depth)
             }
         };
-        let (rgb, alpha) = cpu::composite(&layer, plate);
+        let (rgb, alpha) = cpu::composite(&layer, plate, self.compensation);
         Ok(Frame { rgb, alpha })
     }
 
