@@ -92,8 +92,8 @@ struct ExtractArgs {
     /// which dense rain cannot reach.
     #[arg(long)]
     scene_motion: bool,
-    /// Solve the frames as they are, even when the camera drifts (by default a drift of a
-    /// quarter pixel or more is measured by phase correlation and the frames are aligned
+    /// Solve the frames as they are, even when the camera drifts (by default a drift of half
+    /// a pixel or more is measured by phase correlation and the frames are aligned
     /// onto the middle one; the report gives the shift of every frame).
     #[arg(long)]
     no_align: bool,
@@ -202,6 +202,11 @@ struct RenderArgs {
     /// png: 8-bit sRGB. exr: linear float R, G, B plus the rain's own α as `rain.A`.
     #[arg(long, value_name = "FORMAT", default_value = "png", value_parser = ["png", "exr"])]
     format: String,
+    /// Render over this plate instead of the scene's: a folder of frames, or one image (a
+    /// still plate, e.g. `extract --background`, repeated for the scene's `plate.count`
+    /// frames, default 1).
+    #[arg(long, value_name = "DIR|IMAGE")]
+    plate: Option<PathBuf>,
     /// Also write every rendered frame's particles and stroke quads as JSON (debugging,
     /// and the input of scripts/ref_composite.py).
     #[arg(long, value_name = "FILE.json")]
@@ -438,7 +443,17 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         }
     };
     let pack = Pack::load(&a.pack).map_err(pack_failure)?;
-    let scene = Scene::load(&a.scene).map_err(|e| Failure::Input(e.to_string()))?;
+    let mut scene = Scene::load(&a.scene).map_err(|e| Failure::Input(e.to_string()))?;
+    if let Some(p) = &a.plate {
+        if !p.exists() {
+            return Err(Failure::Input(format!(
+                "{}: --plate: no such file or folder",
+                p.display()
+            )));
+        }
+        scene.plate.frames = Some(p.clone());
+        scene.plate.color = None;
+    }
     let device = if a.device == "cpu" {
         Device::Cpu
     } else {

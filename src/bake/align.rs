@@ -21,9 +21,12 @@ use rustfft::{Fft, FftPlanner};
 use serde::Serialize;
 use std::sync::Arc;
 
-/// Shifts below this (in pixels, each axis) are taken as no motion: below the precision of
-/// the sub-pixel peak on real footage, and resampling would only blur the frame.
-pub const MIN_SHIFT_PX: f64 = 0.25;
+/// Drift below this (in pixels, on both axes) is taken as no motion. Rain moves between
+/// frames and biases the correlation peak by a few tenths of a pixel in heavy rain (0.3 px
+/// on a static clip of the heavy sample, upscaled to 640×480), and resampling a frame that
+/// did not move would only blur it; half a pixel is also where scene edges start to show
+/// in α.
+pub const MIN_SHIFT_PX: f64 = 0.5;
 
 /// One frame's translation against the reference frame.
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]

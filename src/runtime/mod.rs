@@ -207,6 +207,14 @@ impl Renderer {
         let lighting = cpu::Lighting::new(&pack.light, &env_sh, scene.lighting.prt);
         let (w, h) = (scene.camera.width, scene.camera.height);
         let plate = match scene.plate() {
+            // One image: a still plate, repeated for `plate.count` frames.
+            Plate::Frames(file) if file.is_file() => {
+                let count = scene.plate.count.unwrap_or(1).max(1) as usize;
+                PlateFrames::Folder {
+                    dir: file.clone(),
+                    files: vec![file; count],
+                }
+            }
             Plate::Frames(dir) => {
                 let files = list_folder(&dir)?;
                 PlateFrames::Folder { dir, files }

@@ -227,13 +227,14 @@ impl Default for LightingSpec {
 #[derive(Deserialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PlateSpec {
-    /// A folder of frames (natural order; frame t is the t-th file, from 0).
+    /// A folder of frames (natural order; frame t is the t-th file, from 0), or one image:
+    /// a still plate repeated for `count` frames.
     #[serde(default)]
     pub frames: Option<PathBuf>,
     /// A solid linear RGB colour instead of frames.
     #[serde(default)]
     pub color: Option<[f32; 3]>,
-    /// With `color`: how many frames the shot has (default 1).
+    /// With `color` or a still image: how many frames the shot has (default 1).
     #[serde(default)]
     pub count: Option<u64>,
 }
