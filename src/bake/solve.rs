@@ -1520,12 +1520,7 @@ pub fn solve(
         let before = alpha.clone();
         alpha_step(frames, &background, &colors, &dirs, &mut alpha, settings);
         let e_new = eval(&alpha, &background, &colors, &dirs);
-        if e_new.total > e.total {
-            alpha = before;
-            reverted += 1;
-        } else {
-            e = e_new;
-        }
+        keep_if_not_higher(&mut alpha, before, &mut e, e_new, &mut reverted);
         records.push(EnergyRecord::new("alpha", it, e));
 
         // Step 3: direction (redefines E; may raise it).
@@ -1543,12 +1538,7 @@ pub fn solve(
         let before = background.clone();
         background_step(frames, &alpha, &colors, &mut background, settings);
         let e_new = eval(&alpha, &background, &colors, &dirs);
-        if e_new.total > e.total {
-            background = before;
-            reverted += 1;
-        } else {
-            e = e_new;
-        }
+        keep_if_not_higher(&mut background, before, &mut e, e_new, &mut reverted);
         records.push(EnergyRecord::new("background", it, e));
 
         // Step 5: C.
@@ -1564,12 +1554,7 @@ pub fn solve(
             no_color = true;
         }
         let e_new = eval(&alpha, &background, &colors, &dirs);
-        if e_new.total > e.total {
-            colors = before;
-            reverted += 1;
-        } else {
-            e = e_new;
-        }
+        keep_if_not_higher(&mut colors, before, &mut e, e_new, &mut reverted);
         records.push(EnergyRecord::new("color", it, e));
 
         progress.advance(1);
@@ -1591,13 +1576,14 @@ pub fn solve(
     // upward pull on S that the shrunk α left behind, while the support keeps the
     // degenerate "darker S, more α" trade of ν = 0 away from the frames that rain missed.
     let debias = sparse_phase && settings.debias_iterations > 0;
+    // The paper's energy (ν = 0), which the debiasing and robust phases minimise.
+    let plain = SolveSettings {
+        sparsity: 0.0,
+        sparsity_weight: None,
+        sparsity_map: None,
+        ..settings.clone()
+    };
     if debias {
-        let plain = SolveSettings {
-            sparsity: 0.0,
-            sparsity_weight: None,
-            sparsity_map: None,
-            ..settings.clone()
-        };
         let support: Vec<Vec<bool>> = alpha
             .iter()
             .map(|a| a.iter().map(|&v| v > 0.0).collect())
@@ -1621,23 +1607,13 @@ pub fn solve(
                 Some(&support),
             );
             let e_new = eval0(&alpha, &background, &colors);
-            if e_new.total > e.total {
-                alpha = before;
-                reverted += 1;
-            } else {
-                e = e_new;
-            }
+            keep_if_not_higher(&mut alpha, before, &mut e, e_new, &mut reverted);
             records.push(EnergyRecord::new("debias-alpha", iterations + it, e));
 
             let before = background.clone();
             background_step(frames, &alpha, &colors, &mut background, &plain);
             let e_new = eval0(&alpha, &background, &colors);
-            if e_new.total > e.total {
-                background = before;
-                reverted += 1;
-            } else {
-                e = e_new;
-            }
+            keep_if_not_higher(&mut background, before, &mut e, e_new, &mut reverted);
             records.push(EnergyRecord::new("debias-background", iterations + it, e));
 
             let before = colors.clone();
@@ -1650,12 +1626,7 @@ pub fn solve(
                 c_max,
             );
             let e_new = eval0(&alpha, &background, &colors);
-            if e_new.total > e.total {
-                colors = before;
-                reverted += 1;
-            } else {
-                e = e_new;
-            }
+            keep_if_not_higher(&mut colors, before, &mut e, e_new, &mut reverted);
             records.push(EnergyRecord::new("debias-color", iterations + it, e));
             if (e_start - e.total).abs() <= settings.tolerance * e_start.abs().max(1e-30) {
                 break;
@@ -1663,12 +1634,6 @@ pub fn solve(
         }
     }
     if settings.robust_background {
-        let plain = SolveSettings {
-            sparsity: 0.0,
-            sparsity_weight: None,
-            sparsity_map: None,
-            ..settings.clone()
-        };
         let support: Option<Vec<Vec<bool>>> = debias.then(|| {
             alpha
                 .iter()
@@ -1691,12 +1656,7 @@ pub fn solve(
             support.as_deref(),
         );
         let e_new = energy_with_frame_colors(frames, &alpha, &background, &colors, &dirs, s_set);
-        if e_new.total > e.total {
-            alpha = before;
-            reverted += 1;
-        } else {
-            e = e_new;
-        }
+        keep_if_not_higher(&mut alpha, before, &mut e, e_new, &mut reverted);
         records.push(EnergyRecord::new("robust-alpha", iterations, e));
     }
     if no_color {
@@ -1725,6 +1685,24 @@ pub fn solve(
         median,
         sparsity_weight: nu,
     })
+}
+
+/// Keeps a step's result unless it raised E (then restores `before` and counts it): a step
+/// minimises E over its own variables, so a rise can only be f32 round-off in a step that
+/// had nothing left to gain (module docs).
+fn keep_if_not_higher<T>(
+    state: &mut T,
+    before: T,
+    e: &mut EnergyTerms,
+    e_new: EnergyTerms,
+    reverted: &mut u32,
+) {
+    if e_new.total > e.total {
+        *state = before;
+        *reverted += 1;
+    } else {
+        *e = e_new;
+    }
 }
 
 /// Samples whose α is at least this carry too little of the background to vote for it
