@@ -3,6 +3,7 @@
 
 mod common;
 
+use common::rainbake;
 use ndarray::{Array2, Array3};
 use rainbake::bake::transfer::bake_light;
 use rainbake::light::{OpticsSettings, ZonalWindow};
@@ -14,7 +15,6 @@ use rainbake::runtime::particles::{self, Camera, Particle, StrokeShape};
 use rainbake::runtime::scene::Scene;
 use rainbake::runtime::{Device, Frame, Renderer};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// A pack with `strokes` synthetic streak mattes (a Gaussian profile across, a taper
 /// along), real optics (p = 1.333, 9 orders, 4 bands) and a 16² table.
@@ -454,18 +454,6 @@ fn fragments_behind_the_plate_depth_are_discarded() {
             b.device_name()
         );
     }
-}
-
-fn rainbake(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rainbake"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
 }
 
 const CLI_SCENE: &str = r#"[camera]

@@ -79,3 +79,16 @@ impl Rng {
         [s * phi.cos(), s * phi.sin(), z]
     }
 }
+
+/// Runs the `rainbake` binary with `args`: (exit code, stdout, stderr).
+pub fn rainbake(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
