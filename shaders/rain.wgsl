@@ -241,8 +241,9 @@ fn cs_colors(@builtin(global_invocation_id) gid: vec3<u32>) {
 // drops a pixel that the exact in-quad test of the fragment stage keeps.
 const MARGIN: f32 = 0.125;
 
-@vertex
-fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32, inst: Instance) -> VsOut {
+// The quad of one stroke (corner vi of a 4-vertex strip), shared by the rain pass and the
+// bare benchmark pipeline so both cover exactly the same pixels.
+fn stroke_quad(vi: u32, inst: Instance) -> VsOut {
     let sx = select(-1.0, 1.0, (vi & 1u) == 1u);
     let sy = select(-1.0, 1.0, (vi & 2u) == 2u);
     let perp = vec2<f32>(inst.axis.y, -inst.axis.x);
@@ -257,6 +258,13 @@ fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32, ins
     out.alpha_scale = inst.alpha_scale;
     out.depth = inst.depth;
     out.cell = inst.cell;
+    out.color = vec3<f32>(0.0);
+    return out;
+}
+
+@vertex
+fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32, inst: Instance) -> VsOut {
+    var out = stroke_quad(vi, inst);
     out.color = colors[ii].xyz;
     return out;
 }
@@ -330,20 +338,5 @@ fn fs_bare(v: VsOut) -> @location(0) vec4<f32> {
 
 @vertex
 fn vs_bare(@builtin(vertex_index) vi: u32, inst: Instance) -> VsOut {
-    let sx = select(-1.0, 1.0, (vi & 1u) == 1u);
-    let sy = select(-1.0, 1.0, (vi & 2u) == 2u);
-    let perp = vec2<f32>(inst.axis.y, -inst.axis.x);
-    let p = inst.center
-        + sx * (inst.half_size.y + MARGIN) * perp
-        + sy * (inst.half_size.x + MARGIN) * inst.axis;
-    var out: VsOut;
-    out.pos = vec4<f32>(p.x / params.size.x * 2.0 - 1.0, 1.0 - p.y / params.size.y * 2.0, 0.0, 1.0);
-    out.center = inst.center;
-    out.axis = inst.axis;
-    out.half_size = inst.half_size;
-    out.alpha_scale = inst.alpha_scale;
-    out.depth = inst.depth;
-    out.cell = inst.cell;
-    out.color = vec3<f32>(0.0);
-    return out;
+    return stroke_quad(vi, inst);
 }
