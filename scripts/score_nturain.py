@@ -8,8 +8,11 @@ rgb2ycbcr), the convention of the rain-removal literature: with it the rainy med
 BT.601 luma gives 40.5 dB for the same images.
 
 With --report (rainbake's report.json of an extract that aligned the frames), the frames
-are first moved by the report's camera shifts (OpenCV warpAffine, bilinear), so the
-reference is on the same pixel grid as the aligned background.
+are first moved by the report's camera shifts the way rainbake moves them (bilinear in
+linear light, border extended: OpenCV warpAffine on sRGB-decoded values), so the reference
+and the rainy median are on the same pixel grid, and resampled the same way, as the
+aligned background. (Warping the 8-bit sRGB values instead differs from that at every
+scene edge: the gt median warped both ways agrees to only 43.3 dB.)
 
 Usage: python scripts/score_nturain.py CLIP_DIR BACKGROUND.png [--report REPORT.json]
 """
@@ -32,15 +35,27 @@ def frames(sub):
     return [cv2.imread(p)[..., ::-1].astype(np.float64) for p in paths]
 
 
+def to_linear(img):
+    x = img / 255.0
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+def to_srgb(lin):
+    x = np.clip(lin, 0.0, 1.0)
+    return 255.0 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+
 gt, rain = frames("gt"), frames("rain")
 if a.report:
     r = json.load(open(a.report))
     if r.get("aligned"):
         def move(img, d):
             m = np.float32([[1, 0, d[0]], [0, 1, d[1]]])
-            return cv2.warpAffine(img, m, (img.shape[1], img.shape[0]),
-                                  flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_REPLICATE)
+            moved = cv2.warpAffine(to_linear(img).astype(np.float32), m,
+                                   (img.shape[1], img.shape[0]),
+                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_REPLICATE)
+            return to_srgb(moved.astype(np.float64))
         shifts = [s["px"] for s in r["camera_shift_px"]]
         gt = [move(f, d) for f, d in zip(gt, shifts)]
         rain = [move(f, d) for f, d in zip(rain, shifts)]

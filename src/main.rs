@@ -86,12 +86,14 @@ struct ExtractArgs {
     /// [default: 4]
     #[arg(long, value_name = "KAPPA")]
     sparsity: Option<f64>,
-    /// The background itself moves a little (leaves in wind, a camera that drifts a pixel or
-    /// two, heavy compression): read each pixel's noise from its spread around the median,
-    /// so α does not take that motion for rain. Off, noise is read from the darkest samples,
-    /// which dense rain cannot reach.
-    #[arg(long)]
-    scene_motion: bool,
+    /// How the sparsity prior reads each pixel's noise. `scene-motion`: from its spread below
+    /// the temporal median, which takes in what real footage does besides rain (leaves in
+    /// wind, compression, the sub-pixel residue of alignment), so α does not take it for
+    /// rain. `static`: from its darkest samples, which even dense rain cannot reach. `auto`
+    /// takes scene-motion unless the rain is so dense that it reaches below the median at
+    /// most pixels (the report's `noise_ratio` ≥ 2), then static.
+    #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
+    noise: NoiseArg,
     /// Solve the frames as they are, even when the camera drifts (by default a drift of half
     /// a pixel or more is measured by phase correlation and the frames are aligned
     /// onto the middle one; the report gives the shift of every frame).
@@ -127,6 +129,24 @@ struct ExtractArgs {
 enum EncodingArg {
     Linear,
     Encoded,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy)]
+enum NoiseArg {
+    Auto,
+    Static,
+    SceneMotion,
+}
+
+impl From<NoiseArg> for rainbake::bake::solve::NoiseModel {
+    fn from(n: NoiseArg) -> Self {
+        use rainbake::bake::solve::NoiseModel;
+        match n {
+            NoiseArg::Auto => NoiseModel::Auto,
+            NoiseArg::Static => NoiseModel::Static,
+            NoiseArg::SceneMotion => NoiseModel::SceneMotion,
+        }
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy)]
@@ -295,9 +315,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         settings.solve.sparsity = k;
     }
     settings.align = !a.no_align;
-    if a.scene_motion {
-        settings.solve.noise = rainbake::bake::solve::NoiseModel::SceneMotion;
-    }
+    settings.solve.noise = a.noise.into();
     if let Some(n) = a.strokes {
         check_range("--strokes", n as f64, 0.0, 65_536.0)?;
         settings.strokes.count = n;

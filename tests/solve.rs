@@ -934,8 +934,23 @@ fn weighted_median_matches_hand_values() {
         weighted_median(&mut [(5.0, 1.0), (1.0, 3.0), (9.0, 1.0)]),
         Some(1.0)
     );
-    // Even split: the lower of the two middle values (both minimise Σ w|S − x|).
-    assert_eq!(weighted_median(&mut [(4.0, 1.0), (3.0, 1.0)]), Some(3.0));
+    // Even split: every value between the two middle ones minimises Σ w|S − x|; the
+    // midpoint is numpy.median's answer for equal weights.
+    assert_eq!(weighted_median(&mut [(4.0, 1.0), (3.0, 1.0)]), Some(3.5));
+    assert_eq!(
+        weighted_median(&mut [(8.0, 1.0), (1.0, 1.0), (2.0, 1.0), (4.0, 1.0)]),
+        Some(3.0)
+    );
+    // Split exactly at half by unequal weights (1 + 1 of 4): between 2 and 6.
+    assert_eq!(
+        weighted_median(&mut [(6.0, 2.0), (1.0, 1.0), (2.0, 1.0)]),
+        Some(4.0)
+    );
+    // A zero-weight sample between the two does not count as the next value.
+    assert_eq!(
+        weighted_median(&mut [(1.0, 1.0), (2.0, 0.0), (5.0, 1.0)]),
+        Some(3.0)
+    );
     assert_eq!(weighted_median(&mut []), None);
     assert_eq!(weighted_median(&mut [(1.0, 0.0)]), None);
 }
@@ -964,4 +979,125 @@ fn robust_background_is_exact_for_exact_alpha_and_ignores_an_outlier_frame() {
         worst = worst.max((v - syn.s[[y, x, j]]).abs());
     }
     assert!(worst < 1e-5, "largest error {worst}");
+}
+
+// ---------------------------------------------------------------------------------------
+// The sparsity prior's noise models
+
+/// A flat grey clip (S = 0.4) with normal noise σ = 0.01 per channel; with `dense`, every
+/// pixel is rained on (α = 0.5, C = 0.9) in 12 of its 20 frames, at positions that differ
+/// per pixel.
+fn noise_clip(dense: bool) -> (Vec<Array3<f32>>, Array3<f32>) {
+    let (h, w, k) = (24, 32, 20);
+    let mut rng = Rng(11);
+    let s = Array3::from_elem((h, w, 3), 0.4f32);
+    let alpha: Vec<Array2<f32>> = (0..k)
+        .map(|f| {
+            Array2::from_shape_fn((h, w), |(y, x)| {
+                let phase = (7 * y + 3 * x) % k;
+                if dense && (f + phase) % k < 12 {
+                    0.5
+                } else {
+                    0.0
+                }
+            })
+        })
+        .collect();
+    let frames = compose(&s, &alpha, [0.9; 3], 0.01, &mut rng);
+    let median = temporal_median(&frames);
+    (frames, median)
+}
+
+#[test]
+fn both_noise_models_read_normal_noise_as_its_sigma() {
+    use rainbake::bake::solve::{NoiseModel, sparsity_weights};
+    let (frames, median) = noise_clip(false);
+    let c = [0.9f32; 3];
+    // b = Σ_j (C_j − S_j) n_j has σ_b = σ·‖C − S‖ = 0.01·0.5·√3 (hand computation), and
+    // ν = 2κσ_b; the clip-wide floor (a median of per-pixel estimates) holds ν_i at or
+    // above the typical estimate, so the median ν_i is that estimate.
+    let sigma_b = 0.01 * 0.5 * 3f64.sqrt();
+    for model in [NoiseModel::Static, NoiseModel::SceneMotion] {
+        let est = sparsity_weights(&frames, &median, c, 4.0, model);
+        let mut w: Vec<f32> = est.weights.clone();
+        w.sort_by(f32::total_cmp);
+        let nu = w[w.len() / 2] as f64;
+        // 20 samples per pixel: the estimates scatter by ~20% per pixel, their median by
+        // far less; the median S⁰ sits within a few % of σ of the truth.
+        assert!(
+            (nu / (8.0 * sigma_b) - 1.0).abs() < 0.15,
+            "{model:?}: median ν {nu} vs 2κσ_b {}",
+            8.0 * sigma_b
+        );
+        assert_eq!(est.model, model);
+    }
+    let auto = sparsity_weights(&frames, &median, c, 4.0, NoiseModel::Auto);
+    assert_eq!(auto.model, NoiseModel::SceneMotion);
+    assert!(
+        (0.7..1.5).contains(&auto.dense_ratio),
+        "noise alone: ratio {}",
+        auto.dense_ratio
+    );
+}
+
+#[test]
+fn auto_noise_model_takes_static_under_dense_rain() {
+    use rainbake::bake::solve::{DENSE_RAIN_RATIO, NoiseModel, sparsity_weights};
+    let (frames, median) = noise_clip(true);
+    let est = sparsity_weights(&frames, &median, [0.9; 3], 4.0, NoiseModel::Auto);
+    // 12 rained frames of 20: the median is a rained sample, and the samples below it
+    // include rain (0.25 above S per channel), while the bottom gap is noise only.
+    assert!(
+        est.dense_ratio >= DENSE_RAIN_RATIO as f64,
+        "dense rain: ratio {}",
+        est.dense_ratio
+    );
+    assert_eq!(est.model, NoiseModel::Static);
+    // And the static reading stays at the noise: ν within the cap of 3 floors of 2κσ_b.
+    let sigma_b = 0.01 * 0.5 * 3f64.sqrt();
+    let max = est.weights.iter().copied().fold(0.0f32, f32::max) as f64;
+    assert!(max < 3.0 * 1.3 * 8.0 * sigma_b, "ν max {max}");
+}
+
+#[test]
+fn expected_normal_gap_matches_scipy_order_statistics() {
+    use rainbake::bake::solve::{expected_normal_gap, inverse_normal_cdf};
+    // Exact expected order statistics of k normal samples by quadrature in SciPy (an
+    // independent computation): E[X_(i)] = ∫ x f_(i)(x) dx.
+    let script = r#"
+import numpy as np
+from scipy import stats, integrate, special
+out = []
+for k, r in [(4, 1), (8, 1), (16, 2), (20, 2), (24, 3)]:
+    def e(i):
+        c = special.factorial(k) / (special.factorial(i - 1) * special.factorial(k - i))
+        f = lambda x: x * c * stats.norm.cdf(x) ** (i - 1) * stats.norm.sf(x) ** (k - i) * stats.norm.pdf(x)
+        return integrate.quad(f, -12, 12, epsabs=1e-12)[0]
+    out.append(e(r + 1) - e(1))
+out += [stats.norm.ppf(p) for p in (1e-6, 0.01, 0.3, 0.5, 0.9, 0.999)]
+print(" ".join(repr(float(v)) for v in out))
+"#;
+    let vals: Vec<f64> = run_python(script, &[])
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    for (n, (k, r)) in [(4, 1), (8, 1), (16, 2), (20, 2), (24, 3)]
+        .iter()
+        .enumerate()
+    {
+        let g = expected_normal_gap(*k, *r);
+        // Blom's approximation is good to a few per cent (its documented accuracy).
+        assert!(
+            (g / vals[n] - 1.0).abs() < 0.03,
+            "k {k} r {r}: {g} vs {}",
+            vals[n]
+        );
+    }
+    for (p, want) in [1e-6, 0.01, 0.3, 0.5, 0.9, 0.999].iter().zip(&vals[5..]) {
+        let got = inverse_normal_cdf(*p);
+        assert!(
+            (got - want).abs() <= 1e-8 * want.abs().max(1.0),
+            "Φ⁻¹({p}) {got} vs {want}"
+        );
+    }
 }

@@ -86,14 +86,18 @@ pub fn estimate_shifts(frames: &[Array3<f32>], reference: usize) -> Vec<Shift> {
 
 /// Resamples every frame onto the reference grid: `aligned_k(x) = frame_k(x + d_k)`,
 /// bilinear, with the border extended (a pixel whose source lies outside the frame takes
-/// the nearest edge value, so it stays static and carries no rain). Frames whose shift is
-/// below [`MIN_SHIFT_PX`] on both axes are copied unchanged.
+/// the nearest edge value, so it stays static and carries no rain). Every frame moves by
+/// its own shift, however small: [`MIN_SHIFT_PX`] decides whether a clip is aligned at
+/// all, not which of its frames are, since leaving the frames within half a pixel of the
+/// reference where they are would keep up to half a pixel of drift at every scene edge
+/// (on NTURain a1 that cost 5 dB of background PSNR). Only a zero shift (the reference
+/// frame itself) is copied unchanged.
 pub fn align(frames: &[Array3<f32>], shifts: &[Shift]) -> Vec<Array3<f32>> {
     frames
         .par_iter()
         .zip(shifts)
         .map(|(f, s)| {
-            if s.px[0].abs() < MIN_SHIFT_PX && s.px[1].abs() < MIN_SHIFT_PX {
+            if s.px == [0.0, 0.0] {
                 return f.clone();
             }
             translate(f, s.px)

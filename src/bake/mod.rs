@@ -101,6 +101,13 @@ pub struct Report {
     pub aligned: bool,
     /// The frame (0-based) the others were aligned to.
     pub reference_frame: usize,
+    /// How the sparsity prior read the noise (`static` or `scene-motion`; `--noise auto`
+    /// reports the model it chose).
+    pub noise_model: solve::NoiseModel,
+    /// The clip's median spread below the temporal median over its median bottom gap: near
+    /// 1 for noise alone, ≥ 2 ([`solve::DENSE_RAIN_RATIO`]) where dense rain reaches below the
+    /// median. None when the prior was off.
+    pub noise_ratio: Option<f64>,
     pub energy: Vec<solve::EnergyRecord>,
     pub iterations: u32,
     pub converged: bool,
@@ -304,6 +311,8 @@ pub fn extract(
         camera_shift_px: shifts,
         aligned: moved && settings.align,
         reference_frame: reference,
+        noise_model: solution.noise_model,
+        noise_ratio: solution.noise_ratio,
         energy: solution.energy.clone(),
         iterations: solution.iterations,
         converged: solution.converged,

@@ -24,7 +24,7 @@
 //! pixel only takes rain when its evidence b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij) exceeds
 //! ν/2 (the α-step's b_i becomes b_i − ν/2; S- and C-steps do not see it, since α is fixed
 //! there). ν must scale with the footage, so it is set once, before the first step, from a
-//! robust noise estimate per pixel ([`sparsity_weights`], two [`NoiseModel`]s), as
+//! robust noise estimate per pixel ([`sparsity_weights`], [`NoiseModel`], chosen per clip), as
 //! κ = [`SolveSettings::sparsity`] (default 4) robust standard deviations. ν is a constant
 //! of the energy for the whole solve, so every non-direction step still never raises E, and
 //! the term is reported on its own ([`EnergyRecord::sparsity`]). κ = 0 gives the paper's
@@ -345,6 +345,10 @@ pub struct Solution {
     pub median: Array3<f32>,
     /// The mean ν_i of the sparsity prior the solve used.
     pub sparsity_weight: f64,
+    /// How the prior read the noise ([`NoiseModel::Auto`] resolved to the model it chose).
+    pub noise_model: NoiseModel,
+    /// [`NoiseEstimate::dense_ratio`]; None when ν was given, not estimated.
+    pub noise_ratio: Option<f64>,
 }
 
 /// Row-major samples of an array, borrowed when it is already contiguous.
@@ -1263,14 +1267,29 @@ pub fn initial_color(
 /// Under [`NoiseModel::Static`], the most a pixel's noise may exceed the clip's median noise.
 pub const STATIC_NOISE_SPREAD: f32 = 3.0;
 
+/// [`NoiseModel::Auto`] reads the clip's rain as dense, and so takes
+/// [`NoiseModel::Static`], when the clip's median spread below the temporal median is at
+/// least this many times its median bottom gap. Both are calibrated to σ for normal noise,
+/// so noise alone gives a ratio near 1 (8-bit quantisation and heavy tails raise it a
+/// little: 1.37 on NTURain a1, 1.69 on the light sample clip), while rain that reaches
+/// below the median at most pixels raises it far more (3.06 on the heavy sample clip).
+/// Erring low is the safer side: Static on real footage costs a few dB of background,
+/// SceneMotion under dense rain leaves the rain in it.
+pub const DENSE_RAIN_RATIO: f32 = 2.0;
+
 /// How [`sparsity_weights`] reads a pixel's noise from its samples (module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum NoiseModel {
+    /// Chooses per clip ([`DENSE_RAIN_RATIO`]): [`NoiseModel::SceneMotion`], unless the
+    /// rain is so dense that it reaches below the temporal median at most pixels, which
+    /// only [`NoiseModel::Static`] survives.
+    #[default]
+    Auto,
     /// A static scene: noise is the spread at the bottom of a pixel's samples, which rain
     /// (it only brightens) cannot reach unless it covers nearly every frame, so dense rain is
-    /// never mistaken for noise.
-    #[default]
+    /// never mistaken for noise. Real footage is noisier than its darkest samples say
+    /// (compression, flicker, leaves), so there α also takes some of the scene.
     Static,
     /// The background itself moves (foliage in wind, camera drift, compression): noise is
     /// the spread below the temporal median, which takes in that motion so α does not
@@ -1278,17 +1297,30 @@ pub enum NoiseModel {
     SceneMotion,
 }
 
+/// The sparsity prior's ν per pixel and how its noise was read ([`sparsity_weights`]).
+#[derive(Clone, Debug)]
+pub struct NoiseEstimate {
+    /// ν_i, row-major per pixel.
+    pub weights: Vec<f32>,
+    /// The model used: [`NoiseModel::Static`] or [`NoiseModel::SceneMotion`] (never Auto).
+    pub model: NoiseModel,
+    /// The clip's median spread below the median over its median bottom gap, the statistic
+    /// [`NoiseModel::Auto`] decides on ([`DENSE_RAIN_RATIO`]); 1 when both are zero.
+    pub dense_ratio: f64,
+}
+
 /// ν_i of the sparsity prior from the footage (module docs), row-major per pixel:
 /// `ν_i = 2κ · σ_i`, σ_i a robust standard deviation of pixel i's rain evidence
 /// `b_ik = Σ_j (C⁰_j − S⁰_ij) I_ijk` (up to a constant per pixel; S⁰ the median, C⁰ the
 /// initial rain colour), which rain only ever raises:
 ///
-/// * [`NoiseModel::Static`]: σ_i = (b₍ᵣ₎ − b₍₀₎) / 0.7, the gap from the lowest sample to
-///   the r-th lowest, r = max(1, K/8). For K normal samples that gap is ≈ 0.7σ for every
-///   K from 4 to 24 (expected order statistics: 0.73σ at K = 4, r = 1; 0.70σ at K = 16,
-///   r = 2), and rain reaches it only where it covers more than 7 frames out of 8.
+/// * [`NoiseModel::Static`]: σ_i = (b₍ᵣ₎ − b₍₀₎) / g(K, r), the gap from the lowest sample
+///   to the r-th lowest above it, r = max(1, K/8), over that gap's expected value for K
+///   standard normal samples ([`expected_normal_gap`]: 0.73 at K = 4, 0.58 at K = 8, 0.78
+///   at K = 16); rain reaches it only where it covers more than 7 frames out of 8.
 /// * [`NoiseModel::SceneMotion`]: σ_i = 1.4826 · median |b_ik − b_i(S⁰)| over the samples
 ///   below the median (a half-normal's median is 0.674σ, like a MAD).
+/// * [`NoiseModel::Auto`]: both are computed; their clip medians' ratio picks one.
 ///
 /// The clip-wide median of σ_i is a floor, so a pixel whose few samples happen to agree is
 /// not made over-sensitive; under [`NoiseModel::Static`], [`STATIC_NOISE_SPREAD`] floors is
@@ -1299,16 +1331,25 @@ pub fn sparsity_weights(
     color: [f32; 3],
     kappa: f64,
     noise: NoiseModel,
-) -> Vec<f32> {
+) -> NoiseEstimate {
     let bg = samples3(median);
     let n = bg.len() / 3;
     if kappa <= 0.0 || frames.is_empty() {
-        return vec![0.0; n];
+        return NoiseEstimate {
+            weights: vec![0.0; n],
+            model: match noise {
+                NoiseModel::Auto => NoiseModel::SceneMotion,
+                m => m,
+            },
+            dense_ratio: 1.0,
+        };
     }
     let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
     let gap_rank = (imgs.len() / 8).max(1).min(imgs.len() - 1);
-    let mut sigma = vec![0.0f32; n];
-    sigma.par_chunks_mut(1024).enumerate().for_each_init(
+    let gap_scale = expected_normal_gap(imgs.len(), gap_rank) as f32;
+    // Both estimates per pixel: [bottom gap, spread below the median].
+    let mut both = vec![[0.0f32; 2]; n];
+    both.par_chunks_mut(1024).enumerate().for_each_init(
         || Vec::with_capacity(imgs.len()),
         |buf: &mut Vec<f32>, (c, chunk)| {
             for (o, v) in chunk.iter_mut().enumerate() {
@@ -1323,39 +1364,115 @@ pub fn sparsity_weights(
                         .sum::<f32>()
                         - centre
                 }));
-                *v = match noise {
-                    NoiseModel::Static => {
-                        buf.sort_unstable_by(|p, q| p.total_cmp(q));
-                        (buf[gap_rank] - buf[0]) / 0.7
-                    }
-                    NoiseModel::SceneMotion => {
-                        buf.retain(|&b| b < 0.0);
-                        if buf.is_empty() {
-                            0.0
-                        } else {
-                            let mid = buf.len() / 2;
-                            -1.4826 * *buf.select_nth_unstable_by(mid, |p, q| q.total_cmp(p)).1
-                        }
-                    }
+                buf.sort_unstable_by(|p, q| p.total_cmp(q));
+                let gap = (buf[gap_rank] - buf[0]) / gap_scale;
+                // The samples below the median are buf[..below], ascending; the median of
+                // their distances to it is the one at rank below/2 counted from the top.
+                let below = buf.partition_point(|&b| b < 0.0);
+                let spread = if below == 0 {
+                    0.0
+                } else {
+                    -1.4826 * buf[below - 1 - below / 2]
                 };
+                *v = [gap, spread];
             }
         },
     );
-    let mut sorted = sigma.clone();
-    let mid = sorted.len() / 2;
-    let floor = *sorted.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1;
+    let median_of = |k: usize| {
+        let mut col: Vec<f32> = both.iter().map(|v| v[k]).collect();
+        let mid = col.len() / 2;
+        *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
+    };
+    let (gap_floor, spread_floor) = (median_of(0), median_of(1));
+    let dense_ratio = if gap_floor > 0.0 {
+        (spread_floor / gap_floor) as f64
+    } else if spread_floor > 0.0 {
+        f64::INFINITY
+    } else {
+        1.0
+    };
+    let model = match noise {
+        NoiseModel::Auto if dense_ratio >= DENSE_RAIN_RATIO as f64 => NoiseModel::Static,
+        NoiseModel::Auto => NoiseModel::SceneMotion,
+        m => m,
+    };
+    let (k, floor) = match model {
+        NoiseModel::Static => (0, gap_floor),
+        _ => (1, spread_floor),
+    };
     // A static scene's noise varies little across the frame (shot noise grows only with the
     // square root of brightness), so there σ_i is also capped at STATIC_NOISE_SPREAD floors:
     // a pixel that rain covers in nearly every frame would otherwise read its rain as noise.
-    let cap = match noise {
+    let cap = match model {
         NoiseModel::Static => STATIC_NOISE_SPREAD * floor,
-        NoiseModel::SceneMotion => f32::INFINITY,
+        _ => f32::INFINITY,
     };
     let scale = (2.0 * kappa) as f32;
-    sigma
-        .iter_mut()
-        .for_each(|v| *v = scale * v.clamp(floor, cap.max(floor)));
-    sigma
+    let weights = both
+        .iter()
+        .map(|v| scale * v[k].clamp(floor, cap.max(floor)))
+        .collect();
+    NoiseEstimate {
+        weights,
+        model,
+        dense_ratio,
+    }
+}
+
+/// E[X₍ᵣ₊₁₎ − X₍₁₎] for `k` standard normal samples (order statistics counted from 1), by
+/// Blom's approximation E[X₍ᵢ₎] ≈ Φ⁻¹((i − 0.375)/(k + 0.25)), within 2% of the exact
+/// values for k ≥ 4 (e.g. k = 8, r = 1: 0.581 against 0.572; k = 16, r = 2: 0.777
+/// against 0.776, from tables of normal order statistics).
+pub fn expected_normal_gap(k: usize, r: usize) -> f64 {
+    let e = |i: usize| inverse_normal_cdf((i as f64 - 0.375) / (k as f64 + 0.25));
+    e(r + 1) - e(1)
+}
+
+/// Φ⁻¹(p) for 0 < p < 1, Acklam's rational approximation (relative error below 1.2e-9).
+pub fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.38357751867269e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
 }
 
 /// Checks the frames: count, shape, equal sizes, finite values.
@@ -1483,14 +1600,27 @@ pub fn solve(
     let mut colors = vec![c0; k];
     // The sparsity prior's ν is fixed for the whole solve, so E is one function throughout.
     let mut resolved = settings.clone();
+    let mut noise_model = settings.noise;
+    let mut noise_ratio = None;
     if settings.sparsity_weight.is_none() && settings.sparsity_map.is_none() {
-        resolved.sparsity_map = Some(Arc::new(sparsity_weights(
-            frames,
-            &median,
-            c0,
-            settings.sparsity,
-            settings.noise,
-        )));
+        let est = sparsity_weights(frames, &median, c0, settings.sparsity, settings.noise);
+        noise_model = est.model;
+        noise_ratio = (settings.sparsity > 0.0).then_some(est.dense_ratio);
+        if settings.sparsity > 0.0 {
+            progress.note(&match est.model {
+                NoiseModel::Static => format!(
+                    "solve: dense rain (spread below the median {:.1}× the bottom gap): \
+                     noise read from each pixel's darkest samples (--noise static)",
+                    est.dense_ratio
+                ),
+                _ => format!(
+                    "solve: noise read from each pixel's spread below the median \
+                     (--noise scene-motion; spread {:.2}× the bottom gap)",
+                    est.dense_ratio
+                ),
+            });
+        }
+        resolved.sparsity_map = Some(Arc::new(est.weights));
     }
     let nu = match &resolved.sparsity_map {
         Some(m) => m.iter().map(|&v| v as f64).sum::<f64>() / m.len().max(1) as f64,
@@ -1684,6 +1814,8 @@ pub fn solve(
         converged,
         median,
         sparsity_weight: nu,
+        noise_model,
+        noise_ratio,
     })
 }
 
@@ -1748,19 +1880,31 @@ pub fn robust_background(
     Array3::from_shape_vec((h, w, 3), out).expect("shape")
 }
 
-/// The lower weighted median of (value, weight) pairs: the smallest value at which the
-/// cumulative weight reaches half the total. None when the total weight is not positive.
+/// The weighted median of (value, weight) pairs: the smallest value at which the
+/// cumulative weight reaches half the total, or, when it reaches exactly half there (an
+/// even split, e.g. an even number of equal weights), the midpoint of that value and the
+/// next. Every value between the two minimises Σ w·|S − x|; the lower one would bias a
+/// background drawn from an even number of clean frames downward by half the gap between
+/// its middle samples (about 0.1 σ of the noise at 16 frames, far more at scene edges
+/// where the samples spread), and the midpoint is `numpy.median` for equal weights.
+/// None when the total weight is not positive.
 pub fn weighted_median(votes: &mut [(f32, f32)]) -> Option<f32> {
     let total: f64 = votes.iter().map(|v| v.1 as f64).sum();
     if total.is_nan() || total <= 0.0 {
         return None;
     }
     votes.sort_unstable_by(|p, q| p.0.total_cmp(&q.0));
+    let half = 0.5 * total;
     let mut acc = 0.0f64;
-    for &(v, wt) in votes.iter() {
+    for (n, &(v, wt)) in votes.iter().enumerate() {
         acc += wt as f64;
-        if acc >= 0.5 * total {
-            return Some(v);
+        if acc >= half {
+            // An exact split, up to the round-off of summing the weights.
+            let tie = acc - half <= 1e-9 * total;
+            return Some(match votes[n + 1..].iter().find(|p| p.1 > 0.0) {
+                Some(next) if tie => 0.5 * (v + next.0),
+                _ => v,
+            });
         }
     }
     votes.last().map(|v| v.0)
