@@ -1,0 +1,353 @@
+#!/usr/bin/env python3
+"""rainbake's image kernels against NumPy, SciPy, OpenCV and scikit-image, on the same data
+in one run; writes docs/performance.md.
+
+    python scripts/bench_vs_libs.py [--out docs/performance.md] [--repeats 15]
+
+1. Builds the data: data/sample-clip decoded from sRGB to linear light (float32) and
+   doubled to 640×480 by pixel repetition (20 frames); the 2-D image is the first frame's
+   green channel. Saved as .npy in a temporary folder.
+2. Runs `cargo bench --bench kernels` (criterion, release build) with RAINBAKE_BENCH_DATA
+   pointing at that folder, so rainbake reads the very same numbers, and reads each
+   bench's median from <target>/criterion/kernels/<id>/new/estimates.json.
+3. Times the library calls on the same arrays: `timeit` with autorange (≥ 0.2 s a sample),
+   the median of --repeats samples, after one warm-up call.
+4. Writes the table of medians and ratios (rainbake ÷ library: above 1, rainbake is
+   slower), the machine, the versions and the load, and, where rainbake is slower than
+   OpenCV, why and what it would take.
+
+Run it on an otherwise idle machine: both sides use every core they find (rayon for
+rainbake, OpenCV's own pool); NumPy, SciPy and scikit-image are single-threaded here.
+"""
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def srgb_to_linear(v):
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def load_data():
+    import cv2
+
+    frames = []
+    for p in sorted((ROOT / "data/sample-clip").glob("frame_*.png")):
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        lin = srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0).astype(np.float32)
+        frames.append(np.repeat(np.repeat(lin, 2, axis=0), 2, axis=1))
+    stack = np.ascontiguousarray(np.stack(frames), dtype=np.float32)
+    image = np.ascontiguousarray(stack[0, :, :, 1])
+    return stack, image
+
+
+def target_dir():
+    meta = subprocess.run(
+        ["cargo", "metadata", "--format-version", "1", "--no-deps"],
+        cwd=ROOT, check=True, capture_output=True, text=True,
+    )
+    return Path(json.loads(meta.stdout)["target_directory"])
+
+
+def run_criterion(data_dir):
+    env = dict(os.environ, RAINBAKE_BENCH_DATA=str(data_dir))
+    subprocess.run(["cargo", "bench", "--bench", "kernels"], cwd=ROOT, env=env, check=True)
+    out = {}
+    base = target_dir() / "criterion" / "kernels"
+    for d in sorted(base.iterdir()):
+        est = d / "new" / "estimates.json"
+        if est.is_file():
+            out[d.name] = json.loads(est.read_text())["median"]["point_estimate"] / 1e9
+    return out
+
+
+def median_time(fn, repeats):
+    fn()
+    t = timeit.Timer(fn)
+    number, _ = t.autorange()
+    return statistics.median(x / number for x in t.repeat(repeat=repeats, number=number))
+
+
+def rotation_matrix(angle_deg, w, h):
+    """getRotationMatrix2D about the centre, shifted onto the expanded canvas rainbake uses
+    (W = ⌈w|c| + h|s|⌉, H = ⌈w|s| + h|c|⌉)."""
+    import cv2
+
+    c, s = abs(np.cos(np.deg2rad(angle_deg))), abs(np.sin(np.deg2rad(angle_deg)))
+    out_w, out_h = int(np.ceil(w * c + h * s - 1e-6)), int(np.ceil(w * s + h * c - 1e-6))
+    centre = ((w - 1) / 2.0, (h - 1) / 2.0)
+    m = cv2.getRotationMatrix2D(centre, angle_deg, 1.0)
+    m[0, 2] += (out_w - 1) / 2.0 - centre[0]
+    m[1, 2] += (out_h - 1) / 2.0 - centre[1]
+    return m, (out_w, out_h)
+
+
+def library_calls(stack, image):
+    """{bench id: [(library, description, callable)]}, ids as in benches/kernels.rs."""
+    import cv2
+    import scipy.fft
+    import scipy.ndimage as ndi
+    from skimage.filters import gaussian
+    from skimage.morphology import dilation, erosion
+    from skimage.transform import rotate
+
+    sys.path.insert(0, str(ROOT / "tests/e2e"))
+    from ref_e2e import direction
+
+    k, h, w, _ = stack.shape
+    calls = {
+        f"median_{k}x{w}x{h}": [
+            ("NumPy", "numpy.median(stack, axis=0)", lambda: np.median(stack, axis=0)),
+        ],
+    }
+    for rx, ry in [(0, 2), (3, 3)]:
+        kw, kh = 2 * rx + 1, 2 * ry + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (kw, kh))
+        fp = np.ones((kh, kw), dtype=bool)
+        calls[f"erode_{kw}x{kh}"] = [
+            ("OpenCV", f"cv2.erode, {kw}×{kh} rectangle", lambda k_=kernel: cv2.erode(image, k_)),
+            ("scikit-image", "skimage.morphology.erosion", lambda f=fp: erosion(image, footprint=f)),
+            ("SciPy", "scipy.ndimage.grey_erosion", lambda s=(kh, kw): ndi.grey_erosion(image, size=s)),
+        ]
+        calls[f"dilate_{kw}x{kh}"] = [
+            ("OpenCV", f"cv2.dilate, {kw}×{kh} rectangle", lambda k_=kernel: cv2.dilate(image, k_)),
+            ("scikit-image", "skimage.morphology.dilation", lambda f=fp: dilation(image, footprint=f)),
+            ("SciPy", "scipy.ndimage.grey_dilation", lambda s=(kh, kw): ndi.grey_dilation(image, size=s)),
+        ]
+    r = int(np.ceil(3 * 1.5))
+    calls["vblur_sigma1.5"] = [
+        ("OpenCV", f"cv2.GaussianBlur, ksize (1, {2 * r + 1})",
+         lambda: cv2.GaussianBlur(image, (1, 2 * r + 1), sigmaX=1.5, sigmaY=1.5)),
+        ("SciPy", "scipy.ndimage.gaussian_filter1d, axis 0, truncate 3",
+         lambda: ndi.gaussian_filter1d(image, 1.5, axis=0, truncate=3.0, mode="mirror")),
+        ("scikit-image", "skimage.filters.gaussian, σ (1.5, 0)",
+         lambda: gaussian(image, sigma=(1.5, 0), truncate=3.0, mode="mirror", preserve_range=True)),
+    ]
+    cimg = image.astype(np.complex64)
+    two = np.ascontiguousarray(np.stack([image, np.zeros_like(image)], axis=2))
+    calls[f"fft2_{w}x{h}"] = [
+        ("NumPy", "numpy.fft.fft2 (complex64)", lambda: np.fft.fft2(cimg)),
+        ("SciPy", "scipy.fft.fft2 (complex64)", lambda: scipy.fft.fft2(cimg)),
+        ("OpenCV", "cv2.dft, complex input", lambda: cv2.dft(two, flags=cv2.DFT_COMPLEX_OUTPUT)),
+    ]
+    m, size = rotation_matrix(12.0, w, h)
+    calls["rotate_12deg"] = [
+        ("OpenCV", "cv2.warpAffine, bilinear, expanded canvas",
+         lambda: cv2.warpAffine(image, m, size, flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)),
+        ("scikit-image", "skimage.transform.rotate, order 1, resize",
+         lambda: rotate(image, 12.0, resize=True, order=1, mode="constant", preserve_range=True)),
+    ]
+    calls[f"direction_{w}x{h}"] = [
+        ("NumPy", "math.md §2 in NumPy (tests/e2e/ref_e2e.py)", lambda: direction(image)),
+    ]
+    return calls
+
+
+# Why rainbake trails OpenCV where it does, and what closing the gap would take. Shown for
+# each kernel where the measured ratio to OpenCV is above 1.
+WHY = {
+    "erode": (
+        "rainbake runs the van Herk / Gil–Werman running minimum lane by lane: every row "
+        "and every column is copied into a fresh padded `Vec`, scanned forwards and "
+        "backwards, and copied back, and the vertical pass walks columns with a stride of a "
+        "whole row. OpenCV filters whole rows at a time with SIMD min/max (8 floats per AVX2 "
+        "instruction), with no allocation per lane, and for a small rectangle simply takes "
+        "the minimum of 2r+1 rows. Closing the gap: do the vertical pass row-wise "
+        "(`out_row = min(out_row, in_row[y+j])` over whole slices, which LLVM vectorises), "
+        "reuse the buffers, and use the direct 2r+1-tap minimum for radii below ~4, keeping "
+        "van Herk for large ones."
+    ),
+    "dilate": (
+        "One code path with erosion (maximum instead of minimum), so the same reasons and "
+        "the same cure."
+    ),
+    "vblur": (
+        "rainbake blurs column by column in f64, computing the reflect-101 index of every "
+        "tap with a branchy loop; OpenCV convolves whole rows at a time in f32 with SIMD and "
+        "border rows prepared once. Closing the gap: accumulate whole rows "
+        "(`out_row += k_j · in_row[reflect(y + j)]`, border indices computed once per row), "
+        "in f32 or in f64 lanes, so the inner loop is a vectorised multiply–add over a "
+        "contiguous row."
+    ),
+    "fft2": (
+        "The row and column passes are rustfft's (SIMD, planned once), so the gap is outside "
+        "the butterflies; this run does not profile the split, but the candidates are the "
+        "two naive transposes between the passes (each reads or writes with a stride of a "
+        "whole row, a cache miss per element at 640×480) and running both batches of 1-D "
+        "transforms on one core. Closing the gap: a blocked (tiled) transpose, or column "
+        "transforms straight on strided data, and the row and column batches split across "
+        "threads with rayon; for real input (α always is), a real-to-complex transform "
+        "would halve the work again."
+    ),
+    "rotate": (
+        "rainbake maps every output pixel back with a full f64 affine transform and reads "
+        "the four taps through a bounds-checked closure; OpenCV computes the source "
+        "coordinates incrementally in fixed point and interpolates with SIMD, with a fast "
+        "path for pixels whose taps are all inside. Closing the gap: step the source "
+        "coordinates by a constant per output pixel, split each row into its inside span "
+        "(no bounds checks, vectorisable f32 bilinear) and its border ends."
+    ),
+}
+
+
+def machine():
+    model = "unknown CPU"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemTotal"):
+                mem = f", {int(line.split()[1]) / 2**20:.0f} GiB RAM"
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores{mem}, {platform.system()} {platform.release()}"
+
+
+def fmt_ms(s):
+    return f"{s * 1e3:.3f}" if s < 0.01 else f"{s * 1e3:.2f}" if s < 1 else f"{s * 1e3:.0f}"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "docs/performance.md"))
+    ap.add_argument("--repeats", type=int, default=15)
+    args = ap.parse_args()
+
+    import cv2
+    import scipy
+    import skimage
+
+    load_before = os.getloadavg()
+    stack, image = load_data()
+    with tempfile.TemporaryDirectory() as tmp:
+        np.save(Path(tmp) / "frames.npy", stack)
+        np.save(Path(tmp) / "image.npy", image)
+        ours = run_criterion(tmp)
+    calls = library_calls(stack, image)
+    theirs = {}
+    for bench, libs in calls.items():
+        for lib, desc, fn in libs:
+            t = median_time(fn, args.repeats)
+            theirs[(bench, lib)] = (desc, t)
+            print(f"{bench:>22} {lib:>13}: {t * 1e3:9.3f} ms", flush=True)
+    load_after = os.getloadavg()
+    rustc = subprocess.run(["rustc", "--version"], capture_output=True, text=True).stdout.strip()
+
+    k, h, w, _ = stack.shape
+    kernel_names = {
+        f"median_{k}x{w}x{h}": f"Temporal median, {k} frames {w}×{h}×3",
+        "erode_1x5": "Erosion, 1×5 rectangle (the extractor's)",
+        "erode_7x7": "Erosion, 7×7 square",
+        "dilate_1x5": "Dilation, 1×5 rectangle (the extractor's)",
+        "dilate_7x7": "Dilation, 7×7 square",
+        "vblur_sigma1.5": "Vertical Gaussian blur, σ = 1.5 (radius 5)",
+        f"fft2_{w}x{h}": f"2-D FFT, complex, {w}×{h}",
+        "rotate_12deg": "Rotation by 12°, bilinear, expanded canvas",
+        f"direction_{w}x{h}": "Rain direction of one frame (window, 2-D FFT, radial salience, refinement)",
+    }
+    rust_fn = {
+        "median": "`bake::median::temporal_median`",
+        "erode": "`bake::strokes::erode`",
+        "dilate": "`bake::strokes::dilate`",
+        "vblur": "`bake::strokes::vertical_blur`",
+        "fft2": "rustfft rows + transpose + columns, as in `bake::align` / `bake::direction`",
+        "rotate": "`bake::strokes::rotate`",
+        "direction": "`bake::direction::DirectionFinder::estimate`",
+    }
+    lines = [
+        "# Performance: rainbake's kernels against the libraries users would otherwise use",
+        "",
+        "Regenerate with one command (idle machine, a few minutes):",
+        "",
+        "    python scripts/bench_vs_libs.py",
+        "",
+        "It builds the data once (data/sample-clip, decoded to linear light, doubled to "
+        f"{w}×{h}; the 2-D kernels run on the first frame's green channel), runs `cargo bench "
+        "--bench kernels` (criterion, release) on exactly those arrays, and times NumPy, SciPy, "
+        "OpenCV and scikit-image on the same arrays in the same run. Every figure is a median: "
+        "criterion's median over 20 samples for rainbake, the median of "
+        f"{args.repeats} `timeit` samples (each ≥ 0.2 s of calls) for the libraries.",
+        "",
+        f"- **Machine:** {machine()} (the 2-core development box); load average "
+        f"{load_before[0]:.2f} before, {load_after[0]:.2f} after"
+        + (
+            " (other work was running: absolute times are inflated and noisier than on an "
+            "idle machine; both sides ran in the same minutes, so the ratios suffer less)."
+            if max(load_before[0], load_after[0]) > (os.cpu_count() or 1) * 0.75
+            else "."
+        ),
+        f"- **Versions:** {rustc}; Python {platform.python_version()}, NumPy {np.__version__}, "
+        f"SciPy {scipy.__version__}, scikit-image {skimage.__version__}, OpenCV {cv2.__version__} "
+        f"({cv2.getNumThreads()} threads).",
+        "- **Threads:** rainbake's kernels use rayon over all cores where they are parallel "
+        "(median, erosion, dilation, blur, rotation; the FFT and the direction run on one core); "
+        "OpenCV uses its own pool; NumPy, SciPy and scikit-image are single-threaded here.",
+        "",
+        "Ratio = rainbake's time ÷ the library's: below 1 rainbake is faster, above 1 slower.",
+        "",
+        "| Kernel | rainbake (ms) | Library call | Library (ms) | Ratio |",
+        "|---|---:|---|---:|---:|",
+    ]
+    slower_than_cv = []
+    for bench, libs in calls.items():
+        if bench not in ours:
+            raise SystemExit(f"criterion has no result for {bench}: is benches/kernels.rs in step?")
+        name = kernel_names.get(bench, bench)
+        for i, (lib, _, _) in enumerate(libs):
+            desc, t = theirs[(bench, lib)]
+            ratio = ours[bench] / t
+            first = i == 0
+            lines.append(
+                f"| {name if first else ''} | {fmt_ms(ours[bench]) if first else ''} | "
+                f"{lib}: {desc} | {fmt_ms(t)} | {ratio:.2f} |"
+            )
+            if lib == "OpenCV" and ratio > 1.0:
+                slower_than_cv.append((bench, ratio))
+    lines += ["", "rainbake's side of each row:", ""]
+    seen = set()
+    for bench in calls:
+        key = bench.split("_")[0]
+        if key not in seen:
+            seen.add(key)
+            lines.append(f"- {kernel_names.get(bench, bench)}: {rust_fn[key]}")
+    lines += ["", "## Where rainbake is slower than OpenCV", ""]
+    if not slower_than_cv:
+        lines.append("Nowhere in this run.")
+    explained = set()
+    for bench, ratio in slower_than_cv:
+        key = bench.split("_")[0]
+        why = WHY[key] if key not in explained else "As above."
+        explained.add(key)
+        lines.append(f"- **{kernel_names.get(bench, bench)}** ({ratio:.1f}× OpenCV's time). {why}")
+    lines += [
+        "",
+        "No OpenCV call computes a temporal median or the rain direction; those rows compare "
+        "with NumPy only.",
+        "",
+    ]
+    Path(args.out).write_text("\n".join(lines))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
