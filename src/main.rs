@@ -211,6 +211,10 @@ struct RenderArgs {
     /// and the input of scripts/ref_composite.py).
     #[arg(long, value_name = "FILE.json")]
     dump_particles: Option<PathBuf>,
+    /// Print the passes that would run (in order, with the resources each allocates) and
+    /// render nothing. Only the effects the scene's `[effects.*]` tables name have a pass.
+    #[arg(long)]
+    plan: bool,
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
@@ -464,8 +468,37 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
     } else {
         (Format::Png, "png")
     };
+    if a.plan {
+        let env_sh = if scene.lighting.env == "pack" {
+            pack.light.env_sh.clone()
+        } else {
+            // The fog colour's default needs the environment; the plan reads it as the
+            // renderer would.
+            let p = PathBuf::from(&scene.lighting.env);
+            let pano = rainbake::light::envmap::load_panorama(&p)
+                .map_err(|e| Failure::Input(format!("{}: {e}", p.display())))?;
+            rainbake::light::envmap::project_equirect(&pano, pack.light.optics.bands)
+        };
+        let (plan, _) =
+            rainbake::runtime::passes::Plan::build(&pack, &scene, &env_sh).map_err(rt)?;
+        print!("{plan}");
+        return Ok(());
+    }
     let t0 = std::time::Instant::now();
     let mut renderer = Renderer::new(&pack, &scene, device).map_err(rt)?;
+    {
+        let plan = renderer.plan();
+        let names: Vec<&str> = plan.passes.iter().map(|p| p.id.name()).collect();
+        println!(
+            "rain: {} drops ({}); passes: {}",
+            plan.drops,
+            plan.drops_from,
+            names.join(" → ")
+        );
+        if plan.depth_use.starts_with("given but unused") {
+            eprintln!("note: depth {}", plan.depth_use);
+        }
+    }
     let n = renderer.frame_count();
     let (first, last) = match a.frames {
         Some(r) => (r.first, r.last),

@@ -425,6 +425,8 @@ fn fragments_behind_the_plate_depth_are_discarded() {
         folder: None,
         scale: 0.001,
     });
+    // Since issue 6 the clip is a declared effect; a depth alone clips nothing.
+    walled.effects.depth_clip = Some(Default::default());
     let plate = rainbake::imageio::read_rgb(
         &plate_path(5),
         rainbake::imageio::Encoding::Linear,

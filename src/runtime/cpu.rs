@@ -205,11 +205,26 @@ pub fn rasterize(
     height: usize,
     depth: Option<&Array2<f32>>,
 ) -> Vec<[f32; 4]> {
-    let (h, w) = (height, width);
-    let mut layer = vec![[0.0f32; 4]; w * h];
-    if w == 0 || h == 0 {
-        return layer;
+    let mut layer = vec![[0.0f32; 4]; width * height];
+    rasterize_into(&mut layer, quads, colors, atlas, width, depth);
+    layer
+}
+
+/// [`rasterize`] over an existing layer (`width` pixels a row): the quads are laid over
+/// what is there, as a second draw into the same render target (splatters, then rain).
+pub fn rasterize_into(
+    layer: &mut [[f32; 4]],
+    quads: &[Quad],
+    colors: &[[f32; 3]],
+    atlas: &Atlas,
+    width: usize,
+    depth: Option<&Array2<f32>>,
+) {
+    let w = width;
+    if w == 0 || layer.is_empty() {
+        return;
     }
+    let h = layer.len() / w;
     const BAND: usize = 8;
     let bounds: Vec<_> = quads
         .iter()
@@ -248,7 +263,6 @@ pub fn rasterize(
                 }
             }
         });
-    layer
 }
 
 /// `out = L + (1 − A + c·A)·B` and the rain's α A (module doc; math.md §4, C' = C + c·B).

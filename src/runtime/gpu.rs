@@ -14,8 +14,10 @@ use crate::light::table::TransferTable;
 use crate::pack::Atlas;
 use crate::runtime::cpu::Lighting;
 use crate::runtime::particles::Quad;
+use crate::runtime::passes::gpu::PlateGpu;
+use crate::runtime::passes::{Effects, PassId, Resource, ResourceKind};
 use crate::runtime::scene::Prt;
-use ndarray::Array2;
+use ndarray::{Array2, Array3};
 use std::sync::{Arc, Mutex};
 
 /// The shader, compiled into the binary.
@@ -64,6 +66,18 @@ pub struct GpuMemory {
     pub instance_bytes: u64,
 }
 
+/// The splatter draw (passes/splatter.rs): the stroke pipeline with its own atlas,
+/// parameters (cell size) and instances; built only when the scene has splatters.
+struct SplatterGpu {
+    params_buf: wgpu::Buffer,
+    atlas_tex: wgpu::Texture,
+    views: [wgpu::TextureView; 2],
+    instances: wgpu::Buffer,
+    colors: wgpu::Buffer,
+    render_group: wgpu::BindGroup,
+    compute_group: wgpu::BindGroup,
+}
+
 pub struct GpuRenderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -91,6 +105,8 @@ pub struct GpuRenderer {
     memory: GpuMemory,
     adapter: String,
     errors: Arc<Mutex<Vec<String>>>,
+    splatter: Option<SplatterGpu>,
+    plate: Option<PlateGpu>,
 }
 
 const INSTANCE_ATTRS: [wgpu::VertexAttribute; 7] = wgpu::vertex_attr_array![
@@ -228,7 +244,9 @@ pub fn f16_to_f32(h: u16) -> f32 {
 
 impl GpuRenderer {
     /// Opens a headless device and uploads the atlas and the lighting (the colour cube for
-    /// [`Prt::Table`], the weights for [`Prt::ClosedForm`]).
+    /// [`Prt::Table`], the weights for [`Prt::ClosedForm`]). `has_depth`: the stroke pass
+    /// clips against a plate depth (`depth_clip`). Of `effects`, only what is there gets
+    /// a pipeline or a buffer: the plate passes and the splatter draw.
     pub fn new(
         width: u32,
         height: u32,
@@ -236,6 +254,7 @@ impl GpuRenderer {
         lighting: &Lighting,
         compensation: f32,
         has_depth: bool,
+        effects: &Effects,
     ) -> Result<GpuRenderer, GpuError> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
@@ -509,6 +528,53 @@ impl GpuRenderer {
             [&params_buf, &table_buf, &weights_buf, &instances, &colors],
             &views,
         );
+        let splatter = match &effects.splatter {
+            None => None,
+            Some((_, satlas)) => {
+                let sparams = Params {
+                    cell_w: satlas.cell_width,
+                    cell_h: satlas.cell_height,
+                    atlas_cols: satlas.columns.max(1),
+                    ..params
+                };
+                let params_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("splatter params"),
+                    contents: bytemuck::bytes_of(&sparams),
+                    usage: wgpu::BufferUsages::UNIFORM,
+                });
+                let atlas_tex = texture(
+                    &device,
+                    "splatter atlas",
+                    satlas.width().max(1),
+                    satlas.height().max(1),
+                    wgpu::TextureFormat::R8Unorm,
+                    copy_dst,
+                );
+                write_tex(&queue, &atlas_tex, &satlas.pixels, 1);
+                let views = [
+                    atlas_tex.create_view(&Default::default()),
+                    depth_tex.create_view(&Default::default()),
+                ];
+                let (instances, colors) = instance_buffers(&device, 64);
+                let (render_group, compute_group) = bind_groups(
+                    &device,
+                    &render_layout,
+                    &compute_layout,
+                    [&params_buf, &table_buf, &weights_buf, &instances, &colors],
+                    &views,
+                );
+                Some(SplatterGpu {
+                    params_buf,
+                    atlas_tex,
+                    views,
+                    instances,
+                    colors,
+                    render_group,
+                    compute_group,
+                })
+            }
+        };
+        let plate = PlateGpu::new(&device, &queue, width, height, effects)?;
         let memory = GpuMemory {
             table_bytes: table_data.len() as u64 * 4,
             weights_bytes: w4.len() as u64 * 16,
@@ -544,6 +610,8 @@ impl GpuRenderer {
             memory,
             adapter: format!("{} ({:?}, {})", info.name, info.backend, info.driver),
             errors,
+            splatter,
+            plate,
         };
         r.check()?;
         Ok(r)
@@ -619,9 +687,103 @@ impl GpuRenderer {
         Ok(())
     }
 
+    /// What this renderer allocated on the GPU, per pass (sizes of the live objects;
+    /// instance buffers at their current capacity).
+    pub fn allocations(&self) -> Vec<(PassId, Resource)> {
+        use ResourceKind::*;
+        let tex = |t: &wgpu::Texture| {
+            let s = t.size();
+            let bpp = t.format().block_copy_size(None).unwrap_or(0) as u64;
+            s.width as u64 * s.height as u64 * bpp
+        };
+        let r = |kind, label: &str, bytes: u64| (PassId::Rain, Resource::new(kind, label, bytes));
+        let mut v = vec![
+            r(Pipeline, "rain.wgsl:cs_colors", 0),
+            r(Pipeline, "rain.wgsl:vs_main/fs_main", 0),
+            r(Pipeline, "rain.wgsl:vs_bare/fs_bare", 0),
+            r(Buffer, "params", self.params_buf.size()),
+            r(Buffer, "colour cube", self.table_buf.size()),
+            r(Buffer, "colour weights", self.weights_buf.size()),
+            r(Texture, "atlas", self.memory.atlas_bytes.max(1)),
+            r(Texture, "depth", tex(&self.depth_tex)),
+            r(Texture, "rain layer", tex(&self.target)),
+            r(Buffer, "readback", self.readback.size()),
+            r(Buffer, "instances", self.instances.size()),
+            r(Buffer, "drop colours", self.colors.size()),
+        ];
+        if let Some(s) = &self.splatter {
+            let sp = |kind, label: &str, bytes: u64| {
+                (PassId::Splatter, Resource::new(kind, label, bytes))
+            };
+            v.push(sp(Buffer, "splatter params", s.params_buf.size()));
+            v.push(sp(Texture, "splatter atlas", tex(&s.atlas_tex)));
+            v.push(sp(Buffer, "splatter instances", s.instances.size()));
+            v.push(sp(Buffer, "splatter colours", s.colors.size()));
+        }
+        if let Some(p) = &self.plate {
+            v.extend(p.allocations().iter().cloned());
+        }
+        v
+    }
+
+    /// Runs the plate passes (darken, blur, fog) on the GPU; `None` when the scene has
+    /// none (the plate is then used as it is).
+    pub fn run_plate(
+        &mut self,
+        plate: &Array3<f32>,
+        depth: Option<&Array2<f32>>,
+    ) -> Result<Option<Array3<f32>>, GpuError> {
+        let Some(p) = &mut self.plate else {
+            return Ok(None);
+        };
+        let out = p.run(plate, depth)?;
+        self.check()?;
+        Ok(Some(out))
+    }
+
+    fn upload_splatters(&mut self, splatters: &[Quad]) {
+        let Some(s) = &mut self.splatter else {
+            return;
+        };
+        let need = std::mem::size_of_val(splatters) as u64;
+        if need > s.instances.size() {
+            let (i, c) = instance_buffers(&self.device, splatters.len().next_power_of_two());
+            let (r, g) = bind_groups(
+                &self.device,
+                &self.render_layout,
+                &self.compute_layout,
+                [&s.params_buf, &self.table_buf, &self.weights_buf, &i, &c],
+                &s.views,
+            );
+            (s.instances, s.colors, s.render_group, s.compute_group) = (i, c, r, g);
+        }
+        if !splatters.is_empty() {
+            self.queue
+                .write_buffer(&s.instances, 0, bytemuck::cast_slice(splatters));
+        }
+    }
+
     /// Draws the quads in order (the rain pipeline, or with `bare` the benchmark's
     /// constant-colour pipeline) and waits for the GPU to finish. No readback.
     pub fn draw(&mut self, quads: &[Quad], bare: bool) -> Result<(), GpuError> {
+        self.draw_layers(&[], quads, bare)
+    }
+
+    /// Draws the splatters (far to near, with the splatter atlas; ignored when the
+    /// renderer has no splatter effect), then the rain quads over them, into the rain
+    /// layer, and waits for the GPU to finish. No readback.
+    pub fn draw_layers(
+        &mut self,
+        splatters: &[Quad],
+        quads: &[Quad],
+        bare: bool,
+    ) -> Result<(), GpuError> {
+        let splatters = if self.splatter.is_some() && !bare {
+            splatters
+        } else {
+            &[]
+        };
+        self.upload_splatters(splatters);
         self.upload_instances(quads);
         let mut enc = self
             .device
@@ -636,6 +798,15 @@ impl GpuRenderer {
             pass.set_pipeline(&self.color_pipeline);
             pass.set_bind_group(0, &self.compute_group, &[]);
             pass.dispatch_workgroups((quads.len() as u32).div_ceil(64), 1, 1);
+        }
+        if let (Some(s), false) = (&self.splatter, splatters.is_empty()) {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("splatter colours"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.color_pipeline);
+            pass.set_bind_group(0, &s.compute_group, &[]);
+            pass.dispatch_workgroups((splatters.len() as u32).div_ceil(64), 1, 1);
         }
         {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -654,6 +825,12 @@ impl GpuRenderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
+            if let (Some(s), false) = (&self.splatter, splatters.is_empty()) {
+                pass.set_pipeline(&self.pipeline);
+                pass.set_bind_group(0, &s.render_group, &[]);
+                pass.set_vertex_buffer(0, s.instances.slice(..));
+                pass.draw(0..4, 0..splatters.len() as u32);
+            }
             if !quads.is_empty() {
                 pass.set_pipeline(if bare {
                     &self.bare_pipeline
@@ -732,8 +909,18 @@ impl GpuRenderer {
         quads: &[Quad],
         depth: Option<&Array2<f32>>,
     ) -> Result<Vec<[f32; 4]>, GpuError> {
+        self.render_layers(&[], quads, depth)
+    }
+
+    /// [`Self::render`] with splatters drawn first into the layer.
+    pub fn render_layers(
+        &mut self,
+        splatters: &[Quad],
+        quads: &[Quad],
+        depth: Option<&Array2<f32>>,
+    ) -> Result<Vec<[f32; 4]>, GpuError> {
         self.set_depth(depth)?;
-        self.draw(quads, false)?;
+        self.draw_layers(splatters, quads, false)?;
         self.read_layer()
     }
 }

@@ -5,7 +5,9 @@
 //! colour per drop from PRT ([`cpu::Lighting`]) → the stroke pass, on the GPU
 //! ([`gpu::GpuRenderer`], `shaders/rain.wgsl`) or its CPU twin ([`cpu::rasterize`]) → the
 //! rain layer composited over the plate with C' = C + c·B ([`cpu::composite`]) → PNG or
-//! EXR.
+//! EXR. Scene effects (issue 6, math.md §6) are passes around that: the plate passes
+//! before, splatters in the layer, fog on the strokes — only those the scene asks for,
+//! in the order [`passes`] documents ([`Renderer::plan`] lists them).
 //!
 //! ```no_run
 //! use rainbake::runtime::{Device, Renderer, scene::Scene};
@@ -19,6 +21,7 @@
 pub mod cpu;
 pub mod gpu;
 pub mod particles;
+pub mod passes;
 pub mod scene;
 
 use crate::imageio::{DecodeLimits, Encoding};
@@ -26,6 +29,7 @@ use crate::pack::{Atlas, Pack};
 use ndarray::{Array2, Array3};
 use particles::{Camera, Particle, Quad, Rain, StrokeShape};
 use scene::{Depth, Plate, Scene, SceneError};
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 /// Where the stroke pass runs.
@@ -109,6 +113,8 @@ pub struct Renderer {
     backend: Backend,
     env_sh: Vec<[f32; 3]>,
     zonal: Vec<[f64; 3]>,
+    plan: passes::Plan,
+    effects: passes::Effects,
 }
 
 fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
@@ -205,6 +211,7 @@ impl Renderer {
             crate::light::envmap::project_equirect(&pano, bands)
         };
         let lighting = cpu::Lighting::new(&pack.light, &env_sh, scene.lighting.prt);
+        let (plan, effects) = passes::Plan::build(pack, scene, &env_sh)?;
         let (w, h) = (scene.camera.width, scene.camera.height);
         let plate = match scene.plate() {
             // One image: a still plate, repeated for `plate.count` frames.
@@ -221,7 +228,9 @@ impl Renderer {
             }
             Plate::Color { rgb, count } => PlateFrames::Color { rgb, count },
         };
+        // A depth no effect reads is not even loaded (passes/mod.rs).
         let depth = match scene.depth() {
+            _ if !effects.needs_depth() => DepthFrames::None,
             Depth::None => DepthFrames::None,
             Depth::Image { path, scale } => DepthFrames::One(load_depth(&path, scale, w, h)?),
             Depth::Folder { path, scale } => DepthFrames::Folder {
@@ -238,7 +247,8 @@ impl Renderer {
                 &pack.atlas,
                 &lighting,
                 compensation,
-                !matches!(depth, DepthFrames::None),
+                effects.depth_clip && !matches!(depth, DepthFrames::None),
+                &effects,
             )?)),
         };
         Ok(Renderer {
@@ -253,7 +263,35 @@ impl Renderer {
             backend,
             env_sh,
             zonal: pack.light.zonal.clone(),
+            plan,
+            effects,
         })
+    }
+
+    /// The passes this renderer runs, in order, with their resources.
+    pub fn plan(&self) -> &passes::Plan {
+        &self.plan
+    }
+
+    /// The scene's effects, as the passes run them.
+    pub fn effects(&self) -> &passes::Effects {
+        &self.effects
+    }
+
+    /// What the GPU backend allocated, per pass (`None` on the CPU).
+    pub fn gpu_allocations(&self) -> Option<Vec<(passes::PassId, passes::Resource)>> {
+        match &self.backend {
+            Backend::Gpu(g) => Some(g.allocations()),
+            Backend::Cpu => None,
+        }
+    }
+
+    /// The splatter quads of frame `index` (far to near; empty without the effect).
+    pub fn splatter_quads(&self, index: u64) -> Vec<Quad> {
+        match &self.effects.splatter {
+            Some((s, _)) => s.quads(&self.camera, index),
+            None => Vec::new(),
+        }
     }
 
     /// Frames the plate has (a folder's file count, or a solid colour's `count`).
@@ -382,12 +420,27 @@ impl Renderer {
         let plate = self.plate(index)?;
         let depth = self.depth(index)?;
         let (quads, _) = self.quads(index);
-        self.render_quads(&quads, &plate, depth.as_ref())
+        let splatters = self.splatter_quads(index);
+        self.render_layers(&splatters, &quads, &plate, depth.as_ref())
     }
 
-    /// Renders a given draw list over a given plate (tests and benchmarks feed their own).
+    /// Renders a given draw list over a given plate (tests and benchmarks feed their own),
+    /// with the scene's plate passes and fog, without splatters.
     pub fn render_quads(
         &mut self,
+        quads: &[Quad],
+        plate: &Array3<f32>,
+        depth: Option<&Array2<f32>>,
+    ) -> Result<Frame, RuntimeError> {
+        self.render_layers(&[], quads, plate, depth)
+    }
+
+    /// The whole frame from given draw lists: the plate passes, then splatters and rain
+    /// into one layer (fog-veiled, depth-clipped as the scene says), then the composite
+    /// (passes/mod.rs, the order).
+    pub fn render_layers(
+        &mut self,
+        splatters: &[Quad],
         quads: &[Quad],
         plate: &Array3<f32>,
         depth: Option<&Array2<f32>>,
@@ -402,14 +455,61 @@ impl Renderer {
                 ),
             });
         }
+        let fx = &self.effects;
+        if fx.fog.is_some() && depth.is_none() {
+            return Err(RuntimeError::Frame {
+                index: 0,
+                message: "effects.fog needs the plate's depth, and none was given".into(),
+            });
+        }
+        let fx_plate: Cow<Array3<f32>> = if fx.touches_plate() {
+            match &mut self.backend {
+                Backend::Gpu(g) => Cow::Owned(g.run_plate(plate, depth)?.ok_or_else(|| {
+                    gpu::GpuError::Validation("the plate passes were not built".into())
+                })?),
+                Backend::Cpu => {
+                    let mut p = plate.to_owned();
+                    fx.apply_plate(&mut p, depth)?;
+                    Cow::Owned(p)
+                }
+            }
+        } else {
+            Cow::Borrowed(plate)
+        };
+        let fx = &self.effects;
+        fn veil<'a>(fog: Option<&passes::fog::Fog>, q: &'a [Quad]) -> Cow<'a, [Quad]> {
+            match fog {
+                Some(f) => {
+                    let mut v = q.to_vec();
+                    f.veil(&mut v);
+                    Cow::Owned(v)
+                }
+                None => Cow::Borrowed(q),
+            }
+        }
+        let splatters: Cow<[Quad]> = if fx.splatter.is_some() {
+            veil(fx.fog.as_ref(), splatters)
+        } else {
+            Cow::Borrowed(&[])
+        };
+        let quads = veil(fx.fog.as_ref(), quads);
+        let clip = if fx.depth_clip { depth } else { None };
         let layer = match &mut self.backend {
-            Backend::Gpu(g) => g.render(quads, depth)?,
+            Backend::Gpu(g) => g.render_layers(&splatters, &quads, clip)?,
             Backend::Cpu => {
-                let colors = self.colors(quads);
-                cpu::rasterize(quads, &colors, &self.atlas, w, h, depth)
+                let mut layer = vec![[0.0f32; 4]; w * h];
+                if let Some((_, satlas)) = &self.effects.splatter
+                    && !splatters.is_empty()
+                {
+                    let colors = self.colors(&splatters);
+                    cpu::rasterize_into(&mut layer, &splatters, &colors, satlas, w, clip);
+                }
+                let colors = self.colors(&quads);
+                cpu::rasterize_into(&mut layer, &quads, &colors, &self.atlas, w, clip);
+                layer
             }
         };
-        let (rgb, alpha) = cpu::composite(&layer, plate, self.compensation);
+        let (rgb, alpha) = cpu::composite(&layer, &fx_plate, self.compensation);
         Ok(Frame { rgb, alpha })
     }
 

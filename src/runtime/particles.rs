@@ -41,6 +41,31 @@ pub fn terminal_velocity(d_mm: f64) -> f64 {
     (9.65 - 10.3 * (-0.6 * d_mm).exp()).max(0.0)
 }
 
+/// Marshall–Palmer intercept N₀ in m⁻³ mm⁻¹ (math.md §7).
+pub const MP_N0: f64 = 8000.0;
+
+/// Marshall–Palmer slope Λ = 4.1 R^(−0.21) in mm⁻¹ for a rain rate R in mm/h (math.md §7).
+pub fn mp_lambda(rate_mm_h: f64) -> f64 {
+    4.1 * rate_mm_h.powf(-0.21)
+}
+
+/// Drops per m³ with a diameter in `[d0, d1]` mm: ∫ N₀ e^(−Λd) dd
+/// = N₀/Λ · (e^(−Λ d0) − e^(−Λ d1)) (math.md §7).
+pub fn mp_density(rate_mm_h: f64, [d0, d1]: [f64; 2]) -> f64 {
+    let l = mp_lambda(rate_mm_h);
+    MP_N0 / l * ((-l * d0).exp() - (-l * d1).exp())
+}
+
+/// Inverse CDF of the exponential of slope `lambda` truncated to `[d0, d1]`, at u ∈ [0, 1):
+/// d = d0 − ln(1 − u·(1 − e^(−Λ(d1−d0)))) / Λ.
+pub fn truncated_exp_quantile(u: f64, lambda: f64, [d0, d1]: [f64; 2]) -> f64 {
+    let q = -(-lambda * (d1 - d0)).exp_m1();
+    (d0 - (-u * q).ln_1p() / lambda).clamp(d0, d1)
+}
+
+/// Rain as the renderer moves it: wind (math.md §6) on top of the fall.
+pub use crate::runtime::passes::wind::Wind;
+
 /// The virtual camera: intrinsics, pose, shutter.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
@@ -69,7 +94,8 @@ fn mat_mul(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
     m
 }
 
-fn apply(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+/// `m · v`.
+pub fn apply(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
     [
         m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
         m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
@@ -183,18 +209,51 @@ pub struct Rain {
     pub volume: Volume,
     /// Mattes to choose from.
     pub mattes: u32,
+    /// With `rain.rate_mm_h`: the Marshall–Palmer slope Λ (mm⁻¹) diameters are drawn from;
+    /// `None`: uniform in `diameter_mm`.
+    pub size_lambda: Option<f64>,
+    /// `[effects.wind]`, in the yaw frame.
+    pub wind: Option<Wind>,
 }
 
 impl Rain {
     pub fn from_scene(scene: &Scene, mattes: u32) -> Rain {
+        let camera = Camera::from_scene(scene);
         Rain {
-            count: scene.rain.count.unwrap_or(0),
+            count: scene.drop_count(),
             seed: scene.rain.seed,
             diameter_mm: scene.rain.diameter_mm,
             speed_scale: scene.rain.speed_scale,
             volume: Volume::from_scene(scene),
             mattes,
+            size_lambda: if scene.rain.count.is_none() {
+                scene.rain.rate_mm_h.map(mp_lambda)
+            } else {
+                None
+            },
+            wind: scene
+                .effects
+                .wind
+                .as_ref()
+                .map(|w| Wind::from_spec(w, &camera)),
         }
+    }
+
+    /// Diameter (mm) of drop `id`: uniform over the range, or Marshall–Palmer's truncated
+    /// exponential by inverse CDF (math.md §7); a pure function of (seed, id).
+    pub fn diameter_mm(&self, id: u64) -> f64 {
+        let u = uniform(self.seed, id, 3);
+        let [d0, d1] = self.diameter_mm;
+        match self.size_lambda {
+            Some(l) => truncated_exp_quantile(u, l, self.diameter_mm),
+            None => d0 + (d1 - d0) * u,
+        }
+    }
+
+    /// Drops per m³ in the particle volume (the "magnitude" splatters scale with).
+    pub fn density_per_m3(&self) -> f64 {
+        let v: f64 = self.volume.size.iter().product();
+        if v > 0.0 { self.count as f64 / v } else { 0.0 }
     }
 }
 
@@ -216,21 +275,48 @@ pub struct Particle {
 pub fn particle(rain: &Rain, camera: &Camera, id: u64, frame: u64) -> Particle {
     let s = rain.seed;
     let vol = &rain.volume;
-    let [d0, d1] = rain.diameter_mm;
-    let d_mm = d0 + (d1 - d0) * uniform(s, id, 3);
+    let d_mm = rain.diameter_mm(id);
     let matte =
         ((uniform(s, id, 4) * rain.mattes as f64) as u32).min(rain.mattes.saturating_sub(1));
     // math.md §7: v(d), scaled by the artist's speed_scale.
     let v = terminal_velocity(d_mm) * rain.speed_scale;
     let t = frame as f64 / camera.fps;
-    let x = vol.min[0] + vol.size[0] * uniform(s, id, 0);
-    let y0 = vol.size[1] * uniform(s, id, 1);
-    let z = vol.min[2] + vol.size[2] * uniform(s, id, 2);
+    let e = camera.exposure_s;
+    // math.md §6 wind: displacement is the integral of the (gusting) wind, so position
+    // stays a pure function of t; the streak spans the exposure's true displacement.
+    let (wind_t, wind_shutter) = match &rain.wind {
+        Some(w) => {
+            let a = w.displacement(t);
+            let b = w.displacement(t + e);
+            (a, [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
+        }
+        None => ([0.0; 3], [0.0; 3]),
+    };
+    let wrap = |lo: f64, size: f64, u: f64| lo + u.rem_euclid(size.max(f64::MIN_POSITIVE));
+    let x = wrap(
+        vol.min[0],
+        vol.size[0],
+        vol.size[0] * uniform(s, id, 0) + wind_t[0],
+    );
     // Wrapped fall: position in the box's height, modulo the height.
-    let y = vol.min[1] + (y0 - v * t).rem_euclid(vol.size[1].max(f64::MIN_POSITIVE));
+    let y = wrap(
+        vol.min[1],
+        vol.size[1],
+        vol.size[1] * uniform(s, id, 1) - v * t + wind_t[1],
+    );
+    let z = if rain.wind.is_some() {
+        wrap(
+            vol.min[2],
+            vol.size[2],
+            vol.size[2] * uniform(s, id, 2) + wind_t[2],
+        )
+    } else {
+        vol.min[2] + vol.size[2] * uniform(s, id, 2)
+    };
     let p0 = [x, y, z];
-    let p1 = [x, y - v * camera.exposure_s, z];
-    let mid = [x, y - 0.5 * v * camera.exposure_s, z];
+    let d = [wind_shutter[0], wind_shutter[1] - v * e, wind_shutter[2]];
+    let p1 = [x + d[0], y + d[1], z + d[2]];
+    let mid = [x + 0.5 * d[0], y + 0.5 * d[1], z + 0.5 * d[2]];
     let w = apply(&camera.to_world, mid);
     let len = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
     Particle {
@@ -381,6 +467,16 @@ mod tests {
         // 9.65 − 10.3·e^(−1.2) = 9.65 − 10.3 × 0.301194 = 6.5477
         assert!((terminal_velocity(2.0) - 6.5477).abs() < 1e-3);
         assert_eq!(terminal_velocity(0.05), 0.0);
+    }
+
+    #[test]
+    fn marshall_palmer_density_matches_a_hand_integral() {
+        // R = 1 mm/h: Λ = 4.1 mm⁻¹; ∫_0^∞ N₀e^(−Λd) dd = 8000/4.1 = 1951.2 m⁻³.
+        assert!((mp_lambda(1.0) - 4.1).abs() < 1e-12);
+        assert!((mp_density(1.0, [0.0, 1e3]) - 8000.0 / 4.1).abs() < 1e-6);
+        // The quantile's ends are the range's ends.
+        assert_eq!(truncated_exp_quantile(0.0, 2.0, [0.5, 3.0]), 0.5);
+        assert!((truncated_exp_quantile(1.0 - 1e-16, 2.0, [0.5, 3.0]) - 3.0).abs() < 1e-9);
     }
 
     #[test]

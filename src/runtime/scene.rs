@@ -15,7 +15,7 @@
 //! roll_deg = 0.0
 //!
 //! [rain]
-//! count = 20000            # or rate_mm_h (arrives with issue 6)
+//! count = 20000            # or rate_mm_h = 5 (Marshall–Palmer count and sizes)
 //! diameter_mm = [0.5, 3.0]
 //! near = 0.5               # the particle volume: distances along the view (metres)
 //! far = 15.0
@@ -34,7 +34,28 @@
 //! [depth]                  # optional: image = "depth.exr" or folder = "depth/"
 //! image = "depth.png"      # 16-bit PNG or EXR; metres = stored value × scale
 //! scale = 0.001            # (16-bit PNG: the integer 0..65535; EXR: the float)
+//!
+//! # Scene effects (math.md §6): each exists only when its table is present.
+//! [effects.depth_clip]     # rain behind the plate's depth is discarded (needs [depth])
+//! [effects.darken]         # Starik–Werman: mix with the luminance, then × factor
+//! amount = 0.4             # 0 keeps the colour, 1 is grey
+//! factor = 0.85            # optional extra darkening (default 1)
+//! [effects.blur]
+//! sigma = 1.5              # Gaussian σ in pixels, 0 < σ ≤ 50
+//! [effects.fog]            # α_fog = 1 − exp(−density·d) (needs [depth])
+//! density = 0.08           # per metre
+//! # color = [r, g, b]      # default: the environment's average radiance
+//! [effects.splatter]
+//! height = 1.6             # ground plane, metres below the camera (default: from [depth])
+//! # mattes = "my-splats/"  # greyscale PNGs; default: the built-in data/splatters set
+//! [effects.wind]
+//! velocity = [3.0, 0.0, 0.0]   # m/s, in the world frame (or frame = "camera")
+//! gust = 0.3                   # optional relative gust amplitude, 0..1
 //! ```
+//!
+//! A `[depth]` without `[effects.depth_clip]` does not clip the rain: it is then read only
+//! by the effects that need it (fog, and splatter's ground when `height` is not given),
+//! and ignored when no effect does.
 //!
 //! Relative paths are taken relative to the scene file's folder.
 
@@ -79,6 +100,135 @@ pub struct Scene {
     pub plate: PlateSpec,
     #[serde(default)]
     pub depth: Option<DepthSpec>,
+    /// The scene effects asked for (math.md §6); none by default.
+    #[serde(default)]
+    pub effects: EffectsSpec,
+}
+
+/// `[effects.*]`: one optional table per effect. An absent table means the effect does not
+/// exist for this scene (no pass, no resource, no per-frame work).
+#[derive(Deserialize, Clone, Debug, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct EffectsSpec {
+    #[serde(default)]
+    pub depth_clip: Option<DepthClipSpec>,
+    #[serde(default)]
+    pub darken: Option<DarkenSpec>,
+    #[serde(default)]
+    pub blur: Option<BlurSpec>,
+    #[serde(default)]
+    pub fog: Option<FogSpec>,
+    #[serde(default)]
+    pub splatter: Option<SplatterSpec>,
+    #[serde(default)]
+    pub wind: Option<WindSpec>,
+}
+
+/// `[effects.depth_clip]`: rain fragments deeper than the plate's surface are discarded.
+#[derive(Deserialize, Clone, Debug, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct DepthClipSpec {}
+
+/// `[effects.darken]`: Starik–Werman scene colour (math.md §6),
+/// `out = factor · ((1 − amount)·B + amount·Y(B))`, Y the Rec. 709 luminance.
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DarkenSpec {
+    pub amount: f64,
+    #[serde(default = "one")]
+    pub factor: f64,
+}
+
+/// `[effects.blur]`: separable Gaussian blur of the plate.
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BlurSpec {
+    /// σ in pixels; the kernel radius is ⌈3σ⌉.
+    pub sigma: f64,
+}
+
+/// `[effects.fog]`: homogeneous fog over the plate, α_fog = 1 − exp(−density·d).
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FogSpec {
+    /// ε in 1/m (the paper's 1.35–1.8 were in its own depth units).
+    pub density: f64,
+    /// Linear RGB; default the environment's average radiance e_00·Y_00.
+    #[serde(default)]
+    pub color: Option<[f32; 3]>,
+}
+
+/// `[effects.splatter]`: splatter mattes on a ground plane.
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SplatterSpec {
+    /// Ground plane, metres below the camera; default: estimated from the depth map.
+    #[serde(default)]
+    pub height: Option<f64>,
+    /// A folder of greyscale PNG mattes; default: the built-in set (data/splatters).
+    #[serde(default)]
+    pub mattes: Option<PathBuf>,
+    /// Live splatters per m² of ground at rain magnitude 1.
+    #[serde(default = "default_splat_density")]
+    pub density: f64,
+    /// Splatter diameter in metres at rain magnitude 1.
+    #[serde(default = "default_splat_size")]
+    pub size_m: f64,
+    /// How long one splatter lives (seconds); it fades out linearly.
+    #[serde(default = "default_splat_life")]
+    pub lifetime_s: f64,
+    /// Peak opacity of a fresh splatter.
+    #[serde(default = "default_splat_opacity")]
+    pub opacity: f64,
+    /// Default: the rain's seed.
+    #[serde(default)]
+    pub seed: Option<u64>,
+}
+
+fn default_splat_density() -> f64 {
+    2.0
+}
+fn default_splat_size() -> f64 {
+    0.06
+}
+fn default_splat_life() -> f64 {
+    0.08
+}
+fn default_splat_opacity() -> f64 {
+    0.8
+}
+
+/// The frame `[effects.wind].velocity` is given in.
+#[derive(Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindFrame {
+    /// The world: y up; yaw 0 looks along −z (the camera pose's frame).
+    #[default]
+    World,
+    /// The camera: x right, y up, −z ahead (after pitch and roll).
+    Camera,
+}
+
+/// `[effects.wind]`: a wind velocity added to the drops' fall.
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WindSpec {
+    /// m/s.
+    pub velocity: [f64; 3],
+    #[serde(default)]
+    pub frame: WindFrame,
+    /// Relative gust amplitude in [0, 1]: speed × (1 + gust·g(t)), |g| ≤ 1.
+    #[serde(default)]
+    pub gust: f64,
+    /// Typical gust period (seconds).
+    #[serde(default = "default_gust_period")]
+    pub gust_period_s: f64,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_gust_period() -> f64 {
+    4.0
 }
 
 #[derive(Deserialize, Clone, Debug, PartialEq)]
@@ -136,7 +286,8 @@ pub struct Pose {
 pub struct RainSpec {
     #[serde(default)]
     pub count: Option<u64>,
-    /// Rain rate in mm/h (Marshall–Palmer sizes and density): issue 6.
+    /// Rain rate in mm/h instead of `count`: the drop count and the diameters follow
+    /// Marshall–Palmer over `diameter_mm` (math.md §7).
     #[serde(default)]
     pub rate_mm_h: Option<f64>,
     #[serde(default = "default_diameter")]
@@ -317,6 +468,11 @@ impl Scene {
                 fix(p);
             }
         }
+        if let Some(s) = &mut self.effects.splatter
+            && let Some(p) = &mut s.mattes
+        {
+            fix(p);
+        }
         if self.lighting.env != "pack" {
             let mut p = PathBuf::from(&self.lighting.env);
             fix(&mut p);
@@ -372,6 +528,144 @@ impl Scene {
             cx: 0.5 * c.width as f64,
             cy: 0.5 * c.height as f64,
         }
+    }
+
+    /// The number of drops: `rain.count`, or with `rain.rate_mm_h` the Marshall–Palmer
+    /// density over the diameter range times the particle volume (math.md §7).
+    pub fn drop_count(&self) -> u64 {
+        match (self.rain.count, self.rain.rate_mm_h) {
+            (Some(n), _) => n,
+            (None, Some(rate)) => {
+                let v = crate::runtime::particles::Volume::from_scene(self);
+                let n = crate::runtime::particles::mp_density(rate, self.rain.diameter_mm)
+                    * v.size.iter().product::<f64>();
+                if n.is_finite() {
+                    n.round() as u64
+                } else {
+                    u64::MAX
+                }
+            }
+            (None, None) => 0,
+        }
+    }
+
+    fn validate_effects(&self) -> Result<(), (String, String)> {
+        let bad = |k: &str, m: String| Err((k.to_string(), m));
+        let e = &self.effects;
+        let has_depth = self.depth.is_some();
+        if e.depth_clip.is_some() && !has_depth {
+            return bad(
+                "effects.depth_clip",
+                "needs the plate's depth: add [depth] image = \"…\" or folder = \"…\"".into(),
+            );
+        }
+        if let Some(d) = &e.darken {
+            if !(d.amount.is_finite() && (0.0..=1.0).contains(&d.amount)) {
+                return bad(
+                    "effects.darken.amount",
+                    format!("{}: must be between 0 and 1", d.amount),
+                );
+            }
+            if !(d.factor.is_finite() && (0.0..=1.0).contains(&d.factor)) {
+                return bad(
+                    "effects.darken.factor",
+                    format!("{}: must be between 0 and 1", d.factor),
+                );
+            }
+        }
+        if let Some(b) = &e.blur
+            && !(b.sigma.is_finite() && b.sigma > 0.0 && b.sigma <= MAX_BLUR_SIGMA)
+        {
+            return bad(
+                "effects.blur.sigma",
+                format!(
+                    "{}: must be above 0 and at most {MAX_BLUR_SIGMA} pixels",
+                    b.sigma
+                ),
+            );
+        }
+        if let Some(f) = &e.fog {
+            if !(f.density.is_finite() && f.density >= 0.0 && f.density <= 1000.0) {
+                return bad(
+                    "effects.fog.density",
+                    format!(
+                        "{}: must be between 0 and 1000 per metre (not negative)",
+                        f.density
+                    ),
+                );
+            }
+            if let Some(c) = f.color
+                && c.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+            {
+                return bad(
+                    "effects.fog.color",
+                    format!("{c:?}: components must be finite and not negative"),
+                );
+            }
+            if !has_depth {
+                return bad(
+                    "effects.fog",
+                    "fog needs the plate's depth: add [depth] image = \"…\" or folder = \"…\""
+                        .into(),
+                );
+            }
+        }
+        if let Some(s) = &e.splatter {
+            match s.height {
+                Some(h) if !(h.is_finite() && h > 0.0 && h <= 1e4) => {
+                    return bad(
+                        "effects.splatter.height",
+                        format!("{h}: must be above 0 and at most 1e4 metres"),
+                    );
+                }
+                None if !has_depth => {
+                    return bad(
+                        "effects.splatter.height",
+                        "give the ground's height below the camera, or a [depth] to find it".into(),
+                    );
+                }
+                _ => {}
+            }
+            let checks = [
+                ("effects.splatter.density", s.density, 0.0, 1e4),
+                ("effects.splatter.size_m", s.size_m, 1e-4, 10.0),
+                ("effects.splatter.lifetime_s", s.lifetime_s, 1e-3, 100.0),
+                ("effects.splatter.opacity", s.opacity, 0.0, 1.0),
+            ];
+            for (k, v, lo, hi) in checks {
+                if !(v.is_finite() && v >= lo && v <= hi) {
+                    return bad(k, format!("{v}: must be between {lo} and {hi}"));
+                }
+            }
+        }
+        if let Some(w) = &e.wind {
+            if w.velocity.iter().any(|v| !v.is_finite()) {
+                return bad(
+                    "effects.wind.velocity",
+                    format!("{:?}: every component must be a finite number", w.velocity),
+                );
+            }
+            let speed = w.velocity.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if speed > 100.0 {
+                return bad(
+                    "effects.wind.velocity",
+                    format!("{speed:.1} m/s: at most 100 m/s"),
+                );
+            }
+            if !(w.gust.is_finite() && (0.0..=1.0).contains(&w.gust)) {
+                return bad(
+                    "effects.wind.gust",
+                    format!("{}: must be between 0 and 1", w.gust),
+                );
+            }
+            if !(w.gust_period_s.is_finite() && w.gust_period_s > 0.01 && w.gust_period_s <= 1e4) {
+                return bad(
+                    "effects.wind.gust_period_s",
+                    format!("{}: must be above 0.01 and at most 1e4 s", w.gust_period_s),
+                );
+            }
+        }
+        Ok(())
     }
 
     fn validate(&self) -> Result<(), (String, String)> {
@@ -451,11 +745,10 @@ impl Scene {
             (Some(_), Some(_)) => {
                 return bad("rain.rate_mm_h", "give count or rate_mm_h, not both".into());
             }
-            (None, Some(_)) => {
+            (None, Some(rate)) if !(rate.is_finite() && rate > 0.0 && rate <= 500.0) => {
                 return bad(
                     "rain.rate_mm_h",
-                    "rain by rate (Marshall–Palmer) arrives with issue 6; give rain.count for now"
-                        .into(),
+                    format!("{rate}: must be above 0 and at most 500 mm/h"),
                 );
             }
             (Some(n), None) if n > MAX_PARTICLES => {
@@ -499,6 +792,23 @@ impl Scene {
                 format!("{}: must be between 0 and 100", r.speed_scale),
             );
         }
+
+        if let Some(rate) = r.rate_mm_h {
+            let n = self.drop_count();
+            if n > MAX_PARTICLES {
+                let v = crate::runtime::particles::Volume::from_scene(self);
+                return bad(
+                    "rain.rate_mm_h",
+                    format!(
+                        "{rate} mm/h gives {n} drops (Marshall–Palmer, {:.1} drops/m³ over {:.0} m³); \
+                         at most {MAX_PARTICLES}: lower the rate, rain.far or rain.extent",
+                        crate::runtime::particles::mp_density(rate, r.diameter_mm),
+                        v.size.iter().product::<f64>()
+                    ),
+                );
+            }
+        }
+        self.validate_effects()?;
 
         let l = &self.lighting;
         if !(l.compensation.is_finite() && (0.0..=10.0).contains(&l.compensation)) {
@@ -559,6 +869,9 @@ impl Scene {
         Ok(())
     }
 }
+
+/// Largest `effects.blur.sigma` (pixels): a kernel of 301 taps.
+pub const MAX_BLUR_SIGMA: f64 = 50.0;
 
 /// Most particles a scene may ask for (a 64 MiB instance buffer at most).
 pub const MAX_PARTICLES: u64 = 1_000_000;

@@ -1,0 +1,300 @@
+//! `[effects.splatter]`: splatter mattes on the ground (math.md §6).
+//!
+//! Splatters lie on a horizontal ground plane `height` metres below the camera (given, or
+//! the median ground height the depth map shows in its bottom quarter). Slot k of N lives
+//! for `lifetime_s`, fades out linearly, and is reborn at a new uniform position on the
+//! ground rectangle under the particle volume (x across the box, z from near to far) with
+//! a new matte: all a pure function of (seed, k, t), like the drops.
+//!
+//! Number and size grow linearly with the rain's magnitude m = ρ / ρ_ref, ρ the drops per
+//! m³ of the particle volume and ρ_ref = [`REFERENCE_DENSITY`]:
+//! N = density · A · m (A the ground rectangle's area), diameter = size_m · (1 + m) / 2.
+//!
+//! Each splatter is a quad like a stroke (the cell stretched over the ellipse the disc
+//! projects to), lit with the rain's own PRT colour for its view direction and blended
+//! with the same C' = C + c·B model. Both twins draw the splatters first, far to near,
+//! then the rain over them, into the one rain layer (passes/mod.rs, the order).
+
+use crate::pack::Atlas;
+use crate::runtime::RuntimeError;
+use crate::runtime::particles::{Camera, Quad, Rain, apply, draw, uniform};
+use crate::runtime::scene::SplatterSpec;
+use ndarray::Array2;
+use std::path::{Path, PathBuf};
+
+/// Rain magnitude 1: 500 drops per m³ (Marshall–Palmer gives that near 3.5 mm/h over
+/// diameters 0.5–3 mm).
+pub const REFERENCE_DENSITY: f64 = 500.0;
+
+/// Most live splatters.
+pub const MAX_SPLATTERS: u64 = 200_000;
+
+/// Splatters are drawn this fraction in front of their ground point for the depth test,
+/// so a ground they lie on does not hide them.
+pub const DEPTH_BIAS: f32 = 0.03;
+
+/// The built-in set (data/splatters, made by scripts/make_splatters.py).
+const BUILTIN: [&[u8]; 8] = [
+    include_bytes!("../../../data/splatters/splatter_01.png"),
+    include_bytes!("../../../data/splatters/splatter_02.png"),
+    include_bytes!("../../../data/splatters/splatter_03.png"),
+    include_bytes!("../../../data/splatters/splatter_04.png"),
+    include_bytes!("../../../data/splatters/splatter_05.png"),
+    include_bytes!("../../../data/splatters/splatter_06.png"),
+    include_bytes!("../../../data/splatters/splatter_07.png"),
+    include_bytes!("../../../data/splatters/splatter_08.png"),
+];
+
+const KEY: &str = "effects.splatter.mattes";
+
+fn bad(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::Input {
+        path: path.to_path_buf(),
+        message: format!("{KEY}: {message}"),
+    }
+}
+
+fn decode(bytes: &[u8], path: &Path) -> Result<Array2<f32>, RuntimeError> {
+    let img = image::load_from_memory(bytes).map_err(|e| bad(path, format!("not a PNG: {e}")))?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if w == 0 || h == 0 || w > 512 || h > 512 {
+        return Err(bad(
+            path,
+            format!("{w}×{h}: a matte must be 1 to 512 px a side"),
+        ));
+    }
+    let v: Vec<f32> = match img {
+        image::DynamicImage::ImageLuma8(g) => {
+            g.into_raw().iter().map(|v| *v as f32 / 255.0).collect()
+        }
+        image::DynamicImage::ImageLuma16(g) => {
+            g.into_raw().iter().map(|v| *v as f32 / 65535.0).collect()
+        }
+        other => {
+            return Err(bad(
+                path,
+                format!(
+                    "not greyscale ({:?}): a splatter matte is an 8- or 16-bit greyscale PNG \
+                     (255 = opaque water)",
+                    other.color()
+                ),
+            ));
+        }
+    };
+    Ok(Array2::from_shape_vec((h, w), v).expect("decoded size"))
+}
+
+/// The splatter mattes as an atlas, and how many there are: the built-in set, or every
+/// `*.png` of `folder` (sorted by name), each centred in a cell as large as the largest.
+pub fn load_set(folder: Option<&Path>) -> Result<(Atlas, u32), RuntimeError> {
+    let mattes: Vec<Array2<f32>> = match folder {
+        None => BUILTIN
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                decode(
+                    b,
+                    &PathBuf::from(format!("<built-in splatter_{:02}.png>", i + 1)),
+                )
+            })
+            .collect::<Result<_, _>>()?,
+        Some(dir) => {
+            let entries = std::fs::read_dir(dir)
+                .map_err(|e| bad(dir, format!("cannot read the folder: {e}")))?;
+            let mut files: Vec<PathBuf> = entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+                .collect();
+            files.sort();
+            if files.is_empty() {
+                return Err(bad(dir, "the folder holds no PNG mattes"));
+            }
+            files
+                .iter()
+                .map(|p| {
+                    let bytes =
+                        std::fs::read(p).map_err(|e| bad(p, format!("cannot read: {e}")))?;
+                    decode(&bytes, p)
+                })
+                .collect::<Result<_, _>>()?
+        }
+    };
+    let cw = mattes.iter().map(|m| m.dim().1).max().unwrap_or(1);
+    let ch = mattes.iter().map(|m| m.dim().0).max().unwrap_or(1);
+    let centred: Vec<Array2<f32>> = mattes
+        .iter()
+        .map(|m| {
+            let (h, w) = m.dim();
+            let (ox, oy) = ((cw - w) / 2, (ch - h) / 2);
+            Array2::from_shape_fn((ch, cw), |(y, x)| {
+                if y >= oy && x >= ox && y - oy < h && x - ox < w {
+                    m[[y - oy, x - ox]]
+                } else {
+                    0.0
+                }
+            })
+        })
+        .collect();
+    Ok((
+        Atlas::from_mattes(&centred, cw as u32, ch as u32, 8),
+        centred.len() as u32,
+    ))
+}
+
+/// The median height below the camera of the surface seen in the depth map's bottom
+/// quarter (the ground, in a plate that shows any), or `None` when no pixel there is a
+/// surface below the camera.
+pub fn ground_height(depth: &Array2<f32>, camera: &Camera) -> Option<f64> {
+    let k = &camera.intrinsics;
+    let (h, w) = depth.dim();
+    let mut hs: Vec<f64> = Vec::new();
+    for y in (h - h / 4).min(h.saturating_sub(1))..h {
+        for x in 0..w {
+            let d = depth[[y, x]];
+            if d >= super::fog::NO_SURFACE {
+                continue;
+            }
+            let d = d as f64;
+            let cam = [
+                (x as f64 + 0.5 - k.cx) / k.fx * d,
+                -(y as f64 + 0.5 - k.cy) / k.fy * d,
+                -d,
+            ];
+            // Camera → yaw frame: to_camera transposed.
+            let m = &camera.to_camera;
+            let yy = m[0][1] * cam[0] + m[1][1] * cam[1] + m[2][1] * cam[2];
+            if yy < 0.0 {
+                hs.push(-yy);
+            }
+        }
+    }
+    if hs.is_empty() {
+        return None;
+    }
+    hs.sort_by(f64::total_cmp);
+    Some(hs[hs.len() / 2])
+}
+
+/// The splatter field of a scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Splatters {
+    /// Live splatters at any time.
+    pub count: u64,
+    /// Diameter in metres.
+    pub size_m: f64,
+    pub lifetime_s: f64,
+    pub opacity: f64,
+    /// Ground plane, metres below the camera.
+    pub height_m: f64,
+    pub seed: u64,
+    /// Ground rectangle (yaw frame): x from `x0` over `width`, z from `z0` over `depth`.
+    pub x0: f64,
+    pub width: f64,
+    pub z0: f64,
+    pub depth: f64,
+    /// Mattes to choose from.
+    pub cells: u32,
+}
+
+impl Splatters {
+    pub fn new(spec: &SplatterSpec, rain: &Rain, height_m: f64, cells: u32) -> Splatters {
+        let v = &rain.volume;
+        let m = rain.density_per_m3() / REFERENCE_DENSITY;
+        let area = v.size[0] * v.size[2];
+        let count = (spec.density * area * m)
+            .round()
+            .clamp(0.0, MAX_SPLATTERS as f64) as u64;
+        Splatters {
+            count,
+            size_m: spec.size_m * (1.0 + m) * 0.5,
+            lifetime_s: spec.lifetime_s,
+            opacity: spec.opacity,
+            height_m,
+            seed: spec.seed.unwrap_or(rain.seed) ^ 0x5eed_5a1a_77e2,
+            x0: v.min[0],
+            width: v.size[0],
+            z0: v.min[2],
+            depth: v.size[2],
+            cells,
+        }
+    }
+
+    /// The splatter quads of frame `frame`, far to near (ties by slot).
+    pub fn quads(&self, camera: &Camera, frame: u64) -> Vec<Quad> {
+        use rayon::prelude::*;
+        if self.cells == 0 {
+            return Vec::new();
+        }
+        let t = frame as f64 / camera.fps;
+        let life = self.lifetime_s;
+        let s = self.seed;
+        let mut list: Vec<(Quad, u64)> = (0..self.count)
+            .into_par_iter()
+            .filter_map(|k| {
+                let tau = t / life + uniform(s, k, 0);
+                let generation = tau.floor();
+                let age = tau - generation;
+                let g = generation as u64;
+                // Fresh draws per life: counters 8 + 4g + j never collide with 0.
+                let u = |j: u64| (draw(s, k, 8 + 4 * g + j) >> 11) as f64 / (1u64 << 53) as f64;
+                let p = [
+                    self.x0 + self.width * u(0),
+                    -self.height_m,
+                    self.z0 + self.depth * u(1),
+                ];
+                let cell = ((u(2) * self.cells as f64) as u32).min(self.cells - 1);
+                self.quad(camera, p, cell, self.opacity * (1.0 - age))
+                    .map(|q| (q, k))
+            })
+            .collect();
+        list.sort_by(|a, b| b.0.depth.total_cmp(&a.0.depth).then(a.1.cmp(&b.1)));
+        list.into_iter().map(|(q, _)| q).collect()
+    }
+
+    /// The quad of a splatter centred at ground point `p` (yaw frame), or `None` when
+    /// culled (outside near/far, under a pixel wide, off screen).
+    fn quad(&self, camera: &Camera, p: [f64; 3], cell: u32, alpha: f64) -> Option<Quad> {
+        let r = 0.5 * self.size_m;
+        let c = apply(&camera.to_camera, p);
+        let z = -c[2];
+        if !(z.is_finite() && z > camera.near && z <= camera.far) || alpha <= 0.0 {
+            return None;
+        }
+        let far = apply(&camera.to_camera, [p[0], p[1], p[2] - r]);
+        let side = apply(&camera.to_camera, [p[0] + r, p[1], p[2]]);
+        if -far[2] <= camera.near {
+            return None;
+        }
+        let sc = camera.project(c);
+        let sf = camera.project(far);
+        let ss = camera.project(side);
+        // Rows run from the splatter's far edge to its near edge (down the screen).
+        let a = [sc[0] - sf[0], sc[1] - sf[1]];
+        let half_len = (a[0] * a[0] + a[1] * a[1]).sqrt();
+        let half_wid = ((ss[0] - sc[0]).powi(2) + (ss[1] - sc[1]).powi(2)).sqrt();
+        if !(half_wid >= 0.5 && half_len > 1e-3 && half_len.is_finite() && half_wid.is_finite()) {
+            return None;
+        }
+        let axis = [a[0] / half_len, a[1] / half_len];
+        let ex = (axis[0] * half_len).abs() + (axis[1] * half_wid).abs();
+        let ey = (axis[1] * half_len).abs() + (axis[0] * half_wid).abs();
+        if sc[0] + ex < 0.0
+            || sc[0] - ex > camera.width as f64
+            || sc[1] + ey < 0.0
+            || sc[1] - ey > camera.height as f64
+        {
+            return None;
+        }
+        let wd = apply(&camera.to_world, p);
+        let n = (wd[0] * wd[0] + wd[1] * wd[1] + wd[2] * wd[2]).sqrt();
+        Some(Quad {
+            center: [sc[0] as f32, sc[1] as f32],
+            axis: [axis[0] as f32, axis[1] as f32],
+            half: [half_len as f32, half_wid as f32],
+            alpha_scale: alpha as f32,
+            depth: z as f32 * (1.0 - DEPTH_BIAS),
+            dir: [(wd[0] / n) as f32, (wd[1] / n) as f32, (wd[2] / n) as f32],
+            cell,
+        })
+    }
+}
