@@ -482,8 +482,8 @@ fn the_fog_colour_defaults_to_the_environment_average() {
         color: None,
     };
     let f = passes::fog::Fog::from_spec(&spec, &env);
-    for j in 0..3 {
-        assert!((f.color[j] - l[j]).abs() < 1e-6, "{:?}", f.color);
+    for (got, want) in f.color.iter().zip(l) {
+        assert!((got - want).abs() < 1e-6, "{:?}", f.color);
     }
 }
 
