@@ -4,6 +4,11 @@
 //! table lookup against closed-form PRT (time, and how far apart their colours are); the
 //! GPU memory of the PRT data and the atlas (the paper's Table 2).
 //!
+//! Issue 6: `effects_640x480/*`, the whole frame (plate passes, splatters, strokes,
+//! readback, composite) with 40k visible strokes for rain alone, rain plus each scene
+//! effect, and a scene with an empty `[effects]` table (which must cost what rain alone
+//! costs: no effect, no pass).
+//!
 //! `cargo bench --bench render` (set RAINBAKE_BENCH_QUICK=1 for a short sweep). Times are
 //! the GPU pass, submit to completion, without readback; `frame/...` adds the readback and
 //! the host composite.
@@ -93,6 +98,11 @@ fn pack() -> Pack {
 }
 
 fn scene(prt: &str, count: u64) -> Scene {
+    scene_fx(prt, count, "")
+}
+
+/// [`scene`] with extra TOML (effects, depth).
+fn scene_fx(prt: &str, count: u64, extra: &str) -> Scene {
     Scene::parse(
         &format!(
             r#"
@@ -110,11 +120,89 @@ seed = 9
 prt = "{prt}"
 [plate]
 color = [0.3, 0.32, 0.35]
+{extra}
 "#
         ),
         Path::new("bench.toml"),
     )
     .unwrap()
+}
+
+/// Frame time with each effect at 640×480 and 40k visible strokes.
+fn bench_effects(c: &mut Criterion) {
+    let quick = std::env::var_os("RAINBAKE_BENCH_QUICK").is_some();
+    let pack = pack();
+    let dir = tempfile::tempdir().unwrap();
+    // A level camera over a ground 1.6 m below; 40 m above the horizon (16-bit mm PNG).
+    let k = scene("table", 1).intrinsics();
+    let depth = Array2::from_shape_fn((480, 640), |(y, _)| {
+        let dy = y as f64 + 0.5 - k.cy;
+        let d = if dy > 0.0 { 1.6 * k.fy / dy } else { 40.0 };
+        d.min(40.0) as f32
+    });
+    let depth_png = dir.path().join("depth.png");
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(640, 480, |x, y| {
+        image::Luma([(depth[[y as usize, x as usize]] * 1000.0).round() as u16])
+    })
+    .save(&depth_png)
+    .unwrap();
+    let depth_toml = format!(
+        "[depth]\nimage = \"{}\"\nscale = 0.001\n",
+        depth_png.display()
+    );
+    let plate = Array3::from_elem((480, 640, 3), 0.3f32);
+    let cases: Vec<(&str, String)> = vec![
+        ("rain_alone", String::new()),
+        ("empty_effects_table", "[effects]\n".into()),
+        (
+            "darken",
+            "[effects.darken]\namount = 0.4\nfactor = 0.85\n".into(),
+        ),
+        ("blur_sigma2", "[effects.blur]\nsigma = 2.0\n".into()),
+        (
+            "fog",
+            format!("{depth_toml}[effects.fog]\ndensity = 0.08\n"),
+        ),
+        ("depth_clip", format!("{depth_toml}[effects.depth_clip]\n")),
+        (
+            "wind",
+            "[effects.wind]\nvelocity = [3.0, 0.0, 1.0]\ngust = 0.3\n".into(),
+        ),
+        (
+            "splatter",
+            "[effects.splatter]\nheight = 1.6\ndensity = 0.5\nsize_m = 0.08\n".into(),
+        ),
+    ];
+    let mut g = c.benchmark_group("effects_640x480");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(if quick { 1 } else { 3 }));
+    for (name, extra) in &cases {
+        let s = scene_fx("table", 200_000, extra);
+        let mut r = match Renderer::new(&pack, &s, Device::Gpu) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("effects bench needs a GPU adapter: {e}");
+                return;
+            }
+        };
+        let quads = visible_quads(&r, 40_000);
+        let splatters = r.splatter_quads(0);
+        let d = s.depth.as_ref().map(|_| depth.clone());
+        eprintln!(
+            "{name}: passes {:?}, {} strokes, {} splatters",
+            r.plan().ids(),
+            quads.len(),
+            splatters.len()
+        );
+        g.bench_function(*name, |b| {
+            b.iter(|| {
+                r.render_layers(&splatters, &quads, &plate, d.as_ref())
+                    .unwrap()
+            })
+        });
+    }
+    g.finish();
 }
 
 /// Exactly `n` visible quads (the lowest particle ids that survive culling), far to near.
@@ -230,5 +318,5 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+criterion_group!(benches, bench, bench_effects);
 criterion_main!(benches);

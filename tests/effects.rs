@@ -788,6 +788,35 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
         assert!(!out.exists(), "--plan rendered something");
         stdout
     };
+    // A render logs the drop count; by rate it is Marshall–Palmer's (the plan states it).
+    let rate_scene = base_text("", None)
+        .replace("count = 1500", "rate_mm_h = 0.5\ndiameter_mm = [1.0, 3.0]")
+        .replace(
+            &format!("frames = \"{}\"", repo().join("data/sample-clip").display()),
+            "color = [0.1, 0.1, 0.1]",
+        );
+    let want = parse(&rate_scene).drop_count();
+    assert!(want > 1000);
+    let path = dir.path().join("rate.toml");
+    std::fs::write(&path, &rate_scene).unwrap();
+    let out = dir.path().join("rate-out");
+    let (code, stdout, err) = common::rainbake(&[
+        "render".as_ref(),
+        pack_dir.as_os_str(),
+        "--scene".as_ref(),
+        path.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--device".as_ref(),
+        "cpu".as_ref(),
+        "--quiet".as_ref(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        stdout.contains(&format!("rain: {want} drops (Marshall–Palmer at 0.5 mm/h")),
+        "{stdout}"
+    );
+    assert!(out.join("frame_00000.png").is_file());
     let plain = run("");
     assert!(plain.contains("rain") && !plain.contains("fog"), "{plain}");
     let fogged = run(FOG);

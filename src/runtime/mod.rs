@@ -398,7 +398,8 @@ impl Renderer {
         }
     }
 
-    /// The plate depth of frame `index` (metres, `f32::MAX` for no surface), if any.
+    /// The plate depth of frame `index` (metres, `f32::MAX` for no surface), if the scene
+    /// has one and an effect reads it (depth_clip, fog); otherwise `None`.
     pub fn depth(&self, index: u64) -> Result<Option<Array2<f32>>, RuntimeError> {
         match &self.depth {
             DepthFrames::None => Ok(None),

@@ -448,6 +448,11 @@ impl fmt::Display for Plan {
             self.width, self.height, self.drops, self.drops_from
         )?;
         writeln!(f, "depth: {}", self.depth_use)?;
+        writeln!(
+            f,
+            "passes in order, with their GPU allocations (the CPU twin allocates the same \
+             sizes on the host):"
+        )?;
         for (i, p) in self.passes.iter().enumerate() {
             write!(f, "{}. {:<9} {}", i + 1, p.id.name(), p.detail)?;
             if !p.effects.is_empty() && p.effects != [p.id.name()] {
