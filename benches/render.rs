@@ -238,7 +238,7 @@ fn bench(c: &mut Criterion) {
     let mem_c = closed.gpu().unwrap().memory();
     eprintln!(
         "memory: transfer table in the pack {} B (6 faces × 128² × 16 f32); on the GPU: colour \
-         cube {} B (closed form: {} B), colour weights {} B, atlas {} B (64 strokes × 1024 B), \
+         cube {} B (closed form: {} B), colour weights {} B, atlas {} B (64 strokes × 1024 texels × 4 B: each texel its 2×2 neighbourhood), \
          rain layer {} B",
         pack.light.table.data.len() * 4,
         mem_t.table_bytes,

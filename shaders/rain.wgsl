@@ -271,7 +271,9 @@ fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32, ins
 
 // ---- Fragment stage: matte, C' = C + c·B, depth test ----------------------------------
 
-// cpu.rs sample_matte: bilinear between texel centres, clamped to the cell.
+// cpu.rs sample_matte: bilinear between texel centres, clamped to the cell. Each atlas
+// texel holds its 2×2 neighbourhood, already clamped to the cell (gpu.rs gather_atlas), so
+// the four taps are one fetch.
 fn sample_matte(cell: u32, x_in: f32, y_in: f32) -> f32 {
     let cw = i32(params.cell_w);
     let ch = i32(params.cell_h);
@@ -283,16 +285,9 @@ fn sample_matte(cell: u32, x_in: f32, y_in: f32) -> f32 {
     let yf = floor(y);
     let fx = x - xf;
     let fy = y - yf;
-    let x0 = i32(xf);
-    let y0 = i32(yf);
-    let x1 = min(x0 + 1, cw - 1);
-    let y1 = min(y0 + 1, ch - 1);
-    let a00 = textureLoad(atlas, vec2<i32>(ox + x0, oy + y0), 0).r;
-    let a10 = textureLoad(atlas, vec2<i32>(ox + x1, oy + y0), 0).r;
-    let a01 = textureLoad(atlas, vec2<i32>(ox + x0, oy + y1), 0).r;
-    let a11 = textureLoad(atlas, vec2<i32>(ox + x1, oy + y1), 0).r;
-    let top = a00 * (1.0 - fx) + a10 * fx;
-    let bot = a01 * (1.0 - fx) + a11 * fx;
+    let q = textureLoad(atlas, vec2<i32>(ox + i32(xf), oy + i32(yf)), 0);
+    let top = q.r * (1.0 - fx) + q.g * fx;
+    let bot = q.b * (1.0 - fx) + q.a * fx;
     return top * (1.0 - fy) + bot * fy;
 }
 

@@ -602,3 +602,25 @@ fn thin_drops_keep_their_coverage_as_reduced_alpha() {
         c2 / c1b
     );
 }
+
+#[test]
+fn the_gathered_atlas_holds_each_texels_neighbourhood_clamped_to_its_cell() {
+    use rainbake::pack::Atlas;
+    use rainbake::runtime::gpu::gather_atlas;
+    // Two 2×2 cells side by side: [1 2 | 5 6] over [3 4 | 7 8].
+    let atlas = Atlas {
+        cell_width: 2,
+        cell_height: 2,
+        columns: 2,
+        rows: 1,
+        pixels: vec![1, 2, 5, 6, 3, 4, 7, 8],
+    };
+    let g = gather_atlas(&atlas);
+    // Texel (x, y) → (itself, right, below, below-right), each clamped inside its own cell
+    // (hand-written; the right neighbour of texel 2 is itself, not cell 2's 5).
+    let want: Vec<u8> = vec![
+        1, 2, 3, 4, /**/ 2, 2, 4, 4, /**/ 5, 6, 7, 8, /**/ 6, 6, 8, 8, //
+        3, 4, 3, 4, /**/ 4, 4, 4, 4, /**/ 7, 8, 7, 8, /**/ 8, 8, 8, 8,
+    ];
+    assert_eq!(g, want);
+}

@@ -2,8 +2,10 @@
 //! into a transparent Rgba16Float rain layer, read back to the host.
 //!
 //! Resources (all plain, nothing filtered, so any Vulkan/Metal/DX12 driver and lavapipe
-//! behave alike): the atlas as an R8Unorm texture read with `textureLoad` and bilinear
-//! arithmetic in the shader (the same as `cpu::sample_matte`); the colour cube (the transfer
+//! behave alike): the atlas as an Rgba8Unorm texture in which every texel carries its
+//! bilinear 2×2 neighbourhood, clamped to its cell ([`gather_atlas`]), read with one
+//! `textureLoad` and bilinear arithmetic in the shader (the same as `cpu::sample_matte`);
+//! the colour cube (the transfer
 //! table multiplied by the scene's environment, see `cpu::Lighting`) and the colour weights
 //! as storage buffers (f32 textures are not filterable everywhere; the shader ports
 //! `TransferTable::lookup`, seams and corners included); the depth as R32Float read with
@@ -136,6 +138,36 @@ fn texture(
         usage,
         view_formats: &[],
     })
+}
+
+/// The atlas for the stroke pass: texel (x, y) of a cell holds, in R, G, B, A, the cell's
+/// texels (x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1), the neighbours clamped to the
+/// cell as `cpu::sample_matte` clamps them. The shader's bilinear sample then costs one
+/// texel fetch instead of four: on lavapipe, where each fetch is software, that took the
+/// stroke pass at 80k strokes from 2.2× to about 1.7× the bare quads' time (benches/
+/// render.rs), for 4× the atlas's 64 KiB. The values are the atlas's own bytes, so the
+/// result is unchanged.
+pub fn gather_atlas(atlas: &Atlas) -> Vec<u8> {
+    let (w, h) = (atlas.width() as usize, atlas.height() as usize);
+    let (cw, ch) = (atlas.cell_width as usize, atlas.cell_height as usize);
+    let mut out = vec![0u8; w * h * 4];
+    if cw == 0 || ch == 0 {
+        return out;
+    }
+    for y in 0..h {
+        let y1 = if y % ch + 1 < ch { y + 1 } else { y };
+        for x in 0..w {
+            let x1 = if x % cw + 1 < cw { x + 1 } else { x };
+            let px = |xx: usize, yy: usize| atlas.pixels[yy * w + xx];
+            out[4 * (y * w + x)..4 * (y * w + x) + 4].copy_from_slice(&[
+                px(x, y),
+                px(x1, y),
+                px(x, y1),
+                px(x1, y1),
+            ]);
+        }
+    }
+    out
 }
 
 fn write_tex(queue: &wgpu::Queue, tex: &wgpu::Texture, bytes: &[u8], bpp: u32) {
@@ -421,12 +453,12 @@ impl GpuRenderer {
             "atlas",
             atlas.width().max(1),
             atlas.height().max(1),
-            wgpu::TextureFormat::R8Unorm,
+            wgpu::TextureFormat::Rgba8Unorm,
             copy_dst,
         );
         if atlas.width() > 0 && atlas.height() > 0 {
-            // R8 rows need no padding for write_texture (only buffer copies do).
-            write_tex(&queue, &atlas_tex, &atlas.pixels, 1);
+            // Rows need no padding for write_texture (only buffer copies do).
+            write_tex(&queue, &atlas_tex, &gather_atlas(atlas), 4);
         }
         let (dw, dh) = if has_depth { (width, height) } else { (1, 1) };
         let depth_tex = texture(
@@ -547,10 +579,10 @@ impl GpuRenderer {
                     "splatter atlas",
                     satlas.width().max(1),
                     satlas.height().max(1),
-                    wgpu::TextureFormat::R8Unorm,
+                    wgpu::TextureFormat::Rgba8Unorm,
                     copy_dst,
                 );
-                write_tex(&queue, &atlas_tex, &satlas.pixels, 1);
+                write_tex(&queue, &atlas_tex, &gather_atlas(satlas), 4);
                 let views = [
                     atlas_tex.create_view(&Default::default()),
                     depth_tex.create_view(&Default::default()),
@@ -578,7 +610,7 @@ impl GpuRenderer {
         let memory = GpuMemory {
             table_bytes: table_data.len() as u64 * 4,
             weights_bytes: w4.len() as u64 * 16,
-            atlas_bytes: atlas.pixels.len() as u64,
+            atlas_bytes: 4 * atlas.pixels.len() as u64,
             depth_bytes: dw as u64 * dh as u64 * 4,
             target_bytes: width as u64 * height as u64 * 8,
             instance_bytes: instances.size() + colors.size(),
@@ -704,7 +736,7 @@ impl GpuRenderer {
             r(Buffer, "params", self.params_buf.size()),
             r(Buffer, "colour cube", self.table_buf.size()),
             r(Buffer, "colour weights", self.weights_buf.size()),
-            r(Texture, "atlas", self.memory.atlas_bytes.max(1)),
+            r(Texture, "atlas", self.memory.atlas_bytes.max(4)),
             r(Texture, "depth", tex(&self.depth_tex)),
             r(Texture, "rain layer", tex(&self.target)),
             r(Buffer, "readback", self.readback.size()),

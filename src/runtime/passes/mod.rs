@@ -291,7 +291,7 @@ impl Plan {
                 effects: vec!["splatter"],
                 resources: vec![
                     buffer("splatter params", 48),
-                    Resource::new(Texture, "splatter atlas", atlas.pixels.len() as u64),
+                    Resource::new(Texture, "splatter atlas", 4 * atlas.pixels.len() as u64),
                     growing("splatter instances", INSTANCE_START * 48),
                     growing("splatter colours", INSTANCE_START * 16),
                 ],
@@ -332,7 +332,11 @@ impl Plan {
                 buffer("params", 48),
                 buffer("colour cube", table_bytes),
                 buffer("colour weights", (bands * bands).max(1) * 16),
-                Resource::new(Texture, "atlas", pack.atlas.pixels.len().max(1) as u64),
+                Resource::new(
+                    Texture,
+                    "atlas",
+                    (4 * pack.atlas.pixels.len()).max(4) as u64,
+                ),
                 Resource::new(Texture, "depth", dw as u64 * dh as u64 * 4),
                 Resource::new(Texture, "rain layer", w as u64 * h as u64 * 8),
                 buffer("readback", (w as u64 * 8).div_ceil(256) * 256 * h as u64),
