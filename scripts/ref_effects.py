@@ -9,6 +9,9 @@ depths as (height, width) float32 metres (values >= 3e38 mean "no surface").
         borderType = cv2.BORDER_REPLICATE.
     ref_effects.py darken IN.f32 H W AMOUNT FACTOR OUT.f32
         Starik–Werman: factor * ((1 - amount) * B + amount * Y(B)), Y = Rec. 709 luminance.
+    ref_effects.py match  IN.f32 H W REF.f32 RH RW AMOUNT FACTOR OUT.f32
+        Histogram transfer: M = skimage.exposure.match_histograms(B, REF, channel_axis=-1),
+        out = factor * ((1 - amount) * B + amount * M).
     ref_effects.py fog    IN.f32 DEPTH.f32 H W DENSITY R G B OUT.f32
         alpha = 1 - exp(-density * d) (1 where there is no surface),
         out = (1 - alpha) * B + alpha * F.
@@ -49,6 +52,14 @@ def main(argv):
         y = img @ np.array([0.2126, 0.7152, 0.0722])
         res = factor * ((1.0 - amount) * img + amount * y[..., None])
         write(out, res)
+    elif mode == "match":
+        from skimage.exposure import match_histograms
+        _, _, src, h, w, refp, rh, rw, amount, factor, out = argv
+        img = read(src, int(h), int(w))
+        ref = read(refp, int(rh), int(rw))
+        amount, factor = float(amount), float(factor)
+        m = match_histograms(img, ref, channel_axis=-1)
+        write(out, factor * ((1.0 - amount) * img + amount * m))
     elif mode == "fog":
         _, _, src, dpath, h, w, density, r, g, b, out = argv
         h, w = int(h), int(w)

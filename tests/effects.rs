@@ -190,6 +190,16 @@ const SPLATTER: &str =
 const WIND: &str = "[effects.wind]\nvelocity = [4.0, 0.0, 1.0]\ngust = 0.5\nseed = 3\n";
 const CLIP: &str = "[effects.depth_clip]\n";
 
+/// Darkening by histogram transfer towards the heavy clip's true background.
+fn darken_reference() -> String {
+    format!(
+        "[effects.darken]\nreference = \"{}\"\namount = 0.8\nfactor = 0.9\n",
+        repo()
+            .join("data/truth/sample-clip/background.png")
+            .display()
+    )
+}
+
 fn all_six() -> String {
     [DARKEN, BLUR, FOG, SPLATTER, WIND, CLIP].concat()
 }
@@ -290,6 +300,7 @@ fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
         String::new(),
         FOG.to_string(),
         SPLATTER.to_string(),
+        darken_reference(),
         all_six(),
     ] {
         let s = scene_with(dir.path(), &text);
@@ -327,6 +338,7 @@ fn every_effect_on_the_gpu_agrees_with_its_cpu_twin() {
     let pack = test_pack(8);
     let cases = [
         ("darken", DARKEN.to_string()),
+        ("darken towards a reference", darken_reference()),
         ("blur", BLUR.to_string()),
         ("fog", FOG.to_string()),
         ("splatter", SPLATTER.to_string()),
@@ -432,7 +444,12 @@ fn darken_and_fog_match_numpy_formulas() {
         ]);
         let want = read_rgb_f32(&out, h, w);
         let mut got = p.clone();
-        passes::darken::Darken { amount, factor }.apply(&mut got);
+        passes::darken::Darken {
+            amount,
+            factor,
+            target: None,
+        }
+        .apply(&mut got);
         let q = psnr(&got, &want);
         eprintln!("darken {amount}/{factor}: CPU vs NumPy {q:.1} dB");
         assert!(q >= 45.0, "{q}");
@@ -692,6 +709,7 @@ fn bad_effect_values_are_named_by_their_key() {
         "effects.wind.velocity",
     );
     bad("[effects.darken]\namount = 1.5\n", "effects.darken.amount");
+    bad("[effects.darken]\nfactor = 0.5\n", "effects.darken.amount");
     bad(
         "[effects.splatter]\nheight = -1\n",
         "effects.splatter.height",
@@ -837,4 +855,78 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
     for w in order.windows(2) {
         assert!(pos(&all, w[0]) < pos(&all, w[1]), "{all}");
     }
+}
+
+#[test]
+fn darkening_towards_a_reference_matches_skimage_histogram_matching() {
+    use rainbake::runtime::passes::darken::{Darken, HistogramTarget};
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let p = plate(2);
+    // The reference: another image, of another size (the light clip's true background,
+    // cropped), so the two histograms differ in shape and count.
+    let r = rainbake::imageio::read_rgb(
+        &repo().join("data/truth/sample-clip-light/background.png"),
+        rainbake::imageio::Encoding::Linear,
+        Default::default(),
+    )
+    .unwrap()
+    .slice(ndarray::s![20..200, 10..300, ..])
+    .to_owned();
+    let (h, w, _) = p.dim();
+    let (rh, rw, _) = r.dim();
+    let (src, refp, out) = (
+        dir.path().join("in.f32"),
+        dir.path().join("ref.f32"),
+        dir.path().join("out.f32"),
+    );
+    write_f32(&src, p.iter().copied());
+    write_f32(&refp, r.iter().copied());
+    let target = Arc::new(HistogramTarget::new(&r));
+    for (amount, factor) in [(1.0f32, 1.0f32), (0.6, 0.85)] {
+        common::run_python(
+            "scripts/ref_effects.py",
+            &[
+                "match",
+                src.to_str().unwrap(),
+                &h.to_string(),
+                &w.to_string(),
+                refp.to_str().unwrap(),
+                &rh.to_string(),
+                &rw.to_string(),
+                &amount.to_string(),
+                &factor.to_string(),
+                out.to_str().unwrap(),
+            ],
+        );
+        let want = read_rgb_f32(&out, h, w);
+        let mut got = p.clone();
+        Darken {
+            amount,
+            factor,
+            target: Some(target.clone()),
+        }
+        .apply(&mut got);
+        let q = psnr(&got, &want);
+        eprintln!("histogram transfer {amount}/{factor}: CPU vs skimage {q:.1} dB");
+        // The same algorithm in f32 against skimage's float64: round-off only.
+        assert!(q >= 45.0, "{q:.1} dB");
+        assert!(psnr(&p, &want) < 40.0, "the transfer must change the plate");
+    }
+}
+
+#[test]
+fn a_missing_darken_reference_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no-such-reference.png");
+    let text = format!("[effects.darken]\nreference = \"{}\"\n", missing.display());
+    let s = scene_with(dir.path(), &text);
+    let e = Renderer::new(&test_pack(8), &s, Device::Cpu)
+        .err()
+        .expect("a missing reference is an error")
+        .to_string();
+    assert!(
+        e.contains("effects.darken.reference") && e.contains("no-such-reference.png"),
+        "{e}"
+    );
 }

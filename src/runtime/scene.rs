@@ -40,6 +40,8 @@
 //! [effects.darken]         # Starik–Werman: mix with the luminance, then × factor
 //! amount = 0.4             # 0 keeps the colour, 1 is grey
 //! factor = 0.85            # optional extra darkening (default 1)
+//! # reference = "grey-day.png"  # instead of the luminance: the plate's histogram matched
+//! #                             # to this image's (amount then defaults to 1)
 //! [effects.blur]
 //! sigma = 1.5              # Gaussian σ in pixels, 0 < σ ≤ 50
 //! [effects.fog]            # α_fog = 1 − exp(−density·d) (needs [depth])
@@ -130,13 +132,26 @@ pub struct EffectsSpec {
 pub struct DepthClipSpec {}
 
 /// `[effects.darken]`: Starik–Werman scene colour (math.md §6),
-/// `out = factor · ((1 − amount)·B + amount·Y(B))`, Y the Rec. 709 luminance.
+/// `out = factor · ((1 − amount)·B + amount·T(B))`, T(B) the Rec. 709 luminance Y(B), or,
+/// with `reference`, B's histogram matched to the reference image's, channel by channel.
 #[derive(Deserialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DarkenSpec {
-    pub amount: f64,
+    /// Required without `reference`; with it, default 1 (the full transfer).
+    #[serde(default)]
+    pub amount: Option<f64>,
     #[serde(default = "one")]
     pub factor: f64,
+    /// An image whose colour distribution the plate takes (relative to the scene file).
+    #[serde(default)]
+    pub reference: Option<PathBuf>,
+}
+
+impl DarkenSpec {
+    /// `amount` with its default (validated: present unless `reference` is).
+    pub fn amount(&self) -> f64 {
+        self.amount.unwrap_or(1.0)
+    }
 }
 
 /// `[effects.blur]`: separable Gaussian blur of the plate.
@@ -473,6 +488,11 @@ impl Scene {
         {
             fix(p);
         }
+        if let Some(d) = &mut self.effects.darken
+            && let Some(p) = &mut d.reference
+        {
+            fix(p);
+        }
         if self.lighting.env != "pack" {
             let mut p = PathBuf::from(&self.lighting.env);
             fix(&mut p);
@@ -560,10 +580,19 @@ impl Scene {
             );
         }
         if let Some(d) = &e.darken {
-            if !(d.amount.is_finite() && (0.0..=1.0).contains(&d.amount)) {
+            if d.amount.is_none() && d.reference.is_none() {
                 return bad(
                     "effects.darken.amount",
-                    format!("{}: must be between 0 and 1", d.amount),
+                    "missing: how far to move towards the luminance (0 to 1), or give \
+                     reference = \"image\" for a histogram transfer"
+                        .into(),
+                );
+            }
+            let amount = d.amount();
+            if !(amount.is_finite() && (0.0..=1.0).contains(&amount)) {
+                return bad(
+                    "effects.darken.amount",
+                    format!("{amount}: must be between 0 and 1"),
                 );
             }
             if !(d.factor.is_finite() && (0.0..=1.0).contains(&d.factor)) {

@@ -17,6 +17,8 @@ pub struct PlateGpu {
     bufs: [wgpu::Buffer; 2],
     readback: wgpu::Buffer,
     fog_depth: Option<wgpu::Buffer>,
+    /// The histogram transfer's table and the target it is built for.
+    darken_lut: Option<(wgpu::Buffer, std::sync::Arc<super::darken::HistogramTarget>)>,
     steps: Vec<(wgpu::ComputePipeline, wgpu::BindGroup)>,
     allocations: Vec<(PassId, Resource)>,
 }
@@ -166,14 +168,20 @@ impl PlateGpu {
             })
         };
         let mut steps = Vec::new();
+        let mut darken_lut = None;
         let src_dst = |n: usize| (&bufs[n % 2], &bufs[(n + 1) % 2]);
         if let Some(d) = &effects.darken {
-            let l = layout(false);
-            let p = pipeline(super::darken::WGSL, "cs_darken", &l);
+            let l = layout(d.target.is_some());
+            let entry = if d.target.is_some() {
+                "cs_match"
+            } else {
+                "cs_darken"
+            };
+            let p = pipeline(super::darken::WGSL, entry, &l);
             record(
                 PassId::Darken,
                 ResourceKind::Pipeline,
-                "darken.wgsl:cs_darken",
+                &format!("darken.wgsl:{entry}"),
                 0,
             );
             let params = Size4 {
@@ -190,7 +198,26 @@ impl PlateGpu {
                 u.size(),
             );
             let (s, t) = src_dst(steps.len());
-            let g = group(&l, &[&u, s, t]);
+            let g = match &d.target {
+                None => group(&l, &[&u, s, t]),
+                Some(target) => {
+                    let lb = device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some("darken lut"),
+                        size: super::darken_lut_bytes(width, height),
+                        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+                        mapped_at_creation: false,
+                    });
+                    record(
+                        PassId::Darken,
+                        ResourceKind::Buffer,
+                        "darken lut",
+                        lb.size(),
+                    );
+                    let g = group(&l, &[&u, s, t, &lb]);
+                    darken_lut = Some((lb, target.clone()));
+                    g
+                }
+            };
             steps.push((p, g));
         }
         if let Some(b) = &effects.blur {
@@ -256,6 +283,7 @@ impl PlateGpu {
             bufs,
             readback,
             fog_depth,
+            darken_lut,
             steps,
             allocations,
         }))
@@ -286,6 +314,19 @@ impl PlateGpu {
             0,
             bytemuck::cast_slice(flat.as_slice().expect("standard layout")),
         );
+        if let Some((lb, target)) = &self.darken_lut {
+            // Darken runs first, so the table is built from the plate the pass reads.
+            let lut = target.lut(plate);
+            let cap = (self.width * self.height) as usize;
+            let mut table = vec![0.0f32; 4 + 6 * cap];
+            for j in 0..3 {
+                table[j] = lut.from[j].len() as f32;
+                let from = 4 + 2 * j * cap;
+                table[from..from + lut.from[j].len()].copy_from_slice(&lut.from[j]);
+                table[from + cap..from + cap + lut.to[j].len()].copy_from_slice(&lut.to[j]);
+            }
+            self.queue.write_buffer(lb, 0, bytemuck::cast_slice(&table));
+        }
         if let Some(db) = &self.fog_depth {
             let d = depth.ok_or_else(|| {
                 GpuError::Validation("effects.fog needs the plate's depth".into())

@@ -181,6 +181,12 @@ pub fn plate_bytes(width: u32, height: u32) -> u64 {
     width as u64 * height as u64 * 12
 }
 
+/// Bytes of the histogram-transfer table on the GPU (`shaders/darken.wgsl` cs_match): a
+/// 4-float header, then per channel up to one `from` and one `to` value per pixel.
+pub fn darken_lut_bytes(width: u32, height: u32) -> u64 {
+    (4 + 6 * width as u64 * height as u64) * 4
+}
+
 /// The starting capacity of an instance buffer (quads).
 pub const INSTANCE_START: u64 = 64;
 
@@ -216,9 +222,30 @@ impl Plan {
                 Some((splatter::Splatters::new(spec, &rain, height, cells), atlas))
             }
         };
+        let darken = match &fx.darken {
+            None => None,
+            Some(spec) => {
+                let target = match &spec.reference {
+                    None => None,
+                    Some(path) => {
+                        let img = crate::imageio::read_rgb(
+                            path,
+                            crate::imageio::Encoding::Linear,
+                            crate::imageio::DecodeLimits::default(),
+                        )
+                        .map_err(|e| RuntimeError::Input {
+                            path: path.clone(),
+                            message: format!("effects.darken.reference: {e}"),
+                        })?;
+                        Some(std::sync::Arc::new(darken::HistogramTarget::new(&img)))
+                    }
+                };
+                Some(darken::Darken::from_spec(spec, target))
+            }
+        };
         let effects = Effects {
             depth_clip: fx.depth_clip.is_some(),
-            darken: fx.darken.as_ref().map(darken::Darken::from_spec),
+            darken,
             blur: fx.blur.as_ref().map(|b| blur::Blur::new(b.sigma)),
             fog: fx.fog.as_ref().map(|f| fog::Fog::from_spec(f, env_sh)),
             splatter,
@@ -237,14 +264,29 @@ impl Plan {
         };
         use ResourceKind::*;
         if let Some(d) = &effects.darken {
-            let mut r = vec![
-                Resource::new(Pipeline, "darken.wgsl:cs_darken", 0),
-                buffer("darken params", 16),
-            ];
+            let mut r = if d.target.is_some() {
+                vec![
+                    Resource::new(Pipeline, "darken.wgsl:cs_match", 0),
+                    buffer("darken params", 16),
+                    buffer("darken lut", darken_lut_bytes(w, h)),
+                ]
+            } else {
+                vec![
+                    Resource::new(Pipeline, "darken.wgsl:cs_darken", 0),
+                    buffer("darken params", 16),
+                ]
+            };
             plate_stage(&mut r);
+            let towards = match &fx.darken.as_ref().and_then(|s| s.reference.as_ref()) {
+                Some(p) => format!("histogram of {}", p.display()),
+                None => "luminance".into(),
+            };
             passes.push(Pass {
                 id: PassId::Darken,
-                detail: format!("amount {}, factor {}", d.amount, d.factor),
+                detail: format!(
+                    "amount {} towards the {towards}, factor {}",
+                    d.amount, d.factor
+                ),
                 effects: vec!["darken"],
                 resources: r,
             });
