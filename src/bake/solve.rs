@@ -121,7 +121,11 @@ pub struct SolveSettings {
     pub tolerance: f64,
     /// ε, the ridge that keeps the α system definite where a_i = 0 (math.md §1: 1e-6).
     pub epsilon: f64,
-    /// Cap on PSOR sweeps per frame in one α-step.
+    /// Cap on PSOR sweeps per frame in one α-step. Default 5: each α-step is warm-started
+    /// from the last, so the EM loop finishes what one step leaves; on the sample clips 5
+    /// sweeps matched 8 within run-to-run scatter (heavy: 50.26 against 50.19 dB, α RMSE
+    /// 0.0102 against 0.0101; light: α RMSE 0.0018 against 0.0019) in 3/8 less PSOR time,
+    /// while 4 already cost the light clip's α (0.0024).
     pub alpha_sweeps: u32,
     /// The α-step stops when no α changed by more than this in a sweep.
     pub alpha_tolerance: f64,
@@ -177,7 +181,7 @@ impl Default for SolveSettings {
             max_iterations: 4,
             tolerance: 1e-3,
             epsilon: 1e-6,
-            alpha_sweeps: 8,
+            alpha_sweeps: 5,
             alpha_tolerance: 1e-3,
             alpha_relaxation: 1.5,
             background_iterations: 50,
