@@ -606,13 +606,23 @@ fn knob_em(t: &Truth, out: &Path, json: &mut Value) -> Section {
         rows,
         plots: vec!["accuracy/em.png".into()],
         why: format!(
-            "The default cap of {} iterations (tolerance {:e}) sits where α is closest to the truth (α RMSE {:.4} in {:.2} s; the lowest of the sweep is {:.4} at {}), while iterating to {} lowers E further to {:.5} but takes α to {:.4} and costs {:.2} s: on this energy a lower E past a few iterations is not a better α.",
+            "The default cap of {} iterations (tolerance {:e}) {} (α RMSE {:.4}, background {:.2} dB, in {:.2} s; the lowest α RMSE of the sweep is {:.4} at {}, with the background at {:.2} dB), while iterating to {} lowers E further to {:.5} but takes α to {:.4} and costs {:.2} s: on this energy a lower E past a few iterations is not a better α.",
             d.max_iterations,
             d.tolerance,
+            if best.label == dp.label {
+                "is where α comes closest to the truth".to_string()
+            } else {
+                format!(
+                    "is within {:.4} of the best α of the sweep",
+                    dp.rmse - best.rmse
+                )
+            },
             dp.rmse,
+            dp.psnr,
             dp.seconds,
             best.rmse,
             best.label,
+            best.psnr,
             last.label,
             last.energy,
             last.rmse,
@@ -845,6 +855,30 @@ fn knob_steps(t: &Truth, out: &Path, json: &mut Value) -> Section {
     let bf = &by_bits[0];
     let bd = &by_bits[db];
     let bl = by_bits.last().expect("points");
+    let e_spread = by_bits
+        .iter()
+        .map(|p| (p.energy - bd.energy).abs() / bd.energy.abs())
+        .fold(0.0, f64::max);
+    let s_step = if e_spread < 1e-9 {
+        format!(
+            "every CG cap from {} to {} gives the same E (to 9 digits), α and background ({:.2} dB), so on this clip none of these caps binds and the default of {} is only a safety bound",
+            bf.label, bl.label, bd.psnr, d.background_iterations
+        )
+    } else {
+        format!(
+            "{} CG iterations per S-step give {:.4} / {:.2} dB in {:.2} s, against {:.4} / {:.2} dB at {} and {:.4} / {:.2} dB at {}",
+            d.background_iterations,
+            bd.rmse,
+            bd.psnr,
+            bd.seconds,
+            bf.rmse,
+            bf.psnr,
+            bf.label,
+            bl.rmse,
+            bl.psnr,
+            bl.label
+        )
+    };
     let mut kernel_table = String::from(
         "\n\nOne frame's α problem (frame 1, truth background and colour, ν = 0, D at the truth's 12°), from the pointwise start; q* is PSOR after 3,000 sweeps, the gap is (q − q*)/(q₀ − q*):\n\n",
     );
@@ -875,26 +909,21 @@ fn knob_steps(t: &Truth, out: &Path, json: &mut Value) -> Section {
             "accuracy/alpha_kernel.png".into(),
         ],
         why: format!(
-            "{} PSOR sweeps per α-step give α RMSE {:.4} in {:.2} s, against {:.4} in {:.2} s at {} and {:.4} in {:.2} s at {}; {} CG iterations per S-step give {:.4} / {:.2} dB in {:.2} s, against {:.4} / {:.2} dB at {} and {:.4} / {:.2} dB at {}; on one frame PSOR's {} sweeps reach a relative gap of {:.2e} in {} ms, and {}.",
+            "{} PSOR sweeps per α-step is where the whole solve stops changing (E {:.5} against {:.5} at {}, a {:.2}% difference; α RMSE {:.4} against {:.4}), while fewer sweeps trade α for background ({}: α RMSE {:.4}, {:.2} dB, in {:.2} s, against {:.2} s at {}); {}; on one frame PSOR's {} sweeps reach a relative gap of {:.2e} in {} ms, and {}.",
             d.alpha_sweeps,
-            sd.rmse,
-            sd.seconds,
-            sf.rmse,
-            sf.seconds,
-            sf.label,
-            sl.rmse,
-            sl.seconds,
+            sd.energy,
+            sl.energy,
             sl.label,
-            d.background_iterations,
-            bd.rmse,
-            bd.psnr,
-            bd.seconds,
-            bf.rmse,
-            bf.psnr,
-            bf.label,
-            bl.rmse,
-            bl.psnr,
-            bl.label,
+            100.0 * (sd.energy - sl.energy).abs() / sl.energy.abs(),
+            sd.rmse,
+            sl.rmse,
+            sf.label,
+            sf.rmse,
+            sf.psnr,
+            sf.seconds,
+            sd.seconds,
+            sd.label,
+            s_step,
             d.alpha_sweeps,
             psor8.2,
             fmt_ms(psor8.3),
@@ -1016,7 +1045,8 @@ fn prt_error(ex: &Exact, settings: &OpticsSettings) -> (Vec<f64>, f64) {
 
 /// Seconds per drop of the runtime's colour (`Lighting::color`), over `dirs`.
 fn shading_seconds(lighting: &Lighting, dirs: &[[f32; 3]], n: usize) -> f64 {
-    let (sec, _) = timed(n, || {
+    // A pass is a few milliseconds: more repeats than elsewhere keep the median steady.
+    let (sec, _) = timed(n.max(9), || {
         let mut scratch = Vec::new();
         let mut acc = 0.0f32;
         for d in dirs {
@@ -1106,7 +1136,7 @@ fn knob_bands(ex: &Exact, out: &Path, json: &mut Value) -> Section {
     Section {
         title: "3. SH bands".into(),
         intro: format!(
-            "Rain colour `C = Σ t_lm e_lm` (closed-form PRT, `runtime::cpu::Lighting`, no 0.7·B compensation) against the exact γ-φ integral `light::envmap::rain_color_exact` (1,024 γ nodes × 256 φ nodes, no SH) for {} view directions in two environments (a sky gradient, and the same with a 3° sun of radiance 40), 9 orders, no window. Error: mean over views of ‖C − C_exact‖ / ‖C_exact‖. Bake: `bake_light` (zonal coefficients + the 128² table), median of {n}. Shading: `Lighting::color` per drop over 40,000 random directions on one core, closed form (cost grows with bands²) and table (a colour-cube lookup, independent of bands).",
+            "Rain colour `C = Σ t_lm e_lm` (closed-form PRT, `runtime::cpu::Lighting`, no 0.7·B compensation) against the exact γ-φ integral `light::envmap::rain_color_exact` (1,024 γ nodes × 256 φ nodes, no SH) for {} view directions in two environments (a sky gradient, and the same with a 3° sun of radiance 40), 9 orders, no window. Error: mean over views of ‖C − C_exact‖ / ‖C_exact‖. Bake: `bake_light` (zonal coefficients + the 128² table), median of {n}. Shading: `Lighting::color` per drop over 40,000 random directions on one core (median of ≥ 9 passes), closed form (cost grows with bands²) and table (a colour-cube lookup, independent of bands).",
             ex.views.len()
         ),
         header: [
@@ -1170,7 +1200,7 @@ fn knob_orders(ex: &Exact, out: &Path, json: &mut Value) -> Section {
         ]);
         pts.push((zs * 1e3, lost));
         labels.push(orders.to_string());
-        recs.push((orders, kept, lost, bake_s));
+        recs.push((orders, kept, lost, bake_s, zs));
         jrows.push(json!({"orders": orders, "power_kept": kept, "power_lost": lost, "zonal_seconds": zs, "bake_seconds": bake_s}));
     }
     json["orders"] = Value::Array(jrows);
@@ -1211,12 +1241,13 @@ fn knob_orders(ex: &Exact, out: &Path, json: &mut Value) -> Section {
         rows,
         plots: vec!["accuracy/orders.png".into()],
         why: format!(
-            "The default of 9 orders (the paper's) keeps {:.5} of the light, losing {:.1e} — below what an 8-bit frame can show (1/255 ≈ 3.9e-3) — where order 1 alone keeps only {:.4}; going to 12 gains {:.1e} for a bake that is {:.2} ms instead of {:.2} ms, so 9 costs nothing measurable and 12 buys nothing visible.",
+            "The default of 9 orders (the paper's) keeps {:.5} of the light, losing {:.1e} — below what an 8-bit frame can show (1/255 ≈ 3.9e-3) — where order 1 alone keeps only {:.4}; going to 12 gains {:.1e} for zonal coefficients of {:.2} ms instead of {:.2} ms (the whole bake, {:.1} ms, is dominated by the table, which does not depend on N), so 12 buys nothing visible.",
             r9.1,
             r9.2,
             r1.1,
             r9.2 - r12.2,
-            r12.3 * 1e3,
+            r12.4 * 1e3,
+            r9.4 * 1e3,
             r9.3 * 1e3
         ),
     }
@@ -1349,7 +1380,7 @@ fn knob_table(ex: &Exact, out: &Path, json: &mut Value) -> Section {
     Section {
         title: "5. Transfer-table resolution, and table against closed form".into(),
         intro: format!(
-            "`bake_table` at each face resolution (4 bands, 9 orders); lookup error: `TransferTable::lookup` (bilinear, across seams) against `transfer_vector` (closed form) over 4,000 random directions, all 16 coefficients (max |z_l| = {zmax:.4}). Colour difference and frame time: `Lighting` with `Prt::Table` against `Prt::ClosedForm` in the sky + sun environment, 40,000 random drop directions (the paper's Table 3 middle), max ‖ΔC‖ relative to the largest closed-form colour; frame time is the colour of all 40,000 drops on one core (median of {n})."
+            "`bake_table` at each face resolution (4 bands, 9 orders); lookup error: `TransferTable::lookup` (bilinear, across seams) against `transfer_vector` (closed form) over 4,000 random directions, all 16 coefficients (max |z_l| = {zmax:.4}). Colour difference and frame time: `Lighting` with `Prt::Table` against `Prt::ClosedForm` in the sky + sun environment, 40,000 random drop directions (the paper's Table 3 middle), max ‖ΔC‖ relative to the largest closed-form colour; frame time is the colour of all 40,000 drops on one core (median of ≥ 9 passes; the rest median of {n})."
         ),
         header: [
             "Resolution",
@@ -1366,13 +1397,15 @@ fn knob_table(ex: &Exact, out: &Path, json: &mut Value) -> Section {
         rows: rows_all,
         plots: vec!["accuracy/table.png".into()],
         why: format!(
-            "At the default 128² (the paper's 98,304 directions, {:.1} MiB) the worst lookup error is {:.1e} and the worst colour difference {:.1e} of the brightest colour, well under 8-bit quantisation (3.9e-3); 64² would already pass at {:.1e} in a quarter of the memory, and 256² ({:.1} MiB, {:.1e}) buys nothing visible, so 128 keeps the paper's layout with a 4× margin; the table's per-drop cost ({} ms per 40k drops) is independent of bands, while the closed form costs {} ms at 4 bands.",
+            "At the default 128² (the paper's 98,304 directions, {:.1} MiB) the worst lookup error is {:.1e} and the worst colour difference {:.1e} of the brightest colour, well under 8-bit quantisation (3.9e-3); 64² would already pass at {:.1e} in a quarter of the memory, and 256² ({:.1} MiB, {:.1e}) buys nothing visible, so 128 keeps the paper's layout with {:.1}× less lookup error than 64² for {:.1}× its bake time; the table's per-drop cost ({} ms per 40k drops) is independent of bands, while the closed form costs {} ms at 4 bands.",
             r.2 as f64 / 1048576.0,
             r.1,
             r.4,
             r64.4,
             r256.2 as f64 / 1048576.0,
             r256.4,
+            r64.1 / r.1,
+            r.3 / r64.3,
             fmt_ms(r.5),
             fmt_ms(frame_closed)
         ),
