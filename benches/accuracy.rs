@@ -638,7 +638,11 @@ fn knob_steps(t: &Truth, out: &Path, json: &mut Value) -> Section {
     let n = solve_runs();
     let d = SolveSettings::default();
     let q = quick();
-    let sweeps: Vec<u32> = if q { vec![2, 8] } else { vec![1, 2, 4, 8, 16] };
+    // The default is always one of the measured points, whatever it is.
+    let mut sweeps: Vec<u32> = if q { vec![2, 8] } else { vec![1, 2, 4, 8, 16] };
+    sweeps.push(d.alpha_sweeps);
+    sweeps.sort_unstable();
+    sweeps.dedup();
     let by_sweeps: Vec<SolvePoint> = sweeps
         .iter()
         .map(|&k| {
@@ -909,7 +913,7 @@ fn knob_steps(t: &Truth, out: &Path, json: &mut Value) -> Section {
             "accuracy/alpha_kernel.png".into(),
         ],
         why: format!(
-            "{} PSOR sweeps per α-step is where the whole solve stops changing (E {:.5} against {:.5} at {}, a {:.2}% difference; α RMSE {:.4} against {:.4}), while fewer sweeps trade α for background ({}: α RMSE {:.4}, {:.2} dB, in {:.2} s, against {:.2} s at {}); {}; on one frame PSOR's {} sweeps reach a relative gap of {:.2e} in {} ms, and {}.",
+            "{} PSOR sweeps per α-step is where the whole solve has stopped changing (E {:.5} against {:.5} at {}, a {:.2}% difference; α RMSE {:.4} against {:.4}: each α-step is warm-started from the last, so the EM loop finishes what one step leaves), while fewer sweeps trade α for background ({}: α RMSE {:.4}, {:.2} dB, in {:.2} s, against {:.2} s at {}); {}; on one frame PSOR's {} sweeps reach a relative gap of {:.2e} in {} ms, and {}.",
             d.alpha_sweeps,
             sd.energy,
             sl.energy,
