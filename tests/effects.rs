@@ -5,12 +5,8 @@
 mod common;
 
 use ndarray::{Array2, Array3};
-use rainbake::bake::transfer::bake_light;
 use rainbake::light::{OpticsSettings, ZonalWindow};
-use rainbake::pack::manifest::{
-    self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
-};
-use rainbake::pack::{Atlas, Pack};
+use rainbake::pack::Pack;
 use rainbake::runtime::particles::{self, Camera, Rain};
 use rainbake::runtime::passes::{self, PassId, Plan};
 use rainbake::runtime::scene::Scene;
@@ -31,66 +27,7 @@ fn test_pack(strokes: usize) -> Pack {
     env[0] = [1.6, 1.7, 1.9];
     env[2] = [0.2, 0.15, 0.1];
     env[3] = [0.3, 0.2, 0.1];
-    let light = bake_light(&optics, env);
-    let mattes: Vec<Array2<f32>> = (0..strokes)
-        .map(|k| {
-            let sigma = 1.0 + 0.3 * (k % 4) as f32;
-            Array2::from_shape_fn((64, 16), |(y, x)| {
-                let across = (-(x as f32 - 7.5).powi(2) / (2.0 * sigma * sigma)).exp();
-                let t = (y as f32 + 0.5 - 32.0).abs() / 22.0;
-                0.8 * across * (1.0 - t * t).max(0.0)
-            })
-        })
-        .collect();
-    let atlas = Atlas::from_mattes(&mattes, 16, 64, 8);
-    let entries = (0..strokes)
-        .map(|i| StrokeEntry {
-            cell: atlas.cell_rect(i),
-            source_frame: 0,
-            source_position: [0.0, 0.0],
-            length_px: 44.0,
-            width_px: 2.0 * (1.0 + 0.3 * (i % 4) as f32),
-            peak_alpha: 0.8,
-            score: 1.0,
-        })
-        .collect();
-    Pack {
-        manifest: Manifest {
-            format: manifest::PACK_FORMAT.into(),
-            format_version: manifest::PACK_FORMAT_VERSION,
-            rainbake_version: "test".into(),
-            source: Source {
-                digest: "ab".repeat(32),
-                frames: vec!["f.png".into()],
-                width: 320,
-                height: 240,
-            },
-            settings: serde_json::json!({}),
-            rain: RainInfo {
-                direction_deg: 0.0,
-                direction_confidence: 1.0,
-                color: [0.8; 3],
-            },
-            atlas: AtlasInfo {
-                file: "atlas.png".into(),
-                cell_width: 16,
-                cell_height: 64,
-                columns: atlas.columns,
-                rows: atlas.rows,
-            },
-            light: LightInfo {
-                file: "light.bin".into(),
-                bytes: 0,
-                bands: 4,
-                table_resolution: 16,
-                orders: 9,
-                ior: optics.ior,
-            },
-            strokes: entries,
-        },
-        atlas,
-        light,
-    }
+    common::synthetic_pack(strokes, env, optics)
 }
 
 fn repo() -> PathBuf {

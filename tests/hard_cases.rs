@@ -58,10 +58,7 @@ use rainbake::light::optics::{
 };
 use rainbake::light::sh::{ShBasis, sh_count};
 use rainbake::light::{OpticsSettings, ZonalWindow, envmap};
-use rainbake::pack::manifest::{
-    self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
-};
-use rainbake::pack::{Atlas, Pack};
+use rainbake::pack::Pack;
 use rainbake::progress::{CollectNotes, NoProgress};
 use rainbake::runtime::particles::{self, Camera, Particle, StrokeShape};
 use rainbake::runtime::scene::Scene;
@@ -211,66 +208,7 @@ fn tiny_pack(strokes: usize, env_sh: Vec<[f32; 3]>) -> Pack {
         window: ZonalWindow::None,
         table_resolution: 8,
     };
-    let light = bake_light(&optics, env_sh);
-    let mattes: Vec<Array2<f32>> = (0..strokes)
-        .map(|_| {
-            Array2::from_shape_fn((64, 16), |(y, x)| {
-                let across = (-(x as f32 - 7.5).powi(2) / 2.0).exp();
-                let t = (y as f32 + 0.5 - 32.0).abs() / 24.0;
-                0.8 * across * (1.0 - t * t).max(0.0)
-            })
-        })
-        .collect();
-    let atlas = Atlas::from_mattes(&mattes, 16, 64, 8);
-    let entries = (0..strokes)
-        .map(|i| StrokeEntry {
-            cell: atlas.cell_rect(i),
-            source_frame: 0,
-            source_position: [10.0, 20.0],
-            length_px: 48.0,
-            width_px: 3.0,
-            peak_alpha: 0.8,
-            score: 1.0,
-        })
-        .collect();
-    let manifest = Manifest {
-        format: manifest::PACK_FORMAT.into(),
-        format_version: manifest::PACK_FORMAT_VERSION,
-        rainbake_version: "test".into(),
-        source: Source {
-            digest: "cd".repeat(32),
-            frames: vec!["f.png".into()],
-            width: 64,
-            height: 48,
-        },
-        settings: serde_json::json!({}),
-        rain: RainInfo {
-            direction_deg: 0.0,
-            direction_confidence: 1.0,
-            color: [0.8, 0.8, 0.8],
-        },
-        atlas: AtlasInfo {
-            file: "atlas.png".into(),
-            cell_width: 16,
-            cell_height: 64,
-            columns: atlas.columns,
-            rows: atlas.rows,
-        },
-        light: LightInfo {
-            file: "light.bin".into(),
-            bytes: 0,
-            bands: 4,
-            table_resolution: 8,
-            orders: 9,
-            ior: optics.ior,
-        },
-        strokes: entries,
-    };
-    Pack {
-        manifest,
-        atlas,
-        light,
-    }
+    common::synthetic_pack(strokes, env_sh, optics)
 }
 
 fn grey_env() -> Vec<[f32; 3]> {

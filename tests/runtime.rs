@@ -4,13 +4,9 @@
 mod common;
 
 use common::rainbake;
-use ndarray::{Array2, Array3};
-use rainbake::bake::transfer::bake_light;
+use ndarray::Array3;
 use rainbake::light::{OpticsSettings, ZonalWindow};
-use rainbake::pack::manifest::{
-    self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
-};
-use rainbake::pack::{Atlas, Pack};
+use rainbake::pack::Pack;
 use rainbake::runtime::particles::{self, Camera, Particle, StrokeShape};
 use rainbake::runtime::scene::Scene;
 use rainbake::runtime::{Device, Frame, Renderer};
@@ -24,76 +20,17 @@ fn test_pack(strokes: usize, env_sh: Vec<[f32; 3]>) -> Pack {
 
 /// [`test_pack`] keeping `orders` scattering orders.
 fn test_pack_orders(strokes: usize, env_sh: Vec<[f32; 3]>, orders: u32) -> Pack {
-    let optics = OpticsSettings {
-        ior: [1.331, 1.333, 1.337],
-        orders,
-        bands: 4,
-        window: ZonalWindow::None,
-        table_resolution: 16,
-    };
-    let light = bake_light(&optics, env_sh);
-    let mattes: Vec<Array2<f32>> = (0..strokes)
-        .map(|k| {
-            let sigma = 1.0 + 0.3 * (k % 4) as f32;
-            let len = 40.0 + 5.0 * (k % 5) as f32;
-            Array2::from_shape_fn((64, 16), |(y, x)| {
-                let across = (-(x as f32 - 7.5).powi(2) / (2.0 * sigma * sigma)).exp();
-                let t = (y as f32 + 0.5 - 32.0).abs() / (0.5 * len);
-                let along = (1.0 - t * t).max(0.0);
-                0.8 * across * along
-            })
-        })
-        .collect();
-    let atlas = Atlas::from_mattes(&mattes, 16, 64, 8);
-    let entries = (0..strokes)
-        .map(|i| StrokeEntry {
-            cell: atlas.cell_rect(i),
-            source_frame: 0,
-            source_position: [10.0, 20.0],
-            length_px: 40.0 + 5.0 * (i % 5) as f32,
-            width_px: 2.0 * (1.0 + 0.3 * (i % 4) as f32),
-            peak_alpha: 0.8,
-            score: 1.0,
-        })
-        .collect();
-    let manifest = Manifest {
-        format: manifest::PACK_FORMAT.into(),
-        format_version: manifest::PACK_FORMAT_VERSION,
-        rainbake_version: "test".into(),
-        source: Source {
-            digest: "ab".repeat(32),
-            frames: vec!["f.png".into()],
-            width: 160,
-            height: 120,
-        },
-        settings: serde_json::json!({}),
-        rain: RainInfo {
-            direction_deg: 0.0,
-            direction_confidence: 1.0,
-            color: [0.8, 0.8, 0.8],
-        },
-        atlas: AtlasInfo {
-            file: "atlas.png".into(),
-            cell_width: 16,
-            cell_height: 64,
-            columns: atlas.columns,
-            rows: atlas.rows,
-        },
-        light: LightInfo {
-            file: "light.bin".into(),
-            bytes: 0,
-            bands: 4,
-            table_resolution: 16,
+    common::synthetic_pack(
+        strokes,
+        env_sh,
+        OpticsSettings {
+            ior: [1.331, 1.333, 1.337],
             orders,
-            ior: optics.ior,
+            bands: 4,
+            window: ZonalWindow::None,
+            table_resolution: 16,
         },
-        strokes: entries,
-    };
-    Pack {
-        manifest,
-        atlas,
-        light,
-    }
+    )
 }
 
 /// A sky-like environment: bright above, darker below, a warm side (16 coefficients).

@@ -1,6 +1,12 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+use rainbake::bake::transfer::bake_light;
+use rainbake::light::OpticsSettings;
+use rainbake::pack::manifest::{
+    self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
+};
+use rainbake::pack::{Atlas, Pack};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -91,4 +97,74 @@ pub fn rainbake(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// A pack of `strokes` synthetic streak mattes (a Gaussian profile across whose width
+/// varies with k mod 4, a taper along whose length varies with k mod 5) lit through
+/// `optics` by the environment `env_sh`, shared by the runtime, effects and hard-case
+/// tests.
+pub fn synthetic_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSettings) -> Pack {
+    let light = bake_light(&optics, env_sh);
+    let mattes: Vec<ndarray::Array2<f32>> = (0..strokes)
+        .map(|k| {
+            let sigma = 1.0 + 0.3 * (k % 4) as f32;
+            let len = 40.0 + 5.0 * (k % 5) as f32;
+            ndarray::Array2::from_shape_fn((64, 16), |(y, x)| {
+                let across = (-(x as f32 - 7.5).powi(2) / (2.0 * sigma * sigma)).exp();
+                let t = (y as f32 + 0.5 - 32.0).abs() / (0.5 * len);
+                let along = (1.0 - t * t).max(0.0);
+                0.8 * across * along
+            })
+        })
+        .collect();
+    let atlas = Atlas::from_mattes(&mattes, 16, 64, 8);
+    let entries = (0..strokes)
+        .map(|i| StrokeEntry {
+            cell: atlas.cell_rect(i),
+            source_frame: 0,
+            source_position: [10.0, 20.0],
+            length_px: 40.0 + 5.0 * (i % 5) as f32,
+            width_px: 2.0 * (1.0 + 0.3 * (i % 4) as f32),
+            peak_alpha: 0.8,
+            score: 1.0,
+        })
+        .collect();
+    let manifest = Manifest {
+        format: manifest::PACK_FORMAT.into(),
+        format_version: manifest::PACK_FORMAT_VERSION,
+        rainbake_version: "test".into(),
+        source: Source {
+            digest: "ab".repeat(32),
+            frames: vec!["f.png".into()],
+            width: 160,
+            height: 120,
+        },
+        settings: serde_json::json!({}),
+        rain: RainInfo {
+            direction_deg: 0.0,
+            direction_confidence: 1.0,
+            color: [0.8, 0.8, 0.8],
+        },
+        atlas: AtlasInfo {
+            file: "atlas.png".into(),
+            cell_width: 16,
+            cell_height: 64,
+            columns: atlas.columns,
+            rows: atlas.rows,
+        },
+        light: LightInfo {
+            file: "light.bin".into(),
+            bytes: 0,
+            bands: 4,
+            table_resolution: optics.table_resolution,
+            orders: optics.orders,
+            ior: optics.ior,
+        },
+        strokes: entries,
+    };
+    Pack {
+        manifest,
+        atlas,
+        light,
+    }
 }
