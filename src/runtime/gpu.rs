@@ -170,6 +170,29 @@ pub fn gather_atlas(atlas: &Atlas) -> Vec<u8> {
     out
 }
 
+/// An atlas on the GPU: Rgba8Unorm, each texel its gathered neighbourhood
+/// ([`gather_atlas`]); a 1×1 placeholder for an empty atlas.
+fn atlas_texture(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    label: &str,
+    atlas: &Atlas,
+) -> wgpu::Texture {
+    let tex = texture(
+        device,
+        label,
+        atlas.width().max(1),
+        atlas.height().max(1),
+        wgpu::TextureFormat::Rgba8Unorm,
+        wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+    );
+    if atlas.width() > 0 && atlas.height() > 0 {
+        // Rows need no padding for write_texture (only buffer copies do).
+        write_tex(queue, &tex, &gather_atlas(atlas), 4);
+    }
+    tex
+}
+
 fn write_tex(queue: &wgpu::Queue, tex: &wgpu::Texture, bytes: &[u8], bpp: u32) {
     let size = tex.size();
     queue.write_texture(
@@ -448,18 +471,7 @@ impl GpuRenderer {
             usage: wgpu::BufferUsages::STORAGE,
         });
         let copy_dst = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
-        let atlas_tex = texture(
-            &device,
-            "atlas",
-            atlas.width().max(1),
-            atlas.height().max(1),
-            wgpu::TextureFormat::Rgba8Unorm,
-            copy_dst,
-        );
-        if atlas.width() > 0 && atlas.height() > 0 {
-            // Rows need no padding for write_texture (only buffer copies do).
-            write_tex(&queue, &atlas_tex, &gather_atlas(atlas), 4);
-        }
+        let atlas_tex = atlas_texture(&device, &queue, "atlas", atlas);
         let (dw, dh) = if has_depth { (width, height) } else { (1, 1) };
         let depth_tex = texture(
             &device,
@@ -574,15 +586,7 @@ impl GpuRenderer {
                     contents: bytemuck::bytes_of(&sparams),
                     usage: wgpu::BufferUsages::UNIFORM,
                 });
-                let atlas_tex = texture(
-                    &device,
-                    "splatter atlas",
-                    satlas.width().max(1),
-                    satlas.height().max(1),
-                    wgpu::TextureFormat::Rgba8Unorm,
-                    copy_dst,
-                );
-                write_tex(&queue, &atlas_tex, &gather_atlas(satlas), 4);
+                let atlas_tex = atlas_texture(&device, &queue, "splatter atlas", satlas);
                 let views = [
                     atlas_tex.create_view(&Default::default()),
                     depth_tex.create_view(&Default::default()),
