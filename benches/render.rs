@@ -9,9 +9,13 @@
 //! effect, and a scene with an empty `[effects]` table (which must cost what rain alone
 //! costs: no effect, no pass).
 //!
-//! `cargo bench --bench render` (set RAINBAKE_BENCH_QUICK=1 for a short sweep). Times are
-//! the GPU pass, submit to completion, without readback; `frame/...` adds the readback and
-//! the host composite.
+//! `cargo bench --bench render` first measures the Table-3 sweep and the bare-pipeline
+//! ratio in interleaved rounds (robust to this VM's drifting speed) and writes them, with
+//! the colour difference and the memory, to `docs/render.md`; then the criterion groups.
+//! RAINBAKE_BENCH_QUICK=1: a short sweep, no doc written; RAINBAKE_BENCH_RATIO=1 with it
+//! adds the interleaved ratio at 80k, RAINBAKE_BENCH_RATIO_ONLY=1 stops after it,
+//! RAINBAKE_BENCH_ROUNDS sets the rounds (15). Times are the GPU pass, submit to
+//! completion, without readback; `frame/...` adds the readback and the host composite.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use ndarray::{Array2, Array3};
@@ -220,6 +224,39 @@ fn visible_quads(r: &Renderer, n: usize) -> Vec<Quad> {
         .collect()
 }
 
+/// The 1-minute load average, as /proc/loadavg gives it ("?" elsewhere).
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "?".into())
+}
+
+/// The CPU model and core count, as /proc/cpuinfo gives them.
+fn machine() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = info
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("model name")
+                .map(|m| m.trim_start_matches([' ', '\t', ':']))
+        })
+        .unwrap_or("unknown CPU");
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{model}, {cores} cores")
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let x = q * (v.len() - 1) as f64;
+    let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (x - lo as f64)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    quantile(v, 0.5)
+}
+
 fn bench(c: &mut Criterion) {
     let quick = std::env::var_os("RAINBAKE_BENCH_QUICK").is_some();
     let pack = pack();
@@ -233,24 +270,30 @@ fn bench(c: &mut Criterion) {
         }
     };
     let mut closed = Renderer::new(&pack, &scene("closed_form", 400_000), Device::Gpu).unwrap();
-    eprintln!("device: {}", table.device_name());
+    let device = table.device_name();
+    eprintln!("device: {device}");
     let mem_t = table.gpu().unwrap().memory();
     let mem_c = closed.gpu().unwrap().memory();
-    eprintln!(
-        "memory: transfer table in the pack {} B (6 faces × 128² × 16 f32); on the GPU: colour \
-         cube {} B (closed form: {} B), colour weights {} B, atlas {} B (64 strokes × 1024 texels × 4 B: each texel its 2×2 neighbourhood), \
-         rain layer {} B",
-        pack.light.table.data.len() * 4,
+    let pack_table = pack.light.table.data.len() * 4;
+    let memory = format!(
+        "| Data | Bytes |\n|---|---|\n\
+         | transfer table in the pack (6 faces × 128² × 16 f32) | {pack_table} |\n\
+         | colour cube on the GPU (6 × 130² × RGBA f32: the table × the environment, one-texel border per face) | {} |\n\
+         | the same, closed-form PRT (no cube; a 16-byte placeholder) | {} |\n\
+         | colour weights (closed form, 16 × RGBA f32) | {} |\n\
+         | atlas (64 strokes of 16×64, 4 B per texel: each texel its 2×2 neighbourhood) | {} |\n\
+         | rain layer (640×480 Rgba16Float) | {} |\n",
         mem_t.table_bytes,
         mem_c.table_bytes,
         mem_t.weights_bytes,
         mem_t.atlas_bytes,
         mem_t.target_bytes
     );
+    eprintln!("{memory}");
 
     let all = visible_quads(&table, 80_000);
     // Table against closed form: per-drop colour and the rendered frame.
-    {
+    let colour_line = {
         let ct = table.colors(&all);
         let cc = closed.colors(&all);
         let (mut max, mut sum, mut mean_c) = (0.0f64, 0.0f64, 0.0f64);
@@ -272,15 +315,114 @@ fn bench(c: &mut Criterion) {
             .map(|(a, b)| ((a - b) as f64).powi(2))
             .sum::<f64>()
             / ft.rgb.len() as f64;
-        eprintln!(
-            "table vs closed form over {} drops: |ΔC| mean {:.2e}, max {:.2e} (mean C {:.3}); \
-             frame PSNR {:.1} dB",
+        format!(
+            "Table against closed form over {} drops: |ΔC| mean {:.2e}, max {:.2e} (mean C \
+             {:.3}); the composited frames agree to {:.1} dB PSNR.",
             ct.len(),
             sum / n,
             max,
             mean_c / n,
             10.0 * (1.0 / mse.max(1e-30)).log10()
-        );
+        )
+    };
+    eprintln!("{colour_line}");
+
+    // The Table-3 sweep and the bare-pipeline ratio, measured in interleaved rounds: this
+    // VM's speed drifts by 10–20% within a minute, so criterion groups run one after the
+    // other can disagree on a ratio by more than the effect being measured. Each round
+    // draws the same quads with the three pipelines back to back (in a rotating order);
+    // the medians of the per-round ratios are the figures. Without RAINBAKE_BENCH_QUICK
+    // this writes docs/render.md.
+    if std::env::var_os("RAINBAKE_BENCH_RATIO").is_some() || !quick {
+        let rounds: usize = std::env::var("RAINBAKE_BENCH_ROUNDS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(15);
+        let counts: Vec<usize> = if quick {
+            vec![80_000]
+        } else {
+            (1..=8).map(|k| k * 10_000).collect()
+        };
+        let load_before = load_average();
+        let mut rows = String::new();
+        let mut ratios = vec![];
+        for &n in &counts {
+            let quads = visible_quads(&table, n);
+            table.render_quads(&quads, &plate, None).unwrap();
+            closed.render_quads(&quads, &plate, None).unwrap();
+            let time = |r: &mut Renderer, bare: bool| {
+                let gpu = r.gpu().unwrap();
+                let t = std::time::Instant::now();
+                gpu.draw(&quads, bare).unwrap();
+                t.elapsed().as_secs_f64() * 1e3
+            };
+            let (mut tt, mut tc, mut tb, mut rt, mut rc) = (vec![], vec![], vec![], vec![], vec![]);
+            for i in 0..rounds {
+                let mut m = [0.0f64; 3];
+                for k in 0..3 {
+                    let which = (i + k) % 3;
+                    m[which] = match which {
+                        0 => time(&mut table, false),
+                        1 => time(&mut closed, false),
+                        _ => time(&mut table, true),
+                    };
+                }
+                tt.push(m[0]);
+                tc.push(m[1]);
+                tb.push(m[2]);
+                rt.push(m[0] / m[2]);
+                rc.push(m[1] / m[2]);
+            }
+            let ratio = median(&mut rt.clone());
+            ratios.push(ratio);
+            let line = format!(
+                "| {}k | {:.1} | {:.1} | {:.1} | **{:.2}** ({:.2}–{:.2}) | {:.2} |",
+                n / 1000,
+                median(&mut tt),
+                median(&mut tc),
+                median(&mut tb),
+                ratio,
+                quantile(&mut rt.clone(), 0.25),
+                quantile(&mut rt, 0.75),
+                median(&mut rc),
+            );
+            eprintln!("{line}");
+            rows.push_str(&line);
+            rows.push('\n');
+        }
+        let load_after = load_average();
+        if !quick {
+            let doc = format!(
+                "# The runtime's frame time (generated)\n\n\
+                 Written by `cargo bench --bench render` (benches/render.rs); do not edit.\n\n\
+                 - **Device:** {device}\n\
+                 - **Machine:** {}; load average {load_before} before, {load_after} after\n\
+                 - **What is timed:** one frame's stroke pass at 640×480 — upload of the \
+                 quads, the colour pass, the instanced stroke pass, submit to completion; no \
+                 readback. The quads are the lowest-id visible particles of one scene \
+                 (64 strokes of 16×64, the default 128² table, 4 bands).\n\
+                 - **Bare pipeline:** the same quads through `rain.wgsl`'s `vs_bare`/`fs_bare`: \
+                 the same vertex expansion and the same exact in-quad test, so the same \
+                 pixels, but a constant colour, no colour pass and no texture or table read.\n\
+                 - **How:** {rounds} interleaved rounds per count (table, closed form, bare, \
+                 in rotating order); medians of the times and of the per-round ratios, \
+                 quartiles of the table ratio in brackets.\n\n\
+                 ## Stroke pass against stroke count (the paper's Table 3)\n\n\
+                 | Visible strokes | Table PRT (ms) | Closed-form PRT (ms) | Bare quads (ms) | \
+                 Table / bare | Closed form / bare |\n|---|---|---|---|---|---|\n{rows}\n\
+                 Median of the table / bare ratios over the sweep: **{:.2}** (target ≤ 1.5).\n\n\
+                 ## Table lookup against closed-form PRT\n\n{colour_line}\n\n\
+                 ## GPU memory of the PRT data (the paper's Table 2)\n\n{memory}",
+                machine(),
+                median(&mut ratios),
+            );
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/render.md");
+            std::fs::write(&path, doc).unwrap();
+            eprintln!("wrote {}", path.display());
+        }
+        if std::env::var_os("RAINBAKE_BENCH_RATIO_ONLY").is_some() {
+            return;
+        }
     }
 
     let mut g = c.benchmark_group("stroke_pass_640x480");

@@ -1,8 +1,9 @@
 // The rain stroke pass (math.md §4, §6, §7). src/runtime/cpu.rs is its executable
 // specification: every function below has a twin there with the same arithmetic.
 //
-// A compute pass lights each drop once (cs_colors); then one instance per stroke quad
-// (computed by src/runtime/particles.rs), drawn far to near
+// A compute pass lights each drop once (cs_colors) into a buffer the stroke pass reads as
+// a second per-instance vertex input; then one instance per stroke quad (computed by
+// src/runtime/particles.rs), drawn far to near
 // with premultiplied "over" blending into a transparent Rgba16Float rain layer (L, A); the
 // host composites it over the plate: out = L + (1 − A + c·A)·B (cpu.rs module doc).
 
@@ -12,19 +13,21 @@ struct Params {
     bands: u32,
     table_res: u32,
     prt: u32,               // 0: table lookup, 1: closed-form zonal rotation
-    has_depth: u32,
     cell_w: u32,
     cell_h: u32,
     atlas_cols: u32,
     _pad0: u32,
     _pad1: u32,
+    _pad2: u32,
 };
 
 @group(0) @binding(0) var<uniform> params: Params;
 // Compute stage (cs_colors): the drop colours, once per instance.
-// Table: the colour cube, TransferTable layout with 4 values (R, G, B, 0) per texel:
-// ((face * res + row) * res + col) * 4 + j.
-@group(0) @binding(1) var<storage, read> table: array<f32>;
+// Table: the colour cube (R, G, B, 0) per texel, with a one-texel border around each
+// face (TransferTable::bordered): texel (face, row, col) at
+// (face * (res + 2) + row + 1) * (res + 2) + col + 1, border texels holding the seam and
+// corner values TransferTable::lookup would compute, so the lookup needs no branches.
+@group(0) @binding(1) var<storage, read> table: array<vec4<f32>>;
 // Closed form: per coefficient k, the colour weights W_k (rgb, a unused); cpu.rs `Lighting`.
 @group(0) @binding(2) var<storage, read> weights: array<vec4<f32>>;
 // The instance buffer read as floats: 12 per quad (particles.rs `Quad`), dir at 8..11.
@@ -33,7 +36,10 @@ struct Params {
 // Render stages.
 @group(0) @binding(3) var atlas: texture_2d<f32>;
 @group(0) @binding(5) var depth_map: texture_2d<f32>;
-@group(0) @binding(8) var<storage, read> colors: array<vec4<f32>>;
+
+// Set when the pipeline is built: true only when the scene asks for depth_clip and gives
+// a depth (passes/mod.rs Plan), so any other scene compiles no depth test at all.
+override HAS_DEPTH: bool = false;
 
 struct Instance {
     @location(0) center: vec2<f32>,
@@ -50,10 +56,12 @@ struct VsOut {
     @location(0) @interpolate(flat) center: vec2<f32>,
     @location(1) @interpolate(flat) axis: vec2<f32>,
     @location(2) @interpolate(flat) half_size: vec2<f32>,
-    @location(3) @interpolate(flat) alpha_scale: f32,
-    @location(4) @interpolate(flat) depth: f32,
-    @location(5) @interpolate(flat) color: vec3<f32>,
-    @location(6) @interpolate(flat) cell: u32,
+    // Premultiplied by the stroke's α scale: (C·s, s); the fragment multiplies by the matte.
+    @location(3) @interpolate(flat) color: vec4<f32>,
+    // The matte's texel coordinates as affine functions of (b, a): cpu.rs `MatteMap`
+    // (scale across, scale along, cell origin x, cell origin y).
+    @location(4) @interpolate(flat) tex_map: vec4<f32>,
+    @location(5) @interpolate(flat) depth: f32,
 };
 
 // ---- Cube-map table lookup: TransferTable::lookup (src/light/table.rs) ----------------
@@ -81,51 +89,11 @@ fn face_uv(d: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(face, 0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0));
 }
 
-fn face_point(face: u32, sc: f32, tc: f32) -> vec3<f32> {
-    switch face {
-        case 0u: { return vec3<f32>(1.0, -tc, -sc); }
-        case 1u: { return vec3<f32>(-1.0, -tc, sc); }
-        case 2u: { return vec3<f32>(sc, 1.0, tc); }
-        case 3u: { return vec3<f32>(sc, -1.0, -tc); }
-        case 4u: { return vec3<f32>(sc, -tc, 1.0); }
-        default: { return vec3<f32>(-sc, -tc, -1.0); }
-    }
-}
-
-// Colour of one texel of the colour cube.
-fn texel_color(face: u32, row: u32, col: u32) -> vec3<f32> {
-    let res = params.table_res;
-    let o = ((face * res + row) * res + col) * 4u;
-    return vec3<f32>(table[o], table[o + 1u], table[o + 2u]);
-}
-
-fn clamped_color(face: u32, u: f32, v: f32) -> vec3<f32> {
-    let res = params.table_res;
-    let hi = f32(res - 1u);
-    let x = clamp(u * f32(res) - 0.5, 0.0, hi);
-    let y = clamp(v * f32(res) - 0.5, 0.0, hi);
-    let x0 = u32(floor(x));
-    let y0 = u32(floor(y));
-    let x1 = min(x0 + 1u, res - 1u);
-    let y1 = min(y0 + 1u, res - 1u);
-    let fx = x - f32(x0);
-    let fy = y - f32(y0);
-    return texel_color(face, y0, x0) * ((1.0 - fx) * (1.0 - fy))
-        + texel_color(face, y0, x1) * (fx * (1.0 - fy))
-        + texel_color(face, y1, x0) * ((1.0 - fx) * fy)
-        + texel_color(face, y1, x1) * (fx * fy);
-}
-
-fn off_face_color(face: u32, cx: i32, cy: i32) -> vec3<f32> {
-    let res = f32(params.table_res);
-    let sc = 2.0 * (f32(cx) + 0.5) / res - 1.0;
-    let tc = 2.0 * (f32(cy) + 0.5) / res - 1.0;
-    let f = face_uv(face_point(face, sc, tc));
-    return clamped_color(u32(f.x), f.y, f.z);
-}
-
+// TransferTable::lookup through the bordered table: bilinear between the four nearest
+// texel centres, the taps off the face read from the border.
 fn table_color(dir: vec3<f32>) -> vec3<f32> {
-    let res = i32(params.table_res);
+    let res = params.table_res;
+    let n = res + 2u;
     let f = face_uv(dir);
     let face = u32(f.x);
     let x = f.y * f32(res) - 0.5;
@@ -134,35 +102,15 @@ fn table_color(dir: vec3<f32>) -> vec3<f32> {
     let yf = floor(y);
     let fx = x - xf;
     let fy = y - yf;
-    let x0 = i32(xf);
-    let y0 = i32(yf);
-    var c = vec3<f32>(0.0);
-    for (var i = 0; i < 4; i = i + 1) {
-        let cx = x0 + (i & 1);
-        let cy = y0 + (i >> 1u);
-        var w = 0.0;
-        switch i {
-            case 0: { w = (1.0 - fx) * (1.0 - fy); }
-            case 1: { w = fx * (1.0 - fy); }
-            case 2: { w = (1.0 - fx) * fy; }
-            default: { w = fx * fy; }
-        }
-        if (w == 0.0) { continue; }
-        let inx = cx >= 0 && cx < res;
-        let iny = cy >= 0 && cy < res;
-        if (inx && iny) {
-            c = c + w * texel_color(face, u32(cy), u32(cx));
-        } else if (inx || iny) {
-            c = c + w * off_face_color(face, cx, cy);
-        } else {
-            // Diagonal tap off a cube corner: f(c + e1 + e2) ≈ f(c + e1) + f(c + e2) − f(c).
-            let ix = clamp(cx, 0, res - 1);
-            let iy = clamp(cy, 0, res - 1);
-            c = c + w * (off_face_color(face, cx, iy) + off_face_color(face, ix, cy)
-                - texel_color(face, u32(iy), u32(ix)));
-        }
-    }
-    return c;
+    // x ∈ [−0.5, res − 0.5], so the taps x0, x0 + 1 are border columns 0..=res + 1.
+    let bx = min(u32(max(xf + 1.0, 0.0)), res);
+    let by = min(u32(max(yf + 1.0, 0.0)), res);
+    let o = (face * n + by) * n + bx;
+    let c = table[o] * ((1.0 - fx) * (1.0 - fy))
+        + table[o + 1u] * (fx * (1.0 - fy))
+        + table[o + n] * ((1.0 - fx) * fy)
+        + table[o + n + 1u] * (fx * fy);
+    return c.xyz;
 }
 
 // ---- Closed form: ShBasis::eval (src/light/sh.rs), no Condon–Shortley phase ----------
@@ -255,50 +203,42 @@ fn stroke_quad(vi: u32, inst: Instance) -> VsOut {
     out.center = inst.center;
     out.axis = inst.axis;
     out.half_size = inst.half_size;
-    out.alpha_scale = inst.alpha_scale;
+    out.color = vec4<f32>(0.0);
+    out.tex_map = vec4<f32>(0.0);
     out.depth = inst.depth;
-    out.cell = inst.cell;
-    out.color = vec3<f32>(0.0);
     return out;
 }
 
+// Everything per stroke is done here, once per vertex, not per fragment: the α scale
+// folded into the colour, the matte's texel mapping, the cell's place in the atlas.
 @vertex
-fn vs_main(@builtin(vertex_index) vi: u32, @builtin(instance_index) ii: u32, inst: Instance) -> VsOut {
+fn vs_main(@builtin(vertex_index) vi: u32, inst: Instance, @location(7) color: vec4<f32>) -> VsOut {
     var out = stroke_quad(vi, inst);
-    out.color = colors[ii].xyz;
+    out.color = vec4<f32>(color.xyz * inst.alpha_scale, inst.alpha_scale);
+    let cw = f32(params.cell_w);
+    let ch = f32(params.cell_h);
+    out.tex_map = vec4<f32>(
+        0.5 * cw / inst.half_size.y,
+        0.5 * ch / inst.half_size.x,
+        f32((inst.cell % params.atlas_cols) * params.cell_w),
+        f32((inst.cell / params.atlas_cols) * params.cell_h),
+    );
     return out;
 }
 
 // ---- Fragment stage: matte, C' = C + c·B, depth test ----------------------------------
 
-// cpu.rs sample_matte: bilinear between texel centres, clamped to the cell. Each atlas
-// texel holds its 2×2 neighbourhood, already clamped to the cell (gpu.rs gather_atlas), so
-// the four taps are one fetch.
-fn sample_matte(cell: u32, x_in: f32, y_in: f32) -> f32 {
-    let cw = i32(params.cell_w);
-    let ch = i32(params.cell_h);
-    let ox = i32((cell % params.atlas_cols) * params.cell_w);
-    let oy = i32((cell / params.atlas_cols) * params.cell_h);
-    let x = clamp(x_in, 0.0, f32(cw - 1));
-    let y = clamp(y_in, 0.0, f32(ch - 1));
-    let xf = floor(x);
-    let yf = floor(y);
-    let fx = x - xf;
-    let fy = y - yf;
-    let q = textureLoad(atlas, vec2<i32>(ox + i32(xf), oy + i32(yf)), 0);
-    let top = q.r * (1.0 - fx) + q.g * fx;
-    let bot = q.b * (1.0 - fx) + q.a * fx;
-    return top * (1.0 - fy) + bot * fy;
-}
-
+// cpu.rs quad_alpha at the pixel centre: the in-quad test, then the matte bilinear
+// between texel centres, clamped to the cell. Each atlas texel holds its 2×2
+// neighbourhood, already clamped to the cell (gpu.rs gather_atlas), so the four taps are
+// one fetch.
 @fragment
 fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     let ip = vec2<i32>(floor(v.pos.xy));
     // math.md §6: fragments behind the plate's surface are discarded.
-    if (params.has_depth == 1u && v.depth > textureLoad(depth_map, ip, 0).r) {
+    if (HAS_DEPTH && v.depth > textureLoad(depth_map, ip, 0).r) {
         discard;
     }
-    // cpu.rs quad_alpha, at the pixel centre.
     let p = vec2<f32>(ip) + vec2<f32>(0.5);
     let d = p - v.center;
     let a = d.x * v.axis.x + d.y * v.axis.y;
@@ -306,15 +246,21 @@ fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     if (abs(a) > v.half_size.x || abs(b) > v.half_size.y) {
         discard;
     }
-    let col = (b / v.half_size.y + 1.0) * 0.5 * f32(params.cell_w);
-    let row = (a / v.half_size.x + 1.0) * 0.5 * f32(params.cell_h);
-    let alpha = sample_matte(v.cell, col - 0.5, row - 0.5) * v.alpha_scale;
-    if (alpha <= 0.0) {
-        discard;
-    }
-    // Premultiplied; the blend adds (1 − α)·dst. The c·B of C' = C + c·B (math.md §4) is
-    // added once per pixel in the host composite (cpu.rs module doc).
-    return vec4<f32>(alpha * v.color, alpha);
+    let cw = f32(params.cell_w);
+    let ch = f32(params.cell_h);
+    let x = clamp(b * v.tex_map.x + (0.5 * cw - 0.5), 0.0, cw - 1.0);
+    let y = clamp(a * v.tex_map.y + (0.5 * ch - 0.5), 0.0, ch - 1.0);
+    let xf = floor(x);
+    let yf = floor(y);
+    let fx = x - xf;
+    let fy = y - yf;
+    let q = textureLoad(atlas, vec2<i32>(vec2<f32>(xf, yf) + v.tex_map.zw), 0);
+    let top = q.r * (1.0 - fx) + q.g * fx;
+    let bot = q.b * (1.0 - fx) + q.a * fx;
+    // Premultiplied (α·C, α) with α = matte × scale; the blend adds (1 − α)·dst. A zero
+    // matte writes nothing. The c·B of C' = C + c·B (math.md §4) is added once per pixel
+    // in the host composite (cpu.rs module doc).
+    return (top * (1.0 - fy) + bot * fy) * v.color;
 }
 
 // ---- The benchmark's baseline: the same quads, a constant colour, no texture reads ------

@@ -550,6 +550,55 @@ fn special_directions() -> Vec<[f64; 3]> {
     v
 }
 
+/// `TransferTable::bordered` (the GPU's table) read with plain bilinear, written here the
+/// way `shaders/rain.wgsl` reads it, equals `TransferTable::lookup` — the seam and corner
+/// rule included — on the seams, the corners, near them, and at random directions.
+#[test]
+fn bordered_table_read_plainly_equals_the_lookup() {
+    let mut rng = Rng(77);
+    for (res, bands) in [(1u32, 2u32), (3, 2), (6, 3)] {
+        let nc = (bands * bands) as usize;
+        let len = TransferTable::expected_len(res, bands).unwrap();
+        let table = TransferTable {
+            resolution: res,
+            bands,
+            data: (0..len).map(|_| rng.range(-1.0, 1.0) as f32).collect(),
+        };
+        let bordered = table.bordered();
+        let n = res as usize + 2;
+        assert_eq!(bordered.len(), 6 * n * n * nc);
+        let mut dirs = special_directions();
+        dirs.extend((0..2000).map(|_| rng.direction()));
+        let mut want = vec![0.0f32; nc];
+        let mut worst = 0.0f64;
+        for d in dirs {
+            let d32 = [d[0] as f32, d[1] as f32, d[2] as f32];
+            table.lookup(d32, &mut want);
+            // The shader's arithmetic: face and (u, v) from the f32 direction.
+            let df = [d32[0] as f64, d32[1] as f64, d32[2] as f64];
+            let (face, u, v) = rainbake::light::table::cube_face_uv(df);
+            let x = u * res as f64 - 0.5;
+            let y = v * res as f64 - 0.5;
+            let (fx, fy) = (x - x.floor(), y - y.floor());
+            let bx = ((x.floor() + 1.0).max(0.0) as usize).min(res as usize);
+            let by = ((y.floor() + 1.0).max(0.0) as usize).min(res as usize);
+            let at =
+                |r: usize, c: usize, k: usize| bordered[((face * n + r) * n + c) * nc + k] as f64;
+            for k in 0..nc {
+                let got = at(by, bx, k) * (1.0 - fx) * (1.0 - fy)
+                    + at(by, bx + 1, k) * fx * (1.0 - fy)
+                    + at(by + 1, bx, k) * (1.0 - fx) * fy
+                    + at(by + 1, bx + 1, k) * fx * fy;
+                worst = worst.max((got - want[k] as f64).abs());
+            }
+        }
+        assert!(
+            worst < 2e-5,
+            "res {res}, bands {bands}: worst |Δ| {worst:.2e}"
+        );
+    }
+}
+
 #[test]
 fn table_lookup_vs_closed_form() {
     let (p, orders, bands, res) = (WATER_IOR, 9, 4, 128);

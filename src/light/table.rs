@@ -191,6 +191,51 @@ impl TransferTable {
         }
     }
 
+    /// The table with a one-texel border around every face, for a branch-free lookup on
+    /// the GPU (`shaders/rain.wgsl` `table_color`): each face becomes (res + 2)² texels,
+    /// layout `[((face * (res + 2) + row + 1) * (res + 2) + col + 1) * bands² + k]`, and
+    /// border texel (col, row) ∈ {−1, res} holds exactly what [`Self::lookup`] adds per
+    /// unit weight for that tap: the off-face value on an edge, the corner extrapolation
+    /// f(c + e1) + f(c + e2) − f(c) on a corner. Plain bilinear between the four nearest
+    /// texel centres of the bordered face then equals `lookup` everywhere, seams and
+    /// corners included, up to f32 rounding. Empty when the table is empty.
+    pub fn bordered(&self) -> Vec<f32> {
+        let nc = self.coefficients();
+        let res = self.resolution as i64;
+        if res == 0 || nc == 0 {
+            return Vec::new();
+        }
+        let n = (res + 2) as usize;
+        let mut out = vec![0.0f32; 6 * n * n * nc];
+        let mut tap = vec![0.0f32; nc];
+        for face in 0..6 {
+            for cy in -1..=res {
+                for cx in -1..=res {
+                    tap.fill(0.0);
+                    let (inx, iny) = ((0..res).contains(&cx), (0..res).contains(&cy));
+                    if inx && iny {
+                        tap.copy_from_slice(self.texel(face, cy as usize, cx as usize));
+                    } else if inx || iny {
+                        self.accumulate_off_face(face, cx, cy, 1.0, &mut tap);
+                    } else {
+                        let (ix, iy) = (cx.clamp(0, res - 1), cy.clamp(0, res - 1));
+                        self.accumulate_off_face(face, cx, iy, 1.0, &mut tap);
+                        self.accumulate_off_face(face, ix, cy, 1.0, &mut tap);
+                        for (o, t) in tap
+                            .iter_mut()
+                            .zip(self.texel(face, iy as usize, ix as usize))
+                        {
+                            *o -= t;
+                        }
+                    }
+                    let o = ((face * n + (cy + 1) as usize) * n + (cx + 1) as usize) * nc;
+                    out[o..o + nc].copy_from_slice(&tap);
+                }
+            }
+        }
+        out
+    }
+
     /// Adds `weight ×` the value of the off-face tap (cx, cy) of `face`: the tap's centre
     /// extended onto the face's plane, read bilinearly (clamped) from the face that holds
     /// that direction. Second-order accurate across a seam.

@@ -166,6 +166,11 @@ pub fn sample_matte(atlas: &Atlas, cell: u32, x: f32, y: f32) -> f32 {
 
 /// Matte α of `q` at the pixel whose centre is `p` (pixel coordinates), or 0 outside the
 /// quad. The stroke's cell is stretched over the quad: columns across, rows along `axis`.
+///
+/// With (a, b) the pixel's offsets along and across the stroke, the cell coordinate
+/// between texel centres is `x = (b / half_width + 1)·cw/2 − ½`, computed as
+/// `b·k_x + (cw/2 − ½)` with `k_x = (cw/2) / half_width` (and likewise y), the form the
+/// shader uses: `k` is per stroke (the vertex stage), the rest per pixel.
 pub fn quad_alpha(atlas: &Atlas, q: &Quad, p: [f32; 2]) -> f32 {
     let d = [p[0] - q.center[0], p[1] - q.center[1]];
     let a = d[0] * q.axis[0] + d[1] * q.axis[1];
@@ -173,9 +178,11 @@ pub fn quad_alpha(atlas: &Atlas, q: &Quad, p: [f32; 2]) -> f32 {
     if a.abs() > q.half[0] || b.abs() > q.half[1] {
         return 0.0;
     }
-    let col = (b / q.half[1] + 1.0) * 0.5 * atlas.cell_width as f32;
-    let row = (a / q.half[0] + 1.0) * 0.5 * atlas.cell_height as f32;
-    sample_matte(atlas, q.cell, col - 0.5, row - 0.5) * q.alpha_scale
+    let (cw, ch) = (atlas.cell_width as f32, atlas.cell_height as f32);
+    let (kx, ky) = (0.5 * cw / q.half[1], 0.5 * ch / q.half[0]);
+    let x = b * kx + (0.5 * cw - 0.5);
+    let y = a * ky + (0.5 * ch - 0.5);
+    sample_matte(atlas, q.cell, x, y) * q.alpha_scale
 }
 
 /// Pixel bounds [x0, x1) × [y0, y1) a quad can touch inside a `width` × `height` image.

@@ -50,11 +50,10 @@ struct Params {
     bands: u32,
     table_res: u32,
     prt: u32,
-    has_depth: u32,
     cell_w: u32,
     cell_h: u32,
     atlas_cols: u32,
-    _pad: [u32; 2],
+    _pad: [u32; 3],
 }
 
 /// Bytes the renderer keeps on the GPU, per resource.
@@ -115,6 +114,9 @@ const INSTANCE_ATTRS: [wgpu::VertexAttribute; 7] = wgpu::vertex_attr_array![
     0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32, 4 => Float32,
     5 => Float32x3, 6 => Uint32
 ];
+
+/// The drop colour, the stroke pass's second per-instance input (from the colour pass).
+const COLOR_ATTRS: [wgpu::VertexAttribute; 1] = wgpu::vertex_attr_array![7 => Float32x4];
 
 fn texture(
     device: &wgpu::Device,
@@ -213,7 +215,8 @@ fn write_tex(queue: &wgpu::Queue, tex: &wgpu::Texture, bytes: &[u8], bpp: u32) {
 }
 
 /// The instance buffer (vertex input of the stroke pass, storage input of the colour
-/// pass) and the per-drop colours, for `capacity` quads.
+/// pass) and the per-drop colours (written by the colour pass, a second per-instance
+/// vertex input of the stroke pass), for `capacity` quads.
 fn instance_buffers(device: &wgpu::Device, capacity: usize) -> (wgpu::Buffer, wgpu::Buffer) {
     let capacity = capacity.max(64) as u64;
     let instances = device.create_buffer(&wgpu::BufferDescriptor {
@@ -227,7 +230,7 @@ fn instance_buffers(device: &wgpu::Device, capacity: usize) -> (wgpu::Buffer, wg
     let colors = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("drop colours"),
         size: capacity * 16,
-        usage: wgpu::BufferUsages::STORAGE,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::VERTEX,
         mapped_at_creation: false,
     });
     (instances, colors)
@@ -258,12 +261,7 @@ fn bind_groups(
     let render = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("strokes"),
         layout: render_layout,
-        entries: &[
-            buf(0, params),
-            tex(3, &views[0]),
-            tex(5, &views[1]),
-            buf(8, colors),
-        ],
+        entries: &[buf(0, params), tex(3, &views[0]), tex(5, &views[1])],
     });
     let compute = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("drop colours"),
@@ -331,13 +329,14 @@ impl GpuRenderer {
                 Ok(())
             }
         };
-        let empty = TransferTable {
-            resolution: 1,
-            bands: 2,
-            data: vec![0.0; 4],
-        };
-        let table = lighting.color_table.as_ref().unwrap_or(&empty);
-        let table_bytes = (table.data.len() * 4) as u64;
+        // With a one-texel border per face, so the shader's lookup has no branches; the
+        // closed form reads no table (a 16-byte zero buffer keeps the binding valid).
+        let table_data = lighting
+            .color_table
+            .as_ref()
+            .map(TransferTable::bordered)
+            .unwrap_or_default();
+        let table_bytes = (table_data.len().max(4) * 4) as u64;
         need(
             "the colour cube's storage buffer",
             alimits.max_storage_buffer_binding_size,
@@ -422,7 +421,6 @@ impl GpuRenderer {
                 uniform_entry(S::VERTEX | S::FRAGMENT),
                 tex_entry(3),
                 tex_entry(5),
-                storage_entry(8, S::VERTEX, true),
             ],
         });
 
@@ -431,26 +429,25 @@ impl GpuRenderer {
             size: [width as f32, height as f32],
             compensation,
             bands: lighting.bands,
-            table_res: table.resolution,
+            table_res: lighting.color_table.as_ref().map_or(1, |t| t.resolution),
             prt: match lighting.prt {
                 Prt::Table => 0,
                 Prt::ClosedForm => 1,
             },
-            has_depth: has_depth as u32,
             cell_w: atlas.cell_width,
             cell_h: atlas.cell_height,
             atlas_cols: atlas.columns.max(1),
-            _pad: [0; 2],
+            _pad: [0; 3],
         };
         let params_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("params"),
             contents: bytemuck::bytes_of(&params),
             usage: wgpu::BufferUsages::UNIFORM,
         });
-        let table_data: &[f32] = if table.data.is_empty() {
+        let table_data: &[f32] = if table_data.is_empty() {
             &[0.0; 4]
         } else {
-            &table.data
+            &table_data
         };
         let table_buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("transfer table"),
@@ -517,19 +514,37 @@ impl GpuRenderer {
             dst_factor: wgpu::BlendFactor::OneMinusSrcAlpha,
             operation: wgpu::BlendOperation::Add,
         };
-        let make_pipeline = |vs: &str, fs: &str| {
+        let instance_layout = wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<Quad>() as u64,
+            step_mode: wgpu::VertexStepMode::Instance,
+            attributes: &INSTANCE_ATTRS,
+        };
+        let color_layout = wgpu::VertexBufferLayout {
+            array_stride: 16,
+            step_mode: wgpu::VertexStepMode::Instance,
+            attributes: &COLOR_ATTRS,
+        };
+        // The depth test is compiled in only when the scene uses depth (an override
+        // constant), so a scene without it pays nothing for it per fragment.
+        let constants = [("HAS_DEPTH", if has_depth { 1.0 } else { 0.0 })];
+        let make_pipeline = |vs: &str, fs: &str, bare: bool| {
+            let options = wgpu::PipelineCompilationOptions {
+                constants: if bare { &[] } else { &constants },
+                ..Default::default()
+            };
+            let rain_buffers = [Some(instance_layout.clone()), Some(color_layout.clone())];
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(fs),
                 layout: Some(&pipeline_layout),
                 vertex: wgpu::VertexState {
                     module: &shader,
                     entry_point: Some(vs),
-                    compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<Quad>() as u64,
-                        step_mode: wgpu::VertexStepMode::Instance,
-                        attributes: &INSTANCE_ATTRS,
-                    })],
+                    compilation_options: options.clone(),
+                    buffers: if bare {
+                        &rain_buffers[..1]
+                    } else {
+                        &rain_buffers
+                    },
                 },
                 primitive: wgpu::PrimitiveState {
                     topology: wgpu::PrimitiveTopology::TriangleStrip,
@@ -541,7 +556,7 @@ impl GpuRenderer {
                 fragment: Some(wgpu::FragmentState {
                     module: &shader,
                     entry_point: Some(fs),
-                    compilation_options: Default::default(),
+                    compilation_options: options,
                     targets: &[Some(wgpu::ColorTargetState {
                         format: wgpu::TextureFormat::Rgba16Float,
                         blend: Some(wgpu::BlendState {
@@ -555,8 +570,8 @@ impl GpuRenderer {
                 cache: None,
             })
         };
-        let pipeline = make_pipeline("vs_main", "fs_main");
-        let bare_pipeline = make_pipeline("vs_bare", "fs_bare");
+        let pipeline = make_pipeline("vs_main", "fs_main", false);
+        let bare_pipeline = make_pipeline("vs_bare", "fs_bare", true);
         let padded_row = (width * 8).div_ceil(256) * 256;
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
@@ -865,6 +880,7 @@ impl GpuRenderer {
                 pass.set_pipeline(&self.pipeline);
                 pass.set_bind_group(0, &s.render_group, &[]);
                 pass.set_vertex_buffer(0, s.instances.slice(..));
+                pass.set_vertex_buffer(1, s.colors.slice(..));
                 pass.draw(0..4, 0..splatters.len() as u32);
             }
             if !quads.is_empty() {
@@ -875,6 +891,9 @@ impl GpuRenderer {
                 });
                 pass.set_bind_group(0, &self.render_group, &[]);
                 pass.set_vertex_buffer(0, self.instances.slice(..));
+                if !bare {
+                    pass.set_vertex_buffer(1, self.colors.slice(..));
+                }
                 pass.draw(0..4, 0..quads.len() as u32);
             }
         }

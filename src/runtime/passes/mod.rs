@@ -350,7 +350,8 @@ impl Plan {
             rain_fx.push("fog (α × exp(−ε z))");
         }
         let table_bytes = match scene.lighting.prt {
-            Prt::Table => (pack.light.table.resolution as u64).pow(2) * 6 * 16,
+            // TransferTable::bordered: each face with a one-texel border.
+            Prt::Table => (pack.light.table.resolution as u64 + 2).pow(2) * 6 * 16,
             Prt::ClosedForm => 16,
         };
         let bands = pack.light.optics.bands as u64;
