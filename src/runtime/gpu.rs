@@ -5,12 +5,21 @@
 //! behave alike): the atlas as an Rgba8Unorm texture in which every texel carries its
 //! bilinear 2×2 neighbourhood, clamped to its cell ([`gather_atlas`]), read with one
 //! `textureLoad` and bilinear arithmetic in the shader (the same as `cpu::sample_matte`);
-//! the colour cube (the transfer
-//! table multiplied by the scene's environment, see `cpu::Lighting`) and the colour weights
-//! as storage buffers (f32 textures are not filterable everywhere; the shader ports
-//! `TransferTable::lookup`, seams and corners included); the depth as R32Float read with
-//! `textureLoad`. The plate never goes to the GPU: it enters in the host composite
-//! (`cpu::composite`, whose module doc shows why that equals C' = C + c·B per stroke).
+//! the colour cube (the transfer table multiplied by the scene's environment, see
+//! `cpu::Lighting`), with a one-texel border per face holding the seam and corner values
+//! of `TransferTable::lookup` (`TransferTable::bordered`, so the shader's lookup is four
+//! plain taps), and the colour weights as storage buffers (f32 textures are not filterable
+//! everywhere); the depth as R32Float read with `textureLoad`. The plate never goes to the
+//! GPU: it enters in the host composite (`cpu::composite`, whose module doc shows why that
+//! equals C' = C + c·B per stroke).
+//!
+//! Where the stroke pass's time goes (docs/render.md measures it against a bare
+//! instanced-quad pipeline): the colour pass lights each drop once and writes a buffer the
+//! stroke pass reads as a second per-instance vertex input; everything per stroke (the
+//! matte's texel mapping, the cell's place in the atlas, the α scale) is computed in the
+//! vertex stage, so the fragment stage does the in-quad test, one texel fetch and the
+//! bilinear weights; the depth test is an override constant, compiled in only for
+//! `depth_clip`.
 
 use crate::light::table::TransferTable;
 use crate::pack::Atlas;
