@@ -308,9 +308,12 @@ fn hann(n: usize) -> Vec<f32> {
 }
 
 /// The clip-level direction: a confidence-weighted circular mean of the per-frame angles
-/// on doubled angles (a direction is a line, so θ and θ + 180° are the same). Its
-/// confidence is the weighted resultant's length over the frame count, so frames that
-/// disagree lower it. No frames or zero total confidence → vertical, confidence 0.
+/// on doubled angles (a direction is a line, so θ and θ + 180° are the same). A frame
+/// below [`MIN_CONFIDENCE`] carries no angle (its 0° is the finder's fallback, not a
+/// measurement) and is left out of the mean, though it still counts in the frame count.
+/// The confidence is the weighted resultant's length over the frame count, so frames that
+/// disagree, or show no direction, lower it. No frames or zero total confidence →
+/// vertical, confidence 0.
 ///
 /// ```
 /// use rainbake::bake::direction::{clip_direction, DirectionEstimate};
@@ -321,8 +324,10 @@ fn hann(n: usize) -> Vec<f32> {
 pub fn clip_direction(per_frame: &[DirectionEstimate]) -> DirectionEstimate {
     let (mut c, mut s, mut wsum) = (0.0f64, 0.0f64, 0.0f64);
     for e in per_frame {
-        let wgt = if e.confidence.is_finite() {
-            e.confidence.max(0.0)
+        // Without this cut, light rain with a few unclear frames is pulled towards
+        // vertical by their fallback angle (the light sample clip by 0.5°).
+        let wgt = if e.confidence.is_finite() && e.confidence >= MIN_CONFIDENCE {
+            e.confidence
         } else {
             0.0
         };
@@ -372,5 +377,21 @@ mod tests {
         assert!((m.angle_deg - 10.0).abs() < 1e-9);
         assert!((m.confidence - 2.0 / 3.0).abs() < 1e-9);
         assert_eq!(clip_direction(&[]), DirectionEstimate::VERTICAL);
+    }
+
+    #[test]
+    fn clip_direction_leaves_out_frames_without_a_direction() {
+        let e = |a, c| DirectionEstimate {
+            angle_deg: a,
+            confidence: c,
+        };
+        // Two frames at −10° (confidence 0.5) and one fallback 0° just below the cut: the
+        // mean stays at −10°, the confidence is 2 · 0.5 / 3.
+        let m = clip_direction(&[e(-10.0, 0.5), e(-10.0, 0.5), e(0.0, MIN_CONFIDENCE * 0.9)]);
+        assert!((m.angle_deg + 10.0).abs() < 1e-9, "{}", m.angle_deg);
+        assert!((m.confidence - 1.0 / 3.0).abs() < 1e-9);
+        // At the cut the frame counts.
+        let m = clip_direction(&[e(-10.0, MIN_CONFIDENCE), e(0.0, MIN_CONFIDENCE)]);
+        assert!((m.angle_deg + 5.0).abs() < 1e-9, "{}", m.angle_deg);
     }
 }
