@@ -30,7 +30,7 @@ struct Params {
 @group(0) @binding(1) var<storage, read> table: array<vec4<f32>>;
 // Closed form: per coefficient k, the colour weights W_k (rgb, a unused); cpu.rs `Lighting`.
 @group(0) @binding(2) var<storage, read> weights: array<vec4<f32>>;
-// The instance buffer read as floats: 12 per quad (particles.rs `Quad`), dir at 8..11.
+// The instance buffer read as floats: 14 per quad (particles.rs `Quad`), dir at 8..11.
 @group(0) @binding(6) var<storage, read> quads_in: array<f32>;
 @group(0) @binding(7) var<storage, read_write> colors_out: array<vec4<f32>>;
 // Render stages.
@@ -49,13 +49,15 @@ struct Instance {
     @location(4) depth: f32,
     @location(5) dir: vec3<f32>,
     @location(6) cell: u32,
+    @location(8) across: vec2<f32>,      // the drawn offsets across the streak (particles.rs Quad)
 };
 
 struct VsOut {
     @builtin(position) pos: vec4<f32>,
     @location(0) @interpolate(flat) center: vec2<f32>,
     @location(1) @interpolate(flat) axis: vec2<f32>,
-    @location(2) @interpolate(flat) half_size: vec2<f32>,
+    // Half length, and the offsets across the streak between which the quad is drawn.
+    @location(2) @interpolate(flat) bounds: vec3<f32>,
     // Premultiplied by the stroke's α scale: (C·s, s); the fragment multiplies by the matte.
     @location(3) @interpolate(flat) color: vec4<f32>,
     // The matte's texel coordinates as affine functions of (b, a): cpu.rs `MatteMap`
@@ -172,10 +174,10 @@ fn sh_put(l: u32, m: u32, n: f32, cr: f32, si: f32) -> vec3<f32> {
 @compute @workgroup_size(64)
 fn cs_colors(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
-    if (i >= arrayLength(&colors_out) || i * 12u + 11u >= arrayLength(&quads_in)) {
+    if (i >= arrayLength(&colors_out) || i * 14u + 13u >= arrayLength(&quads_in)) {
         return;
     }
-    let dir = vec3<f32>(quads_in[i * 12u + 8u], quads_in[i * 12u + 9u], quads_in[i * 12u + 10u]);
+    let dir = vec3<f32>(quads_in[i * 14u + 8u], quads_in[i * 14u + 9u], quads_in[i * 14u + 10u]);
     var c = vec3<f32>(0.0);
     if (params.prt == 0u) {
         c = table_color(dir);
@@ -195,14 +197,13 @@ fn stroke_quad(vi: u32, inst: Instance) -> VsOut {
     let sx = select(-1.0, 1.0, (vi & 1u) == 1u);
     let sy = select(-1.0, 1.0, (vi & 2u) == 2u);
     let perp = vec2<f32>(inst.axis.y, -inst.axis.x);
-    let p = inst.center
-        + sx * (inst.half_size.y + MARGIN) * perp
-        + sy * (inst.half_size.x + MARGIN) * inst.axis;
+    let b = select(inst.across.x - MARGIN, inst.across.y + MARGIN, sx > 0.0);
+    let p = inst.center + b * perp + sy * (inst.half_size.x + MARGIN) * inst.axis;
     var out: VsOut;
     out.pos = vec4<f32>(p.x / params.size.x * 2.0 - 1.0, 1.0 - p.y / params.size.y * 2.0, 0.0, 1.0);
     out.center = inst.center;
     out.axis = inst.axis;
-    out.half_size = inst.half_size;
+    out.bounds = vec3<f32>(inst.half_size.x, inst.across);
     out.color = vec4<f32>(0.0);
     out.tex_map = vec4<f32>(0.0);
     out.depth = inst.depth;
@@ -243,7 +244,7 @@ fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     let d = p - v.center;
     let a = d.x * v.axis.x + d.y * v.axis.y;
     let b = d.x * v.axis.y - d.y * v.axis.x;
-    if (abs(a) > v.half_size.x || abs(b) > v.half_size.y) {
+    if (abs(a) > v.bounds.x || b < v.bounds.y || b > v.bounds.z) {
         discard;
     }
     let cw = f32(params.cell_w);
@@ -271,7 +272,7 @@ fn fs_bare(v: VsOut) -> @location(0) vec4<f32> {
     let d = p - v.center;
     let a = d.x * v.axis.x + d.y * v.axis.y;
     let b = d.x * v.axis.y - d.y * v.axis.x;
-    if (abs(a) > v.half_size.x || abs(b) > v.half_size.y) {
+    if (abs(a) > v.bounds.x || b < v.bounds.y || b > v.bounds.z) {
         discard;
     }
     return vec4<f32>(0.5, 0.5, 0.5, 0.5);

@@ -529,6 +529,7 @@ velocity = [{w}, 0.0, 0.0]
     let shape = particles::StrokeShape {
         length_px: 44.0,
         width_px: 2.0,
+        support: [0.0, 16.0],
     };
     let mut checked = 0;
     for id in 0..rain.count {

@@ -1157,6 +1157,7 @@ fn runtime_particles_on_the_near_plane() {
     let shape = StrokeShape {
         length_px: 40.0,
         width_px: 2.0,
+        support: [0.0, 16.0],
     };
     let drop = |z0: f64, z1: f64| Particle {
         id: 0,

@@ -284,6 +284,7 @@ fn particles_behind_the_camera_or_on_the_near_plane_are_culled() {
     let shape = StrokeShape {
         length_px: 40.0,
         width_px: 2.0,
+        support: [0.0, 16.0],
     };
     let drop = |z0: f64, z1: f64| Particle {
         id: 0,
@@ -560,4 +561,65 @@ fn the_gathered_atlas_holds_each_texels_neighbourhood_clamped_to_its_cell() {
         3, 4, 3, 4, /**/ 4, 4, 4, 4, /**/ 7, 8, 7, 8, /**/ 8, 8, 8, 8,
     ];
     assert_eq!(g, want);
+}
+
+/// The quads are drawn only over the columns where their matte can be non-zero
+/// (`StrokeShape::support`): a hand case of the support rule, and for a real frame, every
+/// pixel of every full-width quad has the same α with the crop as without it, while the
+/// crop leaves out a good part of the area.
+#[test]
+fn quads_cropped_to_the_matte_support_lose_no_pixel() {
+    use rainbake::pack::Atlas;
+    use rainbake::runtime::cpu::quad_alpha;
+    // One 16×4 cell lit in columns 5..=9: bilinear sampling reads columns ⌊col − ½⌋ and the
+    // next, so the matte can be non-zero for col ∈ (4.5, 10.5).
+    let m = ndarray::Array2::from_shape_fn(
+        (4, 16),
+        |(_, x)| if (5..=9).contains(&x) { 0.5 } else { 0.0 },
+    );
+    let atlas = Atlas::from_mattes(&[m], 16, 4, 1);
+    assert_eq!(particles::matte_support(&atlas, 0), [4.5, 10.5]);
+    let edge =
+        ndarray::Array2::from_shape_fn((4, 16), |(_, x)| if x == 0 || x == 15 { 0.5 } else { 0.0 });
+    assert_eq!(
+        particles::matte_support(&Atlas::from_mattes(&[edge], 16, 4, 1), 0),
+        [0.0, 16.0]
+    );
+    let empty = ndarray::Array2::<f32>::zeros((4, 16));
+    assert_eq!(
+        particles::matte_support(&Atlas::from_mattes(&[empty], 16, 4, 1), 0),
+        [0.0, 16.0]
+    );
+
+    let pack = test_pack(8, vec![[1.0; 3]; 16]);
+    let s = solid_scene(3000, [0.0; 3], "table", 0.7);
+    let r = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+    let (quads, _) = r.quads(0);
+    assert!(quads.len() > 100, "{} quads", quads.len());
+    let (mut full_area, mut crop_area) = (0.0f64, 0.0f64);
+    for q in &quads {
+        let full = particles::Quad {
+            across: [-q.half[1], q.half[1]],
+            ..*q
+        };
+        assert!(q.across[0] >= full.across[0] && q.across[1] <= full.across[1]);
+        full_area += (2.0 * q.half[1]) as f64;
+        crop_area += (q.across[1] - q.across[0]) as f64;
+        let (x0, x1, y0, y1) =
+            rainbake::runtime::cpu::quad_bounds(&full, s.camera.width, s.camera.height);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let p = [x as f32 + 0.5, y as f32 + 0.5];
+                assert_eq!(
+                    quad_alpha(&pack.atlas, q, p),
+                    quad_alpha(&pack.atlas, &full, p)
+                );
+            }
+        }
+    }
+    eprintln!(
+        "cropped quads cover {:.0}% of the full width",
+        100.0 * crop_area / full_area
+    );
+    assert!(crop_area < 0.9 * full_area, "{crop_area} of {full_area}");
 }

@@ -175,7 +175,9 @@ pub fn quad_alpha(atlas: &Atlas, q: &Quad, p: [f32; 2]) -> f32 {
     let d = [p[0] - q.center[0], p[1] - q.center[1]];
     let a = d[0] * q.axis[0] + d[1] * q.axis[1];
     let b = d[0] * q.axis[1] - d[1] * q.axis[0];
-    if a.abs() > q.half[0] || b.abs() > q.half[1] {
+    // Outside the quad, or outside the columns where the matte can be non-zero (where it
+    // would read zero anyway).
+    if a.abs() > q.half[0] || b < q.across[0] || b > q.across[1] {
         return 0.0;
     }
     let (cw, ch) = (atlas.cell_width as f32, atlas.cell_height as f32);
@@ -187,15 +189,21 @@ pub fn quad_alpha(atlas: &Atlas, q: &Quad, p: [f32; 2]) -> f32 {
 
 /// Pixel bounds [x0, x1) × [y0, y1) a quad can touch inside a `width` × `height` image.
 pub fn quad_bounds(q: &Quad, width: u32, height: u32) -> (usize, usize, usize, usize) {
-    let ex = (q.axis[0] * q.half[0]).abs() + (q.axis[1] * q.half[1]).abs();
-    let ey = (q.axis[1] * q.half[0]).abs() + (q.axis[0] * q.half[1]).abs();
+    // The drawn rectangle: ±half[0] along the axis, `across` across it.
+    let (mid, hw) = (
+        0.5 * (q.across[0] + q.across[1]),
+        0.5 * (q.across[1] - q.across[0]),
+    );
+    let c = [q.center[0] + mid * q.axis[1], q.center[1] - mid * q.axis[0]];
+    let ex = (q.axis[0] * q.half[0]).abs() + (q.axis[1] * hw).abs();
+    let ey = (q.axis[1] * q.half[0]).abs() + (q.axis[0] * hw).abs();
     let clampx = |v: f32| (v.max(0.0) as usize).min(width as usize);
     let clampy = |v: f32| (v.max(0.0) as usize).min(height as usize);
     (
-        clampx((q.center[0] - ex).floor()),
-        clampx((q.center[0] + ex).ceil() + 1.0),
-        clampy((q.center[1] - ey).floor()),
-        clampy((q.center[1] + ey).ceil() + 1.0),
+        clampx((c[0] - ex).floor()),
+        clampx((c[0] + ex).ceil() + 1.0),
+        clampy((c[1] - ey).floor()),
+        clampy((c[1] + ey).ceil() + 1.0),
     )
 }
 

@@ -119,9 +119,10 @@ pub struct GpuRenderer {
     plate: Option<PlateGpu>,
 }
 
-const INSTANCE_ATTRS: [wgpu::VertexAttribute; 7] = wgpu::vertex_attr_array![
+/// `particles::Quad`, field by field (location 7 is the colour, [`COLOR_ATTRS`]).
+const INSTANCE_ATTRS: [wgpu::VertexAttribute; 8] = wgpu::vertex_attr_array![
     0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32, 4 => Float32,
-    5 => Float32x3, 6 => Uint32
+    5 => Float32x3, 6 => Uint32, 8 => Float32x2
 ];
 
 /// The drop colour, the stroke pass's second per-instance input (from the colour pass).

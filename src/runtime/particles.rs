@@ -178,25 +178,54 @@ impl Volume {
 }
 
 /// What the particle system needs from the pack's strokes: the stroke's length and width
-/// in its cell, in cell pixels.
+/// in its cell, in cell pixels, and the columns its matte covers.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StrokeShape {
     pub length_px: f32,
     pub width_px: f32,
+    /// Cell columns `[lo, hi]` (cell pixels, 0 ≤ lo < hi ≤ cell width) outside which the
+    /// stroke's bilinear matte (`cpu::sample_matte`) is exactly zero: a stroke is a few
+    /// pixels wide in a wider cell, and its quad is cropped to these columns, so no
+    /// fragment is spent where the matte cannot be non-zero ([`matte_support`]).
+    pub support: [f32; 2],
 }
 
 /// Stroke shapes from a pack's manifest, clamped to the cell (a hand-edited manifest
-/// cannot make a stroke longer than its cell or of zero size).
+/// cannot make a stroke longer than its cell or of zero size), with each stroke's
+/// column support in the atlas.
 pub fn stroke_shapes(pack: &Pack) -> Vec<StrokeShape> {
     let (cw, ch) = (pack.atlas.cell_width as f32, pack.atlas.cell_height as f32);
     pack.manifest
         .strokes
         .iter()
-        .map(|s| StrokeShape {
+        .enumerate()
+        .map(|(i, s)| StrokeShape {
             length_px: s.length_px.clamp(1.0, ch),
             width_px: s.width_px.clamp(0.5, cw),
+            support: matte_support(&pack.atlas, i as u32),
         })
         .collect()
+}
+
+/// The columns `[lo, hi]` of atlas cell `cell` (cell pixels) outside which its bilinear
+/// matte is exactly zero. With c0 and c1 the first and last columns holding a non-zero
+/// texel, sampling at cell column `col` reads texels ⌊col − ½⌋ and ⌊col − ½⌋ + 1, so it
+/// can be non-zero only for col ∈ (c0 − ½, c1 + 3/2); clamped to the cell. An empty cell
+/// (or one beyond the atlas) keeps the whole width.
+pub fn matte_support(atlas: &crate::pack::Atlas, cell: u32) -> [f32; 2] {
+    let (cw, ch) = (atlas.cell_width as usize, atlas.cell_height as usize);
+    let full = [0.0, cw as f32];
+    let cols = atlas.columns.max(1);
+    let (ox, oy) = ((cell % cols) as usize * cw, (cell / cols) as usize * ch);
+    let w = atlas.width() as usize;
+    if cw == 0 || ox + cw > w || (oy + ch) * w > atlas.pixels.len() {
+        return full;
+    }
+    let lit = |x: usize| (0..ch).any(|y| atlas.pixels[(oy + y) * w + ox + x] != 0);
+    match ((0..cw).find(|&x| lit(x)), (0..cw).rev().find(|&x| lit(x))) {
+        (Some(c0), Some(c1)) => [(c0 as f32 - 0.5).max(0.0), (c1 as f32 + 1.5).min(cw as f32)],
+        _ => full,
+    }
 }
 
 /// The rain: a count, a seed, sizes and speed, in a volume.
@@ -353,6 +382,10 @@ pub struct Quad {
     pub dir: [f32; 3],
     /// Atlas cell.
     pub cell: u32,
+    /// The offsets across the streak, in pixels from `center` (within ±`half[1]`),
+    /// between which the stroke's matte can be non-zero ([`StrokeShape::support`]): the
+    /// quad is drawn only there, while the matte keeps its full width `2·half[1]`.
+    pub across: [f32; 2],
 }
 
 /// Projects a particle to its stroke quad, or `None` when it is culled: an end behind the
@@ -393,6 +426,8 @@ pub fn project(
     let half_len = 0.5 * cell.1 as f64 * streak / shape.length_px as f64;
     let half_wid = 0.5 * cell.0 as f64 * w_eff / shape.width_px as f64;
     let center = [0.5 * (s0[0] + s1[0]), 0.5 * (s0[1] + s1[1])];
+    // Cell column → offset across the streak: the cell's width spans ±half_wid.
+    let across = |col: f32| ((2.0 * col as f64 / cell.0 as f64 - 1.0) * half_wid) as f32;
     let vals = [center[0], center[1], half_len, half_wid, alpha_scale];
     if vals.iter().any(|v| !v.is_finite()) || alpha_scale <= 0.0 {
         return None;
@@ -419,6 +454,7 @@ pub fn project(
             p.view_dir[2] as f32,
         ],
         cell: p.matte,
+        across: [across(shape.support[0]), across(shape.support[1])],
     })
 }
 

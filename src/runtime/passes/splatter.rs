@@ -295,6 +295,7 @@ impl Splatters {
             depth: z as f32 * (1.0 - DEPTH_BIAS),
             dir: [(wd[0] / n) as f32, (wd[1] / n) as f32, (wd[2] / n) as f32],
             cell,
+            across: [-half_wid as f32, half_wid as f32],
         })
     }
 }
