@@ -19,7 +19,8 @@
 //! matte's texel mapping, the cell's place in the atlas, the α scale) is computed in the
 //! vertex stage, so the fragment stage does the in-quad test, one texel fetch and the
 //! bilinear weights; the depth test is an override constant, compiled in only for
-//! `depth_clip`.
+//! `depth_clip`; and each quad covers only the columns where its matte can be non-zero
+//! (`particles::StrokeShape::support`), about a third less area than the whole cell.
 
 use crate::light::table::TransferTable;
 use crate::pack::Atlas;
