@@ -406,7 +406,9 @@ fn bench(c: &mut Criterion) {
                  pixels, but a constant colour, no colour pass and no texture or table read.\n\
                  - **How:** {rounds} interleaved rounds per count (table, closed form, bare, \
                  in rotating order); medians of the times and of the per-round ratios, \
-                 quartiles of the table ratio in brackets.\n\n\
+                 quartiles of the table ratio in brackets. On the 2-core development VM the \
+                 absolute times drift by up to a third between runs minutes apart; the \
+                 ratios, measured within each round, hold.\n\n\
                  ## Stroke pass against stroke count (the paper's Table 3)\n\n\
                  | Visible strokes | Table PRT (ms) | Closed-form PRT (ms) | Bare quads (ms) | \
                  Table / bare | Closed form / bare |\n|---|---|---|---|---|---|\n{rows}\n\

@@ -227,8 +227,9 @@ struct RenderArgs {
     /// frames, default 1).
     #[arg(long, value_name = "DIR|IMAGE")]
     plate: Option<PathBuf>,
-    /// Also write every rendered frame's particles and stroke quads as JSON (debugging,
-    /// and the input of scripts/ref_composite.py).
+    /// Also write every rendered frame's particles, stroke quads and (with
+    /// `[effects.splatter]`) splatter quads as JSON (debugging, and the input of
+    /// scripts/ref_composite.py).
     #[arg(long, value_name = "FILE.json")]
     dump_particles: Option<PathBuf>,
     /// Print the passes that would run (in order, with the resources each allocates) and

@@ -868,3 +868,20 @@ fn a_missing_darken_reference_is_named() {
         "{e}"
     );
 }
+
+/// `--dump-particles` lists the splatters with the drops: the same quads the renderer
+/// draws, and none without `[effects.splatter]`.
+#[test]
+fn the_particle_dump_lists_the_splatters() {
+    let dir = tempfile::tempdir().unwrap();
+    let pack = test_pack(8);
+    let with = Renderer::new(&pack, &scene_with(dir.path(), SPLATTER), Device::Cpu).unwrap();
+    let dump = with.dump(3);
+    let listed = dump["splatters"].as_array().unwrap();
+    let drawn = with.splatter_quads(3);
+    assert!(!drawn.is_empty());
+    assert_eq!(listed.len(), drawn.len());
+    assert_eq!(listed[0], serde_json::to_value(drawn[0]).unwrap());
+    let without = Renderer::new(&pack, &scene_with(dir.path(), ""), Device::Cpu).unwrap();
+    assert!(without.dump(3)["splatters"].as_array().unwrap().is_empty());
+}

@@ -542,6 +542,9 @@ impl Renderer {
             "particles": parts,
             "quads": quads,
             "quad_ids": ids,
+            // With [effects.splatter]: the splatter quads, far to near, drawn before the
+            // rain with the splatter atlas (empty otherwise).
+            "splatters": self.splatter_quads(index),
         })
     }
 }

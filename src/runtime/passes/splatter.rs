@@ -252,7 +252,9 @@ impl Splatters {
     }
 
     /// The quad of a splatter centred at ground point `p` (yaw frame), or `None` when
-    /// culled (outside near/far, under a pixel wide, off screen).
+    /// culled (outside near/far, off screen). A splatter under a pixel across either way
+    /// is drawn one pixel across with its α scaled by its true extent, so its coverage
+    /// (α × area) is kept, as for thin strokes (particles.rs `project`).
     fn quad(&self, camera: &Camera, p: [f64; 3], cell: u32, alpha: f64) -> Option<Quad> {
         let r = 0.5 * self.size_m;
         let c = apply(&camera.to_camera, p);
@@ -270,12 +272,19 @@ impl Splatters {
         let ss = camera.project(side);
         // Rows run from the splatter's far edge to its near edge (down the screen).
         let a = [sc[0] - sf[0], sc[1] - sf[1]];
-        let half_len = (a[0] * a[0] + a[1] * a[1]).sqrt();
-        let half_wid = ((ss[0] - sc[0]).powi(2) + (ss[1] - sc[1]).powi(2)).sqrt();
-        if !(half_wid >= 0.5 && half_len > 1e-3 && half_len.is_finite() && half_wid.is_finite()) {
+        let mut half_len = (a[0] * a[0] + a[1] * a[1]).sqrt();
+        let mut half_wid = ((ss[0] - sc[0]).powi(2) + (ss[1] - sc[1]).powi(2)).sqrt();
+        if !(half_len > 1e-3 && half_wid > 1e-3 && half_len.is_finite() && half_wid.is_finite()) {
             return None;
         }
         let axis = [a[0] / half_len, a[1] / half_len];
+        let mut alpha = alpha;
+        for h in [&mut half_len, &mut half_wid] {
+            if *h < 0.5 {
+                alpha *= *h / 0.5;
+                *h = 0.5;
+            }
+        }
         let ex = (axis[0] * half_len).abs() + (axis[1] * half_wid).abs();
         let ey = (axis[1] * half_len).abs() + (axis[0] * half_wid).abs();
         if sc[0] + ex < 0.0
@@ -297,5 +306,64 @@ impl Splatters {
             cell,
             across: [-half_wid as f32, half_wid as f32],
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::scene::Scene;
+
+    /// A level camera 1.6 m over the ground; 10 cm splatters.
+    fn setup() -> (Camera, Splatters) {
+        let s = Scene::parse(
+            "[camera]\nwidth = 640\nheight = 480\nhfov_deg = 40\nexposure_s = 0.016\n\
+             [rain]\ncount = 10\nnear = 0.5\nfar = 200.0\n[plate]\ncolor = [0.3, 0.3, 0.3]\n",
+            Path::new("t.toml"),
+        )
+        .unwrap();
+        let sp = Splatters {
+            count: 1,
+            size_m: 0.1,
+            lifetime_s: 0.1,
+            opacity: 0.8,
+            height_m: 1.6,
+            seed: 1,
+            x0: -1.0,
+            width: 2.0,
+            z0: -100.0,
+            depth: 99.0,
+            cells: 1,
+        };
+        (Camera::from_scene(&s), sp)
+    }
+
+    /// Coverage α × area is the same whether a splatter is drawn at its true size or, under
+    /// a pixel, one pixel across with α scaled: near (over a pixel both ways), mid (under
+    /// a pixel along its foreshortened length only) and far (under a pixel both ways).
+    #[test]
+    fn sub_pixel_splatters_keep_their_coverage() {
+        let (cam, sp) = setup();
+        let r = 0.5 * sp.size_m;
+        let mut kinds = [0; 3];
+        for z in [-7.0, -12.0, -25.0, -60.0, -150.0] {
+            let p = [0.0, -sp.height_m, z];
+            // True half extents on screen, from the projection of the edge points.
+            let sc = cam.project(apply(&cam.to_camera, p));
+            let sf = cam.project(apply(&cam.to_camera, [p[0], p[1], p[2] - r]));
+            let ss = cam.project(apply(&cam.to_camera, [p[0] + r, p[1], p[2]]));
+            let hl = (sc[0] - sf[0]).hypot(sc[1] - sf[1]);
+            let hw = (ss[0] - sc[0]).hypot(ss[1] - sc[1]);
+            let q = sp
+                .quad(&cam, p, 0, sp.opacity)
+                .unwrap_or_else(|| panic!("{z}: culled"));
+            assert!(q.half[0] >= 0.5 && q.half[1] >= 0.5, "{z}: {:?}", q.half);
+            let got = q.alpha_scale as f64 * q.half[0] as f64 * q.half[1] as f64;
+            let want = sp.opacity * hl * hw;
+            assert!((got - want).abs() <= 1e-5 * want, "{z}: {got} vs {want}");
+            kinds[(hl < 0.5) as usize + (hw < 0.5) as usize] += 1;
+        }
+        // The cases cover all three regimes.
+        assert!(kinds.iter().all(|&k| k > 0), "{kinds:?}");
     }
 }
