@@ -14,7 +14,7 @@
 //! the colour difference and the memory, to `docs/render.md`; then the criterion groups.
 //! RAINBAKE_BENCH_QUICK=1: a short sweep, no doc written; RAINBAKE_BENCH_RATIO=1 with it
 //! adds the interleaved ratio at 80k, RAINBAKE_BENCH_RATIO_ONLY=1 stops after it,
-//! RAINBAKE_BENCH_ROUNDS sets the rounds (15). Times are the GPU pass, submit to
+//! RAINBAKE_BENCH_ROUNDS sets the rounds (21). Times are the GPU pass, submit to
 //! completion, without readback; `frame/...` adds the readback and the host composite.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
@@ -337,7 +337,8 @@ fn bench(c: &mut Criterion) {
         let rounds: usize = std::env::var("RAINBAKE_BENCH_ROUNDS")
             .ok()
             .and_then(|v| v.parse().ok())
-            .unwrap_or(15);
+            .unwrap_or(21usize)
+            .max(1);
         let counts: Vec<usize> = if quick {
             vec![80_000]
         } else {

@@ -60,8 +60,8 @@ struct VsOut {
     @location(2) @interpolate(flat) bounds: vec3<f32>,
     // Premultiplied by the stroke's α scale: (C·s, s); the fragment multiplies by the matte.
     @location(3) @interpolate(flat) color: vec4<f32>,
-    // The matte's texel coordinates as affine functions of (b, a): cpu.rs `MatteMap`
-    // (scale across, scale along, cell origin x, cell origin y).
+    // The matte's texel coordinates as affine functions of (b, a), as cpu.rs quad_alpha
+    // computes them (k_x, k_y, then the cell's origin x, y in the atlas).
     @location(4) @interpolate(flat) tex_map: vec4<f32>,
     @location(5) @interpolate(flat) depth: f32,
 };
@@ -85,7 +85,10 @@ fn face_uv(d: vec3<f32>) -> vec3<f32> {
         ma = a.z;
         if (d.z > 0.0) { face = 4.0; sc = d.x; tc = -d.y; } else { face = 5.0; sc = -d.x; tc = -d.y; }
     }
-    if (!(ma > 0.0) || ma > 3.0e38) {
+    // Non-finite is tested on the bits (any component: exponent all ones), not with
+    // comparisons a compiler may assume NaN-free, so it matches cube_face_uv exactly.
+    let bits = bitcast<vec3<u32>>(d) & vec3<u32>(0x7f800000u);
+    if (!(ma > 0.0) || any(bits == vec3<u32>(0x7f800000u))) {
         return vec3<f32>(4.0, 0.5, 0.5);
     }
     return vec3<f32>(face, 0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0));

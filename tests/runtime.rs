@@ -623,3 +623,43 @@ fn quads_cropped_to_the_matte_support_lose_no_pixel() {
     );
     assert!(crop_area < 0.9 * full_area, "{crop_area} of {full_area}");
 }
+
+/// A drop direction with a non-finite component reads as +Z on the GPU exactly as in the
+/// CPU twin (`cube_face_uv`), for the table and the closed form, and no NaN reaches the
+/// frame. (The matte is zero over much of each quad, and 0 × NaN would spread one bad
+/// colour over the whole quad.)
+#[test]
+fn non_finite_drop_directions_light_as_plus_z_on_both_devices() {
+    let pack = test_pack(12, sky_env());
+    for prt in ["table", "closed_form"] {
+        let s = fixed_scene(prt, 1500);
+        let mut cpu = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+        let Some(mut gpu) = gpu_renderer(&pack, &s) else {
+            return;
+        };
+        let (mut quads, _) = cpu.quads(3);
+        let bad = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
+        for (i, q) in quads.iter_mut().enumerate() {
+            q.dir[i % 3] = bad[i % 3];
+        }
+        let want = [0.0f32, 0.0, 1.0];
+        let plus_z = cpu.colors(&[particles::Quad {
+            dir: want,
+            ..quads[0]
+        }])[0];
+        assert_eq!(cpu.colors(&quads[..1])[0], plus_z, "{prt}: CPU");
+        let plate = Array3::from_elem(
+            (s.camera.height as usize, s.camera.width as usize, 3),
+            0.2f32,
+        );
+        let a = cpu.render_quads(&quads, &plate, None).unwrap();
+        let b = gpu.render_quads(&quads, &plate, None).unwrap();
+        assert!(
+            b.rgb.iter().all(|v| v.is_finite()),
+            "{prt}: GPU frame has non-finite values"
+        );
+        let p = psnr(&a.rgb, &b.rgb);
+        eprintln!("{prt}: non-finite directions, GPU vs CPU {p:.1} dB");
+        assert!(p >= 40.0, "{prt}: {p:.1} dB");
+    }
+}

@@ -355,8 +355,9 @@ impl Renderer {
         )
     }
 
-    /// Rain colour C of each quad (the CPU twin's; the GPU computes its own in the vertex
-    /// stage with the same arithmetic).
+    /// Rain colour C of each quad (the CPU twin's; the GPU computes its own in the colour
+    /// pass, `cs_colors`, with the same arithmetic, and the stroke pass reads it as a
+    /// per-instance vertex input).
     pub fn colors(&self, quads: &[Quad]) -> Vec<[f32; 3]> {
         use rayon::prelude::*;
         quads

@@ -196,6 +196,10 @@ pub struct Splatters {
     pub cells: u32,
 }
 
+/// A splatter whose α × area (in pixels) is below this is culled: a quarter of one 8-bit
+/// step on a single pixel, invisible in any output, yet it would still cost a quad.
+pub const MIN_COVERAGE: f64 = 1.0 / 1024.0;
+
 impl Splatters {
     pub fn new(spec: &SplatterSpec, rain: &Rain, height_m: f64, cells: u32) -> Splatters {
         let v = &rain.volume;
@@ -252,9 +256,10 @@ impl Splatters {
     }
 
     /// The quad of a splatter centred at ground point `p` (yaw frame), or `None` when
-    /// culled (outside near/far, off screen). A splatter under a pixel across either way
-    /// is drawn one pixel across with its α scaled by its true extent, so its coverage
-    /// (α × area) is kept, as for thin strokes (particles.rs `project`).
+    /// culled (outside near/far, off screen, or covering less than [`MIN_COVERAGE`]). A
+    /// splatter under a pixel across either way is drawn one pixel across with its α
+    /// scaled by its true extent, so its coverage (α × area) is kept, as for thin strokes
+    /// (particles.rs `project`).
     fn quad(&self, camera: &Camera, p: [f64; 3], cell: u32, alpha: f64) -> Option<Quad> {
         let r = 0.5 * self.size_m;
         let c = apply(&camera.to_camera, p);
@@ -275,6 +280,9 @@ impl Splatters {
         let mut half_len = (a[0] * a[0] + a[1] * a[1]).sqrt();
         let mut half_wid = ((ss[0] - sc[0]).powi(2) + (ss[1] - sc[1]).powi(2)).sqrt();
         if !(half_len > 1e-3 && half_wid > 1e-3 && half_len.is_finite() && half_wid.is_finite()) {
+            return None;
+        }
+        if alpha * 4.0 * half_len * half_wid < MIN_COVERAGE {
             return None;
         }
         let axis = [a[0] / half_len, a[1] / half_len];
@@ -365,5 +373,11 @@ mod tests {
         }
         // The cases cover all three regimes.
         assert!(kinds.iter().all(|&k| k > 0), "{kinds:?}");
+        // Below MIN_COVERAGE (α × area in pixels) a splatter is culled, above it drawn.
+        let p = [0.0, -sp.height_m, -12.0];
+        let q = sp.quad(&cam, p, 0, 1.0).unwrap();
+        let area = q.alpha_scale as f64 * 4.0 * q.half[0] as f64 * q.half[1] as f64;
+        assert!(sp.quad(&cam, p, 0, 0.9 * MIN_COVERAGE / area).is_none());
+        assert!(sp.quad(&cam, p, 0, 1.1 * MIN_COVERAGE / area).is_some());
     }
 }
