@@ -110,13 +110,20 @@ fn gpu_renderer(pack: &Pack, s: &Scene) -> Option<Renderer> {
     }
 }
 
+/// The fixed scene with `prt`, and a CPU and a GPU renderer of it over the sky pack;
+/// `None` when GPU tests are switched off.
+fn twin_renderers(prt: &str) -> Option<(Scene, Renderer, Renderer)> {
+    let pack = test_pack(12, sky_env());
+    let s = fixed_scene(prt, 1500);
+    let cpu = Renderer::new(&pack, &s, Device::Cpu).unwrap();
+    let gpu = gpu_renderer(&pack, &s)?;
+    Some((s, cpu, gpu))
+}
+
 #[test]
 fn gpu_and_cpu_twin_agree_on_a_fixed_scene() {
-    let pack = test_pack(12, sky_env());
     for prt in ["table", "closed_form"] {
-        let s = fixed_scene(prt, 1500);
-        let mut cpu = Renderer::new(&pack, &s, Device::Cpu).unwrap();
-        let Some(mut gpu) = gpu_renderer(&pack, &s) else {
+        let Some((_, mut cpu, mut gpu)) = twin_renderers(prt) else {
             return;
         };
         let a = cpu.render_frame(3).unwrap();
@@ -630,11 +637,8 @@ fn quads_cropped_to_the_matte_support_lose_no_pixel() {
 /// colour over the whole quad.)
 #[test]
 fn non_finite_drop_directions_light_as_plus_z_on_both_devices() {
-    let pack = test_pack(12, sky_env());
     for prt in ["table", "closed_form"] {
-        let s = fixed_scene(prt, 1500);
-        let mut cpu = Renderer::new(&pack, &s, Device::Cpu).unwrap();
-        let Some(mut gpu) = gpu_renderer(&pack, &s) else {
+        let Some((s, mut cpu, mut gpu)) = twin_renderers(prt) else {
             return;
         };
         let (mut quads, _) = cpu.quads(3);
