@@ -83,10 +83,62 @@ struct SplatterGpu {
     params_buf: wgpu::Buffer,
     atlas_tex: wgpu::Texture,
     views: [wgpu::TextureView; 2],
+    strokes: StrokeBuffers,
+}
+
+/// One draw list on the GPU: the instances, the drop colours the colour pass writes for
+/// them, and the bind groups of the colour pass and the stroke pass over them (one for
+/// the rain, one for the splatters).
+struct StrokeBuffers {
     instances: wgpu::Buffer,
     colors: wgpu::Buffer,
     render_group: wgpu::BindGroup,
     compute_group: wgpu::BindGroup,
+}
+
+/// What a [`StrokeBuffers`]' bind groups bind besides its own buffers: the layouts, the
+/// parameters, the colour cube and weights, the atlas and depth views.
+struct StrokeInputs<'a> {
+    device: &'a wgpu::Device,
+    render_layout: &'a wgpu::BindGroupLayout,
+    compute_layout: &'a wgpu::BindGroupLayout,
+    params: &'a wgpu::Buffer,
+    table: &'a wgpu::Buffer,
+    weights: &'a wgpu::Buffer,
+    views: &'a [wgpu::TextureView; 2],
+}
+
+impl StrokeInputs<'_> {
+    /// Buffers for `capacity` quads (at least 64) and their bind groups.
+    fn buffers(&self, capacity: usize) -> StrokeBuffers {
+        let (instances, colors) = instance_buffers(self.device, capacity);
+        let (render_group, compute_group) = bind_groups(
+            self.device,
+            self.render_layout,
+            self.compute_layout,
+            [self.params, self.table, self.weights, &instances, &colors],
+            self.views,
+        );
+        StrokeBuffers {
+            instances,
+            colors,
+            render_group,
+            compute_group,
+        }
+    }
+
+    /// Uploads `quads` into `to`, first growing it (to the next power of two) when they do
+    /// not fit; true when it grew.
+    fn upload(&self, queue: &wgpu::Queue, to: &mut StrokeBuffers, quads: &[Quad]) -> bool {
+        let grow = std::mem::size_of_val(quads) as u64 > to.instances.size();
+        if grow {
+            *to = self.buffers(quads.len().next_power_of_two());
+        }
+        if !quads.is_empty() {
+            queue.write_buffer(&to.instances, 0, bytemuck::cast_slice(quads));
+        }
+        grow
+    }
 }
 
 pub struct GpuRenderer {
@@ -97,18 +149,15 @@ pub struct GpuRenderer {
     color_pipeline: wgpu::ComputePipeline,
     render_layout: wgpu::BindGroupLayout,
     compute_layout: wgpu::BindGroupLayout,
-    render_group: wgpu::BindGroup,
-    compute_group: wgpu::BindGroup,
     params_buf: wgpu::Buffer,
     table_buf: wgpu::Buffer,
     weights_buf: wgpu::Buffer,
-    colors: wgpu::Buffer,
+    strokes: StrokeBuffers,
     views: [wgpu::TextureView; 2],
     depth_tex: wgpu::Texture,
     target: wgpu::Texture,
     target_view: wgpu::TextureView,
     readback: wgpu::Buffer,
-    instances: wgpu::Buffer,
     width: u32,
     height: u32,
     has_depth: bool,
@@ -590,14 +639,16 @@ impl GpuRenderer {
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        let (instances, colors) = instance_buffers(&device, 64);
-        let (render_group, compute_group) = bind_groups(
-            &device,
-            &render_layout,
-            &compute_layout,
-            [&params_buf, &table_buf, &weights_buf, &instances, &colors],
-            &views,
-        );
+        let rain_inputs = StrokeInputs {
+            device: &device,
+            render_layout: &render_layout,
+            compute_layout: &compute_layout,
+            params: &params_buf,
+            table: &table_buf,
+            weights: &weights_buf,
+            views: &views,
+        };
+        let strokes = rain_inputs.buffers(64);
         let splatter = match &effects.splatter {
             None => None,
             Some((_, satlas)) => {
@@ -617,22 +668,17 @@ impl GpuRenderer {
                     atlas_tex.create_view(&Default::default()),
                     depth_tex.create_view(&Default::default()),
                 ];
-                let (instances, colors) = instance_buffers(&device, 64);
-                let (render_group, compute_group) = bind_groups(
-                    &device,
-                    &render_layout,
-                    &compute_layout,
-                    [&params_buf, &table_buf, &weights_buf, &instances, &colors],
-                    &views,
-                );
+                let strokes = StrokeInputs {
+                    params: &params_buf,
+                    views: &views,
+                    ..rain_inputs
+                }
+                .buffers(64);
                 Some(SplatterGpu {
                     params_buf,
                     atlas_tex,
                     views,
-                    instances,
-                    colors,
-                    render_group,
-                    compute_group,
+                    strokes,
                 })
             }
         };
@@ -643,7 +689,7 @@ impl GpuRenderer {
             atlas_bytes: 4 * atlas.pixels.len() as u64,
             depth_bytes: dw as u64 * dh as u64 * 4,
             target_bytes: width as u64 * height as u64 * 8,
-            instance_bytes: instances.size() + colors.size(),
+            instance_bytes: strokes.instances.size() + strokes.colors.size(),
         };
         let r = GpuRenderer {
             device,
@@ -653,18 +699,15 @@ impl GpuRenderer {
             color_pipeline,
             render_layout,
             compute_layout,
-            render_group,
-            compute_group,
             params_buf,
             table_buf,
             weights_buf,
-            colors,
+            strokes,
             views,
             depth_tex,
             target,
             target_view,
             readback,
-            instances,
             width,
             height,
             has_depth,
@@ -702,27 +745,17 @@ impl GpuRenderer {
     }
 
     fn upload_instances(&mut self, quads: &[Quad]) {
-        let need = std::mem::size_of_val(quads) as u64;
-        if need > self.instances.size() {
-            let (i, c) = instance_buffers(&self.device, quads.len().next_power_of_two());
-            let (r, g) = bind_groups(
-                &self.device,
-                &self.render_layout,
-                &self.compute_layout,
-                [&self.params_buf, &self.table_buf, &self.weights_buf, &i, &c],
-                &self.views,
-            );
-            (
-                self.instances,
-                self.colors,
-                self.render_group,
-                self.compute_group,
-            ) = (i, c, r, g);
-            self.memory.instance_bytes = self.instances.size() + self.colors.size();
-        }
-        if !quads.is_empty() {
-            self.queue
-                .write_buffer(&self.instances, 0, bytemuck::cast_slice(quads));
+        let inputs = StrokeInputs {
+            device: &self.device,
+            render_layout: &self.render_layout,
+            compute_layout: &self.compute_layout,
+            params: &self.params_buf,
+            table: &self.table_buf,
+            weights: &self.weights_buf,
+            views: &self.views,
+        };
+        if inputs.upload(&self.queue, &mut self.strokes, quads) {
+            self.memory.instance_bytes = self.strokes.instances.size() + self.strokes.colors.size();
         }
     }
 
@@ -770,8 +803,8 @@ impl GpuRenderer {
             r(Texture, "depth", tex(&self.depth_tex)),
             r(Texture, "rain layer", tex(&self.target)),
             r(Buffer, "readback", self.readback.size()),
-            r(Buffer, "instances", self.instances.size()),
-            r(Buffer, "drop colours", self.colors.size()),
+            r(Buffer, "instances", self.strokes.instances.size()),
+            r(Buffer, "drop colours", self.strokes.colors.size()),
         ];
         if let Some(s) = &self.splatter {
             let sp = |kind, label: &str, bytes: u64| {
@@ -779,8 +812,8 @@ impl GpuRenderer {
             };
             v.push(sp(Buffer, "splatter params", s.params_buf.size()));
             v.push(sp(Texture, "splatter atlas", tex(&s.atlas_tex)));
-            v.push(sp(Buffer, "splatter instances", s.instances.size()));
-            v.push(sp(Buffer, "splatter colours", s.colors.size()));
+            v.push(sp(Buffer, "splatter instances", s.strokes.instances.size()));
+            v.push(sp(Buffer, "splatter colours", s.strokes.colors.size()));
         }
         if let Some(p) = &self.plate {
             v.extend(p.allocations().iter().cloned());
@@ -807,22 +840,16 @@ impl GpuRenderer {
         let Some(s) = &mut self.splatter else {
             return;
         };
-        let need = std::mem::size_of_val(splatters) as u64;
-        if need > s.instances.size() {
-            let (i, c) = instance_buffers(&self.device, splatters.len().next_power_of_two());
-            let (r, g) = bind_groups(
-                &self.device,
-                &self.render_layout,
-                &self.compute_layout,
-                [&s.params_buf, &self.table_buf, &self.weights_buf, &i, &c],
-                &s.views,
-            );
-            (s.instances, s.colors, s.render_group, s.compute_group) = (i, c, r, g);
-        }
-        if !splatters.is_empty() {
-            self.queue
-                .write_buffer(&s.instances, 0, bytemuck::cast_slice(splatters));
-        }
+        let inputs = StrokeInputs {
+            device: &self.device,
+            render_layout: &self.render_layout,
+            compute_layout: &self.compute_layout,
+            params: &s.params_buf,
+            table: &self.table_buf,
+            weights: &self.weights_buf,
+            views: &s.views,
+        };
+        inputs.upload(&self.queue, &mut s.strokes, splatters);
     }
 
     /// Draws the quads in order (the rain pipeline, or with `bare` the benchmark's
@@ -858,7 +885,7 @@ impl GpuRenderer {
                 timestamp_writes: None,
             });
             pass.set_pipeline(&self.color_pipeline);
-            pass.set_bind_group(0, &self.compute_group, &[]);
+            pass.set_bind_group(0, &self.strokes.compute_group, &[]);
             pass.dispatch_workgroups((quads.len() as u32).div_ceil(64), 1, 1);
         }
         if let (Some(s), false) = (&self.splatter, splatters.is_empty()) {
@@ -867,7 +894,7 @@ impl GpuRenderer {
                 timestamp_writes: None,
             });
             pass.set_pipeline(&self.color_pipeline);
-            pass.set_bind_group(0, &s.compute_group, &[]);
+            pass.set_bind_group(0, &s.strokes.compute_group, &[]);
             pass.dispatch_workgroups((splatters.len() as u32).div_ceil(64), 1, 1);
         }
         {
@@ -889,9 +916,9 @@ impl GpuRenderer {
             });
             if let (Some(s), false) = (&self.splatter, splatters.is_empty()) {
                 pass.set_pipeline(&self.pipeline);
-                pass.set_bind_group(0, &s.render_group, &[]);
-                pass.set_vertex_buffer(0, s.instances.slice(..));
-                pass.set_vertex_buffer(1, s.colors.slice(..));
+                pass.set_bind_group(0, &s.strokes.render_group, &[]);
+                pass.set_vertex_buffer(0, s.strokes.instances.slice(..));
+                pass.set_vertex_buffer(1, s.strokes.colors.slice(..));
                 pass.draw(0..4, 0..splatters.len() as u32);
             }
             if !quads.is_empty() {
@@ -900,10 +927,10 @@ impl GpuRenderer {
                 } else {
                     &self.pipeline
                 });
-                pass.set_bind_group(0, &self.render_group, &[]);
-                pass.set_vertex_buffer(0, self.instances.slice(..));
+                pass.set_bind_group(0, &self.strokes.render_group, &[]);
+                pass.set_vertex_buffer(0, self.strokes.instances.slice(..));
                 if !bare {
-                    pass.set_vertex_buffer(1, self.colors.slice(..));
+                    pass.set_vertex_buffer(1, self.strokes.colors.slice(..));
                 }
                 pass.draw(0..4, 0..quads.len() as u32);
             }
