@@ -1,5 +1,8 @@
 //! Loading a clip: formats, order, ranges, and every error naming the offending file.
 
+mod common;
+
+use common::png_header;
 use rainbake::clip::{self, ClipError, LoadOptions};
 use rainbake::imageio::{DecodeLimits, ImageIoError};
 use rainbake::progress::{CollectNotes, NoProgress};
@@ -166,25 +169,6 @@ fn an_unsupported_format_is_named() {
         m.contains("a4.png") && m.contains("not a supported image format"),
         "{m}"
     );
-}
-
-/// A PNG header that claims 10,000 × 10,000 pixels (a decompression bomb's first bytes).
-fn png_header(w: u32, h: u32) -> Vec<u8> {
-    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
-    let mut ihdr = b"IHDR".to_vec();
-    ihdr.extend_from_slice(&w.to_be_bytes());
-    ihdr.extend_from_slice(&h.to_be_bytes());
-    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
-    out.extend_from_slice(&13u32.to_be_bytes());
-    out.extend_from_slice(&ihdr);
-    out.extend_from_slice(&crc32fast::hash(&ihdr).to_be_bytes());
-    // An (empty) IDAT and IEND, as a bomb would have its compressed data there.
-    for chunk in [&b"IDAT"[..], &b"IEND"[..]] {
-        out.extend_from_slice(&0u32.to_be_bytes());
-        out.extend_from_slice(chunk);
-        out.extend_from_slice(&crc32fast::hash(chunk).to_be_bytes());
-    }
-    out
 }
 
 #[test]

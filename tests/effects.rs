@@ -4,6 +4,7 @@
 
 mod common;
 
+use common::{psnr, repo, sample_frame_path};
 use ndarray::{Array2, Array3};
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
@@ -12,7 +13,7 @@ use rainbake::runtime::passes::{self, PassId, Plan};
 use rainbake::runtime::scene::Scene;
 use rainbake::runtime::{Device, Renderer};
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A pack of `strokes` synthetic streak mattes with real optics (4 bands, a 16² table).
 fn test_pack(strokes: usize) -> Pack {
@@ -30,17 +31,9 @@ fn test_pack(strokes: usize) -> Pack {
     common::synthetic_pack(strokes, env, optics)
 }
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn frame_path(i: usize) -> PathBuf {
-    repo().join(format!("data/sample-clip/frame_{:04}.png", i + 1))
-}
-
 fn plate(i: usize) -> Array3<f32> {
     rainbake::imageio::read_rgb(
-        &frame_path(i),
+        &sample_frame_path(i),
         rainbake::imageio::Encoding::Linear,
         Default::default(),
     )
@@ -256,17 +249,6 @@ fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
             }
         }
     }
-}
-
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    assert_eq!(a.dim(), b.dim());
-    let mse: f64 = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse.max(1e-30)).log10()
 }
 
 #[test]

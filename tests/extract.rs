@@ -4,14 +4,10 @@
 
 mod common;
 
-use common::rainbake;
+use common::{angle_diff, psnr, rainbake, repo};
 use ndarray::{Array2, Array3};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
-use std::path::{Path, PathBuf};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use std::path::Path;
 
 struct Run {
     report: serde_json::Value,
@@ -104,16 +100,6 @@ fn truth(name: &str) -> Truth {
     }
 }
 
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let mse = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((x - y) as f64).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse).log10()
-}
-
 /// numpy-style median per pixel and channel (mean of the middle two for even K), written
 /// here independently of bake::median.
 fn median(frames: &[Array3<f32>]) -> Array3<f32> {
@@ -158,11 +144,6 @@ fn alpha_rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
         }
     }
     (s / n as f64).sqrt()
-}
-
-fn angle_diff(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(180.0);
-    d.min(180.0 - d)
 }
 
 fn score(name: &str) -> (Truth, Run, f64, f64, f64, f64) {

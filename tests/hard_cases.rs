@@ -46,7 +46,7 @@
 
 mod common;
 
-use common::{Rng, rainbake};
+use common::{Rng, png_header, rainbake};
 use ndarray::{Array2, Array3};
 use rainbake::bake::direction::DirectionFinder;
 use rainbake::bake::solve::{Solution, SolveError, SolveSettings, solve};
@@ -178,25 +178,6 @@ fn write_exr(path: &Path, w: u32, h: u32, bad: Option<f32>) {
         img.put_pixel(w / 2, h / 2, image::Rgb([v, 0.2, 0.2]));
     }
     image::DynamicImage::ImageRgb32F(img).save(path).unwrap();
-}
-
-/// A PNG whose header claims `w × h` pixels, with no pixel data (a decompression bomb's
-/// first bytes).
-fn png_header(w: u32, h: u32) -> Vec<u8> {
-    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
-    let mut ihdr = b"IHDR".to_vec();
-    ihdr.extend_from_slice(&w.to_be_bytes());
-    ihdr.extend_from_slice(&h.to_be_bytes());
-    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
-    out.extend_from_slice(&13u32.to_be_bytes());
-    out.extend_from_slice(&ihdr);
-    out.extend_from_slice(&crc32fast::hash(&ihdr).to_be_bytes());
-    for chunk in [&b"IDAT"[..], &b"IEND"[..]] {
-        out.extend_from_slice(&0u32.to_be_bytes());
-        out.extend_from_slice(chunk);
-        out.extend_from_slice(&crc32fast::hash(chunk).to_be_bytes());
-    }
-    out
 }
 
 /// A small pack: `strokes` Gaussian streak mattes, real optics on an 8² table.

@@ -3,14 +3,14 @@
 
 mod common;
 
-use common::rainbake;
+use common::{psnr, rainbake, repo, sample_frame_path};
 use ndarray::Array3;
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
 use rainbake::runtime::particles::{self, Camera, Particle, StrokeShape};
 use rainbake::runtime::scene::Scene;
 use rainbake::runtime::{Device, Frame, Renderer};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A pack with `strokes` synthetic streak mattes (a Gaussian profile across, a taper
 /// along), real optics (p = 1.333, 9 orders, 4 bands) and a 16² table.
@@ -46,10 +46,6 @@ fn sky_env() -> Vec<[f32; 3]> {
     e
 }
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn scene(text: &str) -> Scene {
     Scene::parse(text, Path::new("test.toml")).unwrap()
 }
@@ -81,17 +77,6 @@ frames = "{}"
     ));
     s.plate.frames = Some(plate);
     s
-}
-
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    assert_eq!(a.dim(), b.dim());
-    let mse: f64 = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse.max(1e-30)).log10()
 }
 
 fn gpu_wanted() -> bool {
@@ -145,10 +130,6 @@ fn gpu_and_cpu_twin_agree_on_a_fixed_scene() {
     }
 }
 
-fn plate_path(index: usize) -> PathBuf {
-    repo().join(format!("data/sample-clip/frame_{:04}.png", index + 1))
-}
-
 #[test]
 fn cpu_twin_matches_an_independent_numpy_composite() {
     let dir = tempfile::tempdir().unwrap();
@@ -166,7 +147,7 @@ fn cpu_twin_matches_an_independent_numpy_composite() {
         &[
             dump.to_str().unwrap(),
             atlas.to_str().unwrap(),
-            plate_path(3).to_str().unwrap(),
+            sample_frame_path(3).to_str().unwrap(),
             out.to_str().unwrap(),
         ],
     );
@@ -229,7 +210,7 @@ fn renderers(pack: &Pack, s: &Scene) -> Vec<Renderer> {
 #[test]
 fn no_strokes_give_the_plate_back_bit_for_bit() {
     let plate = rainbake::imageio::read_rgb(
-        &plate_path(2),
+        &sample_frame_path(2),
         rainbake::imageio::Encoding::Linear,
         Default::default(),
     )
@@ -373,7 +354,7 @@ fn fragments_behind_the_plate_depth_are_discarded() {
     // Since issue 6 the clip is a declared effect; a depth alone clips nothing.
     walled.effects.depth_clip = Some(Default::default());
     let plate = rainbake::imageio::read_rgb(
-        &plate_path(5),
+        &sample_frame_path(5),
         rainbake::imageio::Encoding::Linear,
         Default::default(),
     )

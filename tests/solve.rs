@@ -19,7 +19,7 @@ use std::process::Command;
 // ---------------------------------------------------------------------------------------
 // Helpers
 
-use common::python;
+use common::{angle_diff, psnr, python};
 
 fn run_python(script: &str, args: &[&str]) -> String {
     let out = Command::new(python())
@@ -141,21 +141,6 @@ fn compose(
             })
         })
         .collect()
-}
-
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let mse: f64 = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((x - y) as f64).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse).log10()
-}
-
-fn angle_diff(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(180.0);
-    d.min(180.0 - d)
 }
 
 // ---------------------------------------------------------------------------------------

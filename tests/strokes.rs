@@ -17,7 +17,7 @@ use rainbake::progress::{CollectNotes, NoProgress};
 // ---------------------------------------------------------------------------------------
 // Python reference plumbing
 
-use common::python;
+use common::{max_abs_diff_where, python};
 
 /// Writes a float32 .npy (format 1.0: magic, header length, a Python-dict header padded to
 /// 64 bytes, raw little-endian data in C order).
@@ -176,23 +176,6 @@ fn draw_streak(
             *v = (*v + value * inside as f32 / 64.0).min(1.0);
         }
     }
-}
-
-fn max_abs_diff_where(
-    a: &Array2<f32>,
-    b: &Array2<f32>,
-    keep: impl Fn(usize, usize) -> bool,
-) -> (f32, usize) {
-    assert_eq!(a.dim(), b.dim());
-    let mut worst = 0.0f32;
-    let mut n = 0;
-    for ((y, x), &v) in a.indexed_iter() {
-        if keep(y, x) {
-            worst = worst.max((v - b[[y, x]]).abs());
-            n += 1;
-        }
-    }
-    (worst, n)
 }
 
 // ---------------------------------------------------------------------------------------

@@ -168,3 +168,70 @@ pub fn synthetic_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSetti
         light,
     }
 }
+
+/// The repository root, where `data/` and `scripts/` live.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Frame `i` (counted from 0) of the shipped `data/sample-clip`.
+pub fn sample_frame_path(i: usize) -> PathBuf {
+    repo().join(format!("data/sample-clip/frame_{:04}.png", i + 1))
+}
+
+/// PSNR in dB of `a` against `b` for a peak of 1, the squared differences summed in f64.
+/// Identical images give 300 dB rather than infinity.
+pub fn psnr(a: &ndarray::Array3<f32>, b: &ndarray::Array3<f32>) -> f64 {
+    assert_eq!(a.dim(), b.dim());
+    let mse: f64 = a
+        .iter()
+        .zip(b.iter())
+        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
+        .sum::<f64>()
+        / a.len() as f64;
+    10.0 * (1.0 / mse.max(1e-30)).log10()
+}
+
+/// The distance in degrees between two rain directions, which are lines (θ ≡ θ + 180°).
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(180.0);
+    d.min(180.0 - d)
+}
+
+/// The largest |a − b| over the pixels where `keep(y, x)`, and how many pixels that was.
+pub fn max_abs_diff_where(
+    a: &ndarray::Array2<f32>,
+    b: &ndarray::Array2<f32>,
+    keep: impl Fn(usize, usize) -> bool,
+) -> (f32, usize) {
+    assert_eq!(a.dim(), b.dim());
+    let mut worst = 0.0f32;
+    let mut n = 0;
+    for ((y, x), &v) in a.indexed_iter() {
+        if keep(y, x) {
+            worst = worst.max((v - b[[y, x]]).abs());
+            n += 1;
+        }
+    }
+    (worst, n)
+}
+
+/// A PNG whose header claims `w × h` pixels, with no pixel data (a decompression bomb's
+/// first bytes).
+pub fn png_header(w: u32, h: u32) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    out.extend_from_slice(&13u32.to_be_bytes());
+    out.extend_from_slice(&ihdr);
+    out.extend_from_slice(&crc32fast::hash(&ihdr).to_be_bytes());
+    // An (empty) IDAT and IEND, as a bomb would have its compressed data there.
+    for chunk in [&b"IDAT"[..], &b"IEND"[..]] {
+        out.extend_from_slice(&0u32.to_be_bytes());
+        out.extend_from_slice(chunk);
+        out.extend_from_slice(&crc32fast::hash(chunk).to_be_bytes());
+    }
+    out
+}

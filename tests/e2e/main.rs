@@ -21,7 +21,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
-use common::{python, rainbake};
+use common::{max_abs_diff_where, psnr, python, rainbake, repo};
 use ndarray::{Array2, Array3, ArrayD, IxDyn};
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::strokes::{self, Rotation, StrokeSettings};
@@ -30,10 +30,6 @@ use rainbake::pack::Pack;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// One bake of the sample clip and one render of its pack, shared by every test here.
 struct Bake {
@@ -232,19 +228,6 @@ fn rotated_alpha(b: &Bake, k: usize) -> (Array2<f32>, f64) {
     (strokes::rotate(&stat[k], angle), angle)
 }
 
-fn max_abs(a: &Array2<f32>, b: &Array2<f32>, keep: impl Fn(usize, usize) -> bool) -> (f32, usize) {
-    assert_eq!(a.dim(), b.dim());
-    let mut worst = 0.0f32;
-    let mut n = 0;
-    for ((y, x), v) in a.indexed_iter() {
-        if keep(y, x) {
-            worst = worst.max((v - b[[y, x]]).abs());
-            n += 1;
-        }
-    }
-    (worst, n)
-}
-
 // ---------------------------------------------------------------------------------------
 
 #[test]
@@ -368,7 +351,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
         ],
     );
     let ours = strokes::vertical_blur(&opened, s.blur_sigma);
-    let (worst, _) = max_abs(&ours, &read2(&out), |_, _| true);
+    let (worst, _) = max_abs_diff_where(&ours, &read2(&out), |_, _| true);
     eprintln!(
         "vertical blur (σ = {}) vs cv2.GaussianBlur: max |Δ| = {worst:e}",
         s.blur_sigma
@@ -418,7 +401,7 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
         // Interior: 3 px clear of the rotated frame's edge, where neither side's border
         // handling plays a part.
         let inside = |y: usize, x: usize| rot.is_inside(x as f64, y as f64, 3.0);
-        let (worst, n) = max_abs(&ours, &theirs, inside);
+        let (worst, n) = max_abs_diff_where(&ours, &theirs, inside);
         let mut excess = f32::NEG_INFINITY;
         for ((y, x), v) in ours.indexed_iter() {
             if !inside(y, x) {
@@ -536,16 +519,6 @@ fn direction_matches_a_numpy_fft_of_math_md_section_2() {
         line(np_clip, true_deg) <= 0.5,
         "numpy clip {np_clip}° vs truth {true_deg}°"
     );
-}
-
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let mse = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse).log10()
 }
 
 #[test]
