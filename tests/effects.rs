@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{psnr, repo, sample_frame_path};
+use common::{gpu_renderer, gpu_wanted, psnr, repo, sample_frame_path};
 use ndarray::{Array2, Array3};
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
@@ -208,20 +208,6 @@ fn a_plan_holds_exactly_the_effects_the_scene_names() {
     assert_eq!(labels(&wind), base);
 }
 
-fn gpu_wanted() -> bool {
-    std::env::var_os("RAINBAKE_NO_GPU").is_none_or(|v| v != "1")
-}
-
-fn gpu(pack: &Pack, s: &Scene) -> Option<Renderer> {
-    if !gpu_wanted() {
-        eprintln!("RAINBAKE_NO_GPU=1: GPU comparison skipped");
-        return None;
-    }
-    Some(Renderer::new(pack, s, Device::Gpu).unwrap_or_else(|e| {
-        panic!("no GPU for the GPU test (set RAINBAKE_NO_GPU=1 to skip it): {e}")
-    }))
-}
-
 #[test]
 fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
     let dir = tempfile::tempdir().unwrap();
@@ -234,7 +220,9 @@ fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
         all_six(),
     ] {
         let s = scene_with(dir.path(), &text);
-        let Some(r) = gpu(&pack, &s) else { return };
+        let Some(r) = gpu_renderer(&pack, &s) else {
+            return;
+        };
         let got = r.gpu_allocations().unwrap();
         let plan = r.plan();
         let got_labels: BTreeSet<_> = got.iter().map(|(p, r)| (*p, r.label.clone())).collect();
@@ -282,7 +270,9 @@ fn every_effect_on_the_gpu_agrees_with_its_cpu_twin() {
             let n = cpu.splatter_quads(3).len();
             assert!(n > 50, "only {n} splatters");
         }
-        let Some(mut g) = gpu(&pack, &s) else { return };
+        let Some(mut g) = gpu_renderer(&pack, &s) else {
+            return;
+        };
         let b = g.render_frame(3).unwrap();
         let p = psnr(&a.rgb, &b.rgb);
         let pa = psnr(

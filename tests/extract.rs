@@ -4,54 +4,18 @@
 
 mod common;
 
-use common::{angle_diff, psnr, rainbake, repo};
+use common::{ExtractOutputs, angle_diff, extract_with_outputs, psnr, rainbake, repo};
 use ndarray::{Array2, Array3};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
+use std::ffi::OsStr;
 use std::path::Path;
 
-struct Run {
-    report: serde_json::Value,
-    background: Array3<f32>,
-    alpha: Vec<Array2<f32>>,
-}
-
-fn extract(clip: &Path, out: &Path) -> Run {
+fn extract(clip: &Path, out: &Path) -> ExtractOutputs {
     let pack = out.join("p.rainpack");
-    let report = out.join("report.json");
-    let bg = out.join("bg.exr");
-    let alpha = out.join("alpha");
-    let (code, _, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-        "--report".as_ref(),
-        report.as_os_str(),
-        "--background".as_ref(),
-        bg.as_os_str(),
-        "--alpha".as_ref(),
-        alpha.as_os_str(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    let background = imageio::read_rgb(&bg, Encoding::Linear, DecodeLimits::default()).unwrap();
-    let mut names: Vec<_> = std::fs::read_dir(&alpha)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    names.sort();
-    let alpha = names
-        .iter()
-        .map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap())
-        .collect();
+    let run = extract_with_outputs(clip, &pack, out, &[]);
     // The pack it wrote loads and validates.
     rainbake::pack::Pack::load(&pack).unwrap();
-    Run {
-        report,
-        background,
-        alpha,
-    }
+    run
 }
 
 struct Truth {
@@ -146,7 +110,7 @@ fn alpha_rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
     (s / n as f64).sqrt()
 }
 
-fn score(name: &str) -> (Truth, Run, f64, f64, f64, f64) {
+fn score(name: &str) -> (Truth, ExtractOutputs, f64, f64, f64, f64) {
     let t = truth(name);
     let tmp = tempfile::tempdir().unwrap();
     let run = extract(&repo().join("data").join(name), tmp.path());
@@ -252,6 +216,18 @@ fn light_rain_is_no_worse_than_the_median() {
     );
 }
 
+/// `rainbake extract clip -o pack` and then `extra`: (exit code, stdout, stderr).
+fn extract_cli(clip: &Path, pack: &Path, extra: &[&OsStr]) -> (i32, String, String) {
+    let mut args: Vec<&OsStr> = vec![
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+    ];
+    args.extend_from_slice(extra);
+    rainbake(&args)
+}
+
 fn write_clip(dir: &Path, frames: &[Array3<f32>]) {
     std::fs::create_dir_all(dir).unwrap();
     for (k, f) in frames.iter().enumerate() {
@@ -272,13 +248,7 @@ fn a_clip_without_rain_gives_no_strokes_and_says_so() {
     let clip = tmp.path().join("dry");
     write_clip(&clip, &frames);
     let pack = tmp.path().join("dry.rainpack");
-    let (code, out, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-        "-q".as_ref(),
-    ]);
+    let (code, out, err) = extract_cli(&clip, &pack, &["-q".as_ref()]);
     assert_eq!(code, 0, "{err}");
     assert!(
         out.contains("0 strokes") && out.contains("no rain"),
@@ -299,12 +269,7 @@ fn three_frames_exit_2_and_write_nothing() {
     let clip = tmp.path().join("short");
     write_clip(&clip, &frames);
     let pack = tmp.path().join("short.rainpack");
-    let (code, _, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-    ]);
+    let (code, _, err) = extract_cli(&clip, &pack, &[]);
     assert_eq!(code, 2, "{err}");
     assert!(
         err.contains("more than three frames") && err.contains("short"),
@@ -327,12 +292,7 @@ fn a_failed_extract_leaves_an_existing_pack_untouched() {
             .collect::<Vec<_>>(),
     );
     std::fs::write(clip.join("f002.png"), b"\x89PNG\r\n\x1a\nbroken").unwrap();
-    let (code, _, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-    ]);
+    let (code, _, err) = extract_cli(&clip, &pack, &[]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("f002.png"), "{err}");
     assert_eq!(
@@ -358,15 +318,11 @@ fn panned_frames_and_saturated_frames_still_give_a_result() {
     write_clip(&clip, &frames);
     let report = tmp.path().join("r.json");
     let pack = tmp.path().join("pan.rainpack");
-    let (code, _, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-        "--report".as_ref(),
-        report.as_os_str(),
-        "-q".as_ref(),
-    ]);
+    let (code, _, err) = extract_cli(
+        &clip,
+        &pack,
+        &["--report".as_ref(), report.as_os_str(), "-q".as_ref()],
+    );
     assert_eq!(code, 0, "{err}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert!(
@@ -398,14 +354,7 @@ fn a_panning_camera_is_measured_reported_and_aligned() {
     write_clip(&clip, &frames);
     let report = tmp.path().join("r.json");
     let pack = tmp.path().join("pan.rainpack");
-    let (code, _, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-        "--report".as_ref(),
-        report.as_os_str(),
-    ]);
+    let (code, _, err) = extract_cli(&clip, &pack, &["--report".as_ref(), report.as_os_str()]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("the camera moves"), "{err}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();

@@ -1,6 +1,9 @@
 //! The asset pack: round trip, validation of every file, the CLI's errors on damaged packs,
 //! and random/mutated bytes fed to both decoders.
 
+mod common;
+
+use common::rainbake;
 use ndarray::Array2;
 use proptest::prelude::*;
 use rainbake::light::table::TransferTable;
@@ -100,16 +103,7 @@ fn write_sample(dir: &Path) -> Pack {
 }
 
 fn inspect(pack: &Path) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rainbake"))
-        .arg("inspect")
-        .arg(pack)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    rainbake(&["inspect".as_ref(), pack.as_os_str()])
 }
 
 #[test]

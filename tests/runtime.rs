@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{psnr, rainbake, repo, sample_frame_path};
+use common::{gpu_renderer, psnr, rainbake, repo, sample_frame_path};
 use ndarray::Array3;
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
@@ -77,22 +77,6 @@ frames = "{}"
     ));
     s.plate.frames = Some(plate);
     s
-}
-
-fn gpu_wanted() -> bool {
-    std::env::var_os("RAINBAKE_NO_GPU").is_none_or(|v| v != "1")
-}
-
-/// A GPU renderer, or a failed test unless RAINBAKE_NO_GPU=1 says there is none.
-fn gpu_renderer(pack: &Pack, s: &Scene) -> Option<Renderer> {
-    if !gpu_wanted() {
-        eprintln!("RAINBAKE_NO_GPU=1: GPU comparison skipped");
-        return None;
-    }
-    match Renderer::new(pack, s, Device::Gpu) {
-        Ok(r) => Some(r),
-        Err(e) => panic!("no GPU for the GPU test (set RAINBAKE_NO_GPU=1 to skip it): {e}"),
-    }
 }
 
 /// The fixed scene with `prt`, and a CPU and a GPU renderer of it over the sky pack;

@@ -235,3 +235,79 @@ pub fn png_header(w: u32, h: u32) -> Vec<u8> {
     }
     out
 }
+
+/// What `rainbake extract --report --background --alpha` wrote beside the pack.
+pub struct ExtractOutputs {
+    pub report: serde_json::Value,
+    pub background: ndarray::Array3<f32>,
+    /// The `--alpha` mattes in file-name order.
+    pub alpha: Vec<ndarray::Array2<f32>>,
+}
+
+/// Runs `rainbake extract clip -o pack` with `--report`, `--background` and `--alpha`
+/// written into `dir` (then `extra`), fails the test unless it exits 0, and reads the
+/// three side outputs back.
+pub fn extract_with_outputs(
+    clip: &Path,
+    pack: &Path,
+    dir: &Path,
+    extra: &[&std::ffi::OsStr],
+) -> ExtractOutputs {
+    use rainbake::imageio::{self, DecodeLimits, Encoding};
+    let report = dir.join("report.json");
+    let bg = dir.join("background.exr");
+    let alpha = dir.join("alpha");
+    let mut args: Vec<&std::ffi::OsStr> = vec![
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "--report".as_ref(),
+        report.as_os_str(),
+        "--background".as_ref(),
+        bg.as_os_str(),
+        "--alpha".as_ref(),
+        alpha.as_os_str(),
+    ];
+    args.extend_from_slice(extra);
+    let (code, _, err) = rainbake(&args);
+    assert_eq!(code, 0, "extract: {err}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let background = imageio::read_rgb(&bg, Encoding::Linear, DecodeLimits::default()).unwrap();
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&alpha)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    let alpha = names
+        .iter()
+        .map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap())
+        .collect();
+    ExtractOutputs {
+        report,
+        background,
+        alpha,
+    }
+}
+
+/// Whether GPU comparisons run: all but `RAINBAKE_NO_GPU=1`.
+pub fn gpu_wanted() -> bool {
+    std::env::var_os("RAINBAKE_NO_GPU").is_none_or(|v| v != "1")
+}
+
+/// A GPU renderer, or a failed test unless RAINBAKE_NO_GPU=1 says there is none.
+pub fn gpu_renderer(
+    pack: &Pack,
+    s: &rainbake::runtime::scene::Scene,
+) -> Option<rainbake::runtime::Renderer> {
+    use rainbake::runtime::{Device, Renderer};
+    if !gpu_wanted() {
+        eprintln!("RAINBAKE_NO_GPU=1: GPU comparison skipped");
+        return None;
+    }
+    match Renderer::new(pack, s, Device::Gpu) {
+        Ok(r) => Some(r),
+        Err(e) => panic!("no GPU for the GPU test (set RAINBAKE_NO_GPU=1 to skip it): {e}"),
+    }
+}

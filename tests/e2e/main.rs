@@ -21,7 +21,9 @@
 #[path = "../common/mod.rs"]
 mod common;
 
-use common::{max_abs_diff_where, psnr, python, rainbake, repo};
+use common::{
+    ExtractOutputs, extract_with_outputs, max_abs_diff_where, psnr, python, rainbake, repo,
+};
 use ndarray::{Array2, Array3, ArrayD, IxDyn};
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::strokes::{self, Rotation, StrokeSettings};
@@ -53,35 +55,11 @@ fn bake() -> &'static Bake {
         let root = dir.path().to_path_buf();
         let clip = repo().join("data/sample-clip");
         let pack_dir = root.join("sample.rainpack");
-        let report = root.join("report.json");
-        let bg = root.join("background.exr");
-        let alpha = root.join("alpha");
-        let (code, _, err) = rainbake(&[
-            "extract".as_ref(),
-            clip.as_os_str(),
-            "-o".as_ref(),
-            pack_dir.as_os_str(),
-            "--report".as_ref(),
-            report.as_os_str(),
-            "--background".as_ref(),
-            bg.as_os_str(),
-            "--alpha".as_ref(),
-            alpha.as_os_str(),
-            "--quiet".as_ref(),
-        ]);
-        assert_eq!(code, 0, "extract: {err}");
-        let report: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-        let background = imageio::read_rgb(&bg, Encoding::Linear, DecodeLimits::default()).unwrap();
-        let mut names: Vec<PathBuf> = std::fs::read_dir(&alpha)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .collect();
-        names.sort();
-        let alpha: Vec<Array2<f32>> = names
-            .iter()
-            .map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap())
-            .collect();
+        let ExtractOutputs {
+            report,
+            background,
+            alpha,
+        } = extract_with_outputs(&clip, &pack_dir, &root, &["--quiet".as_ref()]);
         let frames =
             rainbake::clip::load(&clip, &Default::default(), &rainbake::progress::NoProgress)
                 .unwrap()
