@@ -17,70 +17,13 @@ use rainbake::progress::{CollectNotes, NoProgress};
 // ---------------------------------------------------------------------------------------
 // Python reference plumbing
 
-use common::{max_abs_diff_where, python};
-
-/// Writes a float32 .npy (format 1.0: magic, header length, a Python-dict header padded to
-/// 64 bytes, raw little-endian data in C order).
-fn write_npy(path: &Path, a: &Array2<f32>) {
-    let (h, w) = a.dim();
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({h}, {w}), }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    for v in a.iter() {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    std::fs::write(path, bytes).unwrap();
-}
-
-fn read_npy(path: &Path) -> Array2<f32> {
-    let bytes = std::fs::read(path).unwrap();
-    assert_eq!(
-        &bytes[..6],
-        b"\x93NUMPY",
-        "{} is not an .npy file",
-        path.display()
-    );
-    let (header_len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        _ => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-    };
-    let header = std::str::from_utf8(&bytes[start..start + header_len]).unwrap();
-    assert!(
-        header.contains("'descr': '<f4'"),
-        "unexpected dtype: {header}"
-    );
-    assert!(
-        header.contains("'fortran_order': False"),
-        "unexpected order: {header}"
-    );
-    let shape = &header[header.find('(').unwrap() + 1..header.find(')').unwrap()];
-    let dims: Vec<usize> = shape
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
-    assert_eq!(dims.len(), 2, "expected a 2-D array, got shape ({shape})");
-    let data: Vec<f32> = bytes[start + header_len..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    Array2::from_shape_vec((dims[0], dims[1]), data).unwrap()
-}
+use common::{max_abs_diff_where, python, read_npy2, write_npy2};
 
 /// Runs `scripts/ref_morph.py OP in.npy out.npy ARGS...` and returns its output.
 fn reference(op: &str, input: &Array2<f32>, args: &[String]) -> Array2<f32> {
     let dir = tempfile::tempdir().unwrap();
     let (src, dst) = (dir.path().join("in.npy"), dir.path().join("out.npy"));
-    write_npy(&src, input);
+    write_npy2(&src, input);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ref_morph.py");
     let out = Command::new(python())
         .arg(&script)
@@ -95,7 +38,7 @@ fn reference(op: &str, input: &Array2<f32>, args: &[String]) -> Array2<f32> {
         "ref_morph.py {op} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    read_npy(&dst)
+    read_npy2(&dst)
 }
 
 // ---------------------------------------------------------------------------------------

@@ -311,3 +311,84 @@ pub fn gpu_renderer(
         Err(e) => panic!("no GPU for the GPU test (set RAINBAKE_NO_GPU=1 to skip it): {e}"),
     }
 }
+
+// .npy in and out for the reference scripts (format 1.0: magic, header length, a
+// Python-dict header padded to 64 bytes, raw little-endian float32 in C order).
+
+/// Writes `data` (C order, `shape.iter().product()` values) as a float32 .npy.
+pub fn write_npy(path: &Path, shape: &[usize], data: impl Iterator<Item = f32>) {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let tuple = if dims.len() == 1 {
+        format!("{},", dims[0])
+    } else {
+        dims.join(", ")
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({tuple}), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    let mut n = 0usize;
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+        n += 1;
+    }
+    assert_eq!(n, shape.iter().product::<usize>());
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// Reads a little-endian float32, C-order .npy of any rank.
+pub fn read_npy(path: &Path) -> ndarray::ArrayD<f32> {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(
+        &bytes[..6],
+        b"\x93NUMPY",
+        "{} is not an .npy file",
+        path.display()
+    );
+    let (header_len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        _ => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+    };
+    let header = std::str::from_utf8(&bytes[start..start + header_len]).unwrap();
+    assert!(
+        header.contains("'descr': '<f4'"),
+        "unexpected dtype: {header}"
+    );
+    assert!(
+        header.contains("'fortran_order': False"),
+        "unexpected order: {header}"
+    );
+    let shape = &header[header.find('(').unwrap() + 1..header.find(')').unwrap()];
+    let dims: Vec<usize> = shape
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let data: Vec<f32> = bytes[start + header_len..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(&dims), data).unwrap()
+}
+
+/// Writes a 2-D array as a float32 .npy.
+pub fn write_npy2(path: &Path, a: &ndarray::Array2<f32>) {
+    let (h, w) = a.dim();
+    write_npy(path, &[h, w], a.iter().copied());
+}
+
+/// Reads a float32 .npy that must be 2-D.
+pub fn read_npy2(path: &Path) -> ndarray::Array2<f32> {
+    let a = read_npy(path);
+    let shape = a.shape().to_vec();
+    a.into_dimensionality()
+        .unwrap_or_else(|_| panic!("expected a 2-D array, got shape {shape:?}"))
+}

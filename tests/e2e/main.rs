@@ -22,9 +22,10 @@
 mod common;
 
 use common::{
-    ExtractOutputs, extract_with_outputs, max_abs_diff_where, psnr, python, rainbake, repo,
+    ExtractOutputs, extract_with_outputs, max_abs_diff_where, psnr, python, rainbake, read_npy,
+    read_npy2, repo, write_npy, write_npy2,
 };
-use ndarray::{Array2, Array3, ArrayD, IxDyn};
+use ndarray::{Array2, Array3};
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::strokes::{self, Rotation, StrokeSettings};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
@@ -122,69 +123,7 @@ fn bake() -> &'static Bake {
 }
 
 // ---------------------------------------------------------------------------------------
-// .npy in and out (format 1.0, little-endian float32, C order)
-
-fn write_npy(path: &Path, shape: &[usize], data: impl Iterator<Item = f32>) {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let tuple = if dims.len() == 1 {
-        format!("{},", dims[0])
-    } else {
-        dims.join(", ")
-    };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({tuple}), }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    let mut n = 0usize;
-    for v in data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-        n += 1;
-    }
-    assert_eq!(n, shape.iter().product::<usize>());
-    std::fs::write(path, bytes).unwrap();
-}
-
-fn read_npy(path: &Path) -> ArrayD<f32> {
-    let bytes = std::fs::read(path).unwrap();
-    assert_eq!(&bytes[..6], b"\x93NUMPY", "{}", path.display());
-    let (len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        _ => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-    };
-    let header = std::str::from_utf8(&bytes[start..start + len]).unwrap();
-    assert!(
-        header.contains("'<f4'") && header.contains("False"),
-        "{header}"
-    );
-    let shape = &header[header.find('(').unwrap() + 1..header.find(')').unwrap()];
-    let dims: Vec<usize> = shape
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
-    let data: Vec<f32> = bytes[start + len..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    ArrayD::from_shape_vec(IxDyn(&dims), data).unwrap()
-}
-
-fn npy2(path: &Path, a: &Array2<f32>) {
-    let (h, w) = a.dim();
-    write_npy(path, &[h, w], a.iter().copied());
-}
-
-fn read2(path: &Path) -> Array2<f32> {
-    read_npy(path).into_dimensionality().unwrap()
-}
+// Running the reference scripts (the .npy files they read and write: tests/common)
 
 fn e2e_script() -> String {
     "tests/e2e/ref_e2e.py".to_string()
@@ -243,7 +182,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
     let s = StrokeSettings::default();
     let (a, _) = rotated_alpha(b, 3);
     let input = b.root.join("morph_in.npy");
-    npy2(&input, &a);
+    write_npy2(&input, &a);
     let [ex, ey] = s.erode_radius;
     let [dx, dy] = s.dilate_radius;
     // The extractor's opening, stage by stage, each stage fed the same input as ours.
@@ -259,9 +198,9 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
             &ey.to_string(),
         ],
     );
-    assert_eq!(eroded, read2(&e_cv), "erode vs cv2.erode");
+    assert_eq!(eroded, read_npy2(&e_cv), "erode vs cv2.erode");
     let e_in = b.root.join("dilate_in.npy");
-    npy2(&e_in, &eroded);
+    write_npy2(&e_in, &eroded);
     let d_cv = b.root.join("dilate_cv.npy");
     run_py(
         "scripts/ref_morph.py",
@@ -274,7 +213,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
         ],
     );
     let opened = strokes::dilate(&eroded, dx, dy);
-    assert_eq!(opened, read2(&d_cv), "dilate vs cv2.dilate");
+    assert_eq!(opened, read_npy2(&d_cv), "dilate vs cv2.dilate");
     // skimage with the same rectangle (its reflect padding repeats pixels already inside the
     // window, so it ignores the outside as cv2 does).
     let (e_sk, d_sk) = (b.root.join("erode_sk.npy"), b.root.join("dilate_sk.npy"));
@@ -289,10 +228,14 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
             &ey.to_string(),
         ],
     );
-    assert_eq!(eroded, read2(&e_sk), "erode vs skimage.morphology.erosion");
+    assert_eq!(
+        eroded,
+        read_npy2(&e_sk),
+        "erode vs skimage.morphology.erosion"
+    );
     assert_eq!(
         strokes::dilate(&a, ex, ey),
-        read2(&d_sk),
+        read_npy2(&d_sk),
         "dilate vs skimage.morphology.dilation"
     );
     let changed = eroded.iter().zip(a.iter()).filter(|(x, y)| x != y).count();
@@ -315,7 +258,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
     let [dx, dy] = s.dilate_radius;
     let opened = strokes::dilate(&strokes::erode(&a, ex, ey), dx, dy);
     let input = b.root.join("blur_in.npy");
-    npy2(&input, &opened);
+    write_npy2(&input, &opened);
     let out = b.root.join("blur_cv.npy");
     let r = strokes::blur_radius(s.blur_sigma);
     run_py(
@@ -329,7 +272,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
         ],
     );
     let ours = strokes::vertical_blur(&opened, s.blur_sigma);
-    let (worst, _) = max_abs_diff_where(&ours, &read2(&out), |_, _| true);
+    let (worst, _) = max_abs_diff_where(&ours, &read_npy2(&out), |_, _| true);
     eprintln!(
         "vertical blur (σ = {}) vs cv2.GaussianBlur: max |Δ| = {worst:e}",
         s.blur_sigma
@@ -349,7 +292,7 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
     let rot = Rotation::new(h, w, angle);
     let (oh, ow) = rot.rotated_dim;
     let input = b.root.join("rot_in.npy");
-    npy2(&input, a);
+    write_npy2(&input, a);
     let args = [angle.to_string(), ow.to_string(), oh.to_string()];
     // The spread (max − min) of the 2×2 source cell each output pixel interpolates in.
     let cell_range = |y: usize, x: usize| -> f32 {
@@ -375,7 +318,7 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
             "scripts/ref_morph.py",
             &[op, p(&input), p(&out), &args[0], &args[1], &args[2]],
         );
-        let theirs = read2(&out);
+        let theirs = read_npy2(&out);
         // Interior: 3 px clear of the rotated frame's edge, where neither side's border
         // handling plays a part.
         let inside = |y: usize, x: usize| rot.is_inside(x as f64, y as f64, 3.0);
@@ -417,10 +360,10 @@ fn connected_components_match_skimage_label() {
     let mask = smooth.mapv(|v| v > s.threshold);
     let (ours, n) = strokes::label_components(&mask);
     let input = b.root.join("label_in.npy");
-    npy2(&input, &mask.mapv(|m| if m { 1.0 } else { 0.0 }));
+    write_npy2(&input, &mask.mapv(|m| if m { 1.0 } else { 0.0 }));
     let out = b.root.join("label_sk.npy");
     run_py("scripts/ref_morph.py", &["label", p(&input), p(&out)]);
-    let theirs = read2(&out).mapv(|v| v as u32);
+    let theirs = read_npy2(&out).mapv(|v| v as u32);
     let m = theirs.iter().copied().max().unwrap_or(0);
     assert_eq!(n, m, "component count: ours {n}, skimage {m}");
     assert!(
