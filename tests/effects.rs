@@ -4,6 +4,7 @@
 
 mod common;
 
+use common::{gpu_renderer, gpu_wanted, psnr, repo, sample_frame_path};
 use ndarray::{Array2, Array3};
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
@@ -12,7 +13,7 @@ use rainbake::runtime::passes::{self, PassId, Plan};
 use rainbake::runtime::scene::Scene;
 use rainbake::runtime::{Device, Renderer};
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A pack of `strokes` synthetic streak mattes with real optics (4 bands, a 16² table).
 fn test_pack(strokes: usize) -> Pack {
@@ -30,17 +31,9 @@ fn test_pack(strokes: usize) -> Pack {
     common::synthetic_pack(strokes, env, optics)
 }
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn frame_path(i: usize) -> PathBuf {
-    repo().join(format!("data/sample-clip/frame_{:04}.png", i + 1))
-}
-
 fn plate(i: usize) -> Array3<f32> {
     rainbake::imageio::read_rgb(
-        &frame_path(i),
+        &sample_frame_path(i),
         rainbake::imageio::Encoding::Linear,
         Default::default(),
     )
@@ -215,20 +208,6 @@ fn a_plan_holds_exactly_the_effects_the_scene_names() {
     assert_eq!(labels(&wind), base);
 }
 
-fn gpu_wanted() -> bool {
-    std::env::var_os("RAINBAKE_NO_GPU").is_none_or(|v| v != "1")
-}
-
-fn gpu(pack: &Pack, s: &Scene) -> Option<Renderer> {
-    if !gpu_wanted() {
-        eprintln!("RAINBAKE_NO_GPU=1: GPU comparison skipped");
-        return None;
-    }
-    Some(Renderer::new(pack, s, Device::Gpu).unwrap_or_else(|e| {
-        panic!("no GPU for the GPU test (set RAINBAKE_NO_GPU=1 to skip it): {e}")
-    }))
-}
-
 #[test]
 fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
     let dir = tempfile::tempdir().unwrap();
@@ -241,7 +220,9 @@ fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
         all_six(),
     ] {
         let s = scene_with(dir.path(), &text);
-        let Some(r) = gpu(&pack, &s) else { return };
+        let Some(r) = gpu_renderer(&pack, &s) else {
+            return;
+        };
         let got = r.gpu_allocations().unwrap();
         let plan = r.plan();
         let got_labels: BTreeSet<_> = got.iter().map(|(p, r)| (*p, r.label.clone())).collect();
@@ -256,17 +237,6 @@ fn the_gpu_allocates_what_the_plan_lists_and_nothing_else() {
             }
         }
     }
-}
-
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    assert_eq!(a.dim(), b.dim());
-    let mse: f64 = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse.max(1e-30)).log10()
 }
 
 #[test]
@@ -300,7 +270,9 @@ fn every_effect_on_the_gpu_agrees_with_its_cpu_twin() {
             let n = cpu.splatter_quads(3).len();
             assert!(n > 50, "only {n} splatters");
         }
-        let Some(mut g) = gpu(&pack, &s) else { return };
+        let Some(mut g) = gpu_renderer(&pack, &s) else {
+            return;
+        };
         let b = g.render_frame(3).unwrap();
         let p = psnr(&a.rgb, &b.rgb);
         let pa = psnr(

@@ -168,3 +168,227 @@ pub fn synthetic_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSetti
         light,
     }
 }
+
+/// The repository root, where `data/` and `scripts/` live.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Frame `i` (counted from 0) of the shipped `data/sample-clip`.
+pub fn sample_frame_path(i: usize) -> PathBuf {
+    repo().join(format!("data/sample-clip/frame_{:04}.png", i + 1))
+}
+
+/// PSNR in dB of `a` against `b` for a peak of 1, the squared differences summed in f64.
+/// Identical images give 300 dB rather than infinity.
+pub fn psnr(a: &ndarray::Array3<f32>, b: &ndarray::Array3<f32>) -> f64 {
+    assert_eq!(a.dim(), b.dim());
+    let mse: f64 = a
+        .iter()
+        .zip(b.iter())
+        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
+        .sum::<f64>()
+        / a.len() as f64;
+    10.0 * (1.0 / mse.max(1e-30)).log10()
+}
+
+/// The distance in degrees between two rain directions, which are lines (θ ≡ θ + 180°).
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(180.0);
+    d.min(180.0 - d)
+}
+
+/// The largest |a − b| over the pixels where `keep(y, x)`, and how many pixels that was.
+pub fn max_abs_diff_where(
+    a: &ndarray::Array2<f32>,
+    b: &ndarray::Array2<f32>,
+    keep: impl Fn(usize, usize) -> bool,
+) -> (f32, usize) {
+    assert_eq!(a.dim(), b.dim());
+    let mut worst = 0.0f32;
+    let mut n = 0;
+    for ((y, x), &v) in a.indexed_iter() {
+        if keep(y, x) {
+            worst = worst.max((v - b[[y, x]]).abs());
+            n += 1;
+        }
+    }
+    (worst, n)
+}
+
+/// A PNG whose header claims `w × h` pixels, with no pixel data (a decompression bomb's
+/// first bytes).
+pub fn png_header(w: u32, h: u32) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    out.extend_from_slice(&13u32.to_be_bytes());
+    out.extend_from_slice(&ihdr);
+    out.extend_from_slice(&crc32fast::hash(&ihdr).to_be_bytes());
+    // An (empty) IDAT and IEND, as a bomb would have its compressed data there.
+    for chunk in [&b"IDAT"[..], &b"IEND"[..]] {
+        out.extend_from_slice(&0u32.to_be_bytes());
+        out.extend_from_slice(chunk);
+        out.extend_from_slice(&crc32fast::hash(chunk).to_be_bytes());
+    }
+    out
+}
+
+/// What `rainbake extract --report --background --alpha` wrote beside the pack.
+pub struct ExtractOutputs {
+    pub report: serde_json::Value,
+    pub background: ndarray::Array3<f32>,
+    /// The `--alpha` mattes in file-name order.
+    pub alpha: Vec<ndarray::Array2<f32>>,
+}
+
+/// Runs `rainbake extract clip -o pack` with `--report`, `--background` and `--alpha`
+/// written into `dir` (then `extra`), fails the test unless it exits 0, and reads the
+/// three side outputs back.
+pub fn extract_with_outputs(
+    clip: &Path,
+    pack: &Path,
+    dir: &Path,
+    extra: &[&std::ffi::OsStr],
+) -> ExtractOutputs {
+    use rainbake::imageio::{self, DecodeLimits, Encoding};
+    let report = dir.join("report.json");
+    let bg = dir.join("background.exr");
+    let alpha = dir.join("alpha");
+    let mut args: Vec<&std::ffi::OsStr> = vec![
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "--report".as_ref(),
+        report.as_os_str(),
+        "--background".as_ref(),
+        bg.as_os_str(),
+        "--alpha".as_ref(),
+        alpha.as_os_str(),
+    ];
+    args.extend_from_slice(extra);
+    let (code, _, err) = rainbake(&args);
+    assert_eq!(code, 0, "extract: {err}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let background = imageio::read_rgb(&bg, Encoding::Linear, DecodeLimits::default()).unwrap();
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&alpha)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    let alpha = names
+        .iter()
+        .map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap())
+        .collect();
+    ExtractOutputs {
+        report,
+        background,
+        alpha,
+    }
+}
+
+/// Whether GPU comparisons run: all but `RAINBAKE_NO_GPU=1`.
+pub fn gpu_wanted() -> bool {
+    std::env::var_os("RAINBAKE_NO_GPU").is_none_or(|v| v != "1")
+}
+
+/// A GPU renderer, or a failed test unless RAINBAKE_NO_GPU=1 says there is none.
+pub fn gpu_renderer(
+    pack: &Pack,
+    s: &rainbake::runtime::scene::Scene,
+) -> Option<rainbake::runtime::Renderer> {
+    use rainbake::runtime::{Device, Renderer};
+    if !gpu_wanted() {
+        eprintln!("RAINBAKE_NO_GPU=1: GPU comparison skipped");
+        return None;
+    }
+    match Renderer::new(pack, s, Device::Gpu) {
+        Ok(r) => Some(r),
+        Err(e) => panic!("no GPU for the GPU test (set RAINBAKE_NO_GPU=1 to skip it): {e}"),
+    }
+}
+
+// .npy in and out for the reference scripts (format 1.0: magic, header length, a
+// Python-dict header padded to 64 bytes, raw little-endian float32 in C order).
+
+/// Writes `data` (C order, `shape.iter().product()` values) as a float32 .npy.
+pub fn write_npy(path: &Path, shape: &[usize], data: impl Iterator<Item = f32>) {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let tuple = if dims.len() == 1 {
+        format!("{},", dims[0])
+    } else {
+        dims.join(", ")
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({tuple}), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    let mut n = 0usize;
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+        n += 1;
+    }
+    assert_eq!(n, shape.iter().product::<usize>());
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// Reads a little-endian float32, C-order .npy of any rank.
+pub fn read_npy(path: &Path) -> ndarray::ArrayD<f32> {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(
+        &bytes[..6],
+        b"\x93NUMPY",
+        "{} is not an .npy file",
+        path.display()
+    );
+    let (header_len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        _ => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+    };
+    let header = std::str::from_utf8(&bytes[start..start + header_len]).unwrap();
+    assert!(
+        header.contains("'descr': '<f4'"),
+        "unexpected dtype: {header}"
+    );
+    assert!(
+        header.contains("'fortran_order': False"),
+        "unexpected order: {header}"
+    );
+    let shape = &header[header.find('(').unwrap() + 1..header.find(')').unwrap()];
+    let dims: Vec<usize> = shape
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let data: Vec<f32> = bytes[start + header_len..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    ndarray::ArrayD::from_shape_vec(ndarray::IxDyn(&dims), data).unwrap()
+}
+
+/// Writes a 2-D array as a float32 .npy.
+pub fn write_npy2(path: &Path, a: &ndarray::Array2<f32>) {
+    let (h, w) = a.dim();
+    write_npy(path, &[h, w], a.iter().copied());
+}
+
+/// Reads a float32 .npy that must be 2-D.
+pub fn read_npy2(path: &Path) -> ndarray::Array2<f32> {
+    let a = read_npy(path);
+    let shape = a.shape().to_vec();
+    a.into_dimensionality()
+        .unwrap_or_else(|_| panic!("expected a 2-D array, got shape {shape:?}"))
+}

@@ -21,8 +21,11 @@
 #[path = "../common/mod.rs"]
 mod common;
 
-use common::{python, rainbake};
-use ndarray::{Array2, Array3, ArrayD, IxDyn};
+use common::{
+    ExtractOutputs, extract_with_outputs, max_abs_diff_where, psnr, python, rainbake, read_npy,
+    read_npy2, repo, write_npy, write_npy2,
+};
+use ndarray::{Array2, Array3};
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::strokes::{self, Rotation, StrokeSettings};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
@@ -30,10 +33,6 @@ use rainbake::pack::Pack;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// One bake of the sample clip and one render of its pack, shared by every test here.
 struct Bake {
@@ -57,35 +56,11 @@ fn bake() -> &'static Bake {
         let root = dir.path().to_path_buf();
         let clip = repo().join("data/sample-clip");
         let pack_dir = root.join("sample.rainpack");
-        let report = root.join("report.json");
-        let bg = root.join("background.exr");
-        let alpha = root.join("alpha");
-        let (code, _, err) = rainbake(&[
-            "extract".as_ref(),
-            clip.as_os_str(),
-            "-o".as_ref(),
-            pack_dir.as_os_str(),
-            "--report".as_ref(),
-            report.as_os_str(),
-            "--background".as_ref(),
-            bg.as_os_str(),
-            "--alpha".as_ref(),
-            alpha.as_os_str(),
-            "--quiet".as_ref(),
-        ]);
-        assert_eq!(code, 0, "extract: {err}");
-        let report: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-        let background = imageio::read_rgb(&bg, Encoding::Linear, DecodeLimits::default()).unwrap();
-        let mut names: Vec<PathBuf> = std::fs::read_dir(&alpha)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .collect();
-        names.sort();
-        let alpha: Vec<Array2<f32>> = names
-            .iter()
-            .map(|p| imageio::read_gray(p, DecodeLimits::default()).unwrap())
-            .collect();
+        let ExtractOutputs {
+            report,
+            background,
+            alpha,
+        } = extract_with_outputs(&clip, &pack_dir, &root, &["--quiet".as_ref()]);
         let frames =
             rainbake::clip::load(&clip, &Default::default(), &rainbake::progress::NoProgress)
                 .unwrap()
@@ -148,69 +123,7 @@ fn bake() -> &'static Bake {
 }
 
 // ---------------------------------------------------------------------------------------
-// .npy in and out (format 1.0, little-endian float32, C order)
-
-fn write_npy(path: &Path, shape: &[usize], data: impl Iterator<Item = f32>) {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let tuple = if dims.len() == 1 {
-        format!("{},", dims[0])
-    } else {
-        dims.join(", ")
-    };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({tuple}), }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    let mut n = 0usize;
-    for v in data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-        n += 1;
-    }
-    assert_eq!(n, shape.iter().product::<usize>());
-    std::fs::write(path, bytes).unwrap();
-}
-
-fn read_npy(path: &Path) -> ArrayD<f32> {
-    let bytes = std::fs::read(path).unwrap();
-    assert_eq!(&bytes[..6], b"\x93NUMPY", "{}", path.display());
-    let (len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        _ => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-    };
-    let header = std::str::from_utf8(&bytes[start..start + len]).unwrap();
-    assert!(
-        header.contains("'<f4'") && header.contains("False"),
-        "{header}"
-    );
-    let shape = &header[header.find('(').unwrap() + 1..header.find(')').unwrap()];
-    let dims: Vec<usize> = shape
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
-    let data: Vec<f32> = bytes[start + len..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    ArrayD::from_shape_vec(IxDyn(&dims), data).unwrap()
-}
-
-fn npy2(path: &Path, a: &Array2<f32>) {
-    let (h, w) = a.dim();
-    write_npy(path, &[h, w], a.iter().copied());
-}
-
-fn read2(path: &Path) -> Array2<f32> {
-    read_npy(path).into_dimensionality().unwrap()
-}
+// Running the reference scripts (the .npy files they read and write: tests/common)
 
 fn e2e_script() -> String {
     "tests/e2e/ref_e2e.py".to_string()
@@ -230,19 +143,6 @@ fn rotated_alpha(b: &Bake, k: usize) -> (Array2<f32>, f64) {
     let angle = b.report["direction_deg"].as_f64().unwrap();
     let stat = strokes::remove_static_alpha(&b.alpha).unwrap();
     (strokes::rotate(&stat[k], angle), angle)
-}
-
-fn max_abs(a: &Array2<f32>, b: &Array2<f32>, keep: impl Fn(usize, usize) -> bool) -> (f32, usize) {
-    assert_eq!(a.dim(), b.dim());
-    let mut worst = 0.0f32;
-    let mut n = 0;
-    for ((y, x), v) in a.indexed_iter() {
-        if keep(y, x) {
-            worst = worst.max((v - b[[y, x]]).abs());
-            n += 1;
-        }
-    }
-    (worst, n)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -282,7 +182,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
     let s = StrokeSettings::default();
     let (a, _) = rotated_alpha(b, 3);
     let input = b.root.join("morph_in.npy");
-    npy2(&input, &a);
+    write_npy2(&input, &a);
     let [ex, ey] = s.erode_radius;
     let [dx, dy] = s.dilate_radius;
     // The extractor's opening, stage by stage, each stage fed the same input as ours.
@@ -298,9 +198,9 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
             &ey.to_string(),
         ],
     );
-    assert_eq!(eroded, read2(&e_cv), "erode vs cv2.erode");
+    assert_eq!(eroded, read_npy2(&e_cv), "erode vs cv2.erode");
     let e_in = b.root.join("dilate_in.npy");
-    npy2(&e_in, &eroded);
+    write_npy2(&e_in, &eroded);
     let d_cv = b.root.join("dilate_cv.npy");
     run_py(
         "scripts/ref_morph.py",
@@ -313,7 +213,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
         ],
     );
     let opened = strokes::dilate(&eroded, dx, dy);
-    assert_eq!(opened, read2(&d_cv), "dilate vs cv2.dilate");
+    assert_eq!(opened, read_npy2(&d_cv), "dilate vs cv2.dilate");
     // skimage with the same rectangle (its reflect padding repeats pixels already inside the
     // window, so it ignores the outside as cv2 does).
     let (e_sk, d_sk) = (b.root.join("erode_sk.npy"), b.root.join("dilate_sk.npy"));
@@ -328,10 +228,14 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
             &ey.to_string(),
         ],
     );
-    assert_eq!(eroded, read2(&e_sk), "erode vs skimage.morphology.erosion");
+    assert_eq!(
+        eroded,
+        read_npy2(&e_sk),
+        "erode vs skimage.morphology.erosion"
+    );
     assert_eq!(
         strokes::dilate(&a, ex, ey),
-        read2(&d_sk),
+        read_npy2(&d_sk),
         "dilate vs skimage.morphology.dilation"
     );
     let changed = eroded.iter().zip(a.iter()).filter(|(x, y)| x != y).count();
@@ -354,7 +258,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
     let [dx, dy] = s.dilate_radius;
     let opened = strokes::dilate(&strokes::erode(&a, ex, ey), dx, dy);
     let input = b.root.join("blur_in.npy");
-    npy2(&input, &opened);
+    write_npy2(&input, &opened);
     let out = b.root.join("blur_cv.npy");
     let r = strokes::blur_radius(s.blur_sigma);
     run_py(
@@ -368,7 +272,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
         ],
     );
     let ours = strokes::vertical_blur(&opened, s.blur_sigma);
-    let (worst, _) = max_abs(&ours, &read2(&out), |_, _| true);
+    let (worst, _) = max_abs_diff_where(&ours, &read_npy2(&out), |_, _| true);
     eprintln!(
         "vertical blur (σ = {}) vs cv2.GaussianBlur: max |Δ| = {worst:e}",
         s.blur_sigma
@@ -388,7 +292,7 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
     let rot = Rotation::new(h, w, angle);
     let (oh, ow) = rot.rotated_dim;
     let input = b.root.join("rot_in.npy");
-    npy2(&input, a);
+    write_npy2(&input, a);
     let args = [angle.to_string(), ow.to_string(), oh.to_string()];
     // The spread (max − min) of the 2×2 source cell each output pixel interpolates in.
     let cell_range = |y: usize, x: usize| -> f32 {
@@ -414,11 +318,11 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
             "scripts/ref_morph.py",
             &[op, p(&input), p(&out), &args[0], &args[1], &args[2]],
         );
-        let theirs = read2(&out);
+        let theirs = read_npy2(&out);
         // Interior: 3 px clear of the rotated frame's edge, where neither side's border
         // handling plays a part.
         let inside = |y: usize, x: usize| rot.is_inside(x as f64, y as f64, 3.0);
-        let (worst, n) = max_abs(&ours, &theirs, inside);
+        let (worst, n) = max_abs_diff_where(&ours, &theirs, inside);
         let mut excess = f32::NEG_INFINITY;
         for ((y, x), v) in ours.indexed_iter() {
             if !inside(y, x) {
@@ -456,10 +360,10 @@ fn connected_components_match_skimage_label() {
     let mask = smooth.mapv(|v| v > s.threshold);
     let (ours, n) = strokes::label_components(&mask);
     let input = b.root.join("label_in.npy");
-    npy2(&input, &mask.mapv(|m| if m { 1.0 } else { 0.0 }));
+    write_npy2(&input, &mask.mapv(|m| if m { 1.0 } else { 0.0 }));
     let out = b.root.join("label_sk.npy");
     run_py("scripts/ref_morph.py", &["label", p(&input), p(&out)]);
-    let theirs = read2(&out).mapv(|v| v as u32);
+    let theirs = read_npy2(&out).mapv(|v| v as u32);
     let m = theirs.iter().copied().max().unwrap_or(0);
     assert_eq!(n, m, "component count: ours {n}, skimage {m}");
     assert!(
@@ -536,16 +440,6 @@ fn direction_matches_a_numpy_fft_of_math_md_section_2() {
         line(np_clip, true_deg) <= 0.5,
         "numpy clip {np_clip}° vs truth {true_deg}°"
     );
-}
-
-fn psnr(a: &Array3<f32>, b: &Array3<f32>) -> f64 {
-    let mse = a
-        .iter()
-        .zip(b.iter())
-        .map(|(x, y)| ((*x as f64) - (*y as f64)).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (1.0 / mse).log10()
 }
 
 #[test]
