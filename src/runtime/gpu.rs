@@ -337,6 +337,33 @@ fn bind_groups(
     (render, compute)
 }
 
+/// Maps `buffer` for reading once the work already submitted is done, waits for it, and
+/// hands its bytes to `read` before unmapping (the rain layer's and the plate passes'
+/// readback).
+pub(crate) fn read_buffer<T>(
+    device: &wgpu::Device,
+    buffer: &wgpu::Buffer,
+    read: impl FnOnce(&[u8]) -> T,
+) -> Result<T, GpuError> {
+    let slice = buffer.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    let _ = device.poll(wgpu::PollType::wait_indefinitely());
+    rx.recv()
+        .map_err(|e| GpuError::Readback(e.to_string()))?
+        .map_err(|e| GpuError::Readback(e.to_string()))?;
+    let out = {
+        let data = slice
+            .get_mapped_range()
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        read(&data)
+    };
+    buffer.unmap();
+    Ok(out)
+}
+
 /// IEEE binary16 → f32 (the render target's texels).
 pub fn f16_to_f32(h: u16) -> f32 {
     let sign = ((h as u32) & 0x8000) << 16;
@@ -964,22 +991,9 @@ impl GpuRenderer {
             self.target.size(),
         );
         self.queue.submit([enc.finish()]);
-        let slice = self.readback.slice(..);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
-        rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
         let (w, h) = (self.width as usize, self.height as usize);
         let mut out = vec![[0.0f32; 4]; w * h];
-        {
-            let data = slice
-                .get_mapped_range()
-                .map_err(|e| GpuError::Readback(e.to_string()))?;
-            let bytes: &[u8] = &data;
+        read_buffer(&self.device, &self.readback, |bytes| {
             for y in 0..h {
                 let row = &bytes[y * self.padded_row as usize..][..w * 8];
                 for x in 0..w {
@@ -990,8 +1004,7 @@ impl GpuRenderer {
                     }
                 }
             }
-        }
-        self.readback.unmap();
+        })?;
         self.check()?;
         Ok(out)
     }

@@ -6,7 +6,7 @@
 //! plan.
 
 use super::{Effects, PassId, Resource, ResourceKind, plate_bytes};
-use crate::runtime::gpu::GpuError;
+use crate::runtime::gpu::{GpuError, read_buffer};
 use ndarray::{Array2, Array3};
 
 pub struct PlateGpu {
@@ -352,23 +352,9 @@ impl PlateGpu {
         let last = &self.bufs[self.steps.len() % 2];
         enc.copy_buffer_to_buffer(last, 0, &self.readback, 0, last.size());
         self.queue.submit([enc.finish()]);
-        let slice = self.readback.slice(..);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
-        rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
-        let out = {
-            let data = slice
-                .get_mapped_range()
-                .map_err(|e| GpuError::Readback(e.to_string()))?;
-            let v: Vec<f32> = bytemuck::cast_slice(&data).to_vec();
-            Array3::from_shape_vec((h, w, 3), v).expect("plate size")
-        };
-        self.readback.unmap();
-        Ok(out)
+        let v: Vec<f32> = read_buffer(&self.device, &self.readback, |data| {
+            bytemuck::cast_slice(data).to_vec()
+        })?;
+        Ok(Array3::from_shape_vec((h, w, 3), v).expect("plate size"))
     }
 }
