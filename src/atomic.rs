@@ -1,21 +1,155 @@
-//! Atomic writes: nothing a user already has is damaged by a crash or a full disk.
-//! Files are written beside the target under a temporary name, synced, then renamed.
+//! Atomic writes: nothing a user already has is damaged by a crash, a kill or a full disk.
+//!
+//! A file is written beside its target under a temporary name, synced, then renamed over
+//! it; the rename is atomic, so the target always holds the old bytes or the new ones.
+//!
+//! A folder (a pack) is built beside its target in a temporary folder, checked by the
+//! caller's `validate`, then swapped in with `renameat2(RENAME_EXCHANGE)`, which trades
+//! the two names in one atomic step: at every instant the target path holds the old pack
+//! or the new one. Where the file system lacks the exchange (`EINVAL`, `ENOSYS`,
+//! `EOPNOTSUPP`: some network and FUSE file systems), the fallback renames the old folder
+//! aside, then the new one into place. A kill between those two renames leaves no folder
+//! at the target, only the aside copy; the next write to the same target finds it, sees
+//! that its owner is dead, and renames it back before doing anything else.
+//!
+//! Temporary names are `.<name>.rainbake-tmp-<pid>-<n>` (being built) and
+//! `.<name>.rainbake-old-<pid>-<n>` (the fallback's aside copy), beside the target. A
+//! run removes those of dead processes for its own target ([`clean_leftovers`]), checking
+//! with `kill(pid, 0)` that the owner is gone. Writers of one folder target serialise on
+//! `flock` of `.<name>.rainbake-lock` ([`TargetLock`]): a second writer fails at once with
+//! a message naming the first one's pid.
+//!
+//! Test hooks (environment): `RAINBAKE_FAULT_STEP=k` kills the process with SIGKILL right
+//! after the k-th file-system step of this module (1-based), so tests can check the target
+//! after a kill at every step; `RAINBAKE_NO_EXCHANGE=1` forces the fallback.
 
 use std::fs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
-/// A sibling path of `target` that no other writer uses: `.<name>.tmp-<pid>-<n>`.
-pub fn temp_sibling(target: &Path) -> PathBuf {
+const TMP: &str = "tmp";
+const OLD: &str = "old";
+
+fn file_name(target: &Path) -> String {
+    target
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into())
+}
+
+fn parent_of(target: &Path) -> PathBuf {
+    match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// A sibling path of `target` that no other writer uses: `.<name>.rainbake-<tag>-<pid>-<n>`.
+fn sibling(target: &Path, tag: &str) -> PathBuf {
     use std::sync::atomic::{AtomicU64, Ordering};
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let name = target
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let parent = target.parent().unwrap_or_else(|| Path::new("."));
-    parent.join(format!(".{name}.tmp-{}-{n}", std::process::id()))
+    parent_of(target).join(format!(
+        ".{}.rainbake-{tag}-{}-{n}",
+        file_name(target),
+        std::process::id()
+    ))
+}
+
+/// Called after every file-system step; see the module's test hooks.
+fn fault_point() {
+    use std::sync::OnceLock;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static STEP: OnceLock<Option<u64>> = OnceLock::new();
+    static DONE: AtomicU64 = AtomicU64::new(0);
+    let at = *STEP.get_or_init(|| {
+        std::env::var("RAINBAKE_FAULT_STEP")
+            .ok()
+            .and_then(|v| v.parse().ok())
+    });
+    if let Some(k) = at {
+        let n = DONE.fetch_add(1, Ordering::SeqCst) + 1;
+        if n == k {
+            // SIGKILL, as a user's kill -9 or the OOM killer would: no destructor runs.
+            unsafe {
+                libc::kill(libc::getpid(), libc::SIGKILL);
+            }
+        }
+    }
+}
+
+fn sync_dir(dir: &Path) {
+    // Best effort: not every file system lets a folder be opened and synced.
+    if let Ok(d) = fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+fn pid_alive(pid: i32) -> bool {
+    if pid <= 0 {
+        return false;
+    }
+    // Signal 0 checks existence only; EPERM means it exists under another user.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// Removes the temporary siblings of `target` left by dead processes, and, if a dead
+/// fallback swap left the old folder aside with nothing at `target`, puts it back.
+/// Returns what it removed or restored, for a note.
+pub fn clean_leftovers(target: &Path) -> Vec<PathBuf> {
+    let prefix = format!(".{}.rainbake-", file_name(target));
+    let Ok(entries) = fs::read_dir(parent_of(target)) else {
+        return Vec::new();
+    };
+    let mut done = Vec::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&prefix) else {
+            continue;
+        };
+        let mut parts = rest.splitn(3, '-');
+        let (Some(tag), Some(pid), Some(_n)) = (parts.next(), parts.next(), parts.next()) else {
+            continue;
+        };
+        let Ok(pid) = pid.parse::<i32>() else {
+            continue;
+        };
+        if (tag != TMP && tag != OLD) || pid_alive(pid) {
+            continue;
+        }
+        let path = e.path();
+        if tag == OLD && fs::symlink_metadata(target).is_err() && fs::rename(&path, target).is_ok()
+        {
+            done.push(path);
+            continue;
+        }
+        let removed = match e.file_type() {
+            Ok(t) if t.is_dir() => fs::remove_dir_all(&path),
+            _ => fs::remove_file(&path),
+        };
+        if removed.is_ok() {
+            done.push(path);
+        }
+    }
+    done
+}
+
+/// The real path a write to `target` must replace: symlinks followed (the link itself is
+/// kept), and only a regular file or nothing may be there.
+fn file_target(target: &Path) -> io::Result<PathBuf> {
+    let real = crate::files::resolve_links(target)?;
+    match fs::metadata(&real) {
+        Ok(m) if !m.is_file() => Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!(
+                "{} is there, not a regular file",
+                crate::files::describe(m.file_type())
+            ),
+        )),
+        _ => Ok(real),
+    }
 }
 
 /// Writes `bytes` to `target` atomically (temporary file, fsync, rename).
@@ -23,18 +157,32 @@ pub fn write_file(target: &Path, bytes: &[u8]) -> io::Result<()> {
     write_file_with(target, |f| f.write_all(bytes))
 }
 
-/// Creates `target` atomically from whatever `fill` writes into the temporary file.
+/// Creates `target` atomically from whatever `fill` writes into the temporary file. A
+/// symlink at `target` is written through; a folder or special file is refused.
 pub fn write_file_with(
     target: &Path,
     fill: impl FnOnce(&mut fs::File) -> io::Result<()>,
 ) -> io::Result<()> {
-    let tmp = temp_sibling(target);
+    let real = file_target(target)?;
+    clean_leftovers(&real);
+    let tmp = sibling(&real, TMP);
     let result = (|| {
-        let mut f = fs::File::create(&tmp)?;
+        let mut f = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)?;
+        fault_point();
         fill(&mut f)?;
+        // A replaced file keeps its permissions.
+        if let Ok(m) = fs::metadata(&real) {
+            let _ = f.set_permissions(m.permissions());
+        }
         f.sync_all()?;
         drop(f);
-        fs::rename(&tmp, target)
+        fault_point();
+        fs::rename(&tmp, &real)?;
+        fault_point();
+        Ok(())
     })();
     if result.is_err() {
         let _ = fs::remove_file(&tmp);
@@ -42,40 +190,213 @@ pub fn write_file_with(
     result
 }
 
-/// Replaces the directory `target` with one built by `fill` in a temporary sibling
-/// directory. The old directory (if any) is moved aside first and removed only once the
-/// new one is in place, so at every instant either the old or the new one is complete.
-pub fn replace_dir(target: &Path, fill: impl FnOnce(&Path) -> io::Result<()>) -> io::Result<()> {
-    if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
-        fs::create_dir_all(parent)?;
-    }
-    let tmp = temp_sibling(target);
-    fs::create_dir(&tmp)?;
-    if let Err(e) = fill(&tmp) {
-        let _ = fs::remove_dir_all(&tmp);
-        return Err(e);
-    }
-    // Sync what was written (best effort on directories; not every filesystem allows it).
-    if let Ok(d) = fs::File::open(&tmp) {
-        let _ = d.sync_all();
-    }
-    let old = if target.exists() {
-        let aside = temp_sibling(target);
-        fs::rename(target, &aside)?;
-        Some(aside)
-    } else {
-        None
-    };
-    if let Err(e) = fs::rename(&tmp, target) {
-        // Put the old one back so the user keeps what they had.
-        if let Some(aside) = &old {
-            let _ = fs::rename(aside, target);
+/// Exclusive right to write one folder target, for as long as it is held (the whole run).
+/// Held per process: taking it again in the same process (the CLI takes it before the
+/// work, [`replace_dir`] takes it again) succeeds at once.
+pub struct TargetLock {
+    /// The target, as [`crate::files::absolute`] spells it (the per-process registry key).
+    key: PathBuf,
+    lock_path: PathBuf,
+    /// `None` for a nested acquisition, which releases nothing.
+    file: Option<fs::File>,
+}
+
+fn held() -> &'static Mutex<Vec<PathBuf>> {
+    static HELD: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    &HELD
+}
+
+impl TargetLock {
+    /// Takes the lock on `target`, or fails at once (`WouldBlock`) when another process
+    /// holds it, naming that process.
+    pub fn acquire(target: &Path) -> io::Result<TargetLock> {
+        use std::os::unix::fs::MetadataExt;
+        use std::os::unix::io::AsRawFd;
+        let real = crate::files::resolve_links(target)?;
+        let key = crate::files::absolute(&real);
+        {
+            let h = held().lock().unwrap_or_else(|e| e.into_inner());
+            if h.contains(&key) {
+                return Ok(TargetLock {
+                    key,
+                    lock_path: PathBuf::new(),
+                    file: None,
+                });
+            }
         }
+        fs::create_dir_all(parent_of(&real))?;
+        let lock_path = parent_of(&real).join(format!(".{}.rainbake-lock", file_name(&real)));
+        // The holder unlinks the lock file when done; a lock taken on an unlinked file is
+        // worthless, so the inode is checked after locking and the open retried.
+        for _ in 0..100 {
+            let mut f = fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&lock_path)?;
+            if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+                let err = io::Error::last_os_error();
+                if err.raw_os_error() == Some(libc::EWOULDBLOCK) {
+                    let owner = fs::read_to_string(&lock_path).unwrap_or_default();
+                    return Err(io::Error::new(
+                        io::ErrorKind::WouldBlock,
+                        format!(
+                            "another rainbake (pid {}) is writing it now; wait for it to finish",
+                            owner.trim()
+                        ),
+                    ));
+                }
+                return Err(err);
+            }
+            let same = match (f.metadata(), fs::metadata(&lock_path)) {
+                (Ok(a), Ok(b)) => a.ino() == b.ino() && a.dev() == b.dev(),
+                _ => false,
+            };
+            if !same {
+                continue;
+            }
+            f.set_len(0)?;
+            write!(f, "{}", std::process::id())?;
+            held()
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push(key.clone());
+            return Ok(TargetLock {
+                key,
+                lock_path,
+                file: Some(f),
+            });
+        }
+        Err(io::Error::other(format!(
+            "{}: could not take the lock",
+            lock_path.display()
+        )))
+    }
+}
+
+impl Drop for TargetLock {
+    fn drop(&mut self) {
+        if let Some(f) = self.file.take() {
+            // Unlink while still holding the lock, then release it by closing.
+            let _ = fs::remove_file(&self.lock_path);
+            held()
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .retain(|p| *p != self.key);
+            drop(f);
+        }
+    }
+}
+
+/// `renameat2(from, to, flags)`; `Err` with the OS error.
+fn rename2(from: &Path, to: &Path, flags: libc::c_uint) -> io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        std::ffi::CString::new(p.as_os_str().as_bytes())
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "path holds a NUL byte"))
+    };
+    let (a, b) = (c(from)?, c(to)?);
+    let r = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            a.as_ptr(),
+            libc::AT_FDCWD,
+            b.as_ptr(),
+            flags,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+fn exchange_unsupported(e: &io::Error) -> bool {
+    matches!(
+        e.raw_os_error(),
+        Some(libc::EINVAL) | Some(libc::ENOSYS) | Some(libc::EOPNOTSUPP)
+    )
+}
+
+fn remove_any(path: &Path) -> io::Result<()> {
+    match fs::symlink_metadata(path) {
+        Ok(m) if m.is_dir() => fs::remove_dir_all(path),
+        Ok(_) => fs::remove_file(path),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e),
+    }
+}
+
+/// Replaces the folder `target` with one built by `fill` in a temporary sibling folder and
+/// accepted by `validate`; see the module notes for the swap. A symlink at `target` is
+/// followed (the folder it points to is replaced, the link stays). What may be replaced is
+/// the caller's decision ([`crate::files::check_output`]); this only makes it atomic.
+/// `io_err` turns this function's own file-system errors into the caller's error type.
+pub fn replace_dir<E>(
+    target: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), E>,
+    validate: impl FnOnce(&Path) -> Result<(), E>,
+    io_err: impl Fn(io::Error) -> E,
+) -> Result<(), E> {
+    let real = crate::files::resolve_links(target).map_err(&io_err)?;
+    fs::create_dir_all(parent_of(&real)).map_err(&io_err)?;
+    let _lock = TargetLock::acquire(&real).map_err(&io_err)?;
+    clean_leftovers(&real);
+    let tmp = sibling(&real, TMP);
+    fs::create_dir(&tmp).map_err(&io_err)?;
+    fault_point();
+    let built = fill(&tmp).and_then(|()| {
+        sync_dir(&tmp);
+        validate(&tmp)
+    });
+    if let Err(e) = built {
         let _ = fs::remove_dir_all(&tmp);
         return Err(e);
     }
-    if let Some(aside) = old {
-        let _ = fs::remove_dir_all(aside);
+    let swapped = swap_in(&tmp, &real);
+    if swapped.is_err() {
+        let _ = fs::remove_dir_all(&tmp);
     }
+    sync_dir(&parent_of(&real));
+    swapped.map_err(io_err)
+}
+
+fn swap_in(tmp: &Path, real: &Path) -> io::Result<()> {
+    let no_exchange = std::env::var_os("RAINBAKE_NO_EXCHANGE").is_some_and(|v| v == "1");
+    if fs::symlink_metadata(real).is_err() {
+        // Nothing there: a plain move, refusing to clobber anything that appeared since.
+        match rename2(tmp, real, libc::RENAME_NOREPLACE) {
+            Err(e) if exchange_unsupported(&e) || no_exchange => fs::rename(tmp, real)?,
+            other => other?,
+        }
+        fault_point();
+        return Ok(());
+    }
+    if !no_exchange {
+        match rename2(tmp, real, libc::RENAME_EXCHANGE) {
+            Ok(()) => {
+                fault_point();
+                // `tmp` now holds the old folder.
+                remove_any(tmp)?;
+                fault_point();
+                return Ok(());
+            }
+            Err(e) if exchange_unsupported(&e) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    // The fallback, with its one gap (module notes).
+    let aside = sibling(real, OLD);
+    fs::rename(real, &aside)?;
+    fault_point();
+    if let Err(e) = fs::rename(tmp, real) {
+        let _ = fs::rename(&aside, real);
+        return Err(e);
+    }
+    fault_point();
+    remove_any(&aside)?;
+    fault_point();
     Ok(())
 }

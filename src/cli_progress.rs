@@ -58,7 +58,10 @@ impl Progress for Bars {
     fn note(&self, message: &str) {
         match self.bar.lock().unwrap().as_ref() {
             Some(b) => b.println(format!("note: {message}")),
-            None => eprintln!("note: {message}"),
+            None => {
+                use std::io::Write;
+                let _ = writeln!(std::io::stderr().lock(), "note: {message}");
+            }
         }
     }
 }

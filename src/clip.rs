@@ -76,8 +76,8 @@ impl Clip {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClipError {
-    #[error("{dir}: not a folder of frames")]
-    NotADirectory { dir: PathBuf },
+    #[error("{dir}: not a folder of frames ({what})")]
+    NotADirectory { dir: PathBuf, what: String },
     #[error("{dir}: cannot list the folder: {source}")]
     List {
         dir: PathBuf,
@@ -207,9 +207,16 @@ fn is_frame_file(path: &Path) -> bool {
 
 /// Lists a clip folder: frame files in natural order, and the names of files skipped.
 pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError> {
-    if !dir.is_dir() {
+    let what = match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => None,
+        Ok(m) => Some(format!("it is {}", crate::files::describe(m.file_type()))),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Some("it does not exist".into()),
+        Err(e) => Some(format!("cannot be read: {e}")),
+    };
+    if let Some(what) = what {
         return Err(ClipError::NotADirectory {
             dir: dir.to_path_buf(),
+            what,
         });
     }
     let entries = std::fs::read_dir(dir).map_err(|e| ClipError::List {
@@ -281,12 +288,23 @@ pub fn select_range(
     Ok(keep)
 }
 
-/// Loads a clip folder. Non-image files are skipped with a note to `progress`.
-pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Result<Clip, ClipError> {
+/// A clip folder listed and its headers read, nothing decoded: enough to size the job
+/// ([`crate::bake::memory_estimate`]) before any pixel is allocated.
+#[derive(Clone, Debug)]
+pub struct Scan {
+    pub dir: PathBuf,
+    /// The frames to use, in natural order.
+    pub paths: Vec<PathBuf>,
+    /// Files that are not image frames.
+    pub skipped: Vec<PathBuf>,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// Lists a clip folder, applies the range and reads every header: a mismatched or
+/// oversized frame is reported at once, not after minutes of decoding.
+pub fn scan(dir: &Path, options: &LoadOptions) -> Result<Scan, ClipError> {
     let (mut frames, skipped) = list_frames(dir)?;
-    for s in &skipped {
-        progress.note(&format!("skipping {} (not an image frame)", s.display()));
-    }
     if let Some(range) = options.range {
         frames = select_range(dir, frames, range)?;
     }
@@ -296,8 +314,6 @@ pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Resul
             count: frames.len(),
         });
     }
-    // Check every header before decoding any frame: a mismatched or oversized frame is
-    // reported at once, not after minutes of decoding.
     let mut size = None;
     for path in &frames {
         let (w, h) = imageio::read_dimensions(path)?;
@@ -324,6 +340,30 @@ pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Resul
         }
     }
     let (width, height) = size.expect("at least MIN_FRAMES frames");
+    Ok(Scan {
+        dir: dir.to_path_buf(),
+        paths: frames,
+        skipped,
+        width,
+        height,
+    })
+}
+
+/// Loads a clip folder. Non-image files are skipped with a note to `progress`.
+pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Result<Clip, ClipError> {
+    load_scan(scan(dir, options)?, options, progress)
+}
+
+/// Decodes the frames of a [`scan`].
+pub fn load_scan(
+    scan: Scan,
+    options: &LoadOptions,
+    progress: &dyn Progress,
+) -> Result<Clip, ClipError> {
+    for s in &scan.skipped {
+        progress.note(&format!("skipping {} (not an image frame)", s.display()));
+    }
+    let (frames, width, height) = (scan.paths, scan.width, scan.height);
     progress.stage("decode", frames.len() as u64);
     use rayon::prelude::*;
     let decoded: Vec<Result<Array3<f32>, ClipError>> = frames
@@ -344,7 +384,7 @@ pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Resul
     let images = decoded.into_iter().collect::<Result<Vec<_>, _>>()?;
     let mut hasher = Sha256::new();
     for path in &frames {
-        let bytes = std::fs::read(path).map_err(|e| ImageIoError::Io {
+        let bytes = crate::files::read_input(path, u64::MAX).map_err(|e| ImageIoError::Io {
             path: path.clone(),
             source: e,
         })?;

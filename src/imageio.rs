@@ -94,17 +94,24 @@ pub fn is_linear_format(format: image::ImageFormat) -> bool {
 
 /// Reads the width and height from the header only.
 pub fn read_dimensions(path: &Path) -> Result<(u32, u32), ImageIoError> {
-    let reader = open_reader(path)?;
+    let reader = open_image(path)?;
     reader.into_dimensions().map_err(|e| map_decode(path, e))
 }
 
-fn open_reader(
+/// Opens an image for decoding: a regular file only ([`crate::files::open_input`]), its
+/// format guessed from its content.
+pub fn open_image(
     path: &Path,
 ) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>, ImageIoError> {
-    let reader = image::ImageReader::open(path).map_err(|e| ImageIoError::Io {
+    let file = crate::files::open_input(path).map_err(|e| ImageIoError::Io {
         path: path.to_path_buf(),
         source: e,
     })?;
+    let mut reader = image::ImageReader::new(std::io::BufReader::new(file));
+    // The extension is a hint for formats without magic bytes; the content decides.
+    if let Some(format) = image::ImageFormat::from_path(path).ok() {
+        reader.set_format(format);
+    }
     let reader = reader.with_guessed_format().map_err(|e| ImageIoError::Io {
         path: path.to_path_buf(),
         source: e,
@@ -148,7 +155,7 @@ fn decode_limited(
             limit: limits.max_side,
         });
     }
-    let mut reader = open_reader(path)?;
+    let mut reader = open_image(path)?;
     let format = reader.format().expect("checked in open_reader");
     let mut l = image::Limits::default();
     l.max_image_width = Some(limits.max_side);
@@ -156,7 +163,31 @@ fn decode_limited(
     l.max_alloc = Some(limits.max_alloc);
     reader.limits(l);
     let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    if format == image::ImageFormat::Jpeg {
+        check_jpeg_complete(path)?;
+    }
     Ok((img, format))
+}
+
+/// JPEG decoders fill a truncated scan with grey and succeed; a truncated frame must be an
+/// error instead. A complete file has an end-of-image marker (FF D9) after its last
+/// start-of-scan (FF DA): inside entropy-coded data FF is always followed by 00 (stuffing)
+/// or a restart marker D0–D7, so FF D9 there can only be the real end.
+fn check_jpeg_complete(path: &Path) -> Result<(), ImageIoError> {
+    let bytes = crate::files::read_input(path, DEFAULT_MAX_ALLOC).map_err(|e| ImageIoError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    let complete = last_sos.is_some_and(|i| bytes[i..].windows(2).any(|w| w == [0xFF, 0xD9]));
+    if complete {
+        Ok(())
+    } else {
+        Err(ImageIoError::Corrupt {
+            path: path.to_path_buf(),
+            message: "the JPEG ends before its end-of-image marker (truncated)".into(),
+        })
+    }
 }
 
 /// Reads an RGB image as f32 `(h, w, 3)`. sRGB formats are decoded to linear light when

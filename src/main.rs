@@ -18,7 +18,9 @@ mod cli_progress;
         rainbake inspect rain.rainpack --contact-sheet strokes.png      # look at what was baked\n  \
         rainbake optics --orders 9 --bands 4                            # the raindrop's light transfer\n  \
         rainbake render rain.rainpack --scene scene.toml --out frames/  # rain over your plate\n\n\
-        Exit codes: 0 success, 1 internal or I/O failure, 2 bad input (the message names the file)."
+        Exit codes: 0 success; 2 bad or unreadable input, or an output path that holds something \
+        rainbake will not replace (the message names the file); 1 anything else (an output \
+        that cannot be written, a full disk, another rainbake writing the same pack)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -44,9 +46,19 @@ struct ExtractArgs {
     /// frame10); other files are skipped with a note. At least 4 frames; the paper used 20.
     clip: PathBuf,
     /// The pack directory to write (default: <CLIP>.rainpack beside the clip). An existing
-    /// pack there is replaced only once the new one is complete.
+    /// pack there is replaced in one atomic step once the new one is complete and loads
+    /// back. Anything else at that path (a file, a folder rainbake did not write) is
+    /// refused unless --force; a path inside the clip, or holding it, is always refused.
     #[arg(short, long, value_name = "PACK")]
     output: Option<PathBuf>,
+    /// Replace whatever is at the -o path, even a file or a folder that is not a pack
+    /// (never a device or FIFO, never the clip itself).
+    #[arg(long)]
+    force: bool,
+    /// Refuse to start when the extract would need more memory than this (e.g. 4G, 512M;
+    /// default: half of this machine's memory). The message says what it would need.
+    #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
+    memory_budget: Option<rainbake::budget::Bytes>,
     /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
     /// after every solver step, iterations, stroke count, seconds per stage.
     #[arg(long, value_name = "FILE.json")]
@@ -195,7 +207,8 @@ struct OpticsArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
-    /// Draw D(θ), the drop's outgoing distribution, on a log scale (the paper's Figure 3).
+    /// Draw D(θ), the drop's outgoing distribution, on a log scale (the paper's Figure 3),
+    /// as a PNG.
     #[arg(long, value_name = "FILE.png")]
     plot: Option<PathBuf>,
 }
@@ -236,6 +249,10 @@ struct RenderArgs {
     /// render nothing. Only the effects the scene's `[effects.*]` tables name have a pass.
     #[arg(long)]
     plan: bool,
+    /// Refuse to start when the render would need more memory than this (e.g. 4G, 512M;
+    /// default: half of this machine's memory). The message says what it would need.
+    #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
+    memory_budget: Option<rainbake::budget::Bytes>,
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
@@ -245,6 +262,44 @@ struct RenderArgs {
 enum Failure {
     Input(String),
     Internal(String),
+}
+
+fn parse_budget(s: &str) -> Result<rainbake::budget::Bytes, String> {
+    rainbake::budget::parse_size(s)
+}
+
+/// Set once standard output's reader has gone (`rainbake optics | head -1`).
+static STDOUT_CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Writes to standard output the way Unix tools do: when the reader has closed the pipe,
+/// the rest of the output is dropped and the work goes on to its end (files are still
+/// written, the exit status is the work's); any other failure (a full disk) is an error.
+fn out(text: std::fmt::Arguments) -> Result<(), Failure> {
+    use std::io::Write;
+    use std::sync::atomic::Ordering;
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return Ok(());
+    }
+    let mut o = std::io::stdout().lock();
+    match o.write_fmt(text).and_then(|()| o.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            STDOUT_CLOSED.store(true, Ordering::Relaxed);
+            Ok(())
+        }
+        Err(e) => Err(Failure::Internal(format!("standard output: {e}"))),
+    }
+}
+
+/// `println!` through [`out`].
+macro_rules! say {
+    ($($t:tt)*) => { out(format_args!("{}\n", format_args!($($t)*))) };
+}
+
+/// `eprintln!` that cannot panic: with standard error closed there is nobody to tell.
+fn tell(text: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{text}");
 }
 
 fn main() -> ExitCode {
@@ -258,11 +313,11 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(m)) => {
-            eprintln!("error: {m}");
+            tell(&format!("error: {m}"));
             ExitCode::from(2)
         }
         Err(Failure::Internal(m)) => {
-            eprintln!("error: {m}");
+            tell(&format!("error: {m}"));
             ExitCode::from(1)
         }
     }
@@ -331,7 +386,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         settings.optics.ior = parse_ior(s)?;
     }
     if let Some(n) = a.orders {
-        check_range("--orders", n as f64, 1.0, 100.0)?;
+        check_range("--orders", n as f64, 1.0, rainbake::light::MAX_ORDERS as f64)?;
         settings.optics.orders = n;
     }
     if let Some(l) = a.bands {
@@ -344,6 +399,36 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     }
     settings.optics.window = a.window.into();
 
+    rainbake::bake::check_settings(&settings).map_err(Failure::Input)?;
+
+    let pack_path = a
+        .output
+        .clone()
+        .unwrap_or_else(|| default_pack_path(&a.clip));
+    // Every output is checked before any work, so a refusal costs nothing; the pack's
+    // target is locked for the whole run, so a second extract to it stops here.
+    use rainbake::files::{OutputKind, check_output, check_overlap};
+    let pack_target = check_output(&pack_path, OutputKind::Pack, a.force).map_err(input_failure)?;
+    if let Some(p) = &a.report {
+        check_output(p, OutputKind::File, false).map_err(input_failure)?;
+    }
+    if let Some(p) = &a.background {
+        check_extension(p, &["png", "exr"], "--background")?;
+        check_output(p, OutputKind::File, false).map_err(input_failure)?;
+    }
+    if let Some(p) = &a.alpha {
+        check_output(p, OutputKind::Folder, false).map_err(input_failure)?;
+    }
+    let mut outputs = vec![("pack", pack_path.as_path())];
+    outputs.extend(a.report.as_deref().map(|p| ("report", p)));
+    outputs.extend(a.background.as_deref().map(|p| ("background", p)));
+    outputs.extend(a.alpha.as_deref().map(|p| ("α folder", p)));
+    let mut inputs = vec![("clip", a.clip.as_path())];
+    inputs.extend(a.env.as_deref().map(|p| ("panorama", p)));
+    check_overlap(&outputs, &inputs).map_err(input_failure)?;
+    let _lock = rainbake::atomic::TargetLock::acquire(&pack_target)
+        .map_err(|e| Failure::Internal(format!("{}: {e}", pack_path.display())))?;
+
     let bars = cli_progress::Bars::new(a.quiet);
     let options = rainbake::clip::LoadOptions {
         range: a.frames,
@@ -354,7 +439,14 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
-    let clip = rainbake::clip::load(&a.clip, &options, &bars)
+    let scan = rainbake::clip::scan(&a.clip, &options).map_err(|e| Failure::Input(e.to_string()))?;
+    let budget = a
+        .memory_budget
+        .unwrap_or_else(rainbake::budget::default_budget);
+    bake::memory_estimate(scan.paths.len(), scan.width, scan.height, &settings)
+        .check(budget, "this extract")
+        .map_err(Failure::Input)?;
+    let clip = rainbake::clip::load_scan(scan, &options, &bars)
         .map_err(|e| Failure::Input(e.to_string()))?;
     let t_load = t0.elapsed().as_secs_f64();
     let env = match &a.env {
@@ -365,12 +457,8 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         bake::extract(&clip, &settings, &env, &bars).map_err(|e| Failure::Input(e.to_string()))?;
     bars.finish();
 
-    let pack_path = a
-        .output
-        .clone()
-        .unwrap_or_else(|| default_pack_path(&a.clip));
     let t1 = std::time::Instant::now();
-    out.pack.save(&pack_path).map_err(pack_failure)?;
+    out.pack.save(&pack_target).map_err(pack_failure)?;
     if let Some(path) = &a.background {
         rainbake::imageio::write_rgb_auto(path, &out.background_linear)
             .map_err(|e| Failure::Internal(e.to_string()))?;
@@ -399,7 +487,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
             .map_err(|e| Failure::Internal(format!("{}: cannot write: {e}", path.display())))?;
     }
     let r = &out.report;
-    println!(
+    say!(
         "{}: {} frames {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
         pack_path.display(),
         r.frames,
@@ -413,11 +501,36 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         r.strokes,
         r.iterations,
         t0.elapsed().as_secs_f64()
-    );
+    )?;
     for n in &r.notes {
-        println!("note: {n}");
+        say!("note: {n}")?;
     }
     Ok(())
+}
+
+/// A path the run may not read or write: the user's to fix (exit 2).
+fn input_failure(e: impl std::fmt::Display) -> Failure {
+    Failure::Input(e.to_string())
+}
+
+/// Refuses an output name whose extension promises a format rainbake would not write.
+fn check_extension(path: &std::path::Path, allowed: &[&str], option: &str) -> Result<(), Failure> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext {
+        Some(e) if allowed.contains(&e.as_str()) => Ok(()),
+        _ => Err(Failure::Input(format!(
+            "{}: {option} writes {}; give the file that extension",
+            path.display(),
+            allowed
+                .iter()
+                .map(|e| format!(".{e}"))
+                .collect::<Vec<_>>()
+                .join(" or ")
+        ))),
+    }
 }
 
 /// `shots/rain_a/` → `shots/rain_a.rainpack`.
@@ -434,22 +547,28 @@ fn default_pack_path(clip: &std::path::Path) -> PathBuf {
 
 fn optics(a: OpticsArgs) -> Result<(), Failure> {
     check_range("--ior", a.ior, 1.000_001, 4.0)?;
-    check_range("--orders", a.orders as f64, 1.0, 100.0)?;
+    check_range("--orders", a.orders as f64, 1.0, rainbake::light::MAX_ORDERS as f64)?;
     check_range("--bands", a.bands as f64, 1.0, 16.0)?;
+    if let Some(path) = &a.plot {
+        check_extension(path, &["png"], "--plot")?;
+        rainbake::files::check_output(path, rainbake::files::OutputKind::File, false)
+            .map_err(input_failure)?;
+        rainbake::light::optics::check_plot_cost(a.ior, a.orders).map_err(Failure::Input)?;
+    }
     let report = rainbake::light::optics::report(a.ior, a.orders, a.bands, a.window.into());
     if a.json {
-        println!(
+        say!(
             "{}",
             serde_json::to_string_pretty(&report).map_err(|e| Failure::Internal(e.to_string()))?
-        );
+        )?;
     } else {
-        print!("{report}");
+        out(format_args!("{report}"))?;
     }
     if let Some(path) = &a.plot {
         rainbake::light::optics::plot_distribution(path, a.ior, a.orders)
             .map_err(|e| Failure::Internal(format!("{}: {e}", path.display())))?;
         if !a.json {
-            println!("plot: {}", path.display());
+            say!("plot: {}", path.display())?;
         }
     }
     Ok(())
@@ -477,6 +596,7 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         scene.plate.frames = Some(p.clone());
         scene.plate.color = None;
     }
+    check_render_paths(&a, &scene)?;
     let device = if a.device == "cpu" {
         Device::Cpu
     } else {
@@ -500,22 +620,25 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         };
         let (plan, _) =
             rainbake::runtime::passes::Plan::build(&pack, &scene, &env_sh).map_err(rt)?;
-        print!("{plan}");
+        out(format_args!("{plan}"))?;
         return Ok(());
     }
     let t0 = std::time::Instant::now();
-    let mut renderer = Renderer::new(&pack, &scene, device).map_err(rt)?;
+    let budget = a
+        .memory_budget
+        .unwrap_or_else(rainbake::budget::default_budget);
+    let mut renderer = Renderer::with_budget(&pack, &scene, device, budget).map_err(rt)?;
     {
         let plan = renderer.plan();
         let names: Vec<&str> = plan.passes.iter().map(|p| p.id.name()).collect();
-        println!(
+        say!(
             "rain: {} drops ({}); passes: {}",
             plan.drops,
             plan.drops_from,
             names.join(" → ")
-        );
+        )?;
         if plan.depth_use.starts_with("given but unused") {
-            eprintln!("note: depth {}", plan.depth_use);
+            tell(&format!("note: depth {}", plan.depth_use));
         }
     }
     let n = renderer.frame_count();
@@ -550,35 +673,70 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         rainbake::atomic::write_file(path, &bytes)
             .map_err(|e| Failure::Internal(format!("{}: cannot write: {e}", path.display())))?;
     }
-    println!(
+    say!(
         "{}: {} frames ({first}-{last}) on {} in {:.2} s",
         a.out.display(),
         last - first + 1,
         renderer.device_name(),
         t0.elapsed().as_secs_f64()
-    );
+    )?;
     Ok(())
+}
+
+/// The render's outputs (the frames folder, the particle dump) may not replace anything
+/// rainbake did not write, nor lie inside or around any of its inputs.
+fn check_render_paths(a: &RenderArgs, scene: &rainbake::runtime::scene::Scene) -> Result<(), Failure> {
+    use rainbake::files::{OutputKind, check_output, check_overlap};
+    check_output(&a.out, OutputKind::Folder, false).map_err(input_failure)?;
+    let mut outputs = vec![("frames folder", a.out.as_path())];
+    if let Some(p) = &a.dump_particles {
+        check_output(p, OutputKind::File, false).map_err(input_failure)?;
+        outputs.push(("particle dump", p.as_path()));
+    }
+    let env = (scene.lighting.env != "pack").then(|| PathBuf::from(&scene.lighting.env));
+    let mut inputs: Vec<(&str, &std::path::Path)> =
+        vec![("pack", a.pack.as_path()), ("scene", a.scene.as_path())];
+    inputs.extend(scene.plate.frames.as_deref().map(|p| ("plate", p)));
+    if let Some(d) = &scene.depth {
+        inputs.extend(d.image.as_deref().map(|p| ("depth", p)));
+        inputs.extend(d.folder.as_deref().map(|p| ("depth folder", p)));
+    }
+    inputs.extend(env.as_deref().map(|p| ("panorama", p)));
+    if let Some(s) = &scene.effects.splatter {
+        inputs.extend(s.mattes.as_deref().map(|p| ("splatter mattes", p)));
+    }
+    if let Some(d) = &scene.effects.darken {
+        inputs.extend(d.reference.as_deref().map(|p| ("darken reference", p)));
+    }
+    check_overlap(&outputs, &inputs).map_err(input_failure)
 }
 
 fn pack_failure(e: rainbake::pack::PackError) -> Failure {
     match e {
-        rainbake::pack::PackError::Write { .. } | rainbake::pack::PackError::Encode(_) => {
-            Failure::Internal(e.to_string())
-        }
+        rainbake::pack::PackError::Write { .. }
+        | rainbake::pack::PackError::Encode(_)
+        | rainbake::pack::PackError::Unreadable(_) => Failure::Internal(e.to_string()),
         other => Failure::Input(other.to_string()),
     }
 }
 
 fn inspect(a: InspectArgs) -> Result<(), Failure> {
     let pack = Pack::load(&a.pack).map_err(pack_failure)?;
+    if let Some(path) = &a.contact_sheet {
+        check_extension(path, &["png"], "--contact-sheet")?;
+        rainbake::files::check_output(path, rainbake::files::OutputKind::File, false)
+            .map_err(input_failure)?;
+        rainbake::files::check_overlap(&[("contact sheet", path)], &[("pack", &a.pack)])
+            .map_err(input_failure)?;
+    }
     let summary = rainbake::pack::inspect::summary(&pack);
     if a.json {
-        println!(
+        say!(
             "{}",
             serde_json::to_string_pretty(&summary).map_err(|e| Failure::Internal(e.to_string()))?
-        );
+        )?;
     } else {
-        print!("{summary}");
+        out(format_args!("{summary}"))?;
     }
     if let Some(path) = a.contact_sheet {
         let img = rainbake::pack::contact::contact_sheet(&pack, 4, 16);
@@ -591,7 +749,7 @@ fn inspect(a: InspectArgs) -> Result<(), Failure> {
         rainbake::atomic::write_file(&path, &bytes)
             .map_err(|e| Failure::Internal(format!("{}: cannot write: {e}", path.display())))?;
         if !a.json {
-            println!("contact sheet: {}", path.display());
+            say!("contact sheet: {}", path.display())?;
         }
     }
     Ok(())

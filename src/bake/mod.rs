@@ -63,6 +63,69 @@ impl Default for ExtractSettings {
     }
 }
 
+/// Bytes of extraction state per pixel of every frame: the frames (f32 RGB, 12), their
+/// aligned copies while aligning (12), α (4) and the solver's per-frame weights. Checked
+/// against peak RSS (`/usr/bin/time -v`) on 640×480 × 20 and 1280×720 × 20 clips
+/// (ARCHITECTURE.md, "Budgets").
+pub const BYTES_PER_PIXEL_FRAME: f64 = 32.0;
+/// Bytes per pixel of the frame independent of the count: S, the median, the sparsity
+/// map, the direction's FFT buffers, stroke images.
+pub const BYTES_PER_PIXEL: f64 = 160.0;
+/// The program, its libraries and thread stacks.
+pub const BASE_BYTES: f64 = 64.0 * (1u64 << 20) as f64;
+
+/// Checks settings whose cost is known before any frame is read: the transfer table must
+/// fit in a `light.bin` the loader accepts ([`crate::pack::codec::MAX_PAYLOAD`]).
+pub fn check_settings(settings: &ExtractSettings) -> Result<(), String> {
+    let o = &settings.optics;
+    let values = crate::light::table::TransferTable::expected_len(o.table_resolution, o.bands)
+        .map(|n| n as f64)
+        .unwrap_or(f64::INFINITY);
+    let bytes = 4.0 * values;
+    let limit = crate::pack::codec::MAX_PAYLOAD as f64;
+    if bytes > limit {
+        let mut max_r = 1u32;
+        while 4.0 * 6.0 * ((max_r + 1) as f64).powi(2) * (o.bands * o.bands) as f64 <= limit {
+            max_r += 1;
+        }
+        return Err(format!(
+            "--table-resolution {} with {} bands makes a {} transfer table, above the {} a \
+             pack may hold; at {} bands the largest resolution is {max_r}",
+            o.table_resolution,
+            o.bands,
+            crate::budget::Bytes(bytes.min(u64::MAX as f64) as u64),
+            crate::budget::Bytes(limit as u64),
+            o.bands
+        ));
+    }
+    Ok(())
+}
+
+/// The peak memory of extracting `frames` frames of `width` × `height` (see
+/// [`BYTES_PER_PIXEL_FRAME`]), for [`crate::budget::Estimate::check`].
+pub fn memory_estimate(
+    frames: usize,
+    width: usize,
+    height: usize,
+    settings: &ExtractSettings,
+) -> crate::budget::Estimate {
+    let px = width as f64 * height as f64;
+    let o = &settings.optics;
+    let table = crate::light::table::TransferTable::expected_len(o.table_resolution, o.bands)
+        .map(|n| n as f64 * 4.0)
+        .unwrap_or(f64::INFINITY);
+    let mut e = crate::budget::Estimate::default();
+    e.add(
+        format!("{frames} frames of {width}×{height}"),
+        BYTES_PER_PIXEL_FRAME * px * frames as f64,
+    )
+    .add("per-pixel solver state", BYTES_PER_PIXEL * px)
+    // Baked, bordered for the GPU, and encoded: three copies at the peak.
+    .add("the transfer table", 3.0 * table)
+    .add("the program", BASE_BYTES);
+    e
+}
+
 /// Where the environment lighting comes from.
 #[derive(Clone, Debug)]
 pub enum EnvSource {

@@ -10,6 +10,8 @@ use serde::{Deserialize, Serialize};
 
 /// Refractive index of water relative to air (math.md §3).
 pub const WATER_IOR: f64 = 1.333;
+/// Most scattering orders `optics` and `extract` accept (and a pack may hold).
+pub const MAX_ORDERS: u32 = 100;
 
 /// A zonal window applied to the transfer function's SH coefficients to reduce ringing
 /// (math.md §4, "Stupid SH tricks"). Off by default: the paper used none.

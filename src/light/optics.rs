@@ -343,9 +343,15 @@ impl Distribution {
 
     /// All (order, γ) with θ_n(γ) = θ.
     pub fn preimages(&self, theta: f64) -> Vec<(u32, f64)> {
+        self.preimages_where(theta, |_| true)
+    }
+
+    /// The preimages of orders that `keep` accepts: a branch of another order costs
+    /// nothing (its bisection is not run).
+    fn preimages_where(&self, theta: f64, keep: impl Fn(u32) -> bool) -> Vec<(u32, f64)> {
         let mut out = Vec::new();
         for b in &self.branches {
-            if theta < b.lo || theta > b.hi {
+            if !keep(b.n) || theta < b.lo || theta > b.hi {
                 continue;
             }
             // Binary search in the sampled table, then refine on the exact θ_n.
@@ -374,9 +380,8 @@ impl Distribution {
 
     /// D(θ) of a single order.
     pub fn eval_order(&self, n: u32, theta: f64) -> f64 {
-        self.preimages(theta)
+        self.preimages_where(theta, |m| m == n)
             .into_iter()
-            .filter(|(m, _)| *m == n)
             .map(|(n, g)| xi_n(n, g, self.p))
             .sum::<f64>()
             / PI
@@ -530,13 +535,55 @@ pub enum PlotError {
 /// Plots D(θ) on a log scale against θ in degrees (the paper's Figure 3): the total in
 /// black, each order in a light colour. Written as a PNG (atomically). Tick labels are
 /// font8x8 glyphs blitted into the buffer, so no font file is needed.
+/// θ samples of [`plot_distribution`]'s curves.
+const PLOT_SAMPLES: usize = 1800;
+/// Most θ_n evaluations a plot may cost (about ten seconds on one core).
+pub const MAX_PLOT_EVALUATIONS: f64 = 2e9;
+
+/// The monotone branches [`Distribution::new`] would build: per order, one per fold of the
+/// unfolded angle over each side of the caustic, plus one. Near p = 1 the angle of order
+/// n sweeps about (n − 1)π, so the count grows as orders²; computed from the ends of each
+/// piece only, without building anything.
+pub fn branch_count(p: f64, orders: u32) -> f64 {
+    let mut total = 0.0;
+    for n in 1..=orders {
+        let raw = |g: f64| raw_angle(n, g, refraction_beta(g, p));
+        let mut cuts = vec![0.0, FRAC_PI_2];
+        if let Some(gc) = caustic_gamma(n, p).filter(|g| *g > 0.0 && *g < FRAC_PI_2) {
+            cuts.push(gc);
+        }
+        cuts.sort_by(f64::total_cmp);
+        for w in cuts.windows(2) {
+            total += ((raw(w[1]) - raw(w[0])).abs() / PI).floor() + 1.0;
+        }
+    }
+    total
+}
+
+/// Refuses a plot whose cost is out of proportion before any of it is spent: each θ
+/// sample of each curve inverts every branch of its order by bisection (about 60 θ_n
+/// evaluations), and the total curve inverts them all.
+pub fn check_plot_cost(p: f64, orders: u32) -> Result<(), String> {
+    let branches = branch_count(p, orders);
+    let evaluations = (PLOT_SAMPLES + 1) as f64 * 2.0 * branches * 60.0;
+    if evaluations > MAX_PLOT_EVALUATIONS {
+        return Err(format!(
+            "--plot at ior {p} with {orders} orders: D(θ) has {branches:.0} monotone branches \
+             and would take about {:.0e} evaluations (at most {MAX_PLOT_EVALUATIONS:.0e}); \
+             near an ior of 1 every order folds many times, so keep fewer orders or a larger ior",
+            evaluations
+        ));
+    }
+    Ok(())
+}
+
 pub fn plot_distribution(path: &Path, p: f64, orders: u32) -> Result<(), PlotError> {
     use plotters::prelude::*;
     const W: u32 = 900;
     const H: u32 = 560;
     let (ml, mr, mt, mb) = (72i32, 20i32, 36i32, 44i32);
     let dist = Distribution::new(p, orders);
-    let samples = 1800;
+    let samples = PLOT_SAMPLES;
     let (ymin, ymax) = (-4.0f64, 2.0f64);
     let clampy = |d: f64| {
         if d > 0.0 {

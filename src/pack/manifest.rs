@@ -117,8 +117,16 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
         }
         None => return Err("no numeric \"format_version\"".into()),
     }
-    let m: Manifest =
-        serde_json::from_value(value).map_err(|e| format!("invalid manifest: {e}"))?;
+    // The error names the key it is about (`strokes[3].length_px: invalid type: ...`).
+    let m: Manifest = serde_path_to_error::deserialize(value).map_err(|e| {
+        let key = e.path().to_string();
+        let inner = e.into_inner();
+        if key == "." {
+            format!("invalid manifest: {inner}")
+        } else {
+            format!("{key}: {inner}")
+        }
+    })?;
     if m.strokes.len() > MAX_STROKES {
         return Err(format!(
             "{} strokes is above the limit of {MAX_STROKES}",
@@ -130,7 +138,10 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
         || !finite(m.rain.direction_confidence)
         || m.rain.color.iter().any(|c| !c.is_finite())
     {
-        return Err("rain direction or colour is not a finite number".into());
+        return Err(format!(
+            "rain.direction_deg {}, rain.direction_confidence {} or rain.color {:?}: not a finite number",
+            m.rain.direction_deg, m.rain.direction_confidence, m.rain.color
+        ));
     }
     for (i, s) in m.strokes.iter().enumerate() {
         let vals = [
@@ -141,12 +152,20 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
             s.peak_alpha,
             s.score,
         ];
-        if vals.iter().any(|v| !v.is_finite()) {
-            return Err(format!("stroke {i}: a value is not a finite number"));
+        let names = [
+            "source_position[0]",
+            "source_position[1]",
+            "length_px",
+            "width_px",
+            "peak_alpha",
+            "score",
+        ];
+        if let Some((name, v)) = names.iter().zip(vals).find(|(_, v)| !v.is_finite()) {
+            return Err(format!("strokes[{i}].{name}: {v} is not a finite number"));
         }
         if s.source_frame as usize >= m.source.frames.len().max(1) && !m.source.frames.is_empty() {
             return Err(format!(
-                "stroke {i}: source_frame {} but the source has {} frames",
+                "strokes[{i}].source_frame: {} but the source has {} frames",
                 s.source_frame,
                 m.source.frames.len()
             ));

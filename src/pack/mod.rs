@@ -63,40 +63,48 @@ pub enum PackError {
     },
     #[error("cannot encode the pack: {0}")]
     Encode(String),
+    /// The pack just built does not load back; nothing was replaced.
+    #[error("the new pack does not load back, so the old one was kept: {0}")]
+    Unreadable(String),
 }
 
 fn read(path: &Path, limit: u64) -> Result<Vec<u8>, PackError> {
-    use std::io::Read;
-    let f = std::fs::File::open(path).map_err(|e| {
-        if e.kind() == std::io::ErrorKind::NotFound {
-            PackError::Missing {
-                path: path.to_path_buf(),
-            }
-        } else {
-            PackError::Io {
-                path: path.to_path_buf(),
-                source: e,
-            }
+    crate::files::read_input(path, limit).map_err(|e| io_error(path, e))
+}
+
+/// A missing file is `Missing`; a folder or FIFO where a file should be, or a file that
+/// cannot be read, is `Io` with what is there.
+fn io_error(path: &Path, e: std::io::Error) -> PackError {
+    if e.kind() == std::io::ErrorKind::NotFound {
+        PackError::Missing {
+            path: path.to_path_buf(),
         }
-    })?;
-    let mut bytes = Vec::new();
-    // Read at most limit + 1 bytes so an absurd file is refused without reading it all.
-    f.take(limit + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| PackError::Io {
+    } else {
+        PackError::Io {
             path: path.to_path_buf(),
             source: e,
-        })?;
-    Ok(bytes)
+        }
+    }
 }
 
 impl Pack {
     /// Loads and validates a pack directory.
     pub fn load(dir: &Path) -> Result<Pack, PackError> {
-        if !dir.is_dir() {
-            return Err(PackError::Missing {
-                path: dir.to_path_buf(),
-            });
+        match std::fs::metadata(dir) {
+            Ok(m) if m.is_dir() => {}
+            Ok(m) => {
+                return Err(PackError::Io {
+                    path: dir.to_path_buf(),
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::InvalidInput,
+                        format!(
+                            "{}, not a pack folder",
+                            crate::files::describe(m.file_type())
+                        ),
+                    ),
+                });
+            }
+            Err(e) => return Err(io_error(dir, e)),
         }
         let mpath = dir.join(MANIFEST_FILE);
         let mbytes = read(&mpath, manifest::MAX_MANIFEST_BYTES as u64)?;
@@ -124,8 +132,11 @@ impl Pack {
         })
     }
 
-    /// Writes the pack to `dir` atomically: built in a temporary sibling directory, then
-    /// renamed over the target. Also refreshes the manifest's file sizes.
+    /// Writes the pack to `dir` atomically: built in a temporary sibling directory, loaded
+    /// back by [`Pack::load`] (a pack that would not load is an error and the old one
+    /// stays), then swapped in ([`crate::atomic::replace_dir`]). Also refreshes the
+    /// manifest's file sizes. Whether `dir` may be replaced at all is the caller's check
+    /// ([`crate::files::check_output`]).
     pub fn save(&mut self, dir: &Path) -> Result<(), PackError> {
         let lbytes =
             codec::encode_light(&self.light).map_err(|e| PackError::Encode(e.to_string()))?;
@@ -146,15 +157,26 @@ impl Pack {
                 image::ImageFormat::Png,
             )
             .map_err(|e| PackError::Encode(e.to_string()))?;
-        crate::atomic::replace_dir(dir, |tmp| {
-            crate::atomic::write_file(&tmp.join(LIGHT_FILE), &lbytes)?;
-            crate::atomic::write_file(&tmp.join(ATLAS_FILE), &abytes)?;
-            crate::atomic::write_file(&tmp.join(MANIFEST_FILE), &mbytes)
-        })
-        .map_err(|source| PackError::Write {
+        let write = |source| PackError::Write {
             path: dir.to_path_buf(),
             source,
-        })
+        };
+        crate::atomic::replace_dir(
+            dir,
+            |tmp| {
+                let w = |name: &str, bytes: &[u8]| {
+                    crate::atomic::write_file(&tmp.join(name), bytes).map_err(write)
+                };
+                w(LIGHT_FILE, &lbytes)?;
+                w(ATLAS_FILE, &abytes)?;
+                w(MANIFEST_FILE, &mbytes)
+            },
+            |tmp| match Pack::load(tmp) {
+                Ok(_) => Ok(()),
+                Err(e) => Err(PackError::Unreadable(e.to_string())),
+            },
+            &write,
+        )
     }
 
     /// Bytes each part occupies once loaded for rendering (the paper's Table 2 figures).
@@ -273,29 +295,71 @@ fn validate_light(
             o.bands
         )));
     }
-    let finite = t.data.iter().all(|v| v.is_finite())
-        && light.env_sh.iter().flatten().all(|v| v.is_finite())
-        && light.zonal.iter().flatten().all(|v| v.is_finite())
-        && light.power_kept.iter().all(|v| v.is_finite())
-        && o.ior.iter().all(|v| v.is_finite() && *v > 1.0);
-    if !finite {
-        return Err(bad(
-            "a value is NaN, infinite, or an index of refraction is not above 1".into(),
-        ));
+    if o.orders == 0 || o.orders > crate::light::MAX_ORDERS {
+        return Err(bad(format!(
+            "{} scattering orders is outside 1..={}",
+            o.orders,
+            crate::light::MAX_ORDERS
+        )));
+    }
+    if let Some(p) = o.ior.iter().find(|p| !(p.is_finite() && **p > 1.0 && **p <= 4.0)) {
+        return Err(bad(format!(
+            "index of refraction {p} is outside (1, 4], which optics refuses"
+        )));
+    }
+    // Physical bounds (math.md §4): D is a distribution of the scattered power, Σ P_n ≤ 1,
+    // so |z_l| = |2π ∫ D P_l √((2l+1)/4π)| ≤ √((2l+1)/4π), and a transfer coefficient
+    // |t_lm(v)| = |∫ D Y_lm| ≤ max |Y_lm| ≤ √((2l+1)/4π). 1% covers quadrature error.
+    let bound = |l: usize| 1.01 * ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt();
+    if let Some(p) = light
+        .power_kept
+        .iter()
+        .find(|p| !(p.is_finite() && (0.0..=1.01).contains(*p)))
+    {
+        return Err(bad(format!(
+            "power_kept {p} is not a fraction of the power (0 to 1)"
+        )));
+    }
+    for (l, z) in light.zonal.iter().enumerate() {
+        if let Some(v) = z.iter().find(|v| !(v.is_finite() && v.abs() <= bound(l))) {
+            return Err(bad(format!(
+                "zonal coefficient z_{l} = {v} is beyond the physical bound {:.4}",
+                bound(l)
+            )));
+        }
+    }
+    let nc = coeffs.max(1);
+    if let Some((i, v)) = t.data.iter().enumerate().find(|(i, v)| {
+        let l = ((i % nc) as f64).sqrt().floor() as usize;
+        !(v.is_finite() && (v.abs() as f64) <= bound(l))
+    }) {
+        return Err(bad(format!(
+            "transfer table value {v} (entry {i}) is beyond the physical bound {:.4}",
+            bound(((i % nc) as f64).sqrt().floor() as usize)
+        )));
+    }
+    if let Some(v) = light
+        .env_sh
+        .iter()
+        .flatten()
+        .find(|v| !(v.is_finite() && v.abs() <= MAX_ENV_COEFFICIENT))
+    {
+        return Err(bad(format!(
+            "environment coefficient {v} is not finite or beyond {MAX_ENV_COEFFICIENT:e} (no sky is that bright)"
+        )));
     }
     Ok(())
 }
+
+/// Largest environment SH coefficient accepted: linear radiance far above the sun's disc
+/// in any exposure a plate is shot at.
+pub const MAX_ENV_COEFFICIENT: f32 = 1e9;
 
 fn load_atlas(path: &Path, m: &manifest::Manifest) -> Result<Atlas, PackError> {
     let err = |message: String| PackError::Atlas {
         path: path.to_path_buf(),
         message,
     };
-    if !path.is_file() {
-        return Err(PackError::Missing {
-            path: path.to_path_buf(),
-        });
-    }
     let a = &m.atlas;
     if a.cell_width == 0 || a.cell_height == 0 || a.columns == 0 || a.rows == 0 {
         return Err(err("the manifest gives a zero cell size or grid".into()));

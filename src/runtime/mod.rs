@@ -64,6 +64,9 @@ pub enum RuntimeError {
     Frame { index: u64, message: String },
     #[error("{path}: cannot write: {message}")]
     Write { path: PathBuf, message: String },
+    /// The scene would need more memory or drawing than the budget allows.
+    #[error("{0}")]
+    Budget(String),
 }
 
 impl RuntimeError {
@@ -71,9 +74,86 @@ impl RuntimeError {
     pub fn is_input(&self) -> bool {
         matches!(
             self,
-            RuntimeError::Scene(_) | RuntimeError::Input { .. } | RuntimeError::Frame { .. }
+            RuntimeError::Scene(_)
+                | RuntimeError::Input { .. }
+                | RuntimeError::Frame { .. }
+                | RuntimeError::Budget(_)
         )
     }
+}
+
+/// Most pixels the strokes and splatters of one frame may cover, summed over quads (each
+/// counted at most once over the whole image). A normal scene draws a few million; a drop
+/// in front of a 0.001° lens covers the frame, and 10,000 of them run for half a minute
+/// on the CPU twin (about 25 million pixels a second in a debug build).
+pub const MAX_FRAGMENTS_PER_FRAME: f64 = 2e8;
+/// Bytes per pixel of a frame while rendering: the plate (12), the rain layer (16), the
+/// composite (12), the readback (16), depth (4), the plate passes' ping-pong (32) and the
+/// GPU's textures (64).
+pub const RENDER_BYTES_PER_PIXEL: f64 = 156.0;
+
+/// A quad's covered area in pixels, bounded by the image it is drawn on.
+fn quad_fragments(q: &Quad, width: u32, height: u32) -> f64 {
+    let area = 4.0 * q.half[0] as f64 * q.half[1].max(0.5) as f64;
+    area.min(width as f64 * height as f64)
+}
+
+/// Sizes a render before anything is allocated: the memory of its drops, splatters, frame
+/// buffers and light data against `budget`, then (only once that fits) the pixels frame 0
+/// would cover against [`MAX_FRAGMENTS_PER_FRAME`].
+fn check_budget(
+    pack: &Pack,
+    camera: &Camera,
+    rain: &Rain,
+    shapes: &[StrokeShape],
+    splatters: Option<&passes::splatter::Splatters>,
+    budget: crate::budget::Bytes,
+) -> Result<(), RuntimeError> {
+    let per_quad = (std::mem::size_of::<Quad>() + 8) as f64;
+    let px = camera.width as f64 * camera.height as f64;
+    let splats = splatters.map_or(0, |s| s.count);
+    let mut e = crate::budget::Estimate::default();
+    // Collected, sorted, split into quads and ids, then the GPU's instances and colours.
+    e.add(
+        format!("{} drops", rain.count),
+        rain.count as f64 * (3.0 * per_quad + per_quad + 16.0),
+    )
+    .add(format!("{splats} splatters"), splats as f64 * 3.0 * per_quad)
+    .add(
+        format!("frame buffers at {}×{}", camera.width, camera.height),
+        RENDER_BYTES_PER_PIXEL * px,
+    )
+    .add(
+        "the transfer table",
+        3.0 * 4.0 * pack.light.table.data.len() as f64,
+    )
+    .add("the program", 64.0 * (1u64 << 20) as f64);
+    e.check(budget, "this render").map_err(RuntimeError::Budget)?;
+    let cell = (pack.atlas.cell_width, pack.atlas.cell_height);
+    let (quads, _) = particles::quads(rain, camera, shapes, cell, 0);
+    let mut fragments: f64 = quads
+        .iter()
+        .map(|q| quad_fragments(q, camera.width, camera.height))
+        .sum();
+    if let Some(s) = splatters {
+        fragments += s
+            .quads(camera, 0)
+            .iter()
+            .map(|q| quad_fragments(q, camera.width, camera.height))
+            .sum::<f64>();
+    }
+    if fragments > MAX_FRAGMENTS_PER_FRAME {
+        return Err(RuntimeError::Budget(format!(
+            "frame 0 would cover {:.2e} pixels with strokes ({} quads; at most {:.0e}, about {:.0} full frames): \
+             drops this close to the lens or this magnified fill the image many times over; \
+             widen the field of view, raise rain.near, or lower the drop count",
+            fragments,
+            quads.len(),
+            MAX_FRAGMENTS_PER_FRAME,
+            MAX_FRAGMENTS_PER_FRAME / px
+        )));
+    }
+    Ok(())
 }
 
 /// A rendered frame: linear RGB `(h, w, 3)` and the rain's own α `(h, w)`,
@@ -117,10 +197,17 @@ pub struct Renderer {
     effects: passes::Effects,
 }
 
+/// An input error about `path`. Errors of the image and clip readers already start with
+/// the path; it is not repeated.
 fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
+    let message = message.to_string();
+    let prefix = format!("{}: ", path.display());
     RuntimeError::Input {
         path: path.to_path_buf(),
-        message: message.to_string(),
+        message: message
+            .strip_prefix(&prefix)
+            .map(str::to_string)
+            .unwrap_or(message),
     }
 }
 
@@ -141,10 +228,7 @@ pub fn load_depth(
     width: u32,
     height: u32,
 ) -> Result<Array2<f32>, RuntimeError> {
-    let reader = image::ImageReader::open(path)
-        .map_err(|e| input(path, format!("cannot read: {e}")))?
-        .with_guessed_format()
-        .map_err(|e| input(path, format!("cannot read: {e}")))?;
+    let reader = crate::imageio::open_image(path).map_err(|e| input(path, e))?;
     let format = reader.format();
     let (w, h) = reader
         .into_dimensions()
@@ -156,9 +240,8 @@ pub fn load_depth(
         ));
     }
     let raw: Vec<f32> = if format == Some(image::ImageFormat::Png) {
-        let img = image::ImageReader::open(path)
-            .and_then(|r| r.with_guessed_format())
-            .map_err(|e| input(path, format!("cannot read: {e}")))?
+        let img = crate::imageio::open_image(path)
+            .map_err(|e| input(path, e))?
             .decode()
             .map_err(|e| input(path, format!("corrupt image: {e}")))?;
         match img {
@@ -197,8 +280,21 @@ pub fn load_depth(
 
 impl Renderer {
     /// Prepares a scene: particles, lighting (the pack's environment or the scene's
-    /// panorama), the plate and depth sources, and the device.
+    /// panorama), the plate and depth sources, and the device; within the default memory
+    /// budget ([`crate::budget::default_budget`]).
     pub fn new(pack: &Pack, scene: &Scene, device: Device) -> Result<Renderer, RuntimeError> {
+        Renderer::with_budget(pack, scene, device, crate::budget::default_budget())
+    }
+
+    /// [`Renderer::new`] with a memory budget: a scene that would need more (drops,
+    /// splatters, frame buffers), or draw more than [`MAX_FRAGMENTS_PER_FRAME`] pixels a
+    /// frame, is refused ([`RuntimeError::Budget`]) before anything is allocated.
+    pub fn with_budget(
+        pack: &Pack,
+        scene: &Scene,
+        device: Device,
+        budget: crate::budget::Bytes,
+    ) -> Result<Renderer, RuntimeError> {
         let camera = Camera::from_scene(scene);
         let shapes = particles::stroke_shapes(pack);
         let rain = Rain::from_scene(scene, shapes.len() as u32);
@@ -212,6 +308,14 @@ impl Renderer {
         };
         let lighting = cpu::Lighting::new(&pack.light, &env_sh, scene.lighting.prt);
         let (plan, effects) = passes::Plan::build(pack, scene, &env_sh)?;
+        check_budget(
+            pack,
+            &camera,
+            &rain,
+            &shapes,
+            effects.splatter.as_ref().map(|(s, _)| s),
+            budget,
+        )?;
         let (w, h) = (scene.camera.width, scene.camera.height);
         let plate = match scene.plate() {
             // One image: a still plate, repeated for `plate.count` frames.

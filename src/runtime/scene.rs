@@ -64,6 +64,9 @@
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
+/// A scene file larger than this is refused unread (a real one is a few KiB).
+pub const MAX_SCENE_BYTES: u64 = 1 << 20;
+
 /// A scene file that could not be read or is wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -335,10 +338,14 @@ fn default_seed() -> u64 {
     1
 }
 
+/// Drops when the scene gives neither `rain.count` nor `rain.rate_mm_h` (with or without a
+/// `[rain]` table).
+pub const DEFAULT_DROP_COUNT: u64 = 10_000;
+
 impl Default for RainSpec {
     fn default() -> Self {
         RainSpec {
-            count: Some(10_000),
+            count: None,
             rate_mm_h: None,
             diameter_mm: default_diameter(),
             near: default_near(),
@@ -437,7 +444,7 @@ pub enum Depth {
 impl Scene {
     /// Reads and validates a scene file.
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        let text = crate::files::read_input_text(path, MAX_SCENE_BYTES).map_err(|source| SceneError::Io {
             path: path.to_path_buf(),
             source,
         })?;
@@ -455,8 +462,9 @@ impl Scene {
             line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
             message: e.message().trim().to_string(),
         })?;
-        scene
-            .validate()
+        check_array_lengths(text)
+            .map_or(Ok(()), Err)
+            .and_then(|()| scene.validate())
             .map_err(|(key, message)| SceneError::Invalid {
                 path: path.to_path_buf(),
                 line: key_line(text, &key).unwrap_or(1),
@@ -565,7 +573,7 @@ impl Scene {
                     u64::MAX
                 }
             }
-            (None, None) => 0,
+            (None, None) => DEFAULT_DROP_COUNT,
         }
     }
 
@@ -875,8 +883,15 @@ impl Scene {
             }
             _ => {}
         }
-        if pl.count == Some(0) {
-            return bad("plate.count", "0: must be at least 1".into());
+        match pl.count {
+            Some(0) => return bad("plate.count", "0: must be at least 1".into()),
+            Some(n) if n > MAX_PLATE_FRAMES => {
+                return bad(
+                    "plate.count",
+                    format!("{n}: at most {MAX_PLATE_FRAMES} frames (11 hours at 24 fps)"),
+                );
+            }
+            _ => {}
         }
         if let Some(d) = &self.depth {
             match (&d.image, &d.folder) {
@@ -902,6 +917,9 @@ impl Scene {
 /// Largest `effects.blur.sigma` (pixels): a kernel of 301 taps.
 pub const MAX_BLUR_SIGMA: f64 = 50.0;
 
+/// Most frames a colour or still plate may be given.
+pub const MAX_PLATE_FRAMES: u64 = 1_000_000;
+
 /// Most particles a scene may ask for (a 64 MiB instance buffer at most).
 pub const MAX_PARTICLES: u64 = 1_000_000;
 
@@ -915,6 +933,47 @@ fn line_of(text: &str, pos: usize) -> usize {
 }
 
 /// Line of the dotted key (or of its closest existing parent) in the document.
+/// Keys holding fixed-length arrays, with their length. serde reads the first N elements
+/// of a longer TOML array and ignores the rest, so the length is checked on the document.
+const FIXED_ARRAYS: [(&str, usize); 6] = [
+    ("camera.pose.position", 3),
+    ("rain.diameter_mm", 2),
+    ("rain.extent", 2),
+    ("plate.color", 3),
+    ("effects.fog.color", 3),
+    ("effects.wind.velocity", 3),
+];
+
+/// The first key of [`FIXED_ARRAYS`] whose array has another length, with its message.
+fn check_array_lengths(text: &str) -> Option<(String, String)> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    'keys: for (key, n) in FIXED_ARRAYS {
+        let mut table = doc.get_ref();
+        let parts: Vec<&str> = key.split('.').collect();
+        for (i, part) in parts.iter().enumerate() {
+            let Some((_, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == *part) else {
+                continue 'keys;
+            };
+            if i + 1 == parts.len() {
+                if let Some(a) = v.get_ref().as_array()
+                    && a.len() != n
+                {
+                    return Some((
+                        key.to_string(),
+                        format!("{} values given; exactly {n} are needed", a.len()),
+                    ));
+                }
+                continue 'keys;
+            }
+            match v.get_ref().as_table() {
+                Some(t) => table = t,
+                None => continue 'keys,
+            }
+        }
+    }
+    None
+}
+
 fn key_line(text: &str, key: &str) -> Option<usize> {
     let doc = toml::de::DeTable::parse(text).ok()?;
     let mut table = doc.get_ref();

@@ -425,7 +425,11 @@ impl Plan {
                 rain.volume.size.iter().product::<f64>(),
                 scene.rain.diameter_mm
             ),
-            _ => "rain.count".to_string(),
+            (Some(_), _) => "rain.count".to_string(),
+            (None, None) => format!(
+                "the default count ({})",
+                crate::runtime::scene::DEFAULT_DROP_COUNT
+            ),
         };
         Ok((
             Plan {

@@ -113,7 +113,7 @@ pub fn load_set(folder: Option<&Path>) -> Result<(Atlas, u32), RuntimeError> {
                 .iter()
                 .map(|p| {
                     let bytes =
-                        std::fs::read(p).map_err(|e| bad(p, format!("cannot read: {e}")))?;
+                        crate::files::read_input(p, 64 << 20).map_err(|e| bad(p, format!("cannot read: {e}")))?;
                     decode(&bytes, p)
                 })
                 .collect::<Result<_, _>>()?
