@@ -100,6 +100,16 @@ pub enum ClipError {
         range: String,
         message: String,
     },
+    #[error(
+        "{path}: pixel ({x}, {y}) channel {channel} is {value:e}, beyond ±{MAX_SAMPLE:e}: not footage a camera records"
+    )]
+    SampleRange {
+        path: PathBuf,
+        value: f32,
+        x: usize,
+        y: usize,
+        channel: usize,
+    },
     #[error(transparent)]
     Image(#[from] ImageIoError),
 }
@@ -370,6 +380,7 @@ pub fn load_scan(
         .par_iter()
         .map(|path| {
             let img = imageio::read_rgb(path, options.encoding, options.limits)?;
+            check_sample_range(path, &img)?;
             progress.advance(1);
             if img.dim() != (height, width, 3) {
                 return Err(ClipError::SizeMismatch {
@@ -405,6 +416,24 @@ pub fn load_scan(
         digest: hex(&hasher.finalize()),
         encoding: options.encoding,
     })
+}
+
+/// Largest magnitude of a frame's sample the solver accepts. Linear HDR footage stays far
+/// below it (a 16-stop scene over a mid-grey of 0.18 peaks near 12,000); values such as
+/// 3e38 are not footage, and their squares overflow the energy to NaN (math.md §1).
+pub const MAX_SAMPLE: f32 = 1e6;
+
+fn check_sample_range(path: &Path, img: &Array3<f32>) -> Result<(), ClipError> {
+    match img.indexed_iter().find(|(_, v)| v.abs() > MAX_SAMPLE) {
+        None => Ok(()),
+        Some(((y, x, c), v)) => Err(ClipError::SampleRange {
+            path: path.to_path_buf(),
+            value: *v,
+            x,
+            y,
+            channel: c,
+        }),
+    }
 }
 
 /// Lower-case hex of a byte string.

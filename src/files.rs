@@ -278,15 +278,14 @@ pub fn resolve_links(path: &Path) -> io::Result<PathBuf> {
 pub fn check_overlap(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<(), PathError> {
     let outs: Vec<(&str, &Path, PathBuf)> =
         outputs.iter().map(|(r, p)| (*r, *p, absolute(p))).collect();
-    let overlap = |role: &str, output: &Path, relation, input_role: &str, input: &Path| {
-        PathError::Overlap {
+    let overlap =
+        |role: &str, output: &Path, relation, input_role: &str, input: &Path| PathError::Overlap {
             role: role.to_string(),
             output: output.to_path_buf(),
             relation,
             input_role: input_role.to_string(),
             input: input.to_path_buf(),
-        }
-    };
+        };
     for (role, out, out_abs) in &outs {
         for (in_role, input) in inputs {
             let in_abs = absolute(input);
@@ -305,7 +304,13 @@ pub fn check_overlap(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
     for (i, (role, out, a)) in outs.iter().enumerate() {
         for (other_role, other, b) in &outs[i + 1..] {
             if a == b || a.starts_with(b) || b.starts_with(a) {
-                return Err(overlap(role, out, "in the same place as", other_role, other));
+                return Err(overlap(
+                    role,
+                    out,
+                    "in the same place as",
+                    other_role,
+                    other,
+                ));
             }
         }
     }

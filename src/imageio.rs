@@ -163,29 +163,37 @@ fn decode_limited(
     l.max_alloc = Some(limits.max_alloc);
     reader.limits(l);
     let img = reader.decode().map_err(|e| map_decode(path, e))?;
-    if format == image::ImageFormat::Jpeg {
-        check_jpeg_complete(path)?;
+    if matches!(format, image::ImageFormat::Jpeg | image::ImageFormat::Png) {
+        check_complete(path, format)?;
     }
     Ok((img, format))
 }
 
-/// JPEG decoders fill a truncated scan with grey and succeed; a truncated frame must be an
-/// error instead. A complete file has an end-of-image marker (FF D9) after its last
-/// start-of-scan (FF DA): inside entropy-coded data FF is always followed by 00 (stuffing)
-/// or a restart marker D0–D7, so FF D9 there can only be the real end.
-fn check_jpeg_complete(path: &Path) -> Result<(), ImageIoError> {
-    let bytes = crate::files::read_input(path, DEFAULT_MAX_ALLOC).map_err(|e| ImageIoError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
-    let complete = last_sos.is_some_and(|i| bytes[i..].windows(2).any(|w| w == [0xFF, 0xD9]));
+/// Decoders of JPEG and PNG succeed on some truncated files (JPEG fills a cut scan with
+/// grey; PNG ignores a missing end chunk); a truncated frame must be an error instead.
+/// A complete JPEG has an end-of-image marker (FF D9) after its last start-of-scan
+/// (FF DA): inside entropy-coded data FF is always followed by 00 (stuffing) or a restart
+/// marker D0–D7, so FF D9 there can only be the real end. A complete PNG ends with its
+/// IEND chunk, whose CRC is fixed (AE 42 60 82).
+fn check_complete(path: &Path, format: image::ImageFormat) -> Result<(), ImageIoError> {
+    let bytes =
+        crate::files::read_input(path, DEFAULT_MAX_ALLOC).map_err(|e| ImageIoError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+    let complete = if format == image::ImageFormat::Jpeg {
+        let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+        last_sos.is_some_and(|i| bytes[i..].windows(2).any(|w| w == [0xFF, 0xD9]))
+    } else {
+        const IEND: [u8; 8] = [b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82];
+        bytes.windows(8).rev().take(4096).any(|w| w == IEND)
+    };
     if complete {
         Ok(())
     } else {
         Err(ImageIoError::Corrupt {
             path: path.to_path_buf(),
-            message: "the JPEG ends before its end-of-image marker (truncated)".into(),
+            message: "the file ends before its end marker (truncated)".into(),
         })
     }
 }

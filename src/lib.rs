@@ -6,8 +6,8 @@
 //! holding the physics that both the baker and the runtime share.
 
 pub mod atomic;
-pub mod budget;
 pub mod bake;
+pub mod budget;
 pub mod clip;
 pub mod files;
 pub mod imageio;

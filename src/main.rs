@@ -386,7 +386,12 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         settings.optics.ior = parse_ior(s)?;
     }
     if let Some(n) = a.orders {
-        check_range("--orders", n as f64, 1.0, rainbake::light::MAX_ORDERS as f64)?;
+        check_range(
+            "--orders",
+            n as f64,
+            1.0,
+            rainbake::light::MAX_ORDERS as f64,
+        )?;
         settings.optics.orders = n;
     }
     if let Some(l) = a.bands {
@@ -439,7 +444,8 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
-    let scan = rainbake::clip::scan(&a.clip, &options).map_err(|e| Failure::Input(e.to_string()))?;
+    let scan =
+        rainbake::clip::scan(&a.clip, &options).map_err(|e| Failure::Input(e.to_string()))?;
     let budget = a
         .memory_budget
         .unwrap_or_else(rainbake::budget::default_budget);
@@ -547,7 +553,12 @@ fn default_pack_path(clip: &std::path::Path) -> PathBuf {
 
 fn optics(a: OpticsArgs) -> Result<(), Failure> {
     check_range("--ior", a.ior, 1.000_001, 4.0)?;
-    check_range("--orders", a.orders as f64, 1.0, rainbake::light::MAX_ORDERS as f64)?;
+    check_range(
+        "--orders",
+        a.orders as f64,
+        1.0,
+        rainbake::light::MAX_ORDERS as f64,
+    )?;
     check_range("--bands", a.bands as f64, 1.0, 16.0)?;
     if let Some(path) = &a.plot {
         check_extension(path, &["png"], "--plot")?;
@@ -685,7 +696,10 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
 
 /// The render's outputs (the frames folder, the particle dump) may not replace anything
 /// rainbake did not write, nor lie inside or around any of its inputs.
-fn check_render_paths(a: &RenderArgs, scene: &rainbake::runtime::scene::Scene) -> Result<(), Failure> {
+fn check_render_paths(
+    a: &RenderArgs,
+    scene: &rainbake::runtime::scene::Scene,
+) -> Result<(), Failure> {
     use rainbake::files::{OutputKind, check_output, check_overlap};
     check_output(&a.out, OutputKind::Folder, false).map_err(input_failure)?;
     let mut outputs = vec![("frames folder", a.out.as_path())];

@@ -537,8 +537,9 @@ pub enum PlotError {
 /// font8x8 glyphs blitted into the buffer, so no font file is needed.
 /// θ samples of [`plot_distribution`]'s curves.
 const PLOT_SAMPLES: usize = 1800;
-/// Most θ_n evaluations a plot may cost (about ten seconds on one core).
-pub const MAX_PLOT_EVALUATIONS: f64 = 2e9;
+/// Most θ_n evaluations a plot may cost (a few seconds on one core in a release build;
+/// 1e9 took 43 s in a debug build).
+pub const MAX_PLOT_EVALUATIONS: f64 = 3e8;
 
 /// The monotone branches [`Distribution::new`] would build: per order, one per fold of the
 /// unfolded angle over each side of the caustic, plus one. Near p = 1 the angle of order

@@ -302,7 +302,11 @@ fn validate_light(
             crate::light::MAX_ORDERS
         )));
     }
-    if let Some(p) = o.ior.iter().find(|p| !(p.is_finite() && **p > 1.0 && **p <= 4.0)) {
+    if let Some(p) = o
+        .ior
+        .iter()
+        .find(|p| !(p.is_finite() && **p > 1.0 && **p <= 4.0))
+    {
         return Err(bad(format!(
             "index of refraction {p} is outside (1, 4], which optics refuses"
         )));

@@ -118,7 +118,10 @@ fn check_budget(
         format!("{} drops", rain.count),
         rain.count as f64 * (3.0 * per_quad + per_quad + 16.0),
     )
-    .add(format!("{splats} splatters"), splats as f64 * 3.0 * per_quad)
+    .add(
+        format!("{splats} splatters"),
+        splats as f64 * 3.0 * per_quad,
+    )
     .add(
         format!("frame buffers at {}×{}", camera.width, camera.height),
         RENDER_BYTES_PER_PIXEL * px,
@@ -128,7 +131,8 @@ fn check_budget(
         3.0 * 4.0 * pack.light.table.data.len() as f64,
     )
     .add("the program", 64.0 * (1u64 << 20) as f64);
-    e.check(budget, "this render").map_err(RuntimeError::Budget)?;
+    e.check(budget, "this render")
+        .map_err(RuntimeError::Budget)?;
     let cell = (pack.atlas.cell_width, pack.atlas.cell_height);
     let (quads, _) = particles::quads(rain, camera, shapes, cell, 0);
     let mut fragments: f64 = quads

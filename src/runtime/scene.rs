@@ -444,9 +444,11 @@ pub enum Depth {
 impl Scene {
     /// Reads and validates a scene file.
     pub fn load(path: &Path) -> Result<Scene, SceneError> {
-        let text = crate::files::read_input_text(path, MAX_SCENE_BYTES).map_err(|source| SceneError::Io {
-            path: path.to_path_buf(),
-            source,
+        let text = crate::files::read_input_text(path, MAX_SCENE_BYTES).map_err(|source| {
+            SceneError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
         })?;
         let mut scene = Scene::parse(&text, path)?;
         let base = path.parent().unwrap_or(Path::new("")).to_path_buf();
@@ -457,14 +459,22 @@ impl Scene {
     /// Parses and validates scene text; `path` names the file in errors. Paths stay as
     /// written.
     pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
+        // Array lengths first: serde's own complaint about a short array names no key.
+        if let Some((key, message)) = check_array_lengths(text) {
+            return Err(SceneError::Invalid {
+                path: path.to_path_buf(),
+                line: key_line(text, &key).unwrap_or(1),
+                key,
+                message,
+            });
+        }
         let scene: Scene = toml::from_str(text).map_err(|e| SceneError::Parse {
             path: path.to_path_buf(),
             line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
             message: e.message().trim().to_string(),
         })?;
-        check_array_lengths(text)
-            .map_or(Ok(()), Err)
-            .and_then(|()| scene.validate())
+        scene
+            .validate()
             .map_err(|(key, message)| SceneError::Invalid {
                 path: path.to_path_buf(),
                 line: key_line(text, &key).unwrap_or(1),

@@ -112,8 +112,8 @@ pub fn load_set(folder: Option<&Path>) -> Result<(Atlas, u32), RuntimeError> {
             files
                 .iter()
                 .map(|p| {
-                    let bytes =
-                        crate::files::read_input(p, 64 << 20).map_err(|e| bad(p, format!("cannot read: {e}")))?;
+                    let bytes = crate::files::read_input(p, 64 << 20)
+                        .map_err(|e| bad(p, format!("cannot read: {e}")))?;
                     decode(&bytes, p)
                 })
                 .collect::<Result<_, _>>()?

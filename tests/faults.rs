@@ -1,0 +1,730 @@
+//! The fault corpus: what a hostile user, a kill or a broken pipe does to rainbake. Each
+//! test is one class of fault; every one runs the real binary and checks both the exit
+//! code and that nothing the user had was damaged.
+
+mod common;
+
+use common::rainbake;
+use std::ffi::OsStr;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+
+fn os(s: &str) -> &OsStr {
+    OsStr::new(s)
+}
+
+/// A small clip: 6 frames of the sample clip, copied so tests can put things beside it.
+fn clip_in(dir: &Path) -> PathBuf {
+    let clip = dir.join("clip");
+    fs::create_dir_all(&clip).unwrap();
+    for i in 1..=6 {
+        let src = common::sample_frame_path(i);
+        fs::copy(&src, clip.join(src.file_name().unwrap())).unwrap();
+    }
+    clip
+}
+
+/// Fast settings: a small transfer table.
+const FAST: [&str; 3] = ["--table-resolution", "8", "-q"];
+
+fn extract(clip: &Path, pack: &Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args: Vec<&OsStr> = vec![os("extract"), clip.as_os_str(), os("-o"), pack.as_os_str()];
+    args.extend(FAST.iter().map(|s| os(s)));
+    args.extend(extra.iter().map(|s| os(s)));
+    rainbake(&args)
+}
+
+fn extract_env(clip: &Path, pack: &Path, extra: &[&str], env: &[(&str, &str)]) -> i32 {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rainbake"));
+    c.arg("extract").arg(clip).arg("-o").arg(pack);
+    c.args(&FAST).args(extra);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let out = c.output().unwrap();
+    // A SIGKILL has no exit code.
+    out.status.code().unwrap_or(-9)
+}
+
+/// A pack built once for the tests that only read one.
+fn shared_pack() -> &'static Path {
+    static P: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &P.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        let clip = clip_in(d.path());
+        let pack = d.path().join("shared.rainpack");
+        let (code, _, err) = extract(&clip, &pack, &[]);
+        assert_eq!(code, 0, "{err}");
+        (d, pack)
+    })
+    .1
+}
+
+/// Leftover temporary names beside `target`.
+fn leftovers(target: &Path) -> Vec<String> {
+    let name = format!(
+        ".{}.rainbake-",
+        target.file_name().unwrap().to_string_lossy()
+    );
+    fs::read_dir(target.parent().unwrap())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&name))
+        .collect()
+}
+
+fn strokes_setting(pack: &Path) -> u64 {
+    let m: serde_json::Value =
+        serde_json::from_slice(&fs::read(pack.join("manifest.json")).unwrap()).unwrap();
+    m["settings"]["strokes"]["count"].as_u64().unwrap()
+}
+
+#[test]
+fn outputs_that_are_not_ours_are_refused_and_left_as_they_were() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    // A folder holding the user's work.
+    let x = d.path().join("x");
+    fs::create_dir_all(x.join("sub")).unwrap();
+    fs::write(x.join("sub/data.txt"), "precious").unwrap();
+    let (code, _, err) = extract(&clip, &x, &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("sub") && err.contains("--force"), "{err}");
+    assert_eq!(
+        fs::read_to_string(x.join("sub/data.txt")).unwrap(),
+        "precious"
+    );
+    // The clip itself, a folder inside it, and its parent: refused even with --force.
+    for target in [
+        clip.clone(),
+        clip.join("p.rainpack"),
+        d.path().to_path_buf(),
+    ] {
+        let (code, _, err) = extract(&clip, &target, &["--force"]);
+        assert_eq!(code, 2, "{}: {err}", target.display());
+        assert!(err.contains("clip"), "{err}");
+    }
+    assert_eq!(
+        fs::read_dir(&clip).unwrap().count(),
+        6,
+        "the frames are all there"
+    );
+    // A regular file: refused, untouched, and not moved aside.
+    let f = d.path().join("f.rainpack");
+    fs::write(&f, "mine").unwrap();
+    let (code, _, err) = extract(&clip, &f, &[]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(fs::read_to_string(&f).unwrap(), "mine");
+    assert!(leftovers(&f).is_empty());
+    // --force replaces it with a pack that loads.
+    let (code, _, err) = extract(&clip, &f, &["--force"]);
+    assert_eq!(code, 0, "{err}");
+    rainbake::pack::Pack::load(&f).unwrap();
+    // A pack rainbake wrote is replaced without --force.
+    let (code, _, err) = extract(&clip, &f, &["--strokes", "4"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(strokes_setting(&f), 4);
+    // A report that is a folder is refused before any work.
+    let (code, _, err) = extract(
+        &clip,
+        &d.path().join("q.rainpack"),
+        &["--report", x.to_str().unwrap()],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(!d.path().join("q.rainpack").exists());
+}
+
+#[test]
+fn symlinks_are_written_through_and_special_files_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let real = d.path().join("real.json");
+    fs::write(&real, "{}").unwrap();
+    let link = d.path().join("link.json");
+    std::os::unix::fs::symlink("real.json", &link).unwrap();
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &["--report", link.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink(),
+        "the link stays"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&fs::read(&real).unwrap()).unwrap();
+    assert_eq!(
+        v["frames"], 6,
+        "the report went into the file the link names"
+    );
+    // A device and a FIFO are never written over.
+    let fifo = d.path().join("pipe.json");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    for special in [fifo.as_path(), Path::new("/dev/null")] {
+        let (code, _, err) = extract(
+            &clip,
+            &pack,
+            &["--report", special.to_str().unwrap(), "--force"],
+        );
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("FIFO") || err.contains("device"), "{err}");
+    }
+    // --plot with another extension than .png is refused, not written as PNG bytes.
+    let (code, _, err) = rainbake(&[
+        os("optics"),
+        os("--plot"),
+        d.path().join("x.jpg").as_os_str(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(!d.path().join("x.jpg").exists());
+}
+
+/// Kills the extract at every file-system step of the pack swap and checks that the target
+/// holds the old pack or the new one after each kill (with the exchange), or that the next
+/// run restores the old one (the documented fallback's gap), and that a clean run leaves
+/// no temporary folder behind.
+fn kill_at_every_step(fallback: bool) {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &["--strokes", "3"]);
+    assert_eq!(code, 0, "{err}");
+    let mode = if fallback { "1" } else { "0" };
+    let mut completed = false;
+    for step in 1..40 {
+        let s = step.to_string();
+        let env = [
+            ("RAINBAKE_FAULT_STEP", s.as_str()),
+            ("RAINBAKE_NO_EXCHANGE", mode),
+        ];
+        let code = extract_env(&clip, &pack, &["--strokes", "5"], &env);
+        if code == 0 {
+            completed = true;
+            assert_eq!(strokes_setting(&pack), 5);
+            break;
+        }
+        assert_eq!(code, -9, "step {step}: killed");
+        if pack.exists() {
+            let strokes = strokes_setting(&pack);
+            assert!(strokes == 3 || strokes == 5, "step {step}: {strokes}");
+            rainbake::pack::Pack::load(&pack).unwrap();
+        } else {
+            // Only the fallback has a gap, and it leaves the old pack aside.
+            assert!(
+                fallback,
+                "step {step}: no pack at the target with the exchange"
+            );
+            assert!(
+                leftovers(&pack).iter().any(|n| n.contains("-old-")),
+                "step {step}"
+            );
+            // The next run, even one killed at its first step, restores it first.
+            let env = [("RAINBAKE_FAULT_STEP", "1"), ("RAINBAKE_NO_EXCHANGE", mode)];
+            assert_eq!(extract_env(&clip, &pack, &[], &env), -9);
+            assert_eq!(
+                strokes_setting(&pack),
+                3,
+                "step {step}: the old pack is back"
+            );
+        }
+        // Put the old pack back for the next step.
+        let (code, _, err) = extract(&clip, &pack, &["--strokes", "3"]);
+        assert_eq!(code, 0, "{err}");
+        assert!(
+            leftovers(&pack).iter().all(|n| n.ends_with("-lock")),
+            "{:?}",
+            leftovers(&pack)
+        );
+    }
+    assert!(completed, "the swap has fewer than 40 steps");
+    assert!(leftovers(&pack).is_empty(), "{:?}", leftovers(&pack));
+}
+
+#[test]
+fn a_kill_at_any_step_leaves_the_old_pack_or_the_new_one() {
+    kill_at_every_step(false);
+}
+
+#[test]
+fn a_kill_in_the_fallback_swap_is_recovered_by_the_next_run() {
+    kill_at_every_step(true);
+}
+
+#[test]
+fn leftovers_of_dead_runs_are_removed_and_live_ones_kept() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    // pid 0x7ffffff0 is above Linux's pid_max (at most 2^22), so it cannot be alive.
+    let dead = d.path().join(".p.rainpack.rainbake-tmp-2147483632-0");
+    let live = d
+        .path()
+        .join(format!(".p.rainpack.rainbake-tmp-{}-0", std::process::id()));
+    for t in [&dead, &live] {
+        fs::create_dir(t).unwrap();
+        fs::write(t.join("light.bin"), vec![0u8; 1000]).unwrap();
+    }
+    let (code, _, err) = extract(&clip, &pack, &[]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!dead.exists(), "a dead run's folder is removed");
+    assert!(live.exists(), "a live process's folder is kept");
+}
+
+#[test]
+fn a_second_writer_of_one_pack_stops_with_a_message() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    {
+        let _held = rainbake::atomic::TargetLock::acquire(&pack).unwrap();
+        let (code, _, err) = extract(&clip, &pack, &[]);
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains("another rainbake") && err.contains(&std::process::id().to_string()),
+            "{err}"
+        );
+        assert!(!pack.exists());
+    }
+    // Two at once: each either wins or says why not; one pack, nothing orphaned.
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_rainbake"))
+            .arg("extract")
+            .arg(&clip)
+            .arg("-o")
+            .arg(&pack)
+            .args(&FAST)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    let outs = [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()];
+    assert!(outs.iter().any(|o| o.status.success()));
+    for o in &outs {
+        if !o.status.success() {
+            assert!(String::from_utf8_lossy(&o.stderr).contains("another rainbake"));
+        }
+    }
+    rainbake::pack::Pack::load(&pack).unwrap();
+    assert!(leftovers(&pack).is_empty(), "{:?}", leftovers(&pack));
+}
+
+#[test]
+fn an_unloadable_pack_is_refused_before_work_and_the_old_one_stays() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &["--strokes", "3"]);
+    assert_eq!(code, 0, "{err}");
+    // A table the loader would refuse (above its byte limit) is refused up front.
+    let (code, _, err) = rainbake(&[
+        os("extract"),
+        clip.as_os_str(),
+        os("-o"),
+        pack.as_os_str(),
+        os("--table-resolution"),
+        os("1024"),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("largest resolution"), "{err}");
+    assert_eq!(strokes_setting(&pack), 3);
+}
+
+#[test]
+fn a_closed_or_full_stdout_never_panics() {
+    for args in [
+        vec!["optics"],
+        vec!["optics", "--json"],
+        vec!["inspect", shared_pack().to_str().unwrap()],
+    ] {
+        // The reader closes its end at once.
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            out.stderr.is_empty(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // A full device: exit 1 with a message.
+        let full = fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+            .args(&args)
+            .stdout(full)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("standard output"));
+    }
+}
+
+#[test]
+fn work_above_the_memory_budget_is_refused_with_what_it_needs() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &["--memory-budget", "8M"]);
+    assert_eq!(code, 2, "{err}");
+    // 6 frames of 320×240 at 32 bytes per pixel-frame (14.7 MB) plus the program: above 8M.
+    assert!(
+        err.contains("would need about") && err.contains("6 frames of 320×240"),
+        "{err}"
+    );
+    assert!(!pack.exists());
+    let scene = d.path().join("s.toml");
+    fs::write(
+        &scene,
+        "[camera]\nwidth = 16384\nheight = 16384\nhfov_deg = 40\n[rain]\ncount = 1000000\n[plate]\ncolor = [0.1, 0.1, 0.1]\n",
+    )
+    .unwrap();
+    let frames = d.path().join("frames");
+    let (code, _, err) = rainbake(&[
+        os("render"),
+        shared_pack().as_os_str(),
+        os("--scene"),
+        scene.as_os_str(),
+        os("--out"),
+        frames.as_os_str(),
+        os("--device"),
+        os("cpu"),
+        os("--memory-budget"),
+        os("1G"),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    // 16384² × 156 bytes = 39 GiB of frame buffers.
+    assert!(err.contains("frame buffers at 16384×16384"), "{err}");
+    assert!(!frames.exists());
+}
+
+/// Runs with a deadline: a hang is a failure, not a stuck test suite.
+fn run_with_deadline(args: &[&OsStr], secs: u64) -> (i32, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            use std::io::Read;
+            child
+                .stderr
+                .take()
+                .unwrap()
+                .read_to_string(&mut err)
+                .unwrap();
+            return (status.code().unwrap_or(-1), err);
+        }
+        if t0.elapsed().as_secs() > secs {
+            let _ = child.kill();
+            panic!("{args:?} hung for {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn fifos_and_costly_numbers_are_refused_without_hanging() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let fifo = clip.join("frame_9999.png");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let pack = d.path().join("p.rainpack");
+    let (code, err) = run_with_deadline(
+        &[
+            os("extract"),
+            clip.as_os_str(),
+            os("-o"),
+            pack.as_os_str(),
+            os("-q"),
+        ],
+        60,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("frame_9999.png") && err.contains("FIFO"),
+        "{err}"
+    );
+    // A FIFO where a pack's atlas should be.
+    let bad_pack = d.path().join("fifo.rainpack");
+    fs::create_dir(&bad_pack).unwrap();
+    for f in ["manifest.json", "light.bin"] {
+        fs::copy(shared_pack().join(f), bad_pack.join(f)).unwrap();
+    }
+    assert!(
+        Command::new("mkfifo")
+            .arg(bad_pack.join("atlas.png"))
+            .status()
+            .unwrap()
+            .success()
+    );
+    let (code, err) = run_with_deadline(&[os("inspect"), bad_pack.as_os_str()], 60);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("atlas.png") && err.contains("FIFO"), "{err}");
+    // atlas.png as a folder says so, not "missing".
+    fs::remove_file(bad_pack.join("atlas.png")).unwrap();
+    fs::create_dir(bad_pack.join("atlas.png")).unwrap();
+    let (code, err) = run_with_deadline(&[os("inspect"), bad_pack.as_os_str()], 60);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("a folder") && !err.contains("missing"),
+        "{err}"
+    );
+    // Optics near p = 1 with many orders: every order folds ~n times, so a plot would take
+    // minutes; it is refused up front.
+    let plot = d.path().join("d.png");
+    let (code, err) = run_with_deadline(
+        &[
+            os("optics"),
+            os("--ior"),
+            os("1.000001"),
+            os("--orders"),
+            os("100"),
+            os("--plot"),
+            plot.as_os_str(),
+        ],
+        60,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("branches"), "{err}");
+    assert!(!plot.exists());
+    // A 0.001° lens makes every near drop fill the frame.
+    let scene = d.path().join("s.toml");
+    fs::write(
+        &scene,
+        "[camera]\nwidth = 320\nheight = 240\nhfov_deg = 0.001\n[rain]\ncount = 10000\n[plate]\ncolor = [0.2, 0.2, 0.2]\n",
+    )
+    .unwrap();
+    let out = d.path().join("frames");
+    let (code, err) = run_with_deadline(
+        &[
+            os("render"),
+            shared_pack().as_os_str(),
+            os("--scene"),
+            scene.as_os_str(),
+            os("--out"),
+            out.as_os_str(),
+            os("--device"),
+            os("cpu"),
+        ],
+        60,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("full frames"), "{err}");
+}
+
+#[test]
+fn truncated_images_are_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let img = image::RgbImage::from_fn(64, 48, |x, y| {
+        image::Rgb([(x * 4) as u8, (y * 5) as u8, 90])
+    });
+    for (name, format) in [
+        ("a.jpg", image::ImageFormat::Jpeg),
+        ("a.png", image::ImageFormat::Png),
+    ] {
+        let mut bytes = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut bytes), format)
+            .unwrap();
+        let whole = d.path().join(format!("whole_{name}"));
+        fs::write(&whole, &bytes).unwrap();
+        let limits = rainbake::imageio::DecodeLimits::default();
+        let enc = rainbake::imageio::Encoding::Linear;
+        assert!(
+            rainbake::imageio::read_rgb(&whole, enc, limits).is_ok(),
+            "{name}"
+        );
+        for keep in [bytes.len() / 20, bytes.len() / 2, bytes.len() - 2] {
+            let cut = d.path().join(format!("cut_{keep}_{name}"));
+            fs::write(&cut, &bytes[..keep]).unwrap();
+            let e = rainbake::imageio::read_rgb(&cut, enc, limits)
+                .expect_err(name)
+                .to_string();
+            assert!(
+                e.contains("truncated") || e.contains("corrupt"),
+                "{name} {keep}: {e}"
+            );
+            assert_eq!(
+                e.matches(&*cut.display().to_string()).count(),
+                1,
+                "path once: {e}"
+            );
+        }
+    }
+}
+
+/// Rewrites `light.bin` with `edit` applied to its payload and a fixed-up checksum, so
+/// that only the values are wrong.
+fn forge_light(pack: &Path, edit: impl FnOnce(&mut rainbake::light::LightData)) -> PathBuf {
+    let d = tempfile::tempdir().unwrap().keep();
+    let out = d.join("forged.rainpack");
+    fs::create_dir(&out).unwrap();
+    for f in ["manifest.json", "atlas.png"] {
+        fs::copy(pack.join(f), out.join(f)).unwrap();
+    }
+    let mut light =
+        rainbake::pack::codec::decode_light(&fs::read(pack.join("light.bin")).unwrap()).unwrap();
+    edit(&mut light);
+    let bytes = rainbake::pack::codec::encode_light(&light).unwrap();
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&fs::read(pack.join("manifest.json")).unwrap()).unwrap();
+    m["light"]["bytes"] = bytes.len().into();
+    m["light"]["orders"] = light.optics.orders.into();
+    fs::write(out.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    fs::write(out.join("light.bin"), bytes).unwrap();
+    out
+}
+
+#[test]
+fn absurd_light_values_are_refused() {
+    let cases: Vec<(&str, Box<dyn FnOnce(&mut rainbake::light::LightData)>)> = vec![
+        ("transfer table value", Box::new(|l| l.table.data[5] = 1e30)),
+        (
+            "environment coefficient",
+            Box::new(|l| l.env_sh[0][0] = f32::INFINITY),
+        ),
+        ("zonal coefficient", Box::new(|l| l.zonal[1][2] = 1e300)),
+        ("orders", Box::new(|l| l.optics.orders = 1000)),
+        ("power_kept", Box::new(|l| l.power_kept[0] = 7.0)),
+    ];
+    for (what, edit) in cases {
+        let forged = forge_light(shared_pack(), edit);
+        let (code, _, err) = rainbake(&[os("inspect"), forged.as_os_str()]);
+        assert_eq!(code, 2, "{what}: {err}");
+        assert!(err.contains(what), "{what}: {err}");
+        assert!(err.contains("light.bin"), "{err}");
+    }
+    // The untouched values pass the same bounds.
+    let same = forge_light(shared_pack(), |_| {});
+    assert_eq!(rainbake(&[os("inspect"), same.as_os_str()]).0, 0);
+}
+
+fn scene_error(text: &str) -> String {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("s.toml");
+    fs::write(&p, text).unwrap();
+    match rainbake::runtime::scene::Scene::load(&p) {
+        Ok(_) => String::new(),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn scene_arrays_have_their_length_and_rain_one_default() {
+    let base = "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 40\n";
+    let e = scene_error(&format!(
+        "{base}[camera.pose]\nposition = [0.0, 0.0, 0.0, 5.0]\n[plate]\ncolor = [0.1, 0.1, 0.1]\n"
+    ));
+    assert!(
+        e.contains("camera.pose.position") && e.contains("4 values") && e.contains("line 6"),
+        "{e}"
+    );
+    let e = scene_error(&format!(
+        "{base}[rain]\ndiameter_mm = [1.0]\n[plate]\ncolor = [0.1, 0.1, 0.1]\n"
+    ));
+    assert!(e.contains("rain.diameter_mm"), "{e}");
+    let e = scene_error(&format!("{base}[plate]\ncolor = [0.1, 0.1, 0.1, 0.1]\n"));
+    assert!(e.contains("plate.color") && e.contains("exactly 3"), "{e}");
+    // No [rain] and a [rain] without a count: the same documented default.
+    let d = tempfile::tempdir().unwrap();
+    for (i, rain) in ["", "[rain]\nseed = 3\n"].iter().enumerate() {
+        let p = d.path().join(format!("s{i}.toml"));
+        fs::write(
+            &p,
+            format!("{base}{rain}[plate]\ncolor = [0.1, 0.1, 0.1]\n"),
+        )
+        .unwrap();
+        let s = rainbake::runtime::scene::Scene::load(&p).unwrap();
+        assert_eq!(
+            s.drop_count(),
+            rainbake::runtime::scene::DEFAULT_DROP_COUNT,
+            "{rain}"
+        );
+        assert_eq!(s.drop_count(), 10_000);
+    }
+    // A plate count that would size a vector of a trillion frames.
+    let e = scene_error(&format!(
+        "{base}[plate]\ncolor = [0.1, 0.1, 0.1]\ncount = 1000000000000\n"
+    ));
+    assert!(e.contains("plate.count"), "{e}");
+}
+
+#[test]
+fn manifest_errors_name_the_key() {
+    let d = tempfile::tempdir().unwrap();
+    let pack = d.path().join("m.rainpack");
+    fs::create_dir(&pack).unwrap();
+    for f in ["atlas.png", "light.bin"] {
+        fs::copy(shared_pack().join(f), pack.join(f)).unwrap();
+    }
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&fs::read(shared_pack().join("manifest.json")).unwrap()).unwrap();
+    m["strokes"][2]["peak_alpha"] = "bright".into();
+    fs::write(pack.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    let (code, _, err) = rainbake(&[os("inspect"), pack.as_os_str()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("strokes[2].peak_alpha"), "{err}");
+    assert_eq!(err.matches("manifest.json").count(), 1, "path once: {err}");
+}
+
+#[test]
+fn an_extreme_pixel_gives_a_pack_that_loads_or_a_clear_error() {
+    use rainbake::imageio::{self, DecodeLimits, Encoding};
+    let d = tempfile::tempdir().unwrap();
+    for (k, value) in [(0, 3.0e38f32), (1, 1.0e20), (2, 65504.0)] {
+        let clip = d.path().join(format!("exr{k}"));
+        fs::create_dir(&clip).unwrap();
+        for i in 1..=6 {
+            let mut img = imageio::read_rgb(
+                &common::sample_frame_path(i),
+                Encoding::Linear,
+                DecodeLimits::default(),
+            )
+            .unwrap();
+            if i == 3 {
+                img[[40, 50, 0]] = value;
+            }
+            imageio::write_exr_rgb(&clip.join(format!("f{i}.exr")), &img).unwrap();
+        }
+        let pack = d.path().join(format!("p{k}.rainpack"));
+        let (code, out, err) = extract(&clip, &pack, &[]);
+        if code == 0 {
+            rainbake::pack::Pack::load(&pack).unwrap();
+            assert!(!out.contains("NaN"), "{out}");
+        } else {
+            assert_eq!(code, 2, "{value}: {err}");
+            assert!(err.contains("f3.exr"), "{value}: {err}");
+        }
+    }
+}
