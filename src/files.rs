@@ -108,6 +108,13 @@ pub fn read_input_text(path: &Path, limit: u64) -> io::Result<String> {
         .map_err(|_| io::Error::new(io::ErrorKind::InvalidData, "not UTF-8 text"))
 }
 
+/// `message` without a leading "`path`: ", for wrapping an error that already names the
+/// file in one that names it too (so a message gives the path once).
+pub fn strip_path(path: &Path, message: &str) -> String {
+    let prefix = format!("{}: ", path.display());
+    message.strip_prefix(&prefix).unwrap_or(message).to_string()
+}
+
 /// `path` made absolute and free of `.`/`..`, with symlinks resolved as far as the path
 /// exists (the missing tail is appended as written). Two spellings of one place compare
 /// equal, which [`check_overlap`] relies on.

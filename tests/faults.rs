@@ -728,3 +728,261 @@ fn an_extreme_pixel_gives_a_pack_that_loads_or_a_clear_error() {
         }
     }
 }
+
+/// Every entry under `dir`, recursively (to find anything a run wrote where it should not).
+fn tree(dir: &Path) -> std::collections::BTreeSet<PathBuf> {
+    let mut out = std::collections::BTreeSet::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                stack.push(p.clone());
+            }
+            out.insert(p);
+        }
+    }
+    out
+}
+
+/// Random values for a scene: ordinary, or (when `hostile`) now and then at an edge or
+/// absurd. Half the scenes (odd seeds) are not hostile, so the render path itself is
+/// fuzzed as well as the checks in front of it.
+struct Gen {
+    r: common::Rng,
+    hostile: bool,
+}
+
+impl Gen {
+    fn num(&mut self, lo: f64, hi: f64) -> String {
+        let pick = if self.hostile {
+            self.r.next_u64() % 6
+        } else {
+            5
+        };
+        match pick {
+            0 => ["0", "-1", "1e308", "-0.0", "1e-300", "nan", "inf"]
+                [(self.r.next_u64() % 7) as usize]
+                .into(),
+            1 => format!("{}", (self.r.next_u64() % 100_000_000) as i64),
+            _ => format!("{:.4}", self.r.range(lo, hi)),
+        }
+    }
+
+    fn array(&mut self, n: usize, lo: f64, hi: f64) -> String {
+        let len = if self.hostile && self.r.uniform() < 0.2 {
+            (self.r.next_u64() % 5) as usize
+        } else {
+            n
+        };
+        let v: Vec<String> = (0..len).map(|_| self.num(lo, hi)).collect();
+        format!("[{}]", v.join(", "))
+    }
+
+    fn maybe(&mut self, p: f64) -> bool {
+        self.r.uniform() < p
+    }
+}
+
+/// A random scene: every table the format knows, each present or not, with values from
+/// ordinary to absurd, and now and then a key that does not exist.
+fn random_scene(seed: u64, dir: &Path) -> String {
+    let mut g = Gen {
+        r: common::Rng(seed),
+        hostile: seed % 2 == 0,
+    };
+    let mut s = String::new();
+    let dims = if g.hostile {
+        ["64", "48", "1", "0", "16384", "100000"]
+    } else {
+        ["64", "48", "96", "32", "80", "1"]
+    };
+    let w = dims[(g.r.next_u64() % 6) as usize];
+    let h = dims[(g.r.next_u64() % 6) as usize];
+    s += &format!(
+        "[camera]\nwidth = {w}\nheight = {h}\nexposure_s = {}\n",
+        g.num(0.0, 0.05)
+    );
+    if g.maybe(0.9) {
+        s += &format!("hfov_deg = {}\n", g.num(5.0, 120.0));
+    } else {
+        s += &format!(
+            "[camera.intrinsics]\nfx = {}\nfy = {}\ncx = 32\ncy = 24\n",
+            g.num(20.0, 500.0),
+            g.num(20.0, 500.0)
+        );
+    }
+    if g.maybe(0.5) {
+        s += &format!(
+            "[camera.pose]\nposition = {}\npitch_deg = {}\n",
+            g.array(3, -10.0, 10.0),
+            g.num(-60.0, 60.0)
+        );
+    }
+    if g.maybe(0.8) {
+        s += "[rain]\n";
+        match g.r.next_u64() % 3 {
+            0 => {
+                s += &format!(
+                    "count = {}\n",
+                    g.num(0.0, 3000.0).split('.').next().unwrap()
+                )
+            }
+            1 => s += &format!("rate_mm_h = {}\n", g.num(0.5, 20.0)),
+            _ => {}
+        }
+        let d0 = g.num(0.2, 1.0);
+        s += &format!(
+            "diameter_mm = [{d0}, {}]\nnear = {}\nfar = {}\n",
+            g.num(1.0, 4.0),
+            g.num(0.2, 2.0),
+            g.num(3.0, 20.0)
+        );
+    }
+    s += "[plate]\n";
+    match g.r.next_u64() % 4 {
+        0 => s += &format!("frames = \"{}\"\n", dir.join("nowhere").display()),
+        1 => s += &format!("frames = \"{}\"\n", common::sample_frame_path(1).display()),
+        _ => {
+            s += &format!(
+                "color = {}\ncount = {}\n",
+                g.array(3, 0.0, 1.0),
+                1 + g.r.next_u64() % 3
+            )
+        }
+    }
+    if g.maybe(0.3) {
+        s += &format!("[effects.blur]\nsigma = {}\n", g.num(0.3, 5.0));
+    }
+    if g.maybe(0.3) {
+        s += &format!(
+            "[effects.wind]\nvelocity = {}\ngust = {}\n",
+            g.array(3, -10.0, 10.0),
+            g.num(0.0, 1.0)
+        );
+    }
+    if g.maybe(0.3) {
+        s += &format!("[effects.darken]\namount = {}\n", g.num(0.0, 1.0));
+    }
+    if g.maybe(0.2) {
+        s += &format!(
+            "[effects.splatter]\nheight = {}\ndensity = {}\n",
+            g.num(0.5, 3.0),
+            g.num(0.0, 20.0)
+        );
+    }
+    if g.hostile && g.maybe(0.1) {
+        s += "[lighting]\nnonsense = 1\n";
+    }
+    s
+}
+
+fn render_in(dir: &Path, pack: &Path, scene: &Path) -> i32 {
+    let out = dir.join("frames");
+    let (code, err) = run_with_deadline(
+        &[
+            os("render"),
+            pack.as_os_str(),
+            os("--scene"),
+            scene.as_os_str(),
+            os("--out"),
+            out.as_os_str(),
+            os("--device"),
+            os("cpu"),
+            os("--frames"),
+            os("0-0"),
+            os("--memory-budget"),
+            os("1G"),
+            os("-q"),
+        ],
+        120,
+    );
+    assert!(
+        [0, 1, 2].contains(&code),
+        "exit {code} (101 is a panic, 134 an abort):\n{}\n{err}",
+        fs::read_to_string(scene).unwrap()
+    );
+    if code != 0 {
+        assert!(
+            err.starts_with("error: "),
+            "a failure explains itself: {err}"
+        );
+        let first = err.lines().next().unwrap_or("");
+        let path = first
+            .trim_start_matches("error: ")
+            .split(": ")
+            .next()
+            .unwrap_or("");
+        assert!(
+            path.is_empty() || first.matches(path).count() == 1,
+            "the path once: {first}"
+        );
+    }
+    code
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 40, failure_persistence: None, ..Default::default() })]
+
+    /// Random scenes: no panic, no abort, no hang, and nothing written outside the frames
+    /// folder (the only output the run names).
+    #[test]
+    fn random_scenes_fail_cleanly(seed in proptest::prelude::any::<u64>()) {
+        let d = tempfile::tempdir().unwrap();
+        let scene = d.path().join("s.toml");
+        fs::write(&scene, random_scene(seed, d.path())).unwrap();
+        let before = tree(d.path());
+        render_in(d.path(), shared_pack(), &scene);
+        let frames = d.path().join("frames");
+        let stray: Vec<_> = tree(d.path()).difference(&before).filter(|p| !p.starts_with(&frames)).cloned().collect();
+        proptest::prop_assert!(stray.is_empty(), "written outside the output: {stray:?}");
+    }
+
+    /// Packs with random damage (bytes flipped, files cut short, manifest values replaced by
+    /// absurd ones): inspect and render refuse them or work, never crash.
+    #[test]
+    fn mutated_packs_fail_cleanly(seed in proptest::prelude::any::<u64>()) {
+        let mut r = common::Rng(seed);
+        let d = tempfile::tempdir().unwrap();
+        let pack = d.path().join("m.rainpack");
+        fs::create_dir(&pack).unwrap();
+        for f in ["manifest.json", "atlas.png", "light.bin"] {
+            fs::copy(shared_pack().join(f), pack.join(f)).unwrap();
+        }
+        let victim = pack.join(["manifest.json", "atlas.png", "light.bin"][(r.next_u64() % 3) as usize]);
+        let mut bytes = fs::read(&victim).unwrap();
+        match r.next_u64() % 3 {
+            0 => bytes.truncate((r.next_u64() as usize) % bytes.len().max(1)),
+            1 => for _ in 0..1 + r.next_u64() % 8 {
+                let i = (r.next_u64() as usize) % bytes.len();
+                bytes[i] ^= 1 << (r.next_u64() % 8);
+            },
+            _ => {
+                let mut m: serde_json::Value = serde_json::from_slice(&fs::read(pack.join("manifest.json")).unwrap()).unwrap();
+                let keys = [("atlas", "cell_width"), ("atlas", "columns"), ("light", "bands"), ("light", "table_resolution"), ("rain", "direction_deg"), ("source", "width")];
+                let (a, b) = keys[(r.next_u64() % keys.len() as u64) as usize];
+                let vals = [serde_json::json!(0), serde_json::json!(-1), serde_json::json!(4294967295u64), serde_json::json!(1e300), serde_json::json!("x"), serde_json::Value::Null];
+                m[a][b] = vals[(r.next_u64() % vals.len() as u64) as usize].clone();
+                if r.uniform() < 0.5 {
+                    let n = m["strokes"].as_array().map_or(0, |s| s.len());
+                    if n > 0 {
+                        m["strokes"][(r.next_u64() as usize) % n]["cell"] = serde_json::json!([4294967295u64, 0, 16, 64]);
+                    }
+                }
+                bytes = serde_json::to_vec(&m).unwrap();
+                fs::write(pack.join("manifest.json"), &bytes).unwrap();
+                bytes = fs::read(&victim).unwrap();
+            }
+        }
+        fs::write(&victim, &bytes).unwrap();
+        let (code, err) = run_with_deadline(&[os("inspect"), pack.as_os_str()], 60);
+        proptest::prop_assert!([0, 2].contains(&code), "inspect exit {code}: {err}");
+        let scene = d.path().join("s.toml");
+        fs::write(&scene, "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 40\n[rain]\ncount = 500\n[plate]\ncolor = [0.2, 0.2, 0.2]\n").unwrap();
+        let before = tree(d.path());
+        render_in(d.path(), &pack, &scene);
+        let frames = d.path().join("frames");
+        let stray: Vec<_> = tree(d.path()).difference(&before).filter(|p| !p.starts_with(&frames)).cloned().collect();
+        proptest::prop_assert!(stray.is_empty(), "written outside the output: {stray:?}");
+    }
+}

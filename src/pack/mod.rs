@@ -378,7 +378,8 @@ fn load_atlas(path: &Path, m: &manifest::Manifest) -> Result<Atlas, PackError> {
         max_alloc: 1 << 30,
     };
     // Any greyscale or colour PNG an artist saves is accepted: it is read as luma.
-    let g = crate::imageio::read_gray(path, limits).map_err(|e| err(e.to_string()))?;
+    let g = crate::imageio::read_gray(path, limits)
+        .map_err(|e| err(crate::files::strip_path(path, &e.to_string())))?;
     let (h, w) = g.dim();
     if w as u32 != ew || h as u32 != eh {
         return Err(err(format!(

@@ -204,14 +204,9 @@ pub struct Renderer {
 /// An input error about `path`. Errors of the image and clip readers already start with
 /// the path; it is not repeated.
 fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
-    let message = message.to_string();
-    let prefix = format!("{}: ", path.display());
     RuntimeError::Input {
         path: path.to_path_buf(),
-        message: message
-            .strip_prefix(&prefix)
-            .map(str::to_string)
-            .unwrap_or(message),
+        message: crate::files::strip_path(path, &message.to_string()),
     }
 }
 

@@ -468,10 +468,21 @@ impl Scene {
                 message,
             });
         }
-        let scene: Scene = toml::from_str(text).map_err(|e| SceneError::Parse {
+        let parse_err = |e: toml::de::Error, key: String| SceneError::Parse {
             path: path.to_path_buf(),
             line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
-            message: e.message().trim().to_string(),
+            // toml's message names the key only for unknown fields; the path adds it for a
+            // wrong type ("rain.count: invalid type: floating point `inf`, expected u64").
+            message: if key.is_empty() || key == "." || e.message().contains("unknown field") {
+                e.message().trim().to_string()
+            } else {
+                format!("{key}: {}", e.message().trim())
+            },
+        };
+        let de = toml::Deserializer::parse(text).map_err(|e| parse_err(e, String::new()))?;
+        let scene: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            parse_err(e.into_inner(), key)
         })?;
         scene
             .validate()
