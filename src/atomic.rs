@@ -14,8 +14,9 @@
 //!
 //! Temporary names are `.<name>.rainbake-tmp-<pid>-<n>` (being built) and
 //! `.<name>.rainbake-old-<pid>-<n>` (the fallback's aside copy), beside the target. A
-//! run removes those of dead processes for its own target ([`clean_leftovers`]), checking
-//! with `kill(pid, 0)` that the owner is gone. Writers of one folder target serialise on
+//! run removes those of dead processes for its own targets ([`clean_leftovers`] for a
+//! pack, [`clean_leftovers_in`] once per output folder for files), checking with
+//! `kill(pid, 0)` that the owner is gone. Writers of one folder target serialise on
 //! `flock` of `.<name>.rainbake-lock` ([`TargetLock`]): a second writer fails at once with
 //! a message naming the first one's pid.
 //!
@@ -100,13 +101,43 @@ fn pid_alive(pid: i32) -> bool {
 /// Returns what it removed or restored, for a note.
 pub fn clean_leftovers(target: &Path) -> Vec<PathBuf> {
     let prefix = format!(".{}.rainbake-", file_name(target));
-    let Ok(entries) = fs::read_dir(parent_of(target)) else {
+    clean_matching(
+        &parent_of(target),
+        |name| name.strip_prefix(&prefix),
+        Some(target),
+    )
+}
+
+/// Removes every temporary file or folder (`.*.rainbake-tmp-PID-N`) that a dead process
+/// left in `dir`: the leftovers of killed frame, report and image writes. An old pack set
+/// aside by the fallback swap is left for its own target's [`clean_leftovers`] to restore.
+/// A run calls this once per output folder, not once per file, so writing n frames stays
+/// O(n).
+pub fn clean_leftovers_in(dir: &Path) -> Vec<PathBuf> {
+    clean_matching(
+        dir,
+        |name| {
+            let i = name.find(".rainbake-tmp-")?;
+            name.starts_with('.')
+                .then(|| &name[i + ".rainbake-".len()..])
+        },
+        None,
+    )
+}
+
+/// The shared scan: `rest` gives the `<tag>-<pid>-<n>` part of a leftover's name.
+fn clean_matching(
+    dir: &Path,
+    rest: impl Fn(&str) -> Option<&str>,
+    target: Option<&Path>,
+) -> Vec<PathBuf> {
+    let Ok(entries) = fs::read_dir(dir) else {
         return Vec::new();
     };
     let mut done = Vec::new();
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        let Some(rest) = name.strip_prefix(&prefix) else {
+        let Some(rest) = rest(&name) else {
             continue;
         };
         let mut parts = rest.splitn(3, '-');
@@ -120,10 +151,18 @@ pub fn clean_leftovers(target: &Path) -> Vec<PathBuf> {
             continue;
         }
         let path = e.path();
-        if tag == OLD && fs::symlink_metadata(target).is_err() && fs::rename(&path, target).is_ok()
-        {
-            done.push(path);
-            continue;
+        if tag == OLD {
+            // Only the aside copy's own target may take it back; never delete it here.
+            match target {
+                Some(t) if fs::symlink_metadata(t).is_err() => {
+                    if fs::rename(&path, t).is_ok() {
+                        done.push(path);
+                    }
+                    continue;
+                }
+                None => continue,
+                Some(_) => {}
+            }
         }
         let removed = match e.file_type() {
             Ok(t) if t.is_dir() => fs::remove_dir_all(&path),
@@ -164,7 +203,6 @@ pub fn write_file_with(
     fill: impl FnOnce(&mut fs::File) -> io::Result<()>,
 ) -> io::Result<()> {
     let real = file_target(target)?;
-    clean_leftovers(&real);
     let tmp = sibling(&real, TMP);
     let result = (|| {
         let mut f = fs::OpenOptions::new()

@@ -431,6 +431,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     let mut inputs = vec![("clip", a.clip.as_path())];
     inputs.extend(a.env.as_deref().map(|p| ("panorama", p)));
     check_overlap(&outputs, &inputs).map_err(input_failure)?;
+    tidy(a.report.iter().chain(&a.background), a.alpha.as_deref());
     let _lock = rainbake::atomic::TargetLock::acquire(&pack_target)
         .map_err(|e| Failure::Internal(format!("{}: {e}", pack_path.display())))?;
 
@@ -512,6 +513,21 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         say!("note: {n}")?;
     }
     Ok(())
+}
+
+/// Removes what killed runs left beside these file outputs and inside this output folder
+/// (their temporary files; see `atomic::clean_leftovers_in`).
+fn tidy<'a>(files: impl IntoIterator<Item = &'a PathBuf>, folder: Option<&std::path::Path>) {
+    for f in files {
+        let parent = f
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new("."));
+        rainbake::atomic::clean_leftovers_in(parent);
+    }
+    if let Some(d) = folder {
+        rainbake::atomic::clean_leftovers_in(d);
+    }
 }
 
 /// A path the run may not read or write: the user's to fix (exit 2).
@@ -722,7 +738,9 @@ fn check_render_paths(
     if let Some(d) = &scene.effects.darken {
         inputs.extend(d.reference.as_deref().map(|p| ("darken reference", p)));
     }
-    check_overlap(&outputs, &inputs).map_err(input_failure)
+    check_overlap(&outputs, &inputs).map_err(input_failure)?;
+    tidy(&a.dump_particles, Some(&a.out));
+    Ok(())
 }
 
 fn pack_failure(e: rainbake::pack::PackError) -> Failure {

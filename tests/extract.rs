@@ -283,7 +283,9 @@ fn a_failed_extract_leaves_an_existing_pack_untouched() {
     let tmp = tempfile::tempdir().unwrap();
     let pack = tmp.path().join("keep.rainpack");
     std::fs::create_dir_all(&pack).unwrap();
-    std::fs::write(pack.join("manifest.json"), b"precious").unwrap();
+    // Identified as a pack by its manifest's format, so only the bad frame stops the run.
+    let precious = br#"{"format": "rainbake-pack", "note": "precious"}"#;
+    std::fs::write(pack.join("manifest.json"), precious).unwrap();
     let clip = tmp.path().join("bad");
     write_clip(
         &clip,
@@ -295,10 +297,7 @@ fn a_failed_extract_leaves_an_existing_pack_untouched() {
     let (code, _, err) = extract_cli(&clip, &pack, &[]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("f002.png"), "{err}");
-    assert_eq!(
-        std::fs::read(pack.join("manifest.json")).unwrap(),
-        b"precious"
-    );
+    assert_eq!(std::fs::read(pack.join("manifest.json")).unwrap(), precious);
 }
 
 #[test]

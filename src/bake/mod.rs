@@ -64,13 +64,14 @@ impl Default for ExtractSettings {
 }
 
 /// Bytes of extraction state per pixel of every frame: the frames (f32 RGB, 12), their
-/// aligned copies while aligning (12), α (4) and the solver's per-frame weights. Checked
-/// against peak RSS (`/usr/bin/time -v`) on 640×480 × 20 and 1280×720 × 20 clips
-/// (ARCHITECTURE.md, "Budgets").
+/// aligned copies while aligning (12), α (4) and the solver's per-frame weights. Fitted
+/// to peak RSS (`/usr/bin/time -v`) of 640×480 × 20, 1280×720 × 8 and 1280×720 × 20
+/// extracts: 30.3 bytes per pixel-frame, 194 per pixel, 16.5 MB fixed (ARCHITECTURE.md,
+/// "Budgets"); rounded up.
 pub const BYTES_PER_PIXEL_FRAME: f64 = 32.0;
 /// Bytes per pixel of the frame independent of the count: S, the median, the sparsity
 /// map, the direction's FFT buffers, stroke images.
-pub const BYTES_PER_PIXEL: f64 = 160.0;
+pub const BYTES_PER_PIXEL: f64 = 200.0;
 /// The program, its libraries and thread stacks.
 pub const BASE_BYTES: f64 = 64.0 * (1u64 << 20) as f64;
 
