@@ -465,7 +465,14 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     bars.finish();
 
     let t1 = std::time::Instant::now();
-    out.pack.save(&pack_target).map_err(pack_failure)?;
+    // Checked before the work began; `save` checks again, in case something else took the
+    // path since.
+    if a.force {
+        out.pack.save_over(&pack_target)
+    } else {
+        out.pack.save(&pack_target)
+    }
+    .map_err(pack_failure)?;
     if let Some(path) = &a.background {
         rainbake::imageio::write_rgb_auto(path, &out.background_linear)
             .map_err(|e| Failure::Internal(e.to_string()))?;
@@ -593,7 +600,7 @@ fn optics(a: OpticsArgs) -> Result<(), Failure> {
     }
     if let Some(path) = &a.plot {
         rainbake::light::optics::plot_distribution(path, a.ior, a.orders)
-            .map_err(|e| Failure::Internal(format!("{}: {e}", path.display())))?;
+            .map_err(|e| Failure::Internal(rainbake::files::strip_path(path, &e.to_string())))?;
         if !a.json {
             say!("plot: {}", path.display())?;
         }
@@ -641,8 +648,7 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
             // The fog colour's default needs the environment; the plan reads it as the
             // renderer would.
             let p = PathBuf::from(&scene.lighting.env);
-            let pano = rainbake::light::envmap::load_panorama(&p)
-                .map_err(|e| Failure::Input(format!("{}: {e}", p.display())))?;
+            let pano = rainbake::light::envmap::load_panorama(&p).map_err(input_failure)?;
             rainbake::light::envmap::project_equirect(&pano, pack.light.optics.bands)
         };
         let (plan, _) =

@@ -33,7 +33,8 @@ fn sample_pack(strokes: usize) -> Pack {
         table: TransferTable {
             resolution: 4,
             bands: 4,
-            data: (0..n).map(|i| (i as f32 * 0.37).sin()).collect(),
+            // Within the physical bound |t_lm| ≤ √((2l+1)/4π) the loader checks (l = 0: 0.28).
+            data: (0..n).map(|i| 0.25 * (i as f32 * 0.37).sin()).collect(),
         },
         env_sh: (0..16).map(|i| [i as f32 * 0.1, 0.5, -0.25]).collect(),
     };

@@ -63,6 +63,9 @@ pub enum PackError {
     },
     #[error("cannot encode the pack: {0}")]
     Encode(String),
+    /// The target holds something that is not a pack rainbake wrote.
+    #[error(transparent)]
+    Target(#[from] crate::files::PathError),
     /// The pack just built does not load back; nothing was replaced.
     #[error("the new pack does not load back, so the old one was kept: {0}")]
     Unreadable(String),
@@ -135,9 +138,16 @@ impl Pack {
     /// Writes the pack to `dir` atomically: built in a temporary sibling directory, loaded
     /// back by [`Pack::load`] (a pack that would not load is an error and the old one
     /// stays), then swapped in ([`crate::atomic::replace_dir`]). Also refreshes the
-    /// manifest's file sizes. Whether `dir` may be replaced at all is the caller's check
-    /// ([`crate::files::check_output`]).
+    /// manifest's file sizes. `dir` must be absent, empty, or a pack rainbake wrote
+    /// ([`crate::files::check_output`]); anything else is [`PackError::Target`].
     pub fn save(&mut self, dir: &Path) -> Result<(), PackError> {
+        crate::files::check_output(dir, crate::files::OutputKind::Pack, false)?;
+        self.save_over(dir)
+    }
+
+    /// [`Pack::save`] without the ownership check: replaces whatever file or folder is at
+    /// `dir` (the CLI's `--force`; never a special file, which the caller has refused).
+    pub fn save_over(&mut self, dir: &Path) -> Result<(), PackError> {
         let lbytes =
             codec::encode_light(&self.light).map_err(|e| PackError::Encode(e.to_string()))?;
         self.manifest.light.bytes = lbytes.len() as u64;
