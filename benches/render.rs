@@ -56,8 +56,10 @@ fn pack() -> Pack {
             cell: atlas.cell_rect(i),
             source_frame: 0,
             source_position: [0.0, 0.0],
-            length_px: 48.0,
-            width_px: 2.0 * (1.0 + 0.1 * (i % 8) as f32),
+            source_length_px: 48.0,
+            source_width_px: 2.0 * (1.0 + 0.1 * (i % 8) as f32),
+            cell_length_px: 48.0,
+            cell_width_px: 2.0 * (1.0 + 0.1 * (i % 8) as f32),
             peak_alpha: 0.7,
             score: 1.0,
         })

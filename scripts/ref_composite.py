@@ -52,6 +52,30 @@ def self_check():
     assert np.allclose(y, want, atol=1e-12), (y, want)
 
 
+def half_max_span(profile):
+    """Distance between the first and last crossings of half the maximum, each linear
+    between samples one apart, zero beyond both ends (pack::atlas::half_max_span)."""
+    half = 0.5 * profile.max()
+    if half <= 0:
+        return 0.0
+    idx = np.nonzero(profile >= half)[0]
+    first, last = idx[0], idx[-1]
+    before = profile[first - 1] if first > 0 else 0.0
+    after = profile[last + 1] if last + 1 < len(profile) else 0.0
+    cross = lambda a, b: 0.5 if abs(b - a) < 1e-12 else np.clip((half - a) / (b - a), 0, 1)
+    return (last + cross(profile[last], after)) - (first - 1 + cross(before, profile[first]))
+
+
+def cell_shape(atlas, cell, cw, ch, cols):
+    """Length and width (half maximum of the row and column sums), fill (Σα over that
+    rectangle) and peak of one atlas cell."""
+    ox, oy = (cell % cols) * cw, (cell // cols) * ch
+    m = atlas[oy : oy + ch, ox : ox + cw]
+    length = float(np.clip(half_max_span(m.sum(axis=1)), 1.0, ch))
+    width = float(np.clip(half_max_span(m.sum(axis=0)), 0.5, cw))
+    return length, width, m.sum() / (length * width), m.max()
+
+
 def main():
     dump_path, atlas_path, plate_path, out_path = sys.argv[1:5]
     self_check()
@@ -70,9 +94,12 @@ def main():
     comp = light["compensation"]
     cw, ch = dump["atlas"]["cell_width"], dump["atlas"]["cell_height"]
     cols = dump["atlas"]["columns"]
-    shapes = dump["strokes"]
+    cells = dump["strokes"]
+    physical = dump["opacity"] == "physical"
+    gain, min_width = dump["opacity_gain"], dump["min_width_px"]
 
     atlas = cv2.imread(atlas_path, cv2.IMREAD_GRAYSCALE).astype(np.float64) / 255.0
+    shapes = [cell_shape(atlas, c, cw, ch, cols) for c in cells]
     bgr = cv2.imread(plate_path, cv2.IMREAD_COLOR)
     plate = srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0)
     assert plate.shape[:2] == (H, W), (plate.shape, W, H)
@@ -94,13 +121,20 @@ def main():
         delta = s1 - s0
         travel = np.hypot(*delta)
         axis = delta / travel if travel > 1e-9 else np.array([0.0, 1.0])
-        w_eff = max(diam, 1.0)
-        a_scale = min(diam, 1.0)
-        length_px, width_px = shapes[p["matte"]]
-        half_len = 0.5 * ch * (travel + w_eff) / length_px
+        length_px, width_px, fill, peak = shapes[p["matte"]]
+        streak = travel + max(diam, 1.0)
+        if physical:
+            # ∫α over the image = the drop's projected area π d²/4 (issue 14).
+            w_eff = max(diam, min_width)
+            a_scale = (np.pi * diam * diam / 4) / (fill * streak * w_eff)
+        else:
+            w_eff = max(diam, 1.0)
+            a_scale = min(diam, 1.0)
+        a_scale = min(a_scale * gain, 1.0 / max(peak, 1e-6))
+        half_len = 0.5 * ch * streak / length_px
         half_wid = 0.5 * cw * w_eff / width_px
         color = real_sh(bands, np.array(p["view_dir"])) @ fh
-        quads.append((zm, p["id"], 0.5 * (s0 + s1), axis, half_len, half_wid, a_scale, p["matte"], color))
+        quads.append((zm, p["id"], 0.5 * (s0 + s1), axis, half_len, half_wid, a_scale, cells[p["matte"]], color))
     quads.sort(key=lambda q: (-q[0], q[1]))
 
     layer = np.zeros((H, W, 4))

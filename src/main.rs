@@ -223,8 +223,8 @@ struct RenderArgs {
     #[arg(long, value_name = "FORMAT", default_value = "png", value_parser = ["png", "exr"])]
     format: String,
     /// Render over this plate instead of the scene's: a folder of frames, or one image (a
-    /// still plate, e.g. `extract --background`, repeated for the scene's `plate.count`
-    /// frames, default 1).
+    /// still plate, e.g. `extract --background`, under every frame of `--frames`; without
+    /// `--frames`, the scene's `plate.count` frames, default 1).
     #[arg(long, value_name = "DIR|IMAGE")]
     plate: Option<PathBuf>,
     /// Also write every rendered frame's particles, stroke quads and (with
@@ -517,13 +517,19 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         if plan.depth_use.starts_with("given but unused") {
             eprintln!("note: depth {}", plan.depth_use);
         }
+        let gain = scene.lighting.opacity_gain;
+        if gain != 1.0 {
+            println!("opacity_gain {gain}: every stroke's α × {gain} (the physical default is 1)");
+        }
     }
-    let n = renderer.frame_count();
     let (first, last) = match a.frames {
         Some(r) => (r.first, r.last),
-        None => (0, n.saturating_sub(1)),
+        None => (0, renderer.frame_count().saturating_sub(1)),
     };
-    if last >= n {
+    // A still image or a colour serves any frame; a folder only its own.
+    if let Some(n) = renderer.frame_limit()
+        && last >= n
+    {
         return Err(Failure::Input(format!(
             "--frames {first}-{last}: the plate has {n} frames (0 to {})",
             n.saturating_sub(1)

@@ -499,8 +499,11 @@ velocity = [{w}, 0.0, 0.0]
     let cam = Camera::from_scene(&s);
     let rain = Rain::from_scene(&s, 4);
     let shape = particles::StrokeShape {
+        cell: 0,
         length_px: 44.0,
         width_px: 2.0,
+        fill: 0.8,
+        peak: 0.8,
         support: [0.0, 16.0],
     };
     let mut checked = 0;

@@ -1136,8 +1136,11 @@ fn runtime_particles_on_the_near_plane() {
     let scene = solid_scene(64, 48, 1, 0.4, "table", 0.7);
     let cam = Camera::from_scene(&scene);
     let shape = StrokeShape {
+        cell: 0,
         length_px: 40.0,
         width_px: 2.0,
+        fill: 0.8,
+        peak: 0.8,
         support: [0.0, 16.0],
     };
     let drop = |z0: f64, z1: f64| Particle {

@@ -50,8 +50,10 @@ fn sample_pack(strokes: usize) -> Pack {
             cell: atlas.cell_rect(i),
             source_frame: (i % 3) as u32,
             source_position: [10.0 + i as f32, 20.5],
-            length_px: 30.0 + i as f32,
-            width_px: 2.5,
+            source_length_px: 30.0 + i as f32,
+            source_width_px: 2.5,
+            cell_length_px: 30.0 + i as f32,
+            cell_width_px: 2.5,
             peak_alpha: 0.75,
             score: 1.0 / (1.0 + i as f32),
         })

@@ -254,8 +254,11 @@ fn particles_behind_the_camera_or_on_the_near_plane_are_culled() {
     let s = solid_scene(1, [0.0; 3], "table", 0.7);
     let cam = Camera::from_scene(&s);
     let shape = StrokeShape {
+        cell: 0,
         length_px: 40.0,
         width_px: 2.0,
+        fill: 0.8,
+        peak: 0.8,
         support: [0.0, 16.0],
     };
     let drop = |z0: f64, z1: f64| Particle {
@@ -470,8 +473,11 @@ fn render_cli_writes_frames_and_rejects_bad_scenes_with_exit_2() {
 fn thin_drops_keep_their_coverage_as_reduced_alpha() {
     // Coverage Σα of one drop's stroke must scale with its projected width: linearly below
     // a pixel (the quad stays 1 px wide, α shrinks), and as width × streak length above.
+    // The paper's rule, `opacity = "matte"` (the physical default is tested in
+    // tests/rain_look.rs).
     let pack = test_pack(1, sky_env());
-    let s = solid_scene(0, [0.0; 3], "table", 0.0);
+    let mut s = solid_scene(0, [0.0; 3], "table", 0.0);
+    s.lighting.opacity = rainbake::runtime::scene::Opacity::Matte;
     let mut r = Renderer::new(&pack, &s, Device::Cpu).unwrap();
     let cam = r.camera().clone();
     let k = s.intrinsics();

@@ -244,6 +244,7 @@ pub fn extract(
         settings.strokes.cell_height,
         settings.atlas_columns,
     );
+    let cell: Vec<_> = (0..cut.len()).map(|i| atlas.cell_extent(i)).collect();
     let entries = cut
         .iter()
         .enumerate()
@@ -251,8 +252,10 @@ pub fn extract(
             cell: atlas.cell_rect(i),
             source_frame: s.source_frame as u32,
             source_position: s.source_position,
-            length_px: s.length_px,
-            width_px: s.width_px,
+            source_length_px: s.length_px,
+            source_width_px: s.width_px,
+            cell_length_px: cell[i].length_px,
+            cell_width_px: cell[i].width_px,
             peak_alpha: s.peak_alpha,
             score: s.score,
         })

@@ -144,7 +144,8 @@ pub struct Stroke {
     /// Length along the rain: the span over which its line density (α summed across the
     /// stroke) is at least half of its typical (90th percentile) value, in pixels.
     pub length_px: f32,
-    /// Equivalent width across the rain: column sums of α over their maximum, in pixels.
+    /// Width across the rain: the span over which the column sums (α summed along the
+    /// stroke) are at least half of their maximum, in pixels.
     pub width_px: f32,
     /// Largest smoothed α in the stroke.
     pub peak_alpha: f32,
@@ -622,15 +623,6 @@ fn prepare(alpha: &Array2<f32>, angle_deg: f64, settings: &StrokeSettings) -> Pr
     }
 }
 
-/// Linear-interpolated crossing of `level` between samples `a` (at 0) and `b` (at 1).
-fn crossing(a: f64, b: f64, level: f64) -> f64 {
-    if (b - a).abs() < 1e-12 {
-        0.5
-    } else {
-        ((level - a) / (b - a)).clamp(0.0, 1.0)
-    }
-}
-
 fn measure(p: &Prepared, label: usize, frame: usize, settings: &StrokeSettings) -> Candidate {
     let pixels = &p.components[label];
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
@@ -683,32 +675,13 @@ fn measure(p: &Prepared, label: usize, frame: usize, settings: &StrokeSettings) 
     let mut sorted = line_density.clone();
     sorted.sort_unstable_by(f64::total_cmp);
     let reference = sorted[((rows - 1) as f64 * 0.9).round() as usize];
-    let half = 0.5 * reference;
-    let length_px = if reference > 0.0 {
-        let first = line_density.iter().position(|&m| m >= half).unwrap_or(0);
-        let last = line_density
-            .iter()
-            .rposition(|&m| m >= half)
-            .unwrap_or(rows - 1);
-        let before = if first > 0 {
-            line_density[first - 1]
-        } else {
-            0.0
-        };
-        let after = if last + 1 < rows {
-            line_density[last + 1]
-        } else {
-            0.0
-        };
-        let start = first as f64 - 1.0 + crossing(before, line_density[first], half);
-        let end = last as f64 + crossing(line_density[last], after, half);
-        (end - start).max(0.0)
-    } else {
-        0.0
-    };
+    // The shared definition (pack::atlas::half_max_span), so the manifest's source
+    // lengths and the renderer's cell lengths are measured alike.
+    let length_px = crate::pack::atlas::half_max_span(&line_density, reference);
+    // Width: the half-maximum span of the column sums (α summed along the stroke).
     let col_max = col_sum.iter().cloned().fold(0.0, f64::max);
     let width_px = if col_max > 0.0 {
-        col_sum.iter().sum::<f64>() / col_max
+        crate::pack::atlas::half_max_span(&col_sum, col_max)
     } else {
         cols as f64
     };

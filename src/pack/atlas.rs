@@ -86,3 +86,97 @@ impl Atlas {
             .expect("atlas size")
     }
 }
+
+/// Where a profile (a line density) is at least half of `reference`: the distance between
+/// its first and last half-level crossings, each interpolated linearly between samples one
+/// unit apart, with zero assumed beyond both ends. 0 for an empty profile or a reference
+/// that is not positive.
+///
+/// This is the one definition of a stroke's length and width in rainbake: the baker
+/// measures strokes in the footage with it (`bake::strokes`), and the renderer measures
+/// each atlas cell with it ([`Atlas::cell_extent`]), so a length in the manifest and a
+/// length on screen mean the same thing.
+///
+/// ```
+/// use rainbake::pack::atlas::half_max_span;
+/// // Half of 1 is crossed halfway up the first ramp and halfway down the last one.
+/// assert!((half_max_span(&[0.0, 1.0, 1.0, 1.0, 0.0], 1.0) - 3.0).abs() < 1e-12);
+/// ```
+pub fn half_max_span(profile: &[f64], reference: f64) -> f64 {
+    let half = 0.5 * reference;
+    if reference.is_nan() || reference <= 0.0 {
+        return 0.0;
+    }
+    let Some(first) = profile.iter().position(|&m| m >= half) else {
+        return 0.0;
+    };
+    let last = profile.iter().rposition(|&m| m >= half).unwrap_or(first);
+    let crossing = |a: f64, b: f64| {
+        if (b - a).abs() < 1e-12 {
+            0.5
+        } else {
+            ((half - a) / (b - a)).clamp(0.0, 1.0)
+        }
+    };
+    let before = if first > 0 { profile[first - 1] } else { 0.0 };
+    let after = profile.get(last + 1).copied().unwrap_or(0.0);
+    let start = first as f64 - 1.0 + crossing(before, profile[first]);
+    let end = last as f64 + crossing(profile[last], after);
+    (end - start).max(0.0)
+}
+
+/// A cell's stroke as the renderer uses it, in cell pixels (rows along the stroke,
+/// columns across).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellExtent {
+    /// Half-maximum span of the row sums (α summed across the stroke), in rows.
+    pub length_px: f32,
+    /// Half-maximum span of the column sums (α summed along the stroke), in columns.
+    pub width_px: f32,
+    /// Σ α over the cell's texels: the matte's integral, in cell pixels² (the bilinear
+    /// matte the twins sample integrates to this when its border is zero).
+    pub integral: f32,
+    /// The largest α in the cell.
+    pub peak: f32,
+}
+
+impl Atlas {
+    /// The pixel rectangle `[x, y, w, h]` → the cell's index, when it is exactly one of
+    /// this atlas's cells.
+    pub fn cell_index(&self, rect: [u32; 4]) -> Option<u32> {
+        let [x, y, w, h] = rect;
+        let (cw, ch) = (self.cell_width, self.cell_height);
+        let fits = cw > 0
+            && ch > 0
+            && x % cw == 0
+            && y % ch == 0
+            && w == cw
+            && h == ch
+            && x / cw < self.columns
+            && y / ch < self.rows;
+        fits.then(|| (y / ch) * self.columns + x / cw)
+    }
+
+    /// Length, width (by [`half_max_span`], the maximum as reference), integral and peak
+    /// of the stroke in cell `i`.
+    pub fn cell_extent(&self, i: usize) -> CellExtent {
+        let m = self.matte(i);
+        let rows: Vec<f64> = m
+            .rows()
+            .into_iter()
+            .map(|r| r.iter().map(|&v| v as f64).sum())
+            .collect();
+        let cols: Vec<f64> = m
+            .columns()
+            .into_iter()
+            .map(|c| c.iter().map(|&v| v as f64).sum())
+            .collect();
+        let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+        CellExtent {
+            length_px: half_max_span(&rows, max(&rows)) as f32,
+            width_px: half_max_span(&cols, max(&cols)) as f32,
+            integral: rows.iter().sum::<f64>() as f32,
+            peak: m.iter().cloned().fold(0.0, f32::max),
+        }
+    }
+}

@@ -14,8 +14,13 @@ pub struct Summary {
     pub strokes: usize,
     pub atlas_size: [u32; 2],
     pub cell_size: [u32; 2],
-    pub stroke_length_px: MinMax,
-    pub stroke_width_px: MinMax,
+    /// Stroke length and width as found in the footage (source pixels).
+    pub source_length_px: MinMax,
+    pub source_width_px: MinMax,
+    /// Stroke length and width in their atlas cells (cell pixels), as the renderer
+    /// measures atlas.png (`Atlas::cell_extent`): what is stretched onto each streak.
+    pub cell_length_px: MinMax,
+    pub cell_width_px: MinMax,
     pub direction_deg: f64,
     pub direction_confidence: f64,
     pub rain_color: [f32; 3],
@@ -32,27 +37,36 @@ pub struct Summary {
 #[derive(Serialize, Debug, Clone, Copy)]
 pub struct MinMax {
     pub min: f32,
+    pub median: f32,
     pub max: f32,
 }
 
 fn min_max(values: impl Iterator<Item = f32>) -> MinMax {
-    let mut mm = MinMax {
-        min: f32::INFINITY,
-        max: f32::NEG_INFINITY,
-    };
-    for v in values {
-        mm.min = mm.min.min(v);
-        mm.max = mm.max.max(v);
+    let mut v: Vec<f32> = values.filter(|v| v.is_finite()).collect();
+    if v.is_empty() {
+        return MinMax {
+            min: 0.0,
+            median: 0.0,
+            max: 0.0,
+        };
     }
-    if mm.min > mm.max {
-        mm = MinMax { min: 0.0, max: 0.0 };
+    v.sort_by(f32::total_cmp);
+    MinMax {
+        min: v[0],
+        median: v[v.len() / 2],
+        max: v[v.len() - 1],
     }
-    mm
 }
 
 pub fn summary(pack: &Pack) -> Summary {
     let m = &pack.manifest;
     let o = &pack.light.optics;
+    let cells: Vec<_> = m
+        .strokes
+        .iter()
+        .filter_map(|s| pack.atlas.cell_index(s.cell))
+        .map(|c| pack.atlas.cell_extent(c as usize))
+        .collect();
     Summary {
         format_version: m.format_version,
         rainbake_version: m.rainbake_version.clone(),
@@ -62,8 +76,10 @@ pub fn summary(pack: &Pack) -> Summary {
         strokes: m.strokes.len(),
         atlas_size: [pack.atlas.width(), pack.atlas.height()],
         cell_size: [pack.atlas.cell_width, pack.atlas.cell_height],
-        stroke_length_px: min_max(m.strokes.iter().map(|s| s.length_px)),
-        stroke_width_px: min_max(m.strokes.iter().map(|s| s.width_px)),
+        source_length_px: min_max(m.strokes.iter().map(|s| s.source_length_px)),
+        source_width_px: min_max(m.strokes.iter().map(|s| s.source_width_px)),
+        cell_length_px: min_max(cells.iter().map(|c| c.length_px)),
+        cell_width_px: min_max(cells.iter().map(|c| c.width_px)),
         direction_deg: m.rain.direction_deg,
         direction_confidence: m.rain.direction_confidence,
         rain_color: m.rain.color,
@@ -105,16 +121,27 @@ impl fmt::Display for Summary {
         )?;
         writeln!(
             f,
-            "  strokes     {} in a {}×{} atlas of {}×{} cells; length {:.1}–{:.1} px, width {:.1}–{:.1} px",
+            "  strokes     {} in a {}×{} atlas of {}×{} cells",
             self.strokes,
             self.atlas_size[0],
             self.atlas_size[1],
             self.cell_size[0],
             self.cell_size[1],
-            self.stroke_length_px.min,
-            self.stroke_length_px.max,
-            self.stroke_width_px.min,
-            self.stroke_width_px.max
+        )?;
+        // Both unit systems, by the same half-maximum definition: the footage's pixels,
+        // and the cell's (what the renderer stretches onto each streak).
+        let range = |m: &MinMax| format!("{:.1}–{:.1} (median {:.1})", m.min, m.max, m.median);
+        writeln!(
+            f,
+            "  in footage  length {} source px, width {} source px",
+            range(&self.source_length_px),
+            range(&self.source_width_px)
+        )?;
+        writeln!(
+            f,
+            "  in cells    length {} cell px, width {} cell px",
+            range(&self.cell_length_px),
+            range(&self.cell_width_px)
         )?;
         writeln!(
             f,

@@ -4,7 +4,11 @@
 use serde::{Deserialize, Serialize};
 
 pub const PACK_FORMAT: &str = "rainbake-pack";
-pub const PACK_FORMAT_VERSION: u32 = 1;
+/// 2: strokes give their extent in source pixels and in cell pixels
+/// (`source_length_px`, `cell_length_px`, …); version 1's `length_px` / `width_px` were in
+/// source pixels, and renderers read them as cell pixels (streaks several times too long),
+/// so a version-1 pack is refused with a request to re-bake it.
+pub const PACK_FORMAT_VERSION: u32 = 2;
 /// A manifest larger than this is refused before parsing (a real one is a few tens of KiB).
 pub const MAX_MANIFEST_BYTES: usize = 16 << 20;
 /// Most strokes a pack may list.
@@ -74,14 +78,25 @@ pub struct LightInfo {
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct StrokeEntry {
-    /// The stroke's rectangle in atlas.png: [x, y, width, height] in pixels.
+    /// The stroke's rectangle in atlas.png: [x, y, width, height] in pixels; one of the
+    /// atlas's cells. The renderer draws the stroke from this cell (several strokes may
+    /// share one).
     pub cell: [u32; 4],
     /// Index into `source.frames`.
     pub source_frame: u32,
     /// Centre of the stroke in the source frame, [x, y] pixels.
     pub source_position: [f32; 2],
-    pub length_px: f32,
-    pub width_px: f32,
+    /// The stroke as found in the footage, in source pixels: the half-maximum span of its α
+    /// line density along the rain (the maximum taken as the 90th percentile, so one
+    /// bright row does not shorten it) and across it (`pack::atlas::half_max_span`).
+    pub source_length_px: f32,
+    pub source_width_px: f32,
+    /// The stroke in its atlas cell, in cell pixels, by the same definition (the maximum
+    /// as reference): what the renderer stretches onto the drop's streak. The renderer
+    /// measures atlas.png itself (`Atlas::cell_extent`), so a repainted cell is drawn
+    /// right; these record what the baker wrote.
+    pub cell_length_px: f32,
+    pub cell_width_px: f32,
     pub peak_alpha: f32,
     pub score: f32,
 }
@@ -110,6 +125,14 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
     }
     match value.get("format_version").and_then(|v| v.as_u64()) {
         Some(v) if v == PACK_FORMAT_VERSION as u64 => {}
+        Some(1) => {
+            return Err(format!(
+                "format_version 1 is no longer read: its stroke lengths are in source pixels \
+                 where a renderer needs cell pixels, so its rain would be drawn several times \
+                 too long; re-bake the pack with `rainbake extract` (this rainbake reads \
+                 version {PACK_FORMAT_VERSION})"
+            ));
+        }
         Some(v) => {
             return Err(format!(
                 "format_version {v} is not supported (this rainbake reads version {PACK_FORMAT_VERSION})"
@@ -136,8 +159,10 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
         let vals = [
             s.source_position[0],
             s.source_position[1],
-            s.length_px,
-            s.width_px,
+            s.source_length_px,
+            s.source_width_px,
+            s.cell_length_px,
+            s.cell_width_px,
             s.peak_alpha,
             s.score,
         ];

@@ -86,6 +86,8 @@ pub struct Frame {
 
 enum PlateFrames {
     Folder { dir: PathBuf, files: Vec<PathBuf> },
+    /// One image for every frame; `count` is only the default range's length.
+    Still { file: PathBuf, count: u64 },
     Color { rgb: [f32; 3], count: u64 },
 }
 
@@ -201,7 +203,10 @@ impl Renderer {
     pub fn new(pack: &Pack, scene: &Scene, device: Device) -> Result<Renderer, RuntimeError> {
         let camera = Camera::from_scene(scene);
         let shapes = particles::stroke_shapes(pack);
-        let rain = Rain::from_scene(scene, shapes.len() as u32);
+        let mut rain = Rain::from_scene(scene, shapes.len() as u32);
+        if scene.rain.direction == scene::FallDirection::Pack {
+            rain.fall_along(&camera, pack.manifest.rain.direction_deg);
+        }
         let bands = pack.light.optics.bands;
         let env_sh = if scene.lighting.env == "pack" {
             pack.light.env_sh.clone()
@@ -214,14 +219,12 @@ impl Renderer {
         let (plan, effects) = passes::Plan::build(pack, scene, &env_sh)?;
         let (w, h) = (scene.camera.width, scene.camera.height);
         let plate = match scene.plate() {
-            // One image: a still plate, repeated for `plate.count` frames.
-            Plate::Frames(file) if file.is_file() => {
-                let count = scene.plate.count.unwrap_or(1).max(1) as usize;
-                PlateFrames::Folder {
-                    dir: file.clone(),
-                    files: vec![file; count],
-                }
-            }
+            // One image: a still plate, under any frame (`plate.count` is the default
+            // range).
+            Plate::Frames(file) if file.is_file() => PlateFrames::Still {
+                file,
+                count: scene.plate.count.unwrap_or(1).max(1),
+            },
             Plate::Frames(dir) => {
                 let files = list_folder(&dir)?;
                 PlateFrames::Folder { dir, files }
@@ -294,11 +297,21 @@ impl Renderer {
         }
     }
 
-    /// Frames the plate has (a folder's file count, or a solid colour's `count`).
+    /// Frames rendered by default: a folder's file count, or a still image's or solid
+    /// colour's `plate.count` (default 1).
     pub fn frame_count(&self) -> u64 {
         match &self.plate {
             PlateFrames::Folder { files, .. } => files.len() as u64,
-            PlateFrames::Color { count, .. } => *count,
+            PlateFrames::Still { count, .. } | PlateFrames::Color { count, .. } => *count,
+        }
+    }
+
+    /// The last frame the plate can serve plus one: a folder's file count, or `None` for
+    /// a still image or a colour, which serve any frame.
+    pub fn frame_limit(&self) -> Option<u64> {
+        match &self.plate {
+            PlateFrames::Folder { files, .. } => Some(files.len() as u64),
+            _ => None,
         }
     }
 
@@ -369,33 +382,35 @@ impl Renderer {
     /// The plate of frame `index`, linear RGB.
     pub fn plate(&self, index: u64) -> Result<Array3<f32>, RuntimeError> {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
-        let n = self.frame_count();
-        if index >= n {
+        if let Some(n) = self.frame_limit()
+            && index >= n
+        {
             return Err(RuntimeError::Frame {
                 index,
                 message: format!("the plate has {n} frames (0 to {})", n.saturating_sub(1)),
             });
         }
+        let read = |path: &Path, what: &str| {
+            let img = crate::imageio::read_rgb(path, Encoding::Linear, DecodeLimits::default())
+                .map_err(|e| input(path, e))?;
+            let (ih, iw, _) = img.dim();
+            if (iw, ih) != (w, h) {
+                return Err(input(
+                    path,
+                    format!("plate {what} is {iw}×{ih} but the scene's camera is {w}×{h}"),
+                ));
+            }
+            Ok(img)
+        };
         match &self.plate {
+            PlateFrames::Still { file, .. } => read(file, "image"),
             PlateFrames::Color { rgb, .. } => {
                 Ok(Array3::from_shape_fn((h, w, 3), |(_, _, c)| rgb[c]))
             }
-            PlateFrames::Folder { dir, files } => {
-                let path = &files[index as usize];
-                let img = crate::imageio::read_rgb(path, Encoding::Linear, DecodeLimits::default())
-                    .map_err(|e| input(path, e))?;
-                let (ih, iw, _) = img.dim();
-                if (iw, ih) != (w, h) {
-                    return Err(input(
-                        path,
-                        format!(
-                            "plate frame is {iw}×{ih} but the scene's camera is {w}×{h} (plate folder {})",
-                            dir.display()
-                        ),
-                    ));
-                }
-                Ok(img)
-            }
+            PlateFrames::Folder { dir, files } => read(
+                &files[index as usize],
+                &format!("frame (folder {})", dir.display()),
+            ),
         }
     }
 
@@ -534,7 +549,11 @@ impl Renderer {
                 "cell_width": self.atlas.cell_width, "cell_height": self.atlas.cell_height,
                 "columns": self.atlas.columns,
             },
-            "strokes": self.shapes.iter().map(|s| [s.length_px, s.width_px]).collect::<Vec<_>>(),
+            // Per stroke: its atlas cell (the reference measures the cell itself).
+            "strokes": self.shapes.iter().map(|s| s.cell).collect::<Vec<_>>(),
+            "opacity": self.camera.opacity,
+            "opacity_gain": self.camera.opacity_gain,
+            "min_width_px": particles::MIN_WIDTH_PX,
             "lighting": {
                 "prt": light.prt, "bands": light.bands, "env_sh": self.env_sh,
                 "zonal": self.zonal,

@@ -82,6 +82,36 @@ pub struct Camera {
     pub near: f64,
     /// Particles deeper than this are culled (metres).
     pub far: f64,
+    /// How each stroke's α is set (`[lighting] opacity`, [`project`]).
+    pub opacity: Opacity,
+    /// The artist's multiplier on every stroke's α (`[lighting] opacity_gain`).
+    pub opacity_gain: f64,
+    /// The thin lens for depth of field; `None` (no `camera.f_number`): a pinhole.
+    pub lens: Option<Lens>,
+}
+
+pub use crate::runtime::scene::Opacity;
+
+/// A thin lens focused at `focus_m`, for depth of field.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lens {
+    /// Focal length in metres: fx × sensor width / image width (from hfov or intrinsics).
+    pub focal_m: f64,
+    pub f_number: f64,
+    pub focus_m: f64,
+    /// Image pixels per metre on the sensor (image width / sensor width).
+    pub px_per_m: f64,
+}
+
+impl Lens {
+    /// Diameter in pixels of the circle of confusion of a point at depth `z` metres: the
+    /// thin-lens blur b = (f²/N)·|z − z_f| / (z·(z_f − f)) on the sensor (aperture f/N,
+    /// image distances from 1/f = 1/z + 1/z'), times the pixels per metre.
+    pub fn coc_px(&self, z: f64) -> f64 {
+        let f = self.focal_m;
+        (f * f / self.f_number) * (z - self.focus_m).abs() / (z * (self.focus_m - f))
+            * self.px_per_m
+    }
 }
 
 fn mat_mul(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
@@ -137,6 +167,19 @@ impl Camera {
             to_world: ry,
             near: scene.rain.near,
             far: scene.rain.far,
+            opacity: scene.lighting.opacity,
+            opacity_gain: scene.lighting.opacity_gain,
+            lens: scene.camera.f_number.map(|n| {
+                let k = scene.intrinsics();
+                let sensor_m = scene.camera.sensor_width_mm * 1e-3;
+                let px_per_m = scene.camera.width as f64 / sensor_m;
+                Lens {
+                    focal_m: k.fx / px_per_m,
+                    f_number: n,
+                    focus_m: scene.camera.focus_m.unwrap_or(f64::INFINITY),
+                    px_per_m,
+                }
+            }),
         }
     }
 
@@ -177,12 +220,22 @@ impl Volume {
     }
 }
 
-/// What the particle system needs from the pack's strokes: the stroke's length and width
-/// in its cell, in cell pixels, and the columns its matte covers.
+/// What the particle system needs from one of the pack's strokes: its atlas cell, and the
+/// stroke's extent there in cell pixels as [`crate::pack::Atlas::cell_extent`] measures
+/// it (the half-maximum definition the manifest uses; math.md §7: the matte is stretched
+/// onto the streak).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StrokeShape {
+    /// The atlas cell the stroke is drawn from (its manifest `cell` rectangle).
+    pub cell: u32,
+    /// Half-maximum length along the stroke and width across it, in cell pixels.
     pub length_px: f32,
     pub width_px: f32,
+    /// The matte's integral over its half-maximum rectangle, Σα / (length × width): the
+    /// stroke's ∫α on screen is `fill` × its drawn length × width (photometry, [`project`]).
+    pub fill: f32,
+    /// The matte's largest α (α × scale stays ≤ 1).
+    pub peak: f32,
     /// Cell columns `[lo, hi]` (cell pixels, 0 ≤ lo < hi ≤ cell width) outside which the
     /// stroke's bilinear matte (`cpu::sample_matte`) is exactly zero: a stroke is a few
     /// pixels wide in a wider cell, and its quad is cropped to these columns, so no
@@ -190,19 +243,37 @@ pub struct StrokeShape {
     pub support: [f32; 2],
 }
 
-/// Stroke shapes from a pack's manifest, clamped to the cell (a hand-edited manifest
-/// cannot make a stroke longer than its cell or of zero size), with each stroke's
-/// column support in the atlas.
+impl StrokeShape {
+    /// The shape of the stroke in atlas cell `cell`, measured there.
+    pub fn of_cell(atlas: &crate::pack::Atlas, cell: u32) -> StrokeShape {
+        let (cw, ch) = (atlas.cell_width as f32, atlas.cell_height as f32);
+        let e = atlas.cell_extent(cell as usize);
+        // An empty or degenerate cell (a hand-painted atlas) still gives finite numbers;
+        // it draws nothing, as its matte is zero.
+        let length_px = e.length_px.clamp(1.0, ch);
+        let width_px = e.width_px.clamp(0.5, cw);
+        StrokeShape {
+            cell,
+            length_px,
+            width_px,
+            fill: e.integral / (length_px * width_px),
+            peak: e.peak,
+            support: matte_support(atlas, cell),
+        }
+    }
+}
+
+/// Stroke shapes from a pack: stroke i is drawn from the cell its manifest entry names
+/// (the loader checked it is one of the atlas's cells), measured in atlas.png itself, so
+/// a repainted cell is stretched by its new extent.
 pub fn stroke_shapes(pack: &Pack) -> Vec<StrokeShape> {
-    let (cw, ch) = (pack.atlas.cell_width as f32, pack.atlas.cell_height as f32);
     pack.manifest
         .strokes
         .iter()
         .enumerate()
-        .map(|(i, s)| StrokeShape {
-            length_px: s.length_px.clamp(1.0, ch),
-            width_px: s.width_px.clamp(0.5, cw),
-            support: matte_support(&pack.atlas, i as u32),
+        .map(|(i, s)| {
+            let cell = pack.atlas.cell_index(s.cell).unwrap_or(i as u32);
+            StrokeShape::of_cell(&pack.atlas, cell)
         })
         .collect()
 }
@@ -243,6 +314,9 @@ pub struct Rain {
     pub size_lambda: Option<f64>,
     /// `[effects.wind]`, in the yaw frame.
     pub wind: Option<Wind>,
+    /// Unit direction of the fall in the yaw frame: straight down (physics), or tilted to
+    /// the pack's screen direction ([`Rain::fall_along`], `rain.direction = "pack"`).
+    pub fall: [f64; 3],
 }
 
 impl Rain {
@@ -265,7 +339,21 @@ impl Rain {
                 .wind
                 .as_ref()
                 .map(|w| Wind::from_spec(w, &camera)),
+            fall: [0.0, -1.0, 0.0],
         }
+    }
+
+    /// Tilts the fall so that, at the image centre, drops move along the screen direction
+    /// `direction_deg` (degrees from vertical, positive clockwise on screen: pixel
+    /// direction D = (−sin θ, cos θ), ARCHITECTURE.md), e.g. the pack's measured
+    /// direction, to re-render over the source plate. In camera space (y up) that is
+    /// (−sin θ, −cos θ, 0), taken back to the yaw frame; away from the centre perspective
+    /// turns it as it turns real rain. Wind, if any, still adds to it.
+    pub fn fall_along(&mut self, camera: &Camera, direction_deg: f64) {
+        let t = direction_deg.to_radians();
+        let u = [-t.sin(), -t.cos(), 0.0];
+        let r = &camera.to_camera;
+        self.fall = [0, 1, 2].map(|j| (0..3).map(|i| r[i][j] * u[i]).sum());
     }
 
     /// Diameter (mm) of drop `id`: uniform over the range, or Marshall–Palmer's truncated
@@ -290,7 +378,8 @@ impl Rain {
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Particle {
     pub id: u64,
-    /// Index of the stroke (atlas cell) it wears.
+    /// Index of the stroke it wears (into the manifest's strokes; the stroke names its
+    /// atlas cell, [`StrokeShape::cell`]).
     pub matte: u32,
     pub diameter_m: f64,
     /// Camera-space position when the shutter opens and when it closes (metres).
@@ -322,28 +411,34 @@ pub fn particle(rain: &Rain, camera: &Camera, id: u64, frame: u64) -> Particle {
         None => ([0.0; 3], [0.0; 3]),
     };
     let wrap = |lo: f64, size: f64, u: f64| lo + u.rem_euclid(size.max(f64::MIN_POSITIVE));
+    // The fall (straight down unless tilted, Rain::fall_along) over t and over the shutter.
+    let f = rain.fall;
     let x = wrap(
         vol.min[0],
         vol.size[0],
-        vol.size[0] * uniform(s, id, 0) + wind_t[0],
+        vol.size[0] * uniform(s, id, 0) + f[0] * v * t + wind_t[0],
     );
     // Wrapped fall: position in the box's height, modulo the height.
     let y = wrap(
         vol.min[1],
         vol.size[1],
-        vol.size[1] * uniform(s, id, 1) - v * t + wind_t[1],
+        vol.size[1] * uniform(s, id, 1) + f[1] * v * t + wind_t[1],
     );
-    let z = if rain.wind.is_some() {
+    let z = if rain.wind.is_some() || f[2] != 0.0 {
         wrap(
             vol.min[2],
             vol.size[2],
-            vol.size[2] * uniform(s, id, 2) + wind_t[2],
+            vol.size[2] * uniform(s, id, 2) + f[2] * v * t + wind_t[2],
         )
     } else {
         vol.min[2] + vol.size[2] * uniform(s, id, 2)
     };
     let p0 = [x, y, z];
-    let d = [wind_shutter[0], wind_shutter[1] - v * e, wind_shutter[2]];
+    let d = [
+        wind_shutter[0] + f[0] * v * e,
+        wind_shutter[1] + f[1] * v * e,
+        wind_shutter[2] + f[2] * v * e,
+    ];
     let p1 = [x + d[0], y + d[1], z + d[2]];
     let mid = [x + 0.5 * d[0], y + 0.5 * d[1], z + 0.5 * d[2]];
     let w = apply(&camera.to_world, mid);
@@ -374,7 +469,7 @@ pub struct Quad {
     pub axis: [f32; 2],
     /// Half length along `axis` and half width across it, in pixels.
     pub half: [f32; 2],
-    /// Multiplies the matte's α (thin drops keep their coverage, math.md §7).
+    /// Multiplies the matte's α: the stroke's brightness ([`project`]'s opacity rules).
     pub alpha_scale: f32,
     /// Camera depth of the drop (metres), for the plate-depth test and the draw order.
     pub depth: f32,
@@ -388,21 +483,38 @@ pub struct Quad {
     pub across: [f32; 2],
 }
 
+/// The narrowest stroke drawn, in pixels. A narrower matte profile sampled at pixel
+/// centres aliases: its sum over a row swings with the sub-pixel position of the stroke
+/// (by ±6 % for a Gaussian of 1 px half-maximum width, under ±0.1 % at 1.5 px), so a
+/// sub-pixel drop is drawn 1.5 px wide with its α lowered to keep its coverage.
+pub const MIN_WIDTH_PX: f64 = 1.5;
+
 /// Projects a particle to its stroke quad, or `None` when it is culled: an end behind the
 /// camera or at/before the near plane (no giant quads), beyond the far plane, non-finite,
 /// or entirely off screen.
 ///
-/// Length: the screen distance the drop travels during the exposure plus its projected
-/// diameter (a sphere moving a distance L paints a streak L + d long); the stroke's length
-/// in its cell is stretched to it. Width: the projected diameter, with the stroke's width
-/// in its cell mapped onto it; below one pixel the quad stays one pixel wide and α is
-/// scaled by the width, so the coverage (α × area) is kept.
-pub fn project(
-    p: &Particle,
-    camera: &Camera,
-    shape: StrokeShape,
-    cell: (u32, u32),
-) -> Option<Quad> {
+/// Geometry (math.md §7): the streak's length is the screen distance the drop travels
+/// during the exposure plus its projected diameter d = √(fx·fy)·D/z (at least one pixel;
+/// a sphere moving a distance L paints a streak L + d long), its width d (at least
+/// [`MIN_WIDTH_PX`]); with a lens (depth of field) both grow by the circle of confusion b
+/// ([`Lens::coc_px`]). The stroke's half-maximum length and width in its cell
+/// ([`StrokeShape`]) are stretched to these, so the drawn stroke's half-maximum extent is
+/// the drop's.
+///
+/// Opacity (`camera.opacity`): the matte gives the shape, and
+/// * `Physical` (the default) sets its brightness: the stroke's ∫α dA over the image is the
+///   drop's projected area π d²/4 (Garg & Nayar 2007: a drop covers each pixel it
+///   crosses for the time it takes to cross it, so its time-integrated coverage is its
+///   cross-section whatever the exposure; a fast shutter gives a short opaque dash, a slow
+///   one a long faint streak). The α scale is that area over the matte's integral on the
+///   quad, `fill` × length × width;
+/// * `Matte` keeps the paper's rule: the matte's own α, scaled by d below one pixel.
+///
+/// Either way α is multiplied by `opacity_gain`, and the scale is clamped so that the
+/// matte's peak stays at α ≤ 1: a stroke that would need more (a matte much fainter than
+/// its half-maximum box, a large gain) is drawn opaque and falls short of its area. Depth
+/// of field spreads the same ∫α over the larger stroke.
+pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u32)) -> Option<Quad> {
     let (z0, z1) = (-p.start[2], -p.end[2]);
     let ok = |z: f64| z.is_finite() && z > camera.near && z <= camera.far;
     if !(ok(z0) && ok(z1)) {
@@ -420,9 +532,25 @@ pub fn project(
     } else {
         [0.0, 1.0]
     };
-    let w_eff = diameter_px.max(1.0);
-    let alpha_scale = diameter_px.min(1.0);
-    let streak = travel + w_eff;
+    let coc = camera.lens.map_or(0.0, |l| l.coc_px(zm));
+    let (streak, w_eff, scale) = match camera.opacity {
+        Opacity::Physical => {
+            let streak = travel + (diameter_px + coc).max(1.0);
+            let w_eff = (diameter_px + coc).max(MIN_WIDTH_PX);
+            let area = 0.25 * std::f64::consts::PI * diameter_px * diameter_px;
+            let matte = shape.fill as f64 * streak * w_eff;
+            (streak, w_eff, if matte > 0.0 { area / matte } else { 0.0 })
+        }
+        Opacity::Matte => {
+            // The paper's stroke: one pixel wide at least, α scaled by the width below it;
+            // a lens spreads its ∫α over the larger stroke.
+            let (l0, w0) = (travel + diameter_px.max(1.0), diameter_px.max(1.0));
+            let streak = travel + (diameter_px + coc).max(1.0);
+            let w_eff = (diameter_px + coc).max(1.0);
+            (streak, w_eff, diameter_px.min(1.0) * (l0 * w0) / (streak * w_eff))
+        }
+    };
+    let alpha_scale = (scale * camera.opacity_gain).min(1.0 / (shape.peak as f64).max(1e-6));
     let half_len = 0.5 * cell.1 as f64 * streak / shape.length_px as f64;
     let half_wid = 0.5 * cell.0 as f64 * w_eff / shape.width_px as f64;
     let center = [0.5 * (s0[0] + s1[0]), 0.5 * (s0[1] + s1[1])];
@@ -453,7 +581,7 @@ pub fn project(
             p.view_dir[1] as f32,
             p.view_dir[2] as f32,
         ],
-        cell: p.matte,
+        cell: shape.cell,
         across: [across(shape.support[0]), across(shape.support[1])],
     })
 }

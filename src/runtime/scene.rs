@@ -242,6 +242,25 @@ pub struct WindSpec {
     pub seed: u64,
 }
 
+#[derive(Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FallDirection {
+    #[default]
+    Physics,
+    Pack,
+}
+
+/// How a stroke's α is set (particles::project).
+#[derive(Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Opacity {
+    /// ∫α over the image = the drop's projected area π(f·D/2z)²; the matte is the shape.
+    #[default]
+    Physical,
+    /// The paper's rule: the matte's own α, scaled only for sub-pixel width.
+    Matte,
+}
+
 fn default_gust_period() -> f64 {
     4.0
 }
@@ -263,6 +282,19 @@ pub struct CameraSpec {
     pub fps: f64,
     #[serde(default)]
     pub pose: Pose,
+    /// Depth of field (issue 14): the aperture's f-number; none means a pinhole.
+    #[serde(default)]
+    pub f_number: Option<f64>,
+    /// The distance in focus, metres (needed with `f_number`).
+    #[serde(default)]
+    pub focus_m: Option<f64>,
+    /// Sensor width in mm: with the field of view it gives the focal length in metres.
+    #[serde(default = "default_sensor")]
+    pub sensor_width_mm: f64,
+}
+
+fn default_sensor() -> f64 {
+    36.0
 }
 
 fn default_exposure() -> f64 {
@@ -317,6 +349,10 @@ pub struct RainSpec {
     pub speed_scale: f64,
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Which way the drops fall: "physics" (down, plus any wind) or "pack" (tilted to the
+    /// pack's measured screen direction, to re-render over the source plate).
+    #[serde(default)]
+    pub direction: FallDirection,
 }
 
 fn default_diameter() -> [f64; 2] {
@@ -346,6 +382,7 @@ impl Default for RainSpec {
             extent: None,
             speed_scale: 1.0,
             seed: default_seed(),
+            direction: FallDirection::Physics,
         }
     }
 }
@@ -371,6 +408,11 @@ pub struct LightingSpec {
     pub prt: Prt,
     #[serde(default = "default_c")]
     pub compensation: f64,
+    #[serde(default)]
+    pub opacity: Opacity,
+    /// Multiplies every stroke's α (the artist's lever; the render log states it when ≠ 1).
+    #[serde(default = "one")]
+    pub opacity_gain: f64,
 }
 
 fn default_env() -> String {
@@ -386,6 +428,8 @@ impl Default for LightingSpec {
             env: default_env(),
             prt: Prt::Table,
             compensation: default_c(),
+            opacity: Opacity::Physical,
+            opacity_gain: 1.0,
         }
     }
 }
@@ -768,6 +812,25 @@ impl Scene {
         if pose_vals.iter().any(|v| !v.is_finite()) {
             return bad("camera.pose", "every value must be a finite number".into());
         }
+        if !(c.sensor_width_mm.is_finite() && c.sensor_width_mm > 0.0 && c.sensor_width_mm <= 1e3) {
+            let m = format!("{}: must be above 0 and at most 1000 mm", c.sensor_width_mm);
+            return bad("camera.sensor_width_mm", m);
+        }
+        match (c.f_number, c.focus_m) {
+            (Some(n), _) if !(n.is_finite() && n > 0.0 && n <= 1e3) => {
+                return bad("camera.f_number", format!("{n}: must be above 0 and at most 1000"));
+            }
+            (Some(_), None) => return bad("camera.f_number", "needs camera.focus_m".into()),
+            (None, Some(_)) => return bad("camera.focus_m", "only with camera.f_number".into()),
+            (Some(_), Some(z)) => {
+                let f = self.intrinsics().fx * c.sensor_width_mm * 1e-3 / c.width as f64;
+                if !(z.is_finite() && z > f && z <= 1e6) {
+                    let m = format!("{z}: must be beyond the focal length ({f:.4} m), at most 1e6");
+                    return bad("camera.focus_m", m);
+                }
+            }
+            (None, None) => {}
+        }
 
         let r = &self.rain;
         match (r.count, r.rate_mm_h) {
@@ -848,6 +911,10 @@ impl Scene {
         }
         if l.env.is_empty() {
             return bad("lighting.env", "must be \"pack\" or a panorama file".into());
+        }
+        if !(l.opacity_gain.is_finite() && l.opacity_gain > 0.0 && l.opacity_gain <= 1e3) {
+            let m = format!("{}: must be above 0 and at most 1000", l.opacity_gain);
+            return bad("lighting.opacity_gain", m);
         }
 
         let pl = &self.plate;

@@ -102,9 +102,8 @@ pub fn rainbake(args: &[&std::ffi::OsStr]) -> (i32, String, String) {
 /// A pack of `strokes` synthetic streak mattes (a Gaussian profile across whose width
 /// varies with k mod 4, a taper along whose length varies with k mod 5) lit through
 /// `optics` by the environment `env_sh`, shared by the runtime, effects and hard-case
-/// tests.
+/// tests. Long strokes: each is about as long in the footage as in its cell.
 pub fn synthetic_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSettings) -> Pack {
-    let light = bake_light(&optics, env_sh);
     let mattes: Vec<ndarray::Array2<f32>> = (0..strokes)
         .map(|k| {
             let sigma = 1.0 + 0.3 * (k % 4) as f32;
@@ -117,16 +116,70 @@ pub fn synthetic_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSetti
             })
         })
         .collect();
+    // The parabola 1 − t² is at half its peak at t = 1/√2; the Gaussian's half-maximum
+    // width is 2·sqrt(2 ln 2)·σ.
+    let source = (0..strokes)
+        .map(|k| {
+            let sigma = 1.0 + 0.3 * (k % 4) as f32;
+            let len = 40.0 + 5.0 * (k % 5) as f32;
+            [len / 2f32.sqrt(), 2.3548 * sigma]
+        })
+        .collect();
+    pack_of_mattes(mattes, source, env_sh, optics)
+}
+
+/// A pack of `strokes` short strokes, as `extract` cuts them from real footage: in the
+/// source 6 to 15 px long (half maximum; k mod 10 sets it) and about 1.9 px wide, then
+/// stretched along (the margin of 2 px kept above and below) to fill the 64-row cell,
+/// their width kept in pixels (`bake::strokes` cut). The ends ramp over 2 source px, so
+/// in the cell they are soft and long.
+pub fn short_stroke_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSettings) -> Pack {
+    let src_len = |k: usize| 6.0 + (k % 10) as f32;
+    let mattes: Vec<ndarray::Array2<f32>> = (0..strokes)
+        .map(|k| {
+            let ls = src_len(k);
+            // The component spans the stroke and its ramps; 2 px margins above and below.
+            let crop = ls + 2.0 + 4.0;
+            let sy = 64.0 / crop;
+            let sigma = 0.8f32;
+            ndarray::Array2::from_shape_fn((64, 16), |(v, x)| {
+                let y = (v as f32 + 0.5) / sy - 0.5 * crop;
+                let along = ((0.5 * ls + 1.0 - y.abs()) / 2.0).clamp(0.0, 1.0);
+                let across = (-(x as f32 - 7.5).powi(2) / (2.0 * sigma * sigma)).exp();
+                0.6 * along * across
+            })
+        })
+        .collect();
+    let source = (0..strokes).map(|k| [src_len(k), 2.3548 * 0.8]).collect();
+    pack_of_mattes(mattes, source, env_sh, optics)
+}
+
+/// A pack holding `mattes` (64 × 16 each) in an 8-column atlas, stroke i in cell i, with
+/// `source[i]` = [length, width] in source pixels and the cell extent as rainbake measures
+/// it.
+pub fn pack_of_mattes(
+    mattes: Vec<ndarray::Array2<f32>>,
+    source: Vec<[f32; 2]>,
+    env_sh: Vec<[f32; 3]>,
+    optics: OpticsSettings,
+) -> Pack {
+    let light = bake_light(&optics, env_sh);
+    let strokes = mattes.len();
     let atlas = Atlas::from_mattes(&mattes, 16, 64, 8);
     let entries = (0..strokes)
-        .map(|i| StrokeEntry {
-            cell: atlas.cell_rect(i),
-            source_frame: 0,
-            source_position: [10.0, 20.0],
-            length_px: 40.0 + 5.0 * (i % 5) as f32,
-            width_px: 2.0 * (1.0 + 0.3 * (i % 4) as f32),
-            peak_alpha: 0.8,
-            score: 1.0,
+        .map(|i| {
+            let e = atlas.cell_extent(i);
+            StrokeEntry {
+                cell: atlas.cell_rect(i),
+                source_frame: 0,
+                source_position: [10.0, 20.0],
+                source_length_px: source[i][0],
+                source_width_px: source[i][1],
+                cell_length_px: e.length_px,
+                cell_width_px: e.width_px,
+                peak_alpha: e.peak,
+                score: 1.0,
+            }
         })
         .collect();
     let manifest = Manifest {

@@ -116,6 +116,9 @@ pub struct Plan {
     pub drops_from: String,
     /// What the depth is used for, in words.
     pub depth_use: String,
+    /// The lens (pinhole, or depth of field's thin lens) and the strokes' opacity rule.
+    pub lens: String,
+    pub opacity: String,
     pub passes: Vec<Pass>,
 }
 
@@ -427,6 +430,28 @@ impl Plan {
             ),
             _ => "rain.count".to_string(),
         };
+        let lens = match camera.lens {
+            None => "pinhole (no camera.f_number): no depth of field is computed".to_string(),
+            Some(l) => format!(
+                "thin lens f = {:.1} mm at f/{}, focus {} m: circle of confusion {:.1} px at {} m, \
+                 {:.1} px at {} m",
+                l.focal_m * 1e3,
+                l.f_number,
+                l.focus_m,
+                l.coc_px(scene.rain.near),
+                scene.rain.near,
+                l.coc_px(scene.rain.far),
+                scene.rain.far
+            ),
+        };
+        let opacity = match camera.opacity {
+            crate::runtime::scene::Opacity::Physical => {
+                "physical: each stroke's ∫α = its drop's projected area π d²/4".to_string()
+            }
+            crate::runtime::scene::Opacity::Matte => {
+                "matte: the matte's own α (scaled below one pixel of width)".to_string()
+            }
+        } + &format!(", opacity_gain {}", camera.opacity_gain);
         Ok((
             Plan {
                 width: w,
@@ -434,6 +459,8 @@ impl Plan {
                 drops: rain.count,
                 drops_from,
                 depth_use,
+                lens,
+                opacity,
                 passes,
             },
             effects,
@@ -495,6 +522,8 @@ impl fmt::Display for Plan {
             self.width, self.height, self.drops, self.drops_from
         )?;
         writeln!(f, "depth: {}", self.depth_use)?;
+        writeln!(f, "lens: {}", self.lens)?;
+        writeln!(f, "opacity: {}", self.opacity)?;
         writeln!(
             f,
             "passes in order, with their GPU allocations (the CPU twin allocates the same \
