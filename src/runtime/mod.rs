@@ -363,7 +363,7 @@ impl Renderer {
             &self.rain,
             &self.camera,
             &self.shapes,
-            (self.atlas.cell_width, self.atlas.cell_height),
+            &self.atlas,
             index,
         )
     }

@@ -515,6 +515,88 @@ pub const MIN_WIDTH_PX: f64 = 1.5;
 /// its half-maximum box, a large gain) is drawn opaque and falls short of its area. Depth
 /// of field spreads the same ∫α over the larger stroke.
 pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u32)) -> Option<Quad> {
+    project_with(p, camera, shape, cell, None)
+}
+
+/// Strokes narrower than this (pixels) get their physical α scale from the pixels they
+/// actually cover ([`project_onto`]).
+pub const EXACT_COVERAGE_WIDTH_PX: f64 = 4.0;
+
+/// [`project`], sampling `atlas` for the narrow strokes of physical opacity (drawn under
+/// [`EXACT_COVERAGE_WIDTH_PX`] wide, most drops of most scenes): a matte a few texels wide,
+/// stretched onto one or two pixels, is interpolated bilinearly between texels less than
+/// a pixel apart, a profile with kinks that pixel centres sample unevenly; its sum over a
+/// stroke then swings with the stroke's sub-pixel position (by ±6 % for a vertical 1.5 px
+/// wide stroke of a Gaussian matte) around the matte's integral. So for those strokes the
+/// α scale is set from that sum — the twins' own arithmetic (`cpu::quad_alpha` at pixel
+/// centres, what the GPU draws too), over the pixels the quad covers: about as many
+/// samples per frame as the CPU twin's drawing of those strokes. Wider strokes keep the
+/// integral (their sampling error is about 1 %). The draw list ([`quads`]) is made with
+/// it.
+pub fn project_onto(
+    p: &Particle,
+    camera: &Camera,
+    shape: StrokeShape,
+    atlas: &crate::pack::Atlas,
+) -> Option<Quad> {
+    project_with(
+        p,
+        camera,
+        shape,
+        (atlas.cell_width, atlas.cell_height),
+        Some(atlas),
+    )
+}
+
+/// Σ of the quad's matte α over the pixel centres inside its drawn rectangle (not clipped
+/// to any image), row by row over the pixels each row can hold.
+fn sampled_alpha(q: &Quad, atlas: &crate::pack::Atlas) -> f64 {
+    let (ax, ay) = (q.axis[0] as f64, q.axis[1] as f64);
+    let (cx, cy) = (q.center[0] as f64, q.center[1] as f64);
+    let hl = q.half[0] as f64;
+    let (b0, b1) = (q.across[0] as f64, q.across[1] as f64);
+    let ext = (ax * hl).abs().max((ay * hl).abs()) + b0.abs().max(b1.abs()) + 1.0;
+    let (y0, y1) = ((cy - ext).floor() as i64, (cy + ext).ceil() as i64);
+    let mut sum = 0.0;
+    for y in y0..=y1 {
+        let dy = y as f64 + 0.5 - cy;
+        // a = dx·ax + dy·ay ∈ [−hl, hl] and b = dx·ay − dy·ax ∈ [b0, b1], as intervals of dx.
+        let mut lo = f64::NEG_INFINITY;
+        let mut hi = f64::INFINITY;
+        let mut cut = |k: f64, c: f64, min: f64, max: f64| {
+            if k.abs() < 1e-12 {
+                if c < min - 1e-6 || c > max + 1e-6 {
+                    lo = f64::INFINITY;
+                }
+            } else {
+                let (u, v) = ((min - c) / k, (max - c) / k);
+                lo = lo.max(u.min(v));
+                hi = hi.min(u.max(v));
+            }
+        };
+        cut(ax, dy * ay, -hl, hl);
+        cut(ay, -dy * ax, b0, b1);
+        if lo > hi {
+            continue;
+        }
+        // Pixel centres x + ½ in [cx + lo, cx + hi], one pixel of slack each side (the
+        // exact test is quad_alpha's own).
+        let (x0, x1) = ((cx + lo - 0.5).floor() as i64 - 1, (cx + hi - 0.5).ceil() as i64 + 1);
+        for x in x0..=x1 {
+            let pc = [x as f32 + 0.5, y as f32 + 0.5];
+            sum += crate::runtime::cpu::quad_alpha(atlas, q, pc) as f64;
+        }
+    }
+    sum
+}
+
+fn project_with(
+    p: &Particle,
+    camera: &Camera,
+    shape: StrokeShape,
+    cell: (u32, u32),
+    atlas: Option<&crate::pack::Atlas>,
+) -> Option<Quad> {
     let (z0, z1) = (-p.start[2], -p.end[2]);
     let ok = |z: f64| z.is_finite() && z > camera.near && z <= camera.far;
     if !(ok(z0) && ok(z1)) {
@@ -550,7 +632,8 @@ pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u3
             (streak, w_eff, diameter_px.min(1.0) * (l0 * w0) / (streak * w_eff))
         }
     };
-    let alpha_scale = (scale * camera.opacity_gain).min(1.0 / (shape.peak as f64).max(1e-6));
+    let max_scale = 1.0 / (shape.peak as f64).max(1e-6);
+    let mut alpha_scale = (scale * camera.opacity_gain).min(max_scale);
     let half_len = 0.5 * cell.1 as f64 * streak / shape.length_px as f64;
     let half_wid = 0.5 * cell.0 as f64 * w_eff / shape.width_px as f64;
     let center = [0.5 * (s0[0] + s1[0]), 0.5 * (s0[1] + s1[1])];
@@ -570,11 +653,11 @@ pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u3
     {
         return None;
     }
-    Some(Quad {
+    let mut q = Quad {
         center: [center[0] as f32, center[1] as f32],
         axis: [axis[0] as f32, axis[1] as f32],
         half: [half_len as f32, half_wid as f32],
-        alpha_scale: alpha_scale as f32,
+        alpha_scale: 1.0,
         depth: zm as f32,
         dir: [
             p.view_dir[0] as f32,
@@ -583,7 +666,19 @@ pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u3
         ],
         cell: shape.cell,
         across: [across(shape.support[0]), across(shape.support[1])],
-    })
+    };
+    if let Some(atlas) = atlas
+        && camera.opacity == Opacity::Physical
+        && w_eff < EXACT_COVERAGE_WIDTH_PX
+    {
+        let sum = sampled_alpha(&q, atlas);
+        let area = 0.25 * std::f64::consts::PI * diameter_px * diameter_px;
+        if sum > 0.0 {
+            alpha_scale = (area / sum * camera.opacity_gain).min(max_scale);
+        }
+    }
+    q.alpha_scale = alpha_scale as f32;
+    Some(q)
 }
 
 /// Every particle of frame `frame`, in id order.
@@ -603,7 +698,7 @@ pub fn quads(
     rain: &Rain,
     camera: &Camera,
     shapes: &[StrokeShape],
-    cell: (u32, u32),
+    atlas: &crate::pack::Atlas,
     frame: u64,
 ) -> (Vec<Quad>, Vec<u64>) {
     use rayon::prelude::*;
@@ -615,7 +710,7 @@ pub fn quads(
         .filter_map(|id| {
             let p = particle(rain, camera, id, frame);
             let shape = shapes[(p.matte as usize).min(shapes.len() - 1)];
-            project(&p, camera, shape, cell).map(|q| (q, id))
+            project_onto(&p, camera, shape, atlas).map(|q| (q, id))
         })
         .collect();
     list.sort_by(|a, b| b.0.depth.total_cmp(&a.0.depth).then(a.1.cmp(&b.1)));
