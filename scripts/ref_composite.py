@@ -66,6 +66,24 @@ def half_max_span(profile):
     return (last + cross(profile[last], after)) - (first - 1 + cross(before, profile[first]))
 
 
+def stroke_matte(atlas, dx, dy, axis, hl, hw, cell, cw, ch, cols):
+    """The cell's matte stretched over the quad at offsets (dx, dy) from its centre, and
+    whether each offset is inside the quad."""
+    a = dx * axis[0] + dy * axis[1]
+    b = dx * axis[1] - dy * axis[0]
+    inside = (np.abs(a) <= hl) & (np.abs(b) <= hw)
+    # Cell coordinates between texel centres, bilinear, clamped to the cell.
+    u = np.clip((b / hw + 1) * 0.5 * cw - 0.5, 0, cw - 1)
+    v = np.clip((a / hl + 1) * 0.5 * ch - 0.5, 0, ch - 1)
+    u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    u1, v1 = np.minimum(u0 + 1, cw - 1), np.minimum(v0 + 1, ch - 1)
+    fu, fv = u - u0, v - v0
+    ox, oy = (cell % cols) * cw, (cell // cols) * ch
+    t = lambda yy, xx: atlas[oy + yy, ox + xx]
+    m = (t(v0, u0) * (1 - fu) + t(v0, u1) * fu) * (1 - fv) + (t(v1, u0) * (1 - fu) + t(v1, u1) * fu) * fv
+    return m, inside
+
+
 def cell_shape(atlas, cell, cw, ch, cols):
     """Length and width (half maximum of the row and column sums), fill (Σα over that
     rectangle) and peak of one atlas cell."""
@@ -130,9 +148,20 @@ def main():
         else:
             w_eff = max(diam, 1.0)
             a_scale = min(diam, 1.0)
+        coverage = a_scale * gain * fill * streak * w_eff  # the ∫α the rule means
         a_scale = min(a_scale * gain, 1.0 / max(peak, 1e-6))
         half_len = 0.5 * ch * streak / length_px
         half_wid = 0.5 * cw * w_eff / width_px
+        if w_eff < dump["exact_width_px"]:
+            # Narrow strokes: α scaled so the pixel centres the quad covers (anywhere, not
+            # only in the image) sum to that ∫α.
+            c = 0.5 * (s0 + s1)
+            r = int(np.ceil(half_len + half_wid)) + 2
+            gy, gx = np.mgrid[int(c[1]) - r : int(c[1]) + r + 1, int(c[0]) - r : int(c[0]) + r + 1]
+            m, inside = stroke_matte(atlas, gx + 0.5 - c[0], gy + 0.5 - c[1], axis, half_len, half_wid, cells[p["matte"]], cw, ch, cols)
+            total = np.where(inside, m, 0.0).sum()
+            if total > 0:
+                a_scale = min(coverage / total, 1.0 / max(peak, 1e-6))
         color = real_sh(bands, np.array(p["view_dir"])) @ fh
         quads.append((zm, p["id"], 0.5 * (s0 + s1), axis, half_len, half_wid, a_scale, cells[p["matte"]], color))
     quads.sort(key=lambda q: (-q[0], q[1]))
@@ -147,18 +176,7 @@ def main():
         if x0 >= x1 or y0 >= y1:
             continue
         dx, dy = px[y0:y1, x0:x1] - c[0], py[y0:y1, x0:x1] - c[1]
-        a = dx * axis[0] + dy * axis[1]
-        b = dx * axis[1] - dy * axis[0]
-        inside = (np.abs(a) <= hl) & (np.abs(b) <= hw)
-        # Cell coordinates between texel centres, bilinear, clamped to the cell.
-        u = np.clip((b / hw + 1) * 0.5 * cw - 0.5, 0, cw - 1)
-        v = np.clip((a / hl + 1) * 0.5 * ch - 0.5, 0, ch - 1)
-        u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
-        u1, v1 = np.minimum(u0 + 1, cw - 1), np.minimum(v0 + 1, ch - 1)
-        fu, fv = u - u0, v - v0
-        ox, oy = (matte % cols) * cw, (matte // cols) * ch
-        t = lambda yy, xx: atlas[oy + yy, ox + xx]
-        m = (t(v0, u0) * (1 - fu) + t(v0, u1) * fu) * (1 - fv) + (t(v1, u0) * (1 - fu) + t(v1, u1) * fu) * fv
+        m, inside = stroke_matte(atlas, dx, dy, axis, hl, hw, matte, cw, ch, cols)
         alpha = np.where(inside, m * a_scale, 0.0)
         B = plate[y0:y1, x0:x1]
         src_rgb = alpha[..., None] * (color[None, None, :] + comp * B)

@@ -920,7 +920,9 @@ fn pack_with_an_all_zero_table() {
     let pack = Pack::load(&dir).unwrap();
     assert!(pack.light.table.data.iter().all(|v| *v == 0.0));
     let c = 0.7f32;
-    let scene = solid_scene(64, 48, 400, 0.4, "table", c as f64);
+    let mut scene = solid_scene(64, 48, 400, 0.4, "table", c as f64);
+    // The matte's own α: on a 64-px camera physical strokes are too faint to count.
+    scene.lighting.opacity = rainbake::runtime::scene::Opacity::Matte;
     let mut r = Renderer::new(&pack, &scene, Device::Cpu).unwrap();
     let f = r.render_frame(1).unwrap();
     assert!(all_finite(f.rgb.iter()) && all_finite(f.alpha.iter()));

@@ -221,7 +221,9 @@ fn a_manifest_with_a_wrong_version_is_refused() {
     write_sample(&dir);
     let path = dir.join("manifest.json");
     let text = std::fs::read_to_string(&path).unwrap();
-    let text = text.replace("\"format_version\": 1", "\"format_version\": 99");
+    let current = format!("\"format_version\": {}", manifest::PACK_FORMAT_VERSION);
+    assert!(text.contains(&current));
+    let text = text.replace(&current, "\"format_version\": 99");
     std::fs::write(&path, text).unwrap();
     assert_bad(&dir, "manifest.json", "version 99 is not supported");
 }

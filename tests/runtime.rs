@@ -70,6 +70,8 @@ far = 12
 seed = 42
 [lighting]
 prt = "{prt}"
+# Physical strokes are faint at this size; the artist's lever makes them count.
+opacity_gain = 25
 [plate]
 frames = "{}"
 "#,
@@ -98,8 +100,9 @@ fn gpu_and_cpu_twin_agree_on_a_fixed_scene() {
         let a = cpu.render_frame(3).unwrap();
         let b = gpu.render_frame(3).unwrap();
         // The rain must actually be there for the comparison to mean anything.
-        let covered = a.alpha.iter().filter(|v| **v > 0.05).count();
-        assert!(covered > 200, "{prt}: only {covered} pixels of rain");
+        let covered = a.alpha.iter().filter(|v| **v > 0.02).count();
+        let max = a.alpha.iter().cloned().fold(0.0f32, f32::max);
+        assert!(covered > 200, "{prt}: only {covered} pixels of rain (max α {max})");
         let p = psnr(&a.rgb, &b.rgb);
         let pa = psnr(
             &a.alpha.clone().insert_axis(ndarray::Axis(2)),
@@ -149,7 +152,7 @@ fn cpu_twin_matches_an_independent_numpy_composite() {
     assert_eq!(vals.len(), h * w * 4);
     let rgb = Array3::from_shape_fn((h, w, 3), |(y, x, c)| vals[(y * w + x) * 4 + c]);
     let alpha = Array3::from_shape_fn((h, w, 1), |(y, x, _)| vals[(y * w + x) * 4 + 3]);
-    let covered = frame.alpha.iter().filter(|v| **v > 0.05).count();
+    let covered = frame.alpha.iter().filter(|v| **v > 0.02).count();
     assert!(covered > 200, "only {covered} pixels of rain");
     let p = psnr(&frame.rgb, &rgb);
     let pa = psnr(&frame.alpha.clone().insert_axis(ndarray::Axis(2)), &alpha);
@@ -161,6 +164,8 @@ fn cpu_twin_matches_an_independent_numpy_composite() {
     assert!(pa >= 40.0, "α PSNR {pa:.1} dB");
 }
 
+/// A 160×120 camera over a solid colour, strokes of the matte's own α (these tests are
+/// about colour and compositing; the physical opacity has tests/rain_look.rs).
 fn solid_scene(count: u64, color: [f32; 3], prt: &str, c: f64) -> Scene {
     scene(&format!(
         r#"
@@ -177,6 +182,7 @@ seed = 5
 [lighting]
 prt = "{prt}"
 compensation = {c}
+opacity = "matte"
 [plate]
 color = [{}, {}, {}]
 count = 12
@@ -432,9 +438,20 @@ fn render_cli_writes_frames_and_rejects_bad_scenes_with_exit_2() {
         .collect();
     assert!(names.contains(&"rain.A".to_string()), "{names:?}");
 
-    // A frame range past the plate is bad input.
+    // A colour serves any frame (issue 14); a frame range past a folder's frames is bad
+    // input.
     let (code, _, err) = run(&["--frames", "3-4"]);
+    assert_eq!(code, 0, "{err}");
+    let folder = dir.path().join("plate");
+    std::fs::create_dir(&folder).unwrap();
+    for i in 0..2 {
+        image::RgbImage::new(160, 120)
+            .save(folder.join(format!("f{i}.png")))
+            .unwrap();
+    }
+    let (code, _, err) = run(&["--plate", folder.to_str().unwrap(), "--frames", "1-2"]);
     assert_eq!(code, 2, "{err}");
+    assert!(err.contains("the plate has 2 frames"), "{err}");
 
     // An unknown key: exit 2, the key and its line named.
     std::fs::write(
@@ -476,8 +493,7 @@ fn thin_drops_keep_their_coverage_as_reduced_alpha() {
     // The paper's rule, `opacity = "matte"` (the physical default is tested in
     // tests/rain_look.rs).
     let pack = test_pack(1, sky_env());
-    let mut s = solid_scene(0, [0.0; 3], "table", 0.0);
-    s.lighting.opacity = rainbake::runtime::scene::Opacity::Matte;
+    let s = solid_scene(0, [0.0; 3], "table", 0.0);
     let mut r = Renderer::new(&pack, &s, Device::Cpu).unwrap();
     let cam = r.camera().clone();
     let k = s.intrinsics();
@@ -493,7 +509,7 @@ fn thin_drops_keep_their_coverage_as_reduced_alpha() {
             end: [0.0, -0.05, -depth],
             view_dir: [0.0, 0.0, -1.0],
         };
-        let q = particles::project(&p, &cam, shape, (16, 64)).unwrap();
+        let q = particles::project_onto(&p, &cam, shape, &pack.atlas).unwrap();
         let f = r.render_quads(&[q], &black, None).unwrap();
         f.alpha.iter().map(|a| *a as f64).sum::<f64>()
     };

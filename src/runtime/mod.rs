@@ -554,6 +554,7 @@ impl Renderer {
             "opacity": self.camera.opacity,
             "opacity_gain": self.camera.opacity_gain,
             "min_width_px": particles::MIN_WIDTH_PX,
+            "exact_width_px": particles::EXACT_COVERAGE_WIDTH_PX,
             "lighting": {
                 "prt": light.prt, "bands": light.bands, "env_sh": self.env_sh,
                 "zonal": self.zonal,

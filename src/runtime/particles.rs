@@ -518,17 +518,18 @@ pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u3
     project_with(p, camera, shape, cell, None)
 }
 
-/// Strokes narrower than this (pixels) get their physical α scale from the pixels they
-/// actually cover ([`project_onto`]).
+/// Strokes narrower than this (pixels) get their α scale from the pixels they actually
+/// cover ([`project_onto`]).
 pub const EXACT_COVERAGE_WIDTH_PX: f64 = 4.0;
 
-/// [`project`], sampling `atlas` for the narrow strokes of physical opacity (drawn under
+/// [`project`], sampling `atlas` for the narrow strokes (drawn under
 /// [`EXACT_COVERAGE_WIDTH_PX`] wide, most drops of most scenes): a matte a few texels wide,
 /// stretched onto one or two pixels, is interpolated bilinearly between texels less than
 /// a pixel apart, a profile with kinks that pixel centres sample unevenly; its sum over a
 /// stroke then swings with the stroke's sub-pixel position (by ±6 % for a vertical 1.5 px
 /// wide stroke of a Gaussian matte) around the matte's integral. So for those strokes the
-/// α scale is set from that sum — the twins' own arithmetic (`cpu::quad_alpha` at pixel
+/// α scale is set from that sum, to the ∫α the opacity rule means (the drop's area, or
+/// the matte's coverage `fill` × length × width × scale) — the twins' own arithmetic (`cpu::quad_alpha` at pixel
 /// centres, what the GPU draws too), over the pixels the quad covers: about as many
 /// samples per frame as the CPU twin's drawing of those strokes. Wider strokes keep the
 /// integral (their sampling error is about 1 %). The draw list ([`quads`]) is made with
@@ -668,13 +669,14 @@ fn project_with(
         across: [across(shape.support[0]), across(shape.support[1])],
     };
     if let Some(atlas) = atlas
-        && camera.opacity == Opacity::Physical
         && w_eff < EXACT_COVERAGE_WIDTH_PX
     {
+        // The ∫α the rule means (the drop's area, or the matte's own coverage), met by
+        // the pixels actually sampled.
+        let coverage = scale * camera.opacity_gain * shape.fill as f64 * streak * w_eff;
         let sum = sampled_alpha(&q, atlas);
-        let area = 0.25 * std::f64::consts::PI * diameter_px * diameter_px;
         if sum > 0.0 {
-            alpha_scale = (area / sum * camera.opacity_gain).min(max_scale);
+            alpha_scale = (coverage / sum).min(max_scale);
         }
     }
     q.alpha_scale = alpha_scale as f32;
