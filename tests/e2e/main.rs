@@ -74,11 +74,18 @@ fn bake() -> &'static Bake {
             .unwrap()
             .replace("prt = \"table\"", "prt = \"closed_form\"")
             .replace("count = 40000", "count = 8000")
+            // Physical strokes at 1/60 s are faint (α ≈ D/(v·T) at most, issue 14): the
+            // artist's gain makes enough of them count for the comparison.
+            .replace("opacity_gain = 1.0", "opacity_gain = 20.0")
             .replace(
                 "frames = \"sample-clip\"",
                 &format!("frames = \"{}\"", clip.display()),
             );
-        assert!(scene_text.contains("closed_form") && scene_text.contains("count = 8000"));
+        assert!(
+            scene_text.contains("closed_form")
+                && scene_text.contains("count = 8000")
+                && scene_text.contains("opacity_gain = 20.0")
+        );
         let scene = root.join("scene.toml");
         std::fs::write(&scene, scene_text).unwrap();
         let out = root.join("frames");
@@ -588,11 +595,13 @@ fn rendered_frame_matches_a_numpy_composite() {
         info["quads"]
     );
     assert!(rain > 1000, "only {rain} pixels of rain");
+    // Physical strokes change the plate little (α C' against (1 − α)B with c = 0.7), so
+    // the match must beat the bare plate by far, not only pass 40 dB.
     assert!(
-        changed < 40.0,
+        changed < 50.0,
         "the rain must change the plate for the comparison to mean anything"
     );
-    assert!(db >= 40.0, "{db:.1} dB");
+    assert!(db >= 40.0 && db >= changed + 30.0, "{db:.1} dB");
 }
 
 #[test]
