@@ -176,7 +176,7 @@ fn render_one(r: &mut Renderer, pack: &Pack, stroke: usize, p: &Particle) -> Opt
     let a = &f.alpha;
     let border = (0..W).any(|x| a[[0, x]] > 0.0 || a[[H - 1, x]] > 0.0)
         || (0..H).any(|y| a[[y, 0]] > 0.0 || a[[y, W - 1]] > 0.0);
-    (!border).then(|| f.alpha)
+    (!border).then_some(f.alpha)
 }
 
 /// Drops at three depths, three exposures, with a wind towards the camera and to the side
@@ -201,7 +201,10 @@ fn drops() -> Vec<(Particle, String)> {
 fn drawn_streaks_span_the_drops_path_plus_diameter_on_short_and_long_packs() {
     let s = camera_scene("", "");
     for (name, pack) in [
-        ("short (6–15 px) strokes", short_stroke_pack(10, grey_env(), optics())),
+        (
+            "short (6–15 px) strokes",
+            short_stroke_pack(10, grey_env(), optics()),
+        ),
         ("long strokes", synthetic_pack(10, grey_env(), optics())),
     ] {
         let mut r = Renderer::new(&pack, &s, Device::Cpu).unwrap();
@@ -233,7 +236,11 @@ fn drawn_streaks_span_the_drops_path_plus_diameter_on_short_and_long_packs() {
                 e.length
             );
             // Short dashes are nearly round: their axis is only loosely defined.
-            let tol = if e.length > 3.0 * e.diameter.max(1.5) { 1.0 } else { 5.0 };
+            let tol = if e.length > 3.0 * e.diameter.max(1.5) {
+                1.0
+            } else {
+                5.0
+            };
             assert!(off <= tol, "{name}, {what}: axis {off}° off");
             checked += 1;
         }
@@ -259,7 +266,9 @@ fn every_stroke_of_a_windy_frame_follows_its_drop() {
     for (q, id) in quads.iter().zip(&ids) {
         let p = &parts[*id as usize];
         let e = expected(p);
-        let f = r.render_quads(std::slice::from_ref(q), &black, None).unwrap();
+        let f = r
+            .render_quads(std::slice::from_ref(q), &black, None)
+            .unwrap();
         let a = &f.alpha;
         let border = (0..W).any(|x| a[[0, x]] > 0.0 || a[[H - 1, x]] > 0.0)
             || (0..H).any(|y| a[[y, 0]] > 0.0 || a[[y, W - 1]] > 0.0);
@@ -274,7 +283,10 @@ fn every_stroke_of_a_windy_frame_follows_its_drop() {
         );
         let d_area = 0.25 * std::f64::consts::PI * e.diameter * e.diameter;
         let got = integral(a);
-        assert!((got / d_area - 1.0).abs() <= 0.05, "drop {id}: ∫α {got} vs {d_area}");
+        assert!(
+            (got / d_area - 1.0).abs() <= 0.05,
+            "drop {id}: ∫α {got} vs {d_area}"
+        );
         checked += 1;
     }
     eprintln!("{checked} of {} strokes checked", quads.len());
@@ -310,7 +322,10 @@ fn integrated_alpha_is_the_drops_projected_area_at_every_size_and_exposure() {
                 "d {d_px} px, T {t:.4} s: ∫α {got:.4} vs π d²/4 {want:.4} ({:+.2} %), peak α {peak:.3}",
                 100.0 * (got / want - 1.0)
             );
-            assert!((got / want - 1.0).abs() <= 0.05, "d {d_px}, T {t}: {got} vs {want}");
+            assert!(
+                (got / want - 1.0).abs() <= 0.05,
+                "d {d_px}, T {t}: {got} vs {want}"
+            );
             if d_px == 2.5 {
                 peaks.push(peak);
             }
@@ -396,7 +411,9 @@ fn a_strokes_cell_rectangle_picks_the_atlas_cell_it_is_drawn_from() {
     let mut r = Renderer::new(&back, &s, Device::Cpu).unwrap();
     let q = particles::project(&p, r.camera(), shapes[0], (16, 64)).unwrap();
     assert_eq!(q.cell, 1);
-    let _ = r.render_quads(&[q], &Array3::zeros((H, W, 3)), None).unwrap();
+    let _ = r
+        .render_quads(&[q], &Array3::zeros((H, W, 3)), None)
+        .unwrap();
 }
 
 #[test]
@@ -410,7 +427,10 @@ fn a_version_1_pack_is_refused_with_a_request_to_rebake() {
     v["format_version"] = 1.into();
     std::fs::write(&m, serde_json::to_vec(&v).unwrap()).unwrap();
     let err = Pack::load(&path).unwrap_err().to_string();
-    assert!(err.contains("manifest.json") && err.contains("format_version 1"), "{err}");
+    assert!(
+        err.contains("manifest.json") && err.contains("format_version 1"),
+        "{err}"
+    );
     assert!(err.contains("re-bake"), "{err}");
     let (code, _, stderr) = rainbake(&["inspect".as_ref(), path.as_os_str()]);
     assert_eq!(code, 2, "{stderr}");
@@ -421,12 +441,17 @@ fn a_version_1_pack_is_refused_with_a_request_to_rebake() {
 fn inspect_shows_stroke_extents_in_source_and_cell_pixels() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("p.rainpack");
-    short_stroke_pack(10, grey_env(), optics()).save(&path).unwrap();
+    short_stroke_pack(10, grey_env(), optics())
+        .save(&path)
+        .unwrap();
     let (code, out, err) = rainbake(&["inspect".as_ref(), "--json".as_ref(), path.as_os_str()]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let g = |k: &str, m: &str| v[k][m].as_f64().unwrap();
-    assert_eq!((g("source_length_px", "min"), g("source_length_px", "max")), (6.0, 15.0));
+    assert_eq!(
+        (g("source_length_px", "min"), g("source_length_px", "max")),
+        (6.0, 15.0)
+    );
     // By hand: a stroke of half-maximum length L with 1 px ramps and 2 px margins is cut
     // from L + 6 source rows stretched to 64, so it spans 64·L/(L + 6) cell rows.
     let (lo, hi) = (64.0 * 6.0 / 12.0, 64.0 * 15.0 / 21.0);
@@ -438,10 +463,16 @@ fn inspect_shows_stroke_extents_in_source_and_cell_pixels() {
     let gauss = |d: f64| (-d * d / (2.0 * 0.64)).exp();
     let (a, b) = (gauss(0.5), gauss(1.5));
     let want = 2.0 + b / (a - b);
-    assert!((g("cell_width_px", "median") - want).abs() < 0.05, "{v} vs {want}");
+    assert!(
+        (g("cell_width_px", "median") - want).abs() < 0.05,
+        "{v} vs {want}"
+    );
     let (code, text, _) = rainbake(&["inspect".as_ref(), path.as_os_str()]);
     assert_eq!(code, 0);
-    assert!(text.contains("source px") && text.contains("cell px"), "{text}");
+    assert!(
+        text.contains("source px") && text.contains("cell px"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -478,7 +509,9 @@ fn direction_pack_tilts_the_fall_to_the_packs_measured_direction() {
 /// A pack saved under `dir`, and a scene file there over `plate` (TOML `[plate]` body).
 fn cli_setup(dir: &Path, plate: &str, extra: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let pack = dir.join("p.rainpack");
-    short_stroke_pack(4, grey_env(), optics()).save(&pack).unwrap();
+    short_stroke_pack(4, grey_env(), optics())
+        .save(&pack)
+        .unwrap();
     let scene = dir.join("scene.toml");
     std::fs::write(
         &scene,
@@ -520,7 +553,10 @@ fn a_still_image_or_a_colour_serves_any_frame_range() {
         let (code, _, err) = render_cli(&pack, &scene, &out, &["--frames", "0-9"]);
         assert_eq!(code, 0, "{plate}: {err}");
         for i in 0..10 {
-            assert!(out.join(format!("frame_{i:05}.png")).is_file(), "{plate}: {i}");
+            assert!(
+                out.join(format!("frame_{i:05}.png")).is_file(),
+                "{plate}: {i}"
+            );
         }
         let (code, _, err) = render_cli(&pack, &scene, &out, &["--frames", "500-501"]);
         assert_eq!(code, 0, "{plate}: {err}");
@@ -530,7 +566,12 @@ fn a_still_image_or_a_colour_serves_any_frame_range() {
     let (pack, scene) = cli_setup(dir.path(), "color = [0.0, 0.0, 0.0]", "");
     let out = dir.path().join("out2");
     let still_s = still.to_str().unwrap();
-    let (code, _, err) = render_cli(&pack, &scene, &out, &["--plate", still_s, "--frames", "3-5"]);
+    let (code, _, err) = render_cli(
+        &pack,
+        &scene,
+        &out,
+        &["--plate", still_s, "--frames", "3-5"],
+    );
     assert_eq!(code, 0, "{err}");
     assert!(out.join("frame_00005.png").is_file());
 }
@@ -538,11 +579,16 @@ fn a_still_image_or_a_colour_serves_any_frame_range() {
 #[test]
 fn a_plate_of_another_size_is_an_error_naming_both_sizes() {
     let dir = tempfile::tempdir().unwrap();
-    image::RgbImage::new(50, 40).save(dir.path().join("small.png")).unwrap();
+    image::RgbImage::new(50, 40)
+        .save(dir.path().join("small.png"))
+        .unwrap();
     let (pack, scene) = cli_setup(dir.path(), "frames = \"small.png\"", "");
     let (code, _, err) = render_cli(&pack, &scene, &dir.path().join("o"), &["--frames", "0-1"]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("small.png") && err.contains("50×40") && err.contains("64×48"), "{err}");
+    assert!(
+        err.contains("small.png") && err.contains("50×40") && err.contains("64×48"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -589,16 +635,29 @@ fn depth_of_field_widens_and_lengthens_strokes_by_the_circle_of_confusion() {
             "z {z} m: b {b:.2} px; width {width:.2} vs {want_w:.2}, length {len:.1} vs \
              {want_l:.1}, ∫α {got:.3} vs {area:.3}"
         );
-        assert!((width / want_w - 1.0).abs() <= 0.10, "z {z}: width {width} vs {want_w}");
-        assert!((len / want_l - 1.0).abs() <= 0.10, "z {z}: length {len} vs {want_l}");
-        assert!((got / area - 1.0).abs() <= 0.05, "z {z}: ∫α {got} vs {area}");
+        assert!(
+            (width / want_w - 1.0).abs() <= 0.10,
+            "z {z}: width {width} vs {want_w}"
+        );
+        assert!(
+            (len / want_l - 1.0).abs() <= 0.10,
+            "z {z}: length {len} vs {want_l}"
+        );
+        assert!(
+            (got / area - 1.0).abs() <= 0.05,
+            "z {z}: ∫α {got} vs {area}"
+        );
     }
     // In focus: the pinhole's stroke.
     let p = drop([0.1, 0.1, -2.0], [0.0, -v, 0.0], 1.0 / 60.0, 2.0);
     let mut pin = Renderer::new(&pack, &camera_scene("", ""), Device::Cpu).unwrap();
     let a = render_one(&mut r, &pack, 0, &p).unwrap();
     let b = render_one(&mut pin, &pack, 0, &p).unwrap();
-    let d = a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    let d = a
+        .iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
     assert!(d < 1e-3, "in focus differs from the pinhole by {d}");
 }
 
@@ -609,12 +668,23 @@ fn plan_says_pinhole_without_an_f_number_and_gives_the_blur_with_one() {
     let (code, out, err) = render_cli(&pack, &scene, &dir.path().join("o"), &["--plan"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("lens: pinhole"), "{out}");
-    let (pack, scene) = cli_setup(dir.path(), "color = [0.1, 0.1, 0.1]", "f_number = 4\nfocus_m = 3");
+    let (pack, scene) = cli_setup(
+        dir.path(),
+        "color = [0.1, 0.1, 0.1]",
+        "f_number = 4\nfocus_m = 3",
+    );
     let (code, out, err) = render_cli(&pack, &scene, &dir.path().join("o"), &["--plan"]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("lens: thin lens") && out.contains("f/4"), "{out}");
+    assert!(
+        out.contains("lens: thin lens") && out.contains("f/4"),
+        "{out}"
+    );
     // focus_m without f_number, or inside the focal length: errors naming the key.
-    for (extra, key) in [("focus_m = 3", "camera.focus_m"), ("f_number = 2\nfocus_m = 0.01", "camera.focus_m"), ("f_number = 2", "camera.f_number")] {
+    for (extra, key) in [
+        ("focus_m = 3", "camera.focus_m"),
+        ("f_number = 2\nfocus_m = 0.01", "camera.focus_m"),
+        ("f_number = 2", "camera.f_number"),
+    ] {
         let (pack, scene) = cli_setup(dir.path(), "color = [0.1, 0.1, 0.1]", extra);
         let (code, _, err) = render_cli(&pack, &scene, &dir.path().join("o"), &["--plan"]);
         assert_eq!(code, 2, "{extra}: {err}");
@@ -667,7 +737,9 @@ fn rendered_rain_extracts_back_to_its_plate_direction_and_stroke_length() {
     });
     plate.save(&still).unwrap();
     let pack = dir.path().join("src.rainpack");
-    synthetic_pack(10, grey_env(), optics()).save(&pack).unwrap();
+    synthetic_pack(10, grey_env(), optics())
+        .save(&pack)
+        .unwrap();
     let text = format!(
         "[camera]\nwidth = {w}\nheight = {h}\nhfov_deg = 50\nexposure_s = 0.01\n\
          [rain]\ncount = 40\nnear = 0.5\nfar = 0.6\nseed = 21\ndiameter_mm = [1.5, 2.0]\n\
@@ -683,7 +755,12 @@ fn rendered_rain_extracts_back_to_its_plate_direction_and_stroke_length() {
     // What was drawn, from the drops' own projection: per stroke its direction, α mass
     // and length (path + diameter), for strokes wholly inside the frame.
     let f = 0.5 * w as f64 / 25f64.to_radians().tan();
-    let proj = |p: [f64; 3]| [0.5 * w as f64 + f * p[0] / -p[2], 0.5 * h as f64 - f * p[1] / -p[2]];
+    let proj = |p: [f64; 3]| {
+        [
+            0.5 * w as f64 + f * p[0] / -p[2],
+            0.5 * h as f64 - f * p[1] / -p[2],
+        ]
+    };
     let s = Scene::load(&scene_path).unwrap();
     let src = Pack::load(&pack).unwrap();
     let mut r = Renderer::new(&src, &s, Device::Cpu).unwrap();
@@ -698,7 +775,11 @@ fn rendered_rain_extracts_back_to_its_plate_direction_and_stroke_length() {
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let travel = dx.hypot(dy);
             let theta = (-dx).atan2(dy);
-            let mass = integral(&r.render_quads(std::slice::from_ref(q), &black, None).unwrap().alpha);
+            let mass = integral(
+                &r.render_quads(std::slice::from_ref(q), &black, None)
+                    .unwrap()
+                    .alpha,
+            );
             // A line's mean direction: average the doubled angle.
             sx += mass * (2.0 * theta).cos();
             sy += mass * (2.0 * theta).sin();
@@ -715,7 +796,8 @@ fn rendered_rain_extracts_back_to_its_plate_direction_and_stroke_length() {
     lengths.sort_by(f64::total_cmp);
     let want_len = lengths[lengths.len() / 2];
 
-    let out = common::extract_with_outputs(&frames, &dir.path().join("back.rainpack"), dir.path(), &[]);
+    let out =
+        common::extract_with_outputs(&frames, &dir.path().join("back.rainpack"), dir.path(), &[]);
     let back = Pack::load(&dir.path().join("back.rainpack")).unwrap();
     let truth = rainbake::imageio::read_rgb(
         &still,
@@ -740,7 +822,64 @@ fn rendered_rain_extracts_back_to_its_plate_direction_and_stroke_length() {
         lengths.len()
     );
     assert!(plate_db >= 40.0, "plate {plate_db} dB");
-    assert!(angle_diff(got_dir, want_dir) <= 1.0, "{got_dir} vs {want_dir}");
+    assert!(
+        angle_diff(got_dir, want_dir) <= 1.0,
+        "{got_dir} vs {want_dir}"
+    );
     assert!(got.len() >= 5, "{} strokes", got.len());
-    assert!((got_len / want_len - 1.0).abs() <= 0.15, "{got_len} vs {want_len}");
+    assert!(
+        (got_len / want_len - 1.0).abs() <= 0.15,
+        "{got_len} vs {want_len}"
+    );
+}
+
+#[test]
+fn the_new_scene_keys_are_strict_and_name_key_and_line() {
+    let base = "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 50\n[rain]\ncount = 1\n\
+                [lighting]\n[plate]\ncolor = [0.0, 0.0, 0.0]\n";
+    for (add, after, key, line) in [
+        ("opacity = \"bright\"", "[lighting]\n", "opacity", 8),
+        (
+            "opacity_gain = 0",
+            "[lighting]\n",
+            "lighting.opacity_gain",
+            8,
+        ),
+        ("direction = \"up\"", "count = 1\n", "direction", 7),
+        (
+            "sensor_width_mm = 0",
+            "hfov_deg = 50\n",
+            "camera.sensor_width_mm",
+            5,
+        ),
+        (
+            "f_number = -1\nfocus_m = 2",
+            "hfov_deg = 50\n",
+            "camera.f_number",
+            5,
+        ),
+    ] {
+        let text = base.replace(after, &format!("{after}{add}\n"));
+        let err = Scene::parse(&text, Path::new("s.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains(key) || err.contains("unknown variant"),
+            "{add}: {err}"
+        );
+        assert!(err.contains(&format!("line {line}")), "{add}: {err}");
+    }
+    // Both opacity rules and both fall directions parse.
+    for add in ["opacity = \"matte\"", "opacity = \"physical\""] {
+        Scene::parse(
+            &base.replace("[lighting]\n", &format!("[lighting]\n{add}\n")),
+            Path::new("s.toml"),
+        )
+        .unwrap();
+    }
+    Scene::parse(
+        &base.replace("count = 1\n", "count = 1\ndirection = \"pack\"\n"),
+        Path::new("s.toml"),
+    )
+    .unwrap();
 }

@@ -102,7 +102,10 @@ fn gpu_and_cpu_twin_agree_on_a_fixed_scene() {
         // The rain must actually be there for the comparison to mean anything.
         let covered = a.alpha.iter().filter(|v| **v > 0.02).count();
         let max = a.alpha.iter().cloned().fold(0.0f32, f32::max);
-        assert!(covered > 200, "{prt}: only {covered} pixels of rain (max α {max})");
+        assert!(
+            covered > 200,
+            "{prt}: only {covered} pixels of rain (max α {max})"
+        );
         let p = psnr(&a.rgb, &b.rgb);
         let pa = psnr(
             &a.alpha.clone().insert_axis(ndarray::Axis(2)),

@@ -85,10 +85,19 @@ pub struct Frame {
 }
 
 enum PlateFrames {
-    Folder { dir: PathBuf, files: Vec<PathBuf> },
+    Folder {
+        dir: PathBuf,
+        files: Vec<PathBuf>,
+    },
     /// One image for every frame; `count` is only the default range's length.
-    Still { file: PathBuf, count: u64 },
-    Color { rgb: [f32; 3], count: u64 },
+    Still {
+        file: PathBuf,
+        count: u64,
+    },
+    Color {
+        rgb: [f32; 3],
+        count: u64,
+    },
 }
 
 enum DepthFrames {
@@ -359,13 +368,7 @@ impl Renderer {
 
     /// The draw list of frame `index` (far to near) and the particle id of each quad.
     pub fn quads(&self, index: u64) -> (Vec<Quad>, Vec<u64>) {
-        particles::quads(
-            &self.rain,
-            &self.camera,
-            &self.shapes,
-            &self.atlas,
-            index,
-        )
+        particles::quads(&self.rain, &self.camera, &self.shapes, &self.atlas, index)
     }
 
     /// Rain colour C of each quad (the CPU twin's; the GPU computes its own in the colour

@@ -514,7 +514,12 @@ pub const MIN_WIDTH_PX: f64 = 1.5;
 /// matte's peak stays at α ≤ 1: a stroke that would need more (a matte much fainter than
 /// its half-maximum box, a large gain) is drawn opaque and falls short of its area. Depth
 /// of field spreads the same ∫α over the larger stroke.
-pub fn project(p: &Particle, camera: &Camera, shape: StrokeShape, cell: (u32, u32)) -> Option<Quad> {
+pub fn project(
+    p: &Particle,
+    camera: &Camera,
+    shape: StrokeShape,
+    cell: (u32, u32),
+) -> Option<Quad> {
     project_with(p, camera, shape, cell, None)
 }
 
@@ -582,7 +587,10 @@ fn sampled_alpha(q: &Quad, atlas: &crate::pack::Atlas) -> f64 {
         }
         // Pixel centres x + ½ in [cx + lo, cx + hi], one pixel of slack each side (the
         // exact test is quad_alpha's own).
-        let (x0, x1) = ((cx + lo - 0.5).floor() as i64 - 1, (cx + hi - 0.5).ceil() as i64 + 1);
+        let (x0, x1) = (
+            (cx + lo - 0.5).floor() as i64 - 1,
+            (cx + hi - 0.5).ceil() as i64 + 1,
+        );
         for x in x0..=x1 {
             let pc = [x as f32 + 0.5, y as f32 + 0.5];
             sum += crate::runtime::cpu::quad_alpha(atlas, q, pc) as f64;
@@ -630,7 +638,11 @@ fn project_with(
             let (l0, w0) = (travel + diameter_px.max(1.0), diameter_px.max(1.0));
             let streak = travel + (diameter_px + coc).max(1.0);
             let w_eff = (diameter_px + coc).max(1.0);
-            (streak, w_eff, diameter_px.min(1.0) * (l0 * w0) / (streak * w_eff))
+            (
+                streak,
+                w_eff,
+                diameter_px.min(1.0) * (l0 * w0) / (streak * w_eff),
+            )
         }
     };
     let max_scale = 1.0 / (shape.peak as f64).max(1e-6);

@@ -8,6 +8,9 @@
 //! hfov_deg = 36            # or [camera.intrinsics] fx, fy, cx, cy (pixels)
 //! exposure_s = 0.016       # shutter open time: sets the streak length
 //! fps = 24                 # frame t is at time t / fps
+//! # f_number = 2.8         # depth of field (thin lens, with focus_m; default: pinhole)
+//! # focus_m = 3.0
+//! # sensor_width_mm = 36
 //! [camera.pose]            # optional; y up, yaw 0 looks along −z
 //! position = [0.0, 0.0, 0.0]
 //! yaw_deg = 0.0
@@ -22,14 +25,18 @@
 //! # extent = [w, h]        # volume width/height in metres (default: the frustum at far)
 //! speed_scale = 1.0
 //! seed = 1
+//! direction = "physics"    # or "pack": tilted to the pack's measured screen direction
 //!
 //! [lighting]
 //! env = "pack"             # or a panorama file (.hdr/.exr/PNG, equirectangular)
 //! prt = "table"            # or "closed_form"
 //! compensation = 0.7       # c in C' = C + c·B
+//! opacity = "physical"     # ∫α per stroke = the drop's area π d²/4; or "matte" (the paper)
+//! opacity_gain = 1.0       # the artist's lever on α (α stays ≤ 1)
 //!
 //! [plate]
-//! frames = "plate/"        # or color = [r, g, b] (linear) with count = N frames
+//! frames = "plate/"        # or one image, or color = [r, g, b] (linear); a still serves
+//!                          # any frame, count = N sets the default range
 //!
 //! [depth]                  # optional: image = "depth.exr" or folder = "depth/"
 //! image = "depth.png"      # 16-bit PNG or EXR; metres = stored value × scale
@@ -818,7 +825,10 @@ impl Scene {
         }
         match (c.f_number, c.focus_m) {
             (Some(n), _) if !(n.is_finite() && n > 0.0 && n <= 1e3) => {
-                return bad("camera.f_number", format!("{n}: must be above 0 and at most 1000"));
+                return bad(
+                    "camera.f_number",
+                    format!("{n}: must be above 0 and at most 1000"),
+                );
             }
             (Some(_), None) => return bad("camera.f_number", "needs camera.focus_m".into()),
             (None, Some(_)) => return bad("camera.focus_m", "only with camera.f_number".into()),
