@@ -106,6 +106,7 @@ def main():
     near, far = cam["near"], cam["far"]
     light = dump["lighting"]
     assert light["prt"] == "closed_form", "the reference reproduces the closed form only"
+    assert dump.get("lens") is None, "the reference reproduces the pinhole only"
     bands = light["bands"]
     env = np.array(light["env_sh"], dtype=np.float64)  # (bands², 3)
     zonal = np.array(light["zonal"], dtype=np.float64)  # (bands, 3)

@@ -558,6 +558,8 @@ impl Renderer {
             "opacity_gain": self.camera.opacity_gain,
             "min_width_px": particles::MIN_WIDTH_PX,
             "exact_width_px": particles::EXACT_COVERAGE_WIDTH_PX,
+            // Depth of field's thin lens: [focal length m, f-number, focus m, px per m].
+            "lens": self.camera.lens.map(|l| [l.focal_m, l.f_number, l.focus_m, l.px_per_m]),
             "lighting": {
                 "prt": light.prt, "bands": light.bands, "env_sh": self.env_sh,
                 "zonal": self.zonal,
