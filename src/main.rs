@@ -210,7 +210,8 @@ struct RenderArgs {
     /// Folder for the rendered frames (frame_00000.png, ...), created if missing.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Render only frames A to B (inclusive, 0-based into the plate; default: all).
+    /// Render only frames A to B (inclusive, 0-based into the plate; default: all). A
+    /// still image or a colour plate serves any range.
     /// Each frame is a pure function of the seed and its index, so ranges can be split
     /// across machines.
     #[arg(long, value_name = "A-B")]
