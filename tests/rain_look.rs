@@ -303,7 +303,7 @@ fn integrated_alpha_is_the_drops_projected_area_at_every_size_and_exposure() {
     let v = particles::terminal_velocity(2.0);
     let f = focal_px();
     let mut peaks = Vec::new();
-    for (k, &d_px) in [0.3, 0.7, 1.2, 2.5, 5.0].iter().enumerate() {
+    for (k, &d_px) in [0.3, 0.7, 1.2, 2.5, 4.2, 6.0].iter().enumerate() {
         // A 2 mm drop at the depth where it is d_px wide.
         let z = f * 2e-3 / d_px;
         for &t in &[1.0 / 8000.0, 1.0 / 250.0, 1.0 / 30.0] {
