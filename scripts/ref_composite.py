@@ -52,6 +52,48 @@ def self_check():
     assert np.allclose(y, want, atol=1e-12), (y, want)
 
 
+def half_max_span(profile):
+    """Distance between the first and last crossings of half the maximum, each linear
+    between samples one apart, zero beyond both ends (pack::atlas::half_max_span)."""
+    half = 0.5 * profile.max()
+    if half <= 0:
+        return 0.0
+    idx = np.nonzero(profile >= half)[0]
+    first, last = idx[0], idx[-1]
+    before = profile[first - 1] if first > 0 else 0.0
+    after = profile[last + 1] if last + 1 < len(profile) else 0.0
+    cross = lambda a, b: 0.5 if abs(b - a) < 1e-12 else np.clip((half - a) / (b - a), 0, 1)
+    return (last + cross(profile[last], after)) - (first - 1 + cross(before, profile[first]))
+
+
+def stroke_matte(atlas, dx, dy, axis, hl, hw, cell, cw, ch, cols):
+    """The cell's matte stretched over the quad at offsets (dx, dy) from its centre, and
+    whether each offset is inside the quad."""
+    a = dx * axis[0] + dy * axis[1]
+    b = dx * axis[1] - dy * axis[0]
+    inside = (np.abs(a) <= hl) & (np.abs(b) <= hw)
+    # Cell coordinates between texel centres, bilinear, clamped to the cell.
+    u = np.clip((b / hw + 1) * 0.5 * cw - 0.5, 0, cw - 1)
+    v = np.clip((a / hl + 1) * 0.5 * ch - 0.5, 0, ch - 1)
+    u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    u1, v1 = np.minimum(u0 + 1, cw - 1), np.minimum(v0 + 1, ch - 1)
+    fu, fv = u - u0, v - v0
+    ox, oy = (cell % cols) * cw, (cell // cols) * ch
+    t = lambda yy, xx: atlas[oy + yy, ox + xx]
+    m = (t(v0, u0) * (1 - fu) + t(v0, u1) * fu) * (1 - fv) + (t(v1, u0) * (1 - fu) + t(v1, u1) * fu) * fv
+    return m, inside
+
+
+def cell_shape(atlas, cell, cw, ch, cols):
+    """Length and width (half maximum of the row and column sums), fill (Σα over that
+    rectangle) and peak of one atlas cell."""
+    ox, oy = (cell % cols) * cw, (cell // cols) * ch
+    m = atlas[oy : oy + ch, ox : ox + cw]
+    length = float(np.clip(half_max_span(m.sum(axis=1)), 1.0, ch))
+    width = float(np.clip(half_max_span(m.sum(axis=0)), 0.5, cw))
+    return length, width, m.sum() / (length * width), m.max()
+
+
 def main():
     dump_path, atlas_path, plate_path, out_path = sys.argv[1:5]
     self_check()
@@ -64,15 +106,19 @@ def main():
     near, far = cam["near"], cam["far"]
     light = dump["lighting"]
     assert light["prt"] == "closed_form", "the reference reproduces the closed form only"
+    assert dump.get("lens") is None, "the reference reproduces the pinhole only"
     bands = light["bands"]
     env = np.array(light["env_sh"], dtype=np.float64)  # (bands², 3)
     zonal = np.array(light["zonal"], dtype=np.float64)  # (bands, 3)
     comp = light["compensation"]
     cw, ch = dump["atlas"]["cell_width"], dump["atlas"]["cell_height"]
     cols = dump["atlas"]["columns"]
-    shapes = dump["strokes"]
+    cells = dump["strokes"]
+    physical = dump["opacity"] == "physical"
+    gain, min_width = dump["opacity_gain"], dump["min_width_px"]
 
     atlas = cv2.imread(atlas_path, cv2.IMREAD_GRAYSCALE).astype(np.float64) / 255.0
+    shapes = [cell_shape(atlas, c, cw, ch, cols) for c in cells]
     bgr = cv2.imread(plate_path, cv2.IMREAD_COLOR)
     plate = srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0)
     assert plate.shape[:2] == (H, W), (plate.shape, W, H)
@@ -94,13 +140,31 @@ def main():
         delta = s1 - s0
         travel = np.hypot(*delta)
         axis = delta / travel if travel > 1e-9 else np.array([0.0, 1.0])
-        w_eff = max(diam, 1.0)
-        a_scale = min(diam, 1.0)
-        length_px, width_px = shapes[p["matte"]]
-        half_len = 0.5 * ch * (travel + w_eff) / length_px
+        length_px, width_px, fill, peak = shapes[p["matte"]]
+        streak = travel + max(diam, 1.0)
+        if physical:
+            # ∫α over the image = the drop's projected area π d²/4 (issue 14).
+            w_eff = max(diam, min_width)
+            a_scale = (np.pi * diam * diam / 4) / (fill * streak * w_eff)
+        else:
+            w_eff = max(diam, 1.0)
+            a_scale = min(diam, 1.0)
+        coverage = a_scale * gain * fill * streak * w_eff  # the ∫α the rule means
+        a_scale = min(a_scale * gain, 1.0 / max(peak, 1e-6))
+        half_len = 0.5 * ch * streak / length_px
         half_wid = 0.5 * cw * w_eff / width_px
+        if w_eff < dump["exact_width_px"]:
+            # Narrow strokes: α scaled so the pixel centres the quad covers (anywhere, not
+            # only in the image) sum to that ∫α.
+            c = 0.5 * (s0 + s1)
+            r = int(np.ceil(half_len + half_wid)) + 2
+            gy, gx = np.mgrid[int(c[1]) - r : int(c[1]) + r + 1, int(c[0]) - r : int(c[0]) + r + 1]
+            m, inside = stroke_matte(atlas, gx + 0.5 - c[0], gy + 0.5 - c[1], axis, half_len, half_wid, cells[p["matte"]], cw, ch, cols)
+            total = np.where(inside, m, 0.0).sum()
+            if total > 0:
+                a_scale = min(coverage / total, 1.0 / max(peak, 1e-6))
         color = real_sh(bands, np.array(p["view_dir"])) @ fh
-        quads.append((zm, p["id"], 0.5 * (s0 + s1), axis, half_len, half_wid, a_scale, p["matte"], color))
+        quads.append((zm, p["id"], 0.5 * (s0 + s1), axis, half_len, half_wid, a_scale, cells[p["matte"]], color))
     quads.sort(key=lambda q: (-q[0], q[1]))
 
     layer = np.zeros((H, W, 4))
@@ -113,18 +177,7 @@ def main():
         if x0 >= x1 or y0 >= y1:
             continue
         dx, dy = px[y0:y1, x0:x1] - c[0], py[y0:y1, x0:x1] - c[1]
-        a = dx * axis[0] + dy * axis[1]
-        b = dx * axis[1] - dy * axis[0]
-        inside = (np.abs(a) <= hl) & (np.abs(b) <= hw)
-        # Cell coordinates between texel centres, bilinear, clamped to the cell.
-        u = np.clip((b / hw + 1) * 0.5 * cw - 0.5, 0, cw - 1)
-        v = np.clip((a / hl + 1) * 0.5 * ch - 0.5, 0, ch - 1)
-        u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
-        u1, v1 = np.minimum(u0 + 1, cw - 1), np.minimum(v0 + 1, ch - 1)
-        fu, fv = u - u0, v - v0
-        ox, oy = (matte % cols) * cw, (matte // cols) * ch
-        t = lambda yy, xx: atlas[oy + yy, ox + xx]
-        m = (t(v0, u0) * (1 - fu) + t(v0, u1) * fu) * (1 - fv) + (t(v1, u0) * (1 - fu) + t(v1, u1) * fu) * fv
+        m, inside = stroke_matte(atlas, dx, dy, axis, hl, hw, matte, cw, ch, cols)
         alpha = np.where(inside, m * a_scale, 0.0)
         B = plate[y0:y1, x0:x1]
         src_rgb = alpha[..., None] * (color[None, None, :] + comp * B)

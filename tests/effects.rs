@@ -499,8 +499,11 @@ velocity = [{w}, 0.0, 0.0]
     let cam = Camera::from_scene(&s);
     let rain = Rain::from_scene(&s, 4);
     let shape = particles::StrokeShape {
+        cell: 0,
         length_px: 44.0,
         width_px: 2.0,
+        fill: 0.8,
+        peak: 0.8,
         support: [0.0, 16.0],
     };
     let mut checked = 0;
@@ -589,7 +592,10 @@ fn all_six_effects_compose_deterministically_on_the_sample_scene() {
     let fb = b.render_frame(6).unwrap();
     assert!(fa == fb, "two renders of one frame differ");
     assert!(a.render_frame(7).unwrap() != fa);
-    assert!(fa.alpha.iter().filter(|v| **v > 0.05).count() > 500);
+    // Physical opacity (issue 14): each stroke's ∫α is its drop's projected area, so
+    // most of this 2 mm/h rain is faint.
+    let covered = fa.alpha.iter().filter(|v| **v > 0.005).count();
+    assert!(covered > 500, "{covered}");
     assert!(!a.splatter_quads(6).is_empty());
 }
 

@@ -920,7 +920,9 @@ fn pack_with_an_all_zero_table() {
     let pack = Pack::load(&dir).unwrap();
     assert!(pack.light.table.data.iter().all(|v| *v == 0.0));
     let c = 0.7f32;
-    let scene = solid_scene(64, 48, 400, 0.4, "table", c as f64);
+    let mut scene = solid_scene(64, 48, 400, 0.4, "table", c as f64);
+    // The matte's own α: on a 64-px camera physical strokes are too faint to count.
+    scene.lighting.opacity = rainbake::runtime::scene::Opacity::Matte;
     let mut r = Renderer::new(&pack, &scene, Device::Cpu).unwrap();
     let f = r.render_frame(1).unwrap();
     assert!(all_finite(f.rgb.iter()) && all_finite(f.alpha.iter()));
@@ -1136,8 +1138,11 @@ fn runtime_particles_on_the_near_plane() {
     let scene = solid_scene(64, 48, 1, 0.4, "table", 0.7);
     let cam = Camera::from_scene(&scene);
     let shape = StrokeShape {
+        cell: 0,
         length_px: 40.0,
         width_px: 2.0,
+        fill: 0.8,
+        peak: 0.8,
         support: [0.0, 16.0],
     };
     let drop = |z0: f64, z1: f64| Particle {

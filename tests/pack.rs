@@ -51,8 +51,10 @@ fn sample_pack(strokes: usize) -> Pack {
             cell: atlas.cell_rect(i),
             source_frame: (i % 3) as u32,
             source_position: [10.0 + i as f32, 20.5],
-            length_px: 30.0 + i as f32,
-            width_px: 2.5,
+            source_length_px: 30.0 + i as f32,
+            source_width_px: 2.5,
+            cell_length_px: 30.0 + i as f32,
+            cell_width_px: 2.5,
             peak_alpha: 0.75,
             score: 1.0 / (1.0 + i as f32),
         })
@@ -220,7 +222,9 @@ fn a_manifest_with_a_wrong_version_is_refused() {
     write_sample(&dir);
     let path = dir.join("manifest.json");
     let text = std::fs::read_to_string(&path).unwrap();
-    let text = text.replace("\"format_version\": 1", "\"format_version\": 99");
+    let current = format!("\"format_version\": {}", manifest::PACK_FORMAT_VERSION);
+    assert!(text.contains(&current));
+    let text = text.replace(&current, "\"format_version\": 99");
     std::fs::write(&path, text).unwrap();
     assert_bad(&dir, "manifest.json", "version 99 is not supported");
 }
