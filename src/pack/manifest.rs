@@ -168,24 +168,16 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
     }
     for (i, s) in m.strokes.iter().enumerate() {
         let vals = [
-            s.source_position[0],
-            s.source_position[1],
-            s.source_length_px,
-            s.source_width_px,
-            s.cell_length_px,
-            s.cell_width_px,
-            s.peak_alpha,
-            s.score,
+            ("source_position[0]", s.source_position[0]),
+            ("source_position[1]", s.source_position[1]),
+            ("source_length_px", s.source_length_px),
+            ("source_width_px", s.source_width_px),
+            ("cell_length_px", s.cell_length_px),
+            ("cell_width_px", s.cell_width_px),
+            ("peak_alpha", s.peak_alpha),
+            ("score", s.score),
         ];
-        let names = [
-            "source_position[0]",
-            "source_position[1]",
-            "length_px",
-            "width_px",
-            "peak_alpha",
-            "score",
-        ];
-        if let Some((name, v)) = names.iter().zip(vals).find(|(_, v)| !v.is_finite()) {
+        if let Some((name, v)) = vals.iter().find(|(_, v)| !v.is_finite()) {
             return Err(format!("strokes[{i}].{name}: {v} is not a finite number"));
         }
         if s.source_frame as usize >= m.source.frames.len().max(1) && !m.source.frames.is_empty() {

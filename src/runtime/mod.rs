@@ -133,8 +133,7 @@ fn check_budget(
     .add("the program", 64.0 * (1u64 << 20) as f64);
     e.check(budget, "this render")
         .map_err(RuntimeError::Budget)?;
-    let cell = (pack.atlas.cell_width, pack.atlas.cell_height);
-    let (quads, _) = particles::quads(rain, camera, shapes, cell, 0);
+    let (quads, _) = particles::quads(rain, camera, shapes, &pack.atlas, 0);
     let mut fragments: f64 = quads
         .iter()
         .map(|q| quad_fragments(q, camera.width, camera.height))
