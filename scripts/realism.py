@@ -62,9 +62,11 @@ def half_max_extent(profile):
 
 def streaks(alpha):
     """Per isolated streak: length and width at half maximum of the line density (α summed
-    across / along the principal axis, sampled at 0.25 px), peak α and orientation in
+    across / along the principal axis, in one-pixel bins), peak α and orientation in
     degrees from vertical (positive clockwise on screen, the pack's convention)."""
-    seed = SEED_FRACTION * max(np.quantile(alpha, 0.999), 1e-6)
+    # Relative to the frame's brightest streaks, but never below twice the coverage floor:
+    # far drops leave a faint haze of α well under 0.01 that is not a streak.
+    seed = max(SEED_FRACTION * np.quantile(alpha, 0.999), 2 * ALPHA_FLOOR)
     labels = measure.label(alpha > seed, connectivity=2)
     support = measure.label(alpha > ALPHA_FLOOR, connectivity=2)
     out = []
@@ -89,11 +91,11 @@ def streaks(alpha):
         across = np.array([-axis[1], axis[0]])
         t = (xs - cx) * axis[0] + (ys - cy) * axis[1]
         s = (xs - cx) * across[0] + (ys - cy) * across[1]
-        step = 0.25
-        along = np.bincount(((t - t.min()) / step).astype(int), weights=w) / (1 / step)
-        side = np.bincount(((s - s.min()) / step).astype(int), weights=w) / (1 / step)
-        length = half_max_extent(along) * step
-        width = half_max_extent(side) * step
+        # One-pixel bins: the pixels are the samples, so a one-pixel-wide line is 1 px wide.
+        along = np.bincount(np.round(t - t.min()).astype(int), weights=w)
+        side = np.bincount(np.round(s - s.min()).astype(int), weights=w)
+        length = half_max_extent(along)
+        width = half_max_extent(side)
         # Screen angle from vertical, positive clockwise: D = (−sin θ, cos θ).
         theta = np.degrees(np.arctan2(-axis[0], axis[1]))
         out.append((length, width, float(w.max()), theta))
@@ -175,12 +177,13 @@ def main():
     # at v(d) paints f·v·T/z + f·d/z px, so T scales the length linearly; one render at a
     # trial exposure measures the median, and T is rescaled to the real one. The rate is
     # then scaled so the coverage matches (coverage grows with the drop count).
-    def render(tag, exposure, rate, frames="0-3"):
+    def render(tag, exposure, rate, frames="0-3", gain=1.0):
         scene = out / f"scene_{tag}.toml"
         scene.write_text(
             f"[camera]\nwidth = {w}\nheight = {h}\nhfov_deg = {args.hfov}\n"
             f"exposure_s = {exposure:.6f}\nfps = 25\n"
             f"[rain]\nrate_mm_h = {rate:.4f}\nnear = 0.5\nfar = 12.0\ndirection = \"pack\"\n"
+            f"[lighting]\nopacity_gain = {gain:.4f}\n"
             f"[plate]\nframes = \"{(out / 'plate.png').resolve()}\"\n")
         frames_dir = out / f"frames_{tag}"
         run([rb, "render", real_pack, "--scene", scene, "--out", frames_dir, "--device", "cpu",
@@ -194,12 +197,22 @@ def main():
         if len(s) == 0:
             rate *= 2
             continue
+        print(f"fit {it}: exposure {exposure * 1000:.2f} ms, rate {rate:.2f} mm/h -> median length "
+              f"{np.median(s[:, 0]):.2f} px (real {real_med[0]:.2f}), coverage {cov:.4f} (real {real_cov:.4f}), "
+              f"{len(s)} streaks", flush=True)
         exposure *= real_med[0] / max(np.median(s[:, 0]), 1e-3)
         rate *= real_cov / max(cov, 1e-6)
         exposure = float(np.clip(exposure, 1e-4, 0.5))
-        rate = float(np.clip(rate, 0.1, 200.0))
+        # Marshall–Palmer over 0.5–12 m at 640×480 and 50°: 15 mm/h is about 10⁶ drops, the
+        # renderer's limit.
+        rate = float(np.clip(rate, 0.1, 15.0))
     frames_dir, alphas = render("final", exposure, rate, frames="0-7")
     rend, rend_cov = measure_set(alphas)
+    # The artist's lever, for the look: the gain that brings the median peak α to the real
+    # one (reported, never part of the physical comparison).
+    gain = float(real_med[2] / max(np.median(rend[:, 2]), 1e-6)) if len(rend) else 1.0
+    gain_dir, gain_alphas = render("gain", exposure, rate, frames="0-7", gain=gain)
+    gained, gained_cov = measure_set(gain_alphas)
 
     # 3. The rendered frames through the same extraction.
     run([rb, "extract", frames_dir, "-o", out / "rendered.rainpack", "--force", "-q",
@@ -209,13 +222,13 @@ def main():
     # 4. Table, histograms, crops.
     names = ["streak length (px)", "streak width (px)", "peak α", "orientation (°)"]
     sets = [("real (extract)", real, real_cov), ("render (α layer)", rend, rend_cov),
-            ("render (extract)", re_ex, re_ex_cov)]
+            ("render (extract)", re_ex, re_ex_cov), (f"render ×{gain:.1f} (α layer)", gained, gained_cov)]
     rows = []
     misses = []
     for k, name in enumerate(names):
         cells = [f"{np.median(s[:, k]):.2f}" if len(s) else "—" for _, s, _ in sets]
         ref = real_med[k]
-        for label, s, _ in sets[1:]:
+        for label, s, _ in sets[1:3]:
             if len(s) == 0:
                 continue
             m = np.median(s[:, k])
@@ -226,12 +239,12 @@ def main():
         rows.append(f"| {name} | " + " | ".join(cells) + " |")
     covs = [f"{c:.4f}" for _, _, c in sets]
     rows.append("| coverage (α > 0.01) | " + " | ".join(covs) + " |")
-    for label, _, c in sets[1:]:
+    for label, _, c in sets[1:3]:
         if abs(c - real_cov) / max(real_cov, 1e-9) > 0.25:
             misses.append(f"coverage, {label}: {c:.4f} against {real_cov:.4f}")
     rows.append("| isolated streaks measured | " + " | ".join(str(len(s)) for _, s, _ in sets) + " |")
 
-    colours = [(40, 40, 200), (40, 160, 40), (200, 120, 30)]
+    colours = [(40, 40, 200), (40, 160, 40), (200, 120, 30), (160, 60, 160)]
     labels = [l for l, _, _ in sets]
     ranges = [(0, 60), (0, 8), (0, 0.3), (-45, 45)]
     panels = [histogram_panel(n, [s[:, k] for _, s, _ in sets], lo, hi, colours, labels)
@@ -245,13 +258,15 @@ def main():
     mid = real_frames[(a + b) // 2 - 1]
     real_img = cv2.imread(str(mid))
     rend_img = cv2.imread(str(sorted(frames_dir.glob("*.png"))[0]))
+    gain_img = cv2.imread(str(sorted(gain_dir.glob("*.png"))[0]))
     crops = []
+    bar = np.full((240, 4, 3), 255, np.uint8)
     for cx, cy in [(w // 4, h // 3), (w // 2, h // 2), (3 * w // 4, 2 * h // 3)]:
-        crops.append(np.hstack([crop3(real_img, cx, cy), np.full((240, 4, 3), 255, np.uint8),
-                                crop3(rend_img, cx, cy)]))
+        crops.append(np.hstack([crop3(real_img, cx, cy), bar, crop3(rend_img, cx, cy), bar,
+                                crop3(gain_img, cx, cy)]))
     sheet = np.vstack([np.vstack([c, np.full((4, c.shape[1], 3), 255, np.uint8)]) for c in crops])
     cv2.imwrite(str(docs / "realism-crops.png"), sheet)
-    side = np.hstack([real_img, np.full((h, 6, 3), 255, np.uint8), rend_img])
+    side = np.hstack([real_img, np.full((h, 6, 3), 255, np.uint8), gain_img])
     cv2.imwrite(str(docs / "realism-side-by-side.png"), side)
 
     miss_text = "\n".join(f"- **missed:** {m}" for m in misses) or "- every median is within 25% of the real one."
@@ -278,8 +293,8 @@ independent checks.
 
 ## Streak statistics (medians)
 
-| measure | real (extract) | render (α layer) | render (extract) |
-|---|---|---|---|
+| measure | real (extract) | render (α layer) | render (extract) | render ×{gain:.1f} (α layer) |
+|---|---|---|---|---|
 {chr(10).join(rows)}
 
 Every isolated streak of every frame's α is measured the same way: its length and width are
@@ -288,20 +303,39 @@ axis), its peak is the largest α, its orientation the principal axis in degrees
 vertical. "render (extract)" runs `rainbake extract` on the rendered frames, so real and
 rendered rain also pass through the same solver.
 
+Targets: every median of the physical render within 25% of the real one (orientation:
+within 25% of 90°).
+
 {miss_text}
+
+Why they miss, where they do: **peak α** — the physical default gives a streak the drop's
+own projected area (∫α dA = π(f·D/2z)²); at the exposure that matches the real streaks'
+length, that is a peak near {np.median(rend[:, 2]) if len(rend) else 0:.3f}, while the real clip's extracted
+streaks peak at {real_med[2]:.3f}. The real streaks carry about {gain:.1f}× the α of a drop
+of Marshall–Palmer size at these depths: they come from drops nearer or larger than the
+distribution draws, or spread by the lens (the real camera is not a pinhole; its
+streaks are also wider, **width**), and `extract` measures α against the rain colour it
+solves for, not the drop's own radiance. The last column shows the artist's lever
+(`lighting.opacity_gain = {gain:.1f}`), which closes the peak while keeping the geometry.
+**Width** — real streaks are spread by the lens, defocus and compression; the render is a
+pinhole unless `[camera] f_number` is set, and its streaks are the drop's own width (≥ 1 px).
 
 ![Histograms of the streak measures](realism-histograms.png)
 
-*Blue: real rain; green: the render's own α; orange: the render through `extract`.*
+*Blue: real rain; green: the render's own α; orange: the render through `extract`; purple:
+the render with the opacity gain.*
 
 ## Side by side
 
 ![A real rainy frame and rainbake's render over the same clean plate](realism-side-by-side.png)
 
 *Left: frame {mid.name} of the real clip. Right: rainbake's render over the clean plate
-extracted from it.*
+extracted from it (opacity gain {gain:.1f}).*
 
-![3× crops, real (left) and rendered (right)](realism-crops.png)
+![3× crops: real (left), physical render (middle), render with the gain (right)](realism-crops.png)
+
+*3× crops: the real clip (left), the physical default (middle), `opacity_gain = {gain:.1f}`
+(right).*
 """
     Path(args.doc).write_text(doc)
     print(doc)

@@ -109,7 +109,7 @@ pub fn open_image(
     })?;
     let mut reader = image::ImageReader::new(std::io::BufReader::new(file));
     // The extension is a hint for formats without magic bytes; the content decides.
-    if let Some(format) = image::ImageFormat::from_path(path).ok() {
+    if let Ok(format) = image::ImageFormat::from_path(path) {
         reader.set_format(format);
     }
     let reader = reader.with_guessed_format().map_err(|e| ImageIoError::Io {

@@ -241,6 +241,11 @@ struct RenderArgs {
     /// `--frames`, the scene's `plate.count` frames, default 1).
     #[arg(long, value_name = "DIR|IMAGE")]
     plate: Option<PathBuf>,
+    /// Also write the rain's own α of every frame as a 16-bit greyscale PNG
+    /// (`alpha_00000.png`, value = α·65535) into DIR: the rain mask, for compositing or as
+    /// labels for training.
+    #[arg(long, value_name = "DIR")]
+    alpha: Option<PathBuf>,
     /// Also write every rendered frame's particles, stroke quads and (with
     /// `[effects.splatter]`) splatter quads as JSON (debugging, and the input of
     /// scripts/ref_composite.py).
@@ -692,8 +697,10 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
             n.saturating_sub(1)
         )));
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| Failure::Internal(format!("{}: cannot create: {e}", a.out.display())))?;
+    for dir in std::iter::once(&a.out).chain(&a.alpha) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Failure::Internal(format!("{}: cannot create: {e}", dir.display())))?;
+    }
     let bars = cli_progress::Bars::new(a.quiet);
     bars.stage("render", last - first + 1);
     let mut dumps = Vec::new();
@@ -701,6 +708,11 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         let frame = renderer.render_frame(index).map_err(rt)?;
         let path = a.out.join(format!("frame_{index:05}.{ext}"));
         write_frame(&frame, &path, format).map_err(rt)?;
+        if let Some(dir) = &a.alpha {
+            let p = dir.join(format!("alpha_{index:05}.png"));
+            rainbake::imageio::write_png_gray16(&p, &frame.alpha)
+                .map_err(|e| Failure::Internal(e.to_string()))?;
+        }
         if a.dump_particles.is_some() {
             dumps.push(renderer.dump(index));
         }
@@ -732,6 +744,10 @@ fn check_render_paths(
     use rainbake::files::{OutputKind, check_output, check_overlap};
     check_output(&a.out, OutputKind::Folder, false).map_err(input_failure)?;
     let mut outputs = vec![("frames folder", a.out.as_path())];
+    if let Some(p) = &a.alpha {
+        check_output(p, OutputKind::Folder, false).map_err(input_failure)?;
+        outputs.push(("α folder", p.as_path()));
+    }
     if let Some(p) = &a.dump_particles {
         check_output(p, OutputKind::File, false).map_err(input_failure)?;
         outputs.push(("particle dump", p.as_path()));
@@ -753,6 +769,9 @@ fn check_render_paths(
     }
     check_overlap(&outputs, &inputs).map_err(input_failure)?;
     tidy(&a.dump_particles, Some(&a.out));
+    if let Some(d) = &a.alpha {
+        rainbake::atomic::clean_leftovers_in(d);
+    }
     Ok(())
 }
 

@@ -39,7 +39,7 @@ fn extract(clip: &Path, pack: &Path, extra: &[&str]) -> (i32, String, String) {
 fn extract_env(clip: &Path, pack: &Path, extra: &[&str], env: &[(&str, &str)]) -> i32 {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rainbake"));
     c.arg("extract").arg(clip).arg("-o").arg(pack);
-    c.args(&FAST).args(extra);
+    c.args(FAST).args(extra);
     for (k, v) in env {
         c.env(k, v);
     }
@@ -300,7 +300,7 @@ fn a_second_writer_of_one_pack_stops_with_a_message() {
             .arg(&clip)
             .arg("-o")
             .arg(&pack)
-            .args(&FAST)
+            .args(FAST)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -608,7 +608,8 @@ fn forge_light(pack: &Path, edit: impl FnOnce(&mut rainbake::light::LightData)) 
 
 #[test]
 fn absurd_light_values_are_refused() {
-    let cases: Vec<(&str, Box<dyn FnOnce(&mut rainbake::light::LightData)>)> = vec![
+    type Edit = Box<dyn FnOnce(&mut rainbake::light::LightData)>;
+    let cases: Vec<(&str, Edit)> = vec![
         ("transfer table value", Box::new(|l| l.table.data[5] = 1e30)),
         (
             "environment coefficient",
@@ -789,7 +790,7 @@ impl Gen {
 fn random_scene(seed: u64, dir: &Path) -> String {
     let mut g = Gen {
         r: common::Rng(seed),
-        hostile: seed % 2 == 0,
+        hostile: seed.is_multiple_of(2),
     };
     let mut s = String::new();
     let dims = if g.hostile {

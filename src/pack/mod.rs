@@ -185,7 +185,7 @@ impl Pack {
                 Ok(_) => Ok(()),
                 Err(e) => Err(PackError::Unreadable(e.to_string())),
             },
-            &write,
+            write,
         )
     }
 
@@ -388,6 +388,10 @@ fn load_atlas(path: &Path, m: &manifest::Manifest) -> Result<Atlas, PackError> {
         max_alloc: 1 << 30,
     };
     // Any greyscale or colour PNG an artist saves is accepted: it is read as luma.
+    // Missing is its own message; a folder or FIFO there is named by the image reader.
+    if let Err(e) = std::fs::metadata(path) {
+        return Err(io_error(path, e));
+    }
     let g = crate::imageio::read_gray(path, limits)
         .map_err(|e| err(crate::files::strip_path(path, &e.to_string())))?;
     let (h, w) = g.dim();

@@ -684,6 +684,18 @@ pub fn write_frame(frame: &Frame, path: &Path, format: Format) -> Result<(), Run
         path: path.to_path_buf(),
         message: m,
     };
+    // Inputs are bounded so this cannot happen; if it ever does, no NaN reaches a file.
+    let bad = frame
+        .rgb
+        .iter()
+        .chain(frame.alpha.iter())
+        .filter(|v| !v.is_finite())
+        .count();
+    if bad > 0 {
+        return Err(werr(format!(
+            "the rendered frame holds {bad} values that are NaN or infinite (a bug: please report it with the scene and pack)"
+        )));
+    }
     match format {
         Format::Png => {
             crate::imageio::write_png_srgb(path, &frame.rgb).map_err(|e| werr(e.to_string()))
