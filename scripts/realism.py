@@ -244,11 +244,13 @@ def main():
             misses.append(f"coverage, {label}: {c:.4f} against {real_cov:.4f}")
     rows.append("| isolated streaks measured | " + " | ".join(str(len(s)) for _, s, _ in sets) + " |")
 
+    # BGR: red, green, blue, purple. OpenCV's font is ASCII only.
     colours = [(40, 40, 200), (40, 160, 40), (200, 120, 30), (160, 60, 160)]
-    labels = [l for l, _, _ in sets]
-    ranges = [(0, 60), (0, 8), (0, 0.3), (-45, 45)]
-    panels = [histogram_panel(n, [s[:, k] for _, s, _ in sets], lo, hi, colours, labels)
-              for k, (n, (lo, hi)) in enumerate(zip(names, ranges))]
+    labels = ["real (extract)", "render (alpha layer)", "render (extract)", f"render x{gain:.1f} (alpha)"]
+    ranges = [(0, 30), (0, 8), (0, 0.3), (-45, 45)]
+    titles = ["streak length (px)", "streak width (px)", "peak alpha", "orientation (deg)"]
+    panels = [histogram_panel(t, [s[:, k] for _, s, _ in sets], lo, hi, colours, labels)
+              for k, (t, (lo, hi)) in enumerate(zip(titles, ranges))]
     grid = np.vstack([np.hstack(panels[:2]), np.hstack(panels[2:])])
     docs = Path(args.doc).parent
     cv2.imwrite(str(docs / "realism-histograms.png"), grid)
@@ -266,7 +268,10 @@ def main():
                                 crop3(gain_img, cx, cy)]))
     sheet = np.vstack([np.vstack([c, np.full((4, c.shape[1], 3), 255, np.uint8)]) for c in crops])
     cv2.imwrite(str(docs / "realism-crops.png"), sheet)
-    side = np.hstack([real_img, np.full((h, 6, 3), 255, np.uint8), gain_img])
+    # The central half of each frame: the real clip is research data, shown as an excerpt.
+    y0, x0 = h // 4, w // 4
+    side = np.hstack([real_img[y0:y0 + h // 2, x0:x0 + w // 2], np.full((h // 2, 6, 3), 255, np.uint8),
+                      gain_img[y0:y0 + h // 2, x0:x0 + w // 2]])
     cv2.imwrite(str(docs / "realism-side-by-side.png"), side)
 
     miss_text = "\n".join(f"- **missed:** {m}" for m in misses) or "- every median is within 25% of the real one."
@@ -274,7 +279,10 @@ def main():
 
 Regenerate with `python {' '.join(sys.argv)}` (after `cargo build --release`). The real clip
 is `{Path(args.clip).name}` (NTURain real rain ra1: 640×480, a slow pan, which `extract`
-aligns), frames {args.frames}; it is documentation data only and no test reads it.
+aligns), frames {args.frames}; it is documentation data only and no test reads it. It is
+research data from Chen, Tan, Hou, Chau and Li, "Robust video content alignment and
+compensation for rain removal in a CNN framework" (CVPR 2018), shown here only as excerpts;
+the clip itself is not part of the repository.
 
 ## How the camera was matched
 
@@ -322,15 +330,15 @@ pinhole unless `[camera] f_number` is set, and its streaks are the drop's own wi
 
 ![Histograms of the streak measures](realism-histograms.png)
 
-*Blue: real rain; green: the render's own α; orange: the render through `extract`; purple:
+*Red: real rain; green: the render's own α; blue: the render through `extract`; purple:
 the render with the opacity gain.*
 
 ## Side by side
 
 ![A real rainy frame and rainbake's render over the same clean plate](realism-side-by-side.png)
 
-*Left: frame {mid.name} of the real clip. Right: rainbake's render over the clean plate
-extracted from it (opacity gain {gain:.1f}).*
+*Left: the centre of frame {mid.name} of the real clip. Right: the same region of
+rainbake's render over the clean plate extracted from it (opacity gain {gain:.1f}).*
 
 ![3× crops: real (left), physical render (middle), render with the gain (right)](realism-crops.png)
 

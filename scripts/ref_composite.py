@@ -143,7 +143,7 @@ def main():
         length_px, width_px, fill, peak = shapes[p["matte"]]
         streak = travel + max(diam, 1.0)
         if physical:
-            # ∫α over the image = the drop's projected area π d²/4 (issue 14).
+            # ∫α over the image = the drop's projected area π d²/4.
             w_eff = max(diam, min_width)
             a_scale = (np.pi * diam * diam / 4) / (fill * streak * w_eff)
         else:

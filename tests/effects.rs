@@ -592,7 +592,7 @@ fn all_six_effects_compose_deterministically_on_the_sample_scene() {
     let fb = b.render_frame(6).unwrap();
     assert!(fa == fb, "two renders of one frame differ");
     assert!(a.render_frame(7).unwrap() != fa);
-    // Physical opacity (issue 14): each stroke's ∫α is its drop's projected area, so
+    // Physical opacity: each stroke's ∫α is its drop's projected area, so
     // most of this 2 mm/h rain is faint.
     let covered = fa.alpha.iter().filter(|v| **v > 0.005).count();
     assert!(covered > 500, "{covered}");

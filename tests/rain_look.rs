@@ -1,4 +1,4 @@
-//! Rain that looks like rain (issue 14): one unit system for stroke geometry, strokes held
+//! Rain that looks like rain: one unit system for stroke geometry, strokes held
 //! to their drop's projected path and diameter, physical photometry, the footage's
 //! direction on request, stills under any frame range, depth of field, and a render →
 //! extract round trip.

@@ -441,7 +441,7 @@ fn render_cli_writes_frames_and_rejects_bad_scenes_with_exit_2() {
         .collect();
     assert!(names.contains(&"rain.A".to_string()), "{names:?}");
 
-    // A colour serves any frame (issue 14); a frame range past a folder's frames is bad
+    // A colour serves any frame; a frame range past a folder's frames is bad
     // input.
     let (code, _, err) = run(&["--frames", "3-4"]);
     assert_eq!(code, 0, "{err}");

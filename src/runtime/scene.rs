@@ -292,7 +292,7 @@ pub struct CameraSpec {
     pub fps: f64,
     #[serde(default)]
     pub pose: Pose,
-    /// Depth of field (issue 14): the aperture's f-number; none means a pinhole.
+    /// Depth of field: the aperture's f-number; none means a pinhole.
     #[serde(default)]
     pub f_number: Option<f64>,
     /// The distance in focus, metres (needed with `f_number`).

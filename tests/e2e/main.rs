@@ -74,7 +74,7 @@ fn bake() -> &'static Bake {
             .unwrap()
             .replace("prt = \"table\"", "prt = \"closed_form\"")
             .replace("count = 40000", "count = 8000")
-            // Physical strokes at 1/60 s are faint (α ≈ D/(v·T) at most, issue 14): the
+            // Physical strokes at 1/60 s are faint (α ≈ D/(v·T) at most): the
             // artist's gain makes enough of them count for the comparison.
             .replace("opacity_gain = 1.0", "opacity_gain = 20.0")
             .replace(
