@@ -107,16 +107,19 @@ fn check_budget(
     rain: &Rain,
     shapes: &[StrokeShape],
     splatters: Option<&passes::splatter::Splatters>,
+    device: Device,
     budget: crate::budget::Bytes,
 ) -> Result<(), RuntimeError> {
     let per_quad = (std::mem::size_of::<Quad>() + 8) as f64;
     let px = camera.width as f64 * camera.height as f64;
     let splats = splatters.map_or(0, |s| s.count);
     let mut e = crate::budget::Estimate::default();
-    // Collected, sorted, split into quads and ids, then the GPU's instances and colours.
+    // Collected, sorted, split into quads and ids, then the GPU's instances, colours and
+    // the driver's copies: six quads' worth, against 334 B per drop measured on lavapipe
+    // (peak RSS of 10⁴ and 10⁶ drops at 640×480; ARCHITECTURE.md, "Budgets").
     e.add(
         format!("{} drops", rain.count),
-        rain.count as f64 * (3.0 * per_quad + per_quad + 16.0),
+        rain.count as f64 * 6.0 * per_quad,
     )
     .add(
         format!("{splats} splatters"),
@@ -131,6 +134,10 @@ fn check_budget(
         3.0 * 4.0 * pack.light.table.data.len() as f64,
     )
     .add("the program", 64.0 * (1u64 << 20) as f64);
+    if device == Device::Gpu {
+        // A software driver (lavapipe) compiles and runs the shaders in this process.
+        e.add("the GPU driver", 128.0 * (1u64 << 20) as f64);
+    }
     e.check(budget, "this render")
         .map_err(RuntimeError::Budget)?;
     let (quads, _) = particles::quads(rain, camera, shapes, &pack.atlas, 0);
@@ -326,6 +333,7 @@ impl Renderer {
             &rain,
             &shapes,
             effects.splatter.as_ref().map(|(s, _)| s),
+            device,
             budget,
         )?;
         let (w, h) = (scene.camera.width, scene.camera.height);
