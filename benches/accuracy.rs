@@ -1439,7 +1439,7 @@ fn knob_window(ex: &Exact, out: &Path, json: &mut Value) -> Section {
                 window,
                 ..d.clone()
             };
-            // math.md §4: the truncated, windowed D(θ) = Σ_l z_l Y_l0(θ).
+            // docs/math.md §4: the truncated, windowed D(θ) = Σ_l z_l Y_l0(θ).
             let z = zonal_coefficients(WATER_IOR, d.orders, bands, window);
             let (mut dmin, mut dmax) = (f64::INFINITY, f64::NEG_INFINITY);
             for i in 0..=1800 {
@@ -1517,7 +1517,7 @@ fn knob_window(ex: &Exact, out: &Path, json: &mut Value) -> Section {
     Section {
         title: "6. The SH window".into(),
         intro: format!(
-            "The zonal window (math.md §4) applied to z_l. Ringing: the most negative value of the reconstructed, truncated D(θ) = Σ_l z_l Y_l0(θ) over 1,801 angles (and as a fraction of its peak), and the most negative rain-colour channel over the views of §3; error as in §3. Bake time (median of {n}) is the same for every window: the σ-factors are {} multiplications.",
+            "The zonal window (docs/math.md §4) applied to z_l. Ringing: the most negative value of the reconstructed, truncated D(θ) = Σ_l z_l Y_l0(θ) over 1,801 angles (and as a fraction of its peak), and the most negative rain-colour channel over the views of §3; error as in §3. Bake time (median of {n}) is the same for every window: the σ-factors are {} multiplications.",
             d.bands
         ),
         header: [

@@ -1,4 +1,4 @@
-//! Criterion benches for the rain solver (math.md §1, §2): temporal median, FFT direction,
+//! Criterion benches for the rain solver (docs/math.md §1, §2): temporal median, FFT direction,
 //! the whole EM solve on a 20-frame 640×480 clip, and the α-step kernel (projected SOR)
 //! against argmin's L-BFGS on the same frame (time here; final energies printed once).
 

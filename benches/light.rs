@@ -1,4 +1,4 @@
-//! Light-module benchmarks (math.md §3–§4): the default transfer-table bake, zonal
+//! Light-module benchmarks (docs/math.md §3–§4): the default transfer-table bake, zonal
 //! coefficients for the paper's 9 orders, and SH projection of a 2048×1024 panorama.
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -151,7 +151,7 @@ def library_calls(stack, image):
          lambda: rotate(image, 12.0, resize=True, order=1, mode="constant", preserve_range=True)),
     ]
     calls[f"direction_{w}x{h}"] = [
-        ("NumPy", "math.md §2 in NumPy (tests/e2e/ref_e2e.py)", lambda: direction(image)),
+        ("NumPy", "docs/math.md §2 in NumPy (tests/e2e/ref_e2e.py)", lambda: direction(image)),
     ]
     return calls
 

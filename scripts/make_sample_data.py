@@ -13,7 +13,7 @@ Ground truth lives outside the clip folders (the clip loader reads every image i
 clip folder): data/truth/<clip>/{background.png, alpha_NNNN.png, truth.json}.
 
 The rain is drawn with OpenCV, independently of rainbake, following the image model of
-math.md §1, I = (1 - α) S + α C, evaluated in LINEAR light. Every random choice comes
+docs/math.md §1, I = (1 - α) S + α C, evaluated in LINEAR light. Every random choice comes
 from a fixed seed, so a rerun rewrites byte-identical files (for the same library
 versions, pinned in scripts/requirements.txt).
 
@@ -250,7 +250,7 @@ def make_clip(p: RainParams) -> dict:
     clean_lin = []  # the same frames without rain: the median's noise floor
     bg_enc = linear_to_srgb(S) * 255.0
     for k, a in enumerate(alphas, start=1):
-        # math.md §1: I = (1 - α) S + α C, in linear light.
+        # docs/math.md §1: I = (1 - α) S + α C, in linear light.
         lin = (1.0 - a[..., None]) * S + a[..., None] * C
         enc = linear_to_srgb(lin) * 255.0
         # Static camera, but a sensor that is not artificially clean: σ ≈ 0.5/255.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""A rough depth map for the sample clip, for data/scene-effects.toml (math.md §6 "rough
+"""A rough depth map for the sample clip, for data/scene-effects.toml (docs/math.md §6 "rough
 geometry"): the sample scene's camera (320x240, hfov 36 deg, level) over a ground plane
 1.6 m below it, and a backdrop 30 m away above the horizon.
 

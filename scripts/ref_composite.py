@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent NumPy reference of rainbake's stroke compositing (math.md §4, §7).
+"""Independent NumPy reference of rainbake's stroke compositing (docs/math.md §4, §7).
 
 Reads a frame dump written by `rainbake render --dump-particles` (or Renderer::dump),
 the pack's atlas.png and the plate frame, and renders the frame again from the particles

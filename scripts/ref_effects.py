@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent references of rainbake's plate effects (math.md §6), for tests/effects.rs.
+"""Independent references of rainbake's plate effects (docs/math.md §6), for tests/effects.rs.
 
 Images travel as raw little-endian float32, row-major (height, width, 3) linear RGB;
 depths as (height, width) float32 metres (values >= 3e38 mean "no surface").

@@ -1,4 +1,4 @@
-// The rain stroke pass (math.md §4, §6, §7). src/runtime/cpu.rs is its executable
+// The rain stroke pass (docs/math.md §4, §6, §7). src/runtime/cpu.rs is its executable
 // specification: every function below has a twin there with the same arithmetic.
 //
 // A compute pass lights each drop once (cs_colors) into a buffer the stroke pass reads as
@@ -239,7 +239,7 @@ fn vs_main(@builtin(vertex_index) vi: u32, inst: Instance, @location(7) color: v
 @fragment
 fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     let ip = vec2<i32>(floor(v.pos.xy));
-    // math.md §6: fragments behind the plate's surface are discarded.
+    // docs/math.md §6: fragments behind the plate's surface are discarded.
     if (HAS_DEPTH && v.depth > textureLoad(depth_map, ip, 0).r) {
         discard;
     }
@@ -262,7 +262,7 @@ fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     let top = q.r * (1.0 - fx) + q.g * fx;
     let bot = q.b * (1.0 - fx) + q.a * fx;
     // Premultiplied (α·C, α) with α = matte × scale; the blend adds (1 − α)·dst. A zero
-    // matte writes nothing. The c·B of C' = C + c·B (math.md §4) is added once per pixel
+    // matte writes nothing. The c·B of C' = C + c·B (docs/math.md §4) is added once per pixel
     // in the host composite (cpu.rs module doc).
     return (top * (1.0 - fy) + bot * fy) * v.color;
 }

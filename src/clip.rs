@@ -1,5 +1,5 @@
 //! Reading a clip: a folder of frames from a static camera, in natural order, decoded to
-//! linear f32 (math.md notation: frame k, pixel i, channel j).
+//! linear f32 (docs/math.md notation: frame k, pixel i, channel j).
 
 use crate::imageio::{self, DecodeLimits, Encoding, ImageIoError};
 use crate::progress::Progress;
@@ -420,7 +420,7 @@ pub fn load_scan(
 
 /// Largest magnitude of a frame's sample the solver accepts. Linear HDR footage stays far
 /// below it (a 16-stop scene over a mid-grey of 0.18 peaks near 12,000); values such as
-/// 3e38 are not footage, and their squares overflow the energy to NaN (math.md §1).
+/// 3e38 are not footage, and their squares overflow the energy to NaN (docs/math.md §1).
 pub const MAX_SAMPLE: f32 = 1e6;
 
 fn check_sample_range(path: &Path, img: &Array3<f32>) -> Result<(), ClipError> {

@@ -11,7 +11,7 @@ pub const DEFAULT_MAX_SIDE: u32 = 8192;
 /// Largest decoder allocation accepted, in bytes.
 pub const DEFAULT_MAX_ALLOC: u64 = 2 << 30;
 
-/// How stored pixel values become the numbers the solver works on (math.md notation).
+/// How stored pixel values become the numbers the solver works on (docs/math.md notation).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Encoding {

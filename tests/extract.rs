@@ -81,7 +81,7 @@ fn median(frames: &[Array3<f32>]) -> Array3<f32> {
 }
 
 /// α per pixel from a known background and colour, the closed form with no smoothness
-/// (math.md §1, μ = 0), clamped: the baseline the solver must beat.
+/// (docs/math.md §1, μ = 0), clamped: the baseline the solver must beat.
 fn pointwise_alpha(frame: &Array3<f32>, s: &Array3<f32>, c: [f32; 3]) -> Array2<f32> {
     let (h, w, _) = frame.dim();
     Array2::from_shape_fn((h, w), |(y, x)| {

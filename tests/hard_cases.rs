@@ -144,7 +144,7 @@ fn background(w: usize, h: usize) -> Array3<f32> {
 
 const RAIN: [f32; 3] = [0.85, 0.88, 0.92];
 
-/// I = (1 − α) S + α C (math.md §1) plus a little noise.
+/// I = (1 − α) S + α C (docs/math.md §1) plus a little noise.
 fn rainy_clip(w: usize, h: usize, k: usize, seed: u64) -> (Vec<Array3<f32>>, Array3<f32>) {
     let mut rng = Rng(seed);
     let s = background(w, h);
@@ -327,7 +327,7 @@ fn missing_power(p: f64, orders: u32, panels: usize) -> f64 {
 }
 
 // ---------------------------------------------------------------------------------------
-// Optics (src/light/optics.rs, math.md §3)
+// Optics (src/light/optics.rs, docs/math.md §3)
 
 #[test]
 fn optics_tangent_incidence() {
@@ -470,7 +470,7 @@ fn optics_distribution_at_every_caustic() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Spherical harmonics and environments (src/light/sh.rs, envmap.rs, math.md §4–§5)
+// Spherical harmonics and environments (src/light/sh.rs, envmap.rs, docs/math.md §4–§5)
 
 #[test]
 fn sh_band_counts_one_and_sixteen() {
@@ -571,7 +571,7 @@ fn sh_single_very_bright_texel() {
 }
 
 // ---------------------------------------------------------------------------------------
-// The solver (src/bake/solve.rs, math.md §1)
+// The solver (src/bake/solve.rs, docs/math.md §1)
 
 #[test]
 fn solver_exactly_four_frames() {
@@ -644,7 +644,7 @@ fn solver_clip_without_rain() {
 fn solver_background_has_the_rain_colour() {
     let (mut frames, _) = rainy_clip(24, 16, 6, 24);
     // The left half of the scene is exactly the rain colour: a_i = Σ_j (C_j − S_ij)² = 0,
-    // α unobservable there (math.md §1's required hard case).
+    // α unobservable there (docs/math.md §1's required hard case).
     for f in frames.iter_mut() {
         for y in 0..16 {
             for x in 0..12 {
@@ -788,7 +788,7 @@ fn solver_one_by_n_clip() {
 }
 
 // ---------------------------------------------------------------------------------------
-// The direction finder (src/bake/direction.rs, math.md §2)
+// The direction finder (src/bake/direction.rs, docs/math.md §2)
 
 fn line_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(180.0);
@@ -928,7 +928,7 @@ fn pack_with_an_all_zero_table() {
     assert!(all_finite(f.rgb.iter()) && all_finite(f.alpha.iter()));
     let covered = f.alpha.iter().filter(|a| **a > 0.05).count();
     assert!(covered > 20, "only {covered} rain pixels");
-    // Rain colour C = 0, so every stroke is c·B over B: out = B (1 − A + c·A) (math.md §4).
+    // Rain colour C = 0, so every stroke is c·B over B: out = B (1 − A + c·A) (docs/math.md §4).
     let plate = [0.3f32, 0.4, 0.5];
     for ((y, x), a) in f.alpha.indexed_iter() {
         for (j, b) in plate.iter().enumerate() {

@@ -1,4 +1,4 @@
-//! Tests of the light module (math.md §3–§5) against independent references: textbook
+//! Tests of the light module (docs/math.md §3–§5) against independent references: textbook
 //! Fresnel, analytic rainbow angles, a ray tracer written here, scipy, hand-derived SH
 //! coefficients, and direct quadrature.
 
@@ -130,7 +130,7 @@ fn binned_closed_form(p: f64, orders: u32, edges_deg: &[f64], pieces: usize) -> 
         )
 }
 
-// ---------- math.md §3: Fresnel, orders, powers, caustics ----------
+// ---------- docs/math.md §3: Fresnel, orders, powers, caustics ----------
 
 #[test]
 fn fresnel_equals_textbook_average_of_s_and_p() {
@@ -357,7 +357,7 @@ fn distribution_matches_the_binned_measure() {
     println!("D(θ) vs binned measure: worst relative difference {worst:.2e}");
 }
 
-// ---------- math.md §4: SH ----------
+// ---------- docs/math.md §4: SH ----------
 
 #[test]
 fn sh_orthonormal_by_quadrature() {
@@ -740,7 +740,7 @@ fn bake_light_per_channel_and_dispersion() {
     }
 }
 
-// ---------- math.md §5: environments ----------
+// ---------- docs/math.md §5: environments ----------
 
 /// Direction of panorama texel (r, c), written from the module's documented convention.
 fn pano_dir(w: usize, h: usize, r: usize, c: usize) -> [f64; 3] {

@@ -222,7 +222,7 @@ fn no_strokes_give_the_plate_back_bit_for_bit() {
 
 #[test]
 fn a_white_environment_over_black_gives_strokes_of_colour_sum_of_p_n_times_alpha() {
-    // e_00 = sqrt(4π), all else 0: radiance 1 from every direction (math.md §4 check).
+    // e_00 = sqrt(4π), all else 0: radiance 1 from every direction (docs/math.md §4 check).
     let mut env = vec![[0.0f32; 3]; 16];
     env[0] = [(4.0 * std::f32::consts::PI).sqrt(); 3];
     // Two orders only, so Σ P_n is far from 1 and the check discriminates.

@@ -1,7 +1,7 @@
-//! Tests of the rain solver (math.md §1, §2): temporal median, rain direction, EM steps.
+//! Tests of the rain solver (docs/math.md §1, §2): temporal median, rain direction, EM steps.
 //! Expected values come from independent sources: a naive median, numpy, a NumPy FFT
-//! re-implementation of math.md §2, dense Gaussian elimination, finite differences of an
-//! energy written here from math.md, and synthetic clips with known S, α, C.
+//! re-implementation of docs/math.md §2, dense Gaussian elimination, finite differences of an
+//! energy written here from docs/math.md, and synthetic clips with known S, α, C.
 
 mod common;
 
@@ -123,7 +123,7 @@ fn smooth_background(w: usize, h: usize, rng: &mut Rng) -> Array3<f32> {
     s
 }
 
-/// I_k = (1 − α_k) S + α_k C + noise (math.md §1 model).
+/// I_k = (1 − α_k) S + α_k C + noise (docs/math.md §1 model).
 fn compose(
     s: &Array3<f32>,
     alpha: &[Array2<f32>],
@@ -220,7 +220,7 @@ fn median_matches_numpy_exactly() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Direction (math.md §2)
+// Direction (docs/math.md §2)
 
 // Real rain streaks are long; the spectral line of a streak L pixels long is about
 // 1/(L·ρ) radians wide, so sub-half-degree accuracy needs L in the tens of pixels.
@@ -262,7 +262,7 @@ fn direction_of_noise_is_low_confidence_vertical() {
     assert_eq!(finder.size(), (17, 33));
 }
 
-/// math.md §2 in NumPy, written independently: same definition of the salience (mean of
+/// docs/math.md §2 in NumPy, written independently: same definition of the salience (mean of
 /// bilinear |F| along radial lines from 3 bins to Nyquist), dense 0.001° refinement.
 const NUMPY_DIRECTION: &str = r#"
 import numpy as np, sys
@@ -334,7 +334,7 @@ fn clip_direction_is_a_line_mean() {
 // ---------------------------------------------------------------------------------------
 // α-step: box constraint and KKT conditions
 
-/// q(α) for one frame written from math.md §1 (data term + μ(D·∇α)² with bilinear taps +
+/// q(α) for one frame written from docs/math.md §1 (data term + μ(D·∇α)² with bilinear taps +
 /// ε α²), in f64, independently of the solver's code.
 fn frame_energy(
     frame: &Array3<f32>,
@@ -492,7 +492,7 @@ fn background_step_matches_dense_gaussian_elimination() {
     let n = h * w;
     let lambda = settings.lambda;
     for j in 0..3 {
-        // (diag(w) + λL) S_j = r_j built densely from math.md §1 step 4.
+        // (diag(w) + λL) S_j = r_j built densely from docs/math.md §1 step 4.
         let mut m = vec![vec![0.0f64; n + 1]; n];
         for y in 0..h {
             for x in 0..w {
@@ -678,7 +678,7 @@ fn solver_beats_median_on_synthetic_clip() {
         p_solve > p_median,
         "background PSNR {p_solve:.2} dB vs median {p_median:.2} dB"
     );
-    // Per-pixel α from the median background and the true colour (math.md §1 closed form,
+    // Per-pixel α from the median background and the true colour (docs/math.md §1 closed form,
     // μ = 0, clamped).
     let (h, w, _) = syn.s.dim();
     let baseline: Vec<Array2<f32>> = syn

@@ -173,7 +173,7 @@ fn rotate_matches_skimage_warp_everywhere_on_noise() {
 
 #[test]
 fn rotation_makes_the_fall_direction_vertical() {
-    // math.md conventions: D = (−sin θ, cos θ) must map to (0, 1).
+    // docs/math.md conventions: D = (−sin θ, cos θ) must map to (0, 1).
     for angle in [-80.0f64, -30.0, 0.0, 12.5, 45.0, 90.0] {
         let r = Rotation::new(50, 70, angle);
         let (s, c) = angle.to_radians().sin_cos();

@@ -1,14 +1,15 @@
 //! Camera drift: the translation of every frame against the middle one, by phase
 //! correlation, and frames resampled onto the middle frame's pixel grid.
 //!
-//! The paper's model (math.md §1) assumes a static camera: a background that moves by even
+//! The paper's model (docs/math.md §1) assumes a static camera: a background that moves by even
 //! a pixel puts every edge of the scene into α, and the strokes cut from it are edges, not
 //! rain (NTURain "ra1" pans 2–3 px per frame). Hand-held or wind-shaken footage drifts by a
 //! few pixels, which a translation captures; rotation, zoom and parallax are not modelled
 //! and are left in the report's residual as the estimate's confidence.
 //!
-//! Phase correlation: with `g(x) = f(x − d)`, the normalised cross-power spectrum
-//! `conj(F)·G / |conj(F)·G|` is `e^{−2πi k·d/N}`, whose inverse transform is a delta at d.
+//! Phase correlation (docs/math.md §10): with `g(x) = f(x − d)`, the normalised
+//! cross-power spectrum `conj(F)·G / |conj(F)·G|` is `e^{−2πi k·d/N}`, whose inverse
+//! transform is a delta at d.
 //! Both frames are windowed (Hann) so the frame border adds no false peak at 0; the peak is
 //! refined to sub-pixel precision from its two neighbours per axis (the sinc fit of
 //! Foroosh et al. 2002).

@@ -1,5 +1,5 @@
 //! The principal rain direction of a frame from the spectrum of its rain matte α
-//! (math.md §2).
+//! (docs/math.md §2).
 //!
 //! # Angle convention
 //!
@@ -16,7 +16,7 @@
 //! # Method
 //!
 //! Streaks along D put their spectral energy on the line through the origin of the
-//! frequency plane perpendicular to D (math.md §2). The finder removes the mean of α,
+//! frequency plane perpendicular to D (docs/math.md §2). The finder removes the mean of α,
 //! applies a separable Hann window (so the frame border adds no false cross), takes the 2-D
 //! FFT, and measures the salience s(ψ) of each radial line at angle ψ ∈ [0°, 180°): the
 //! mean of |F| sampled bilinearly at normalised frequencies ρ(cos ψ, sin ψ) (cycles per
@@ -248,7 +248,7 @@ impl DirectionFinder {
             + fy * ((1.0 - fx) * m(xi, yj) + fx * m(xj, yj))
     }
 
-    /// s(ψ): mean |F| along the radial line at ψ degrees (math.md §2).
+    /// s(ψ): mean |F| along the radial line at ψ degrees (docs/math.md §2).
     fn salience(&self, psi_deg: f64) -> f64 {
         let (w, h) = (self.width as f64, self.height as f64);
         let (sin, cos) = psi_deg.to_radians().sin_cos();

@@ -1,4 +1,4 @@
-//! The temporal median of a clip: the initial background S⁰ of the EM solve (math.md §1,
+//! The temporal median of a clip: the initial background S⁰ of the EM solve (docs/math.md §1,
 //! step 1). Rain is sparse in time at any one pixel, so the median of a pixel's K samples
 //! is the background wherever rain covers fewer than half of the frames.
 

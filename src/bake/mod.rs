@@ -1,9 +1,9 @@
-//! The offline baker: from a clip of real rain to an asset pack (math.md §1, §2), in
+//! The offline baker: from a clip of real rain to an asset pack (docs/math.md §1, §2), in
 //! stages that each do one thing:
 //!
 //! 0. [`align`] — camera drift: frames translated onto the middle frame's grid;
 //! 1. [`median`] — temporal median, the solver's initial background;
-//! 2. [`solve`] — EM on the energy of math.md §1 for α, S, C (with [`direction`] per frame);
+//! 2. [`solve`] — EM on the energy of docs/math.md §1 for α, S, C (with [`direction`] per frame);
 //! 3. [`strokes`] — rotate, erode, dilate, blur, label, score, cut into atlas cells;
 //! 4. [`transfer`] and [`crate::light`] — zonal coefficients, the transfer table, and the
 //!    environment's SH from the clean plate (or a panorama);
@@ -33,7 +33,7 @@ pub struct ExtractSettings {
     pub strokes: strokes::StrokeSettings,
     pub optics: OpticsSettings,
     /// Horizontal field of view of the camera that shot the clip, for the environment map
-    /// built from the clean plate (math.md §5; the paper's footage: about 36°).
+    /// built from the clean plate (docs/math.md §5; the paper's footage: about 36°).
     pub hfov_deg: f64,
     pub plate_env: PlateEnvSettings,
     /// Columns of the atlas grid.

@@ -1,4 +1,4 @@
-//! The rain solver: alternating minimisation ("EM") of the paper's energy (math.md §1, eq. 1)
+//! The rain solver: alternating minimisation ("EM") of the paper's energy (docs/math.md §1, eq. 1)
 //!
 //! ```text
 //! E(α, S, C) = Σ_k Σ_i Σ_j ( I_ijk − (1 − α_ik) S_ij − α_ik C_j )²      data
@@ -8,11 +8,11 @@
 //!            + ν Σ_k Σ_i α_ik                                            sparsity
 //! ```
 //!
-//! The ridge term is the `ε I` of math.md's α normal equations written into the energy, so
+//! The ridge term is the `ε I` of docs/math.md's α normal equations written into the energy, so
 //! that the α-step minimises exactly the energy that is reported (ε = 1e-6 makes it
 //! negligible; it keeps α finite where a_i = 0).
 //!
-//! # The sparsity prior (an extension beyond math.md §1)
+//! # The sparsity prior (docs/math.md §9, an extension beyond §1)
 //!
 //! The paper's energy (ν = 0) is degenerate on real footage. Whenever S lies below the
 //! darkest observation of a pixel, every I between S and C is explained exactly by a
@@ -62,7 +62,7 @@
 //!   only where every tap with non-zero weight lies inside the image. For vertical D this is
 //!   the plain forward difference `α(x, y + 1) − α(x, y)`.
 //!
-//! # Steps (math.md §1)
+//! # Steps (docs/math.md §1)
 //!
 //! 1. S⁰ = temporal median, D = vertical, C⁰ from clearly brighter pixels, α⁰ the per-pixel
 //!    minimiser with μ = 0, clamped.
@@ -99,7 +99,7 @@ use std::sync::Arc;
 /// frames".
 pub const MIN_FRAMES: usize = 4;
 
-/// Settings of the EM solve (math.md §1).
+/// Settings of the EM solve (docs/math.md §1).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default)]
 pub struct SolveSettings {
@@ -119,7 +119,7 @@ pub struct SolveSettings {
     pub max_iterations: u32,
     /// Stop when one iteration lowers E by less than this fraction of E.
     pub tolerance: f64,
-    /// ε, the ridge that keeps the α system definite where a_i = 0 (math.md §1: 1e-6).
+    /// ε, the ridge that keeps the α system definite where a_i = 0 (docs/math.md §1: 1e-6).
     pub epsilon: f64,
     /// Cap on PSOR sweeps per frame in one α-step. Default 5: each α-step is warm-started
     /// from the last, so the EM loop finishes what one step leaves; on the sample clips 5
@@ -145,7 +145,7 @@ pub struct SolveSettings {
     pub per_frame_color: bool,
     /// Re-estimate D_k after every α-step (otherwise D stays vertical).
     pub update_direction: bool,
-    /// κ of the sparsity prior ν Σ α (module docs; beyond math.md §1): unless
+    /// κ of the sparsity prior ν Σ α (module docs; beyond docs/math.md §1): unless
     /// `sparsity_weight` is given, ν_i/2 is κ robust standard deviations of pixel i's rain
     /// evidence ([`sparsity_weights`]). 0 gives the paper's energy exactly.
     ///
@@ -278,14 +278,14 @@ pub enum SolveError {
     BadSetting { name: &'static str, value: f64 },
 }
 
-/// The terms of E for one state (math.md §1, eq. 1, plus the ridge ε‖α‖²).
+/// The terms of E for one state (docs/math.md §1, eq. 1, plus the ridge ε‖α‖²).
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
 pub struct EnergyTerms {
     pub data: f64,
     pub smooth_background: f64,
     pub smooth_alpha: f64,
     pub ridge: f64,
-    /// ν Σ α, the sparsity prior (module docs; beyond math.md §1).
+    /// ν Σ α, the sparsity prior (module docs; beyond docs/math.md §1).
     pub sparsity: f64,
     /// data + smooth_background + smooth_alpha + ridge + sparsity.
     pub total: f64,
@@ -304,7 +304,7 @@ pub struct EnergyRecord {
     pub smooth_alpha: f64,
     /// ε Σ α², the α-system's ridge written into E (part of `total`).
     pub ridge: f64,
-    /// ν Σ α, the sparsity prior (part of `total`; beyond math.md §1).
+    /// ν Σ α, the sparsity prior (part of `total`; beyond docs/math.md §1).
     pub sparsity: f64,
 }
 
@@ -511,7 +511,7 @@ impl DirectionalDifference {
     }
 }
 
-/// One frame's α-step problem (math.md §1, step 2): minimise
+/// One frame's α-step problem (docs/math.md §1, step 2): minimise
 /// `q(α) = Σ_i ((a_i + ε) α_i² − 2 b_i α_i) + μ ‖Gα‖²` over `0 ≤ α ≤ 1`, which is that
 /// frame's share of E up to a constant.
 pub struct AlphaProblem {
@@ -525,7 +525,7 @@ pub struct AlphaProblem {
 }
 
 impl AlphaProblem {
-    /// Builds frame k's problem from I_k, S, C_k and D_k (math.md §1: a_i = Σ_j (C_j −
+    /// Builds frame k's problem from I_k, S, C_k and D_k (docs/math.md §1: a_i = Σ_j (C_j −
     /// S_ij)², b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij)).
     pub fn new(
         frame: &Array3<f32>,
@@ -687,7 +687,7 @@ impl AlphaProblem {
                 let mut x = if cx == 1 { 1 } else { 2 };
                 let mut row_change = 0.0f32;
                 while x + 1 < w {
-                    // math.md §1, α normal equations: interior rows of GᵀG are the
+                    // docs/math.md §1, α normal equations: interior rows of GᵀG are the
                     // constant 3×3 stencil (f32 here: each update is a coordinate step, so
                     // round-off only perturbs it, and the f64 energy check guards E).
                     let off = sf[0] * prev[x - 1]
@@ -809,7 +809,7 @@ pub fn energy(
     energy_with_frame_colors(frames, alpha, background, &colors, directions, settings)
 }
 
-/// E with one rain colour per frame (math.md §1 allows C_jk).
+/// E with one rain colour per frame (docs/math.md §1 allows C_jk).
 pub fn energy_with_frame_colors(
     frames: &[Array3<f32>],
     alpha: &[Array2<f32>],
@@ -846,7 +846,7 @@ pub fn energy_with_frame_colors(
                     sum += settings.nu_at(i) as f64 * ai;
                 }
                 for j in 0..3 {
-                    // math.md §1, eq. 1, data term.
+                    // docs/math.md §1, eq. 1, data term.
                     let r = img[3 * i + j] as f64
                         - (1.0 - ai) * bg[3 * i + j] as f64
                         - ai * c[j] as f64;
@@ -898,7 +898,7 @@ pub struct AlphaStats {
     pub max_change: f64,
 }
 
-/// The α-step (math.md §1, step 2) for every frame, rayon-parallel over frames, warm-started
+/// The α-step (docs/math.md §1, step 2) for every frame, rayon-parallel over frames, warm-started
 /// from `alpha`.
 pub fn alpha_step(
     frames: &[Array3<f32>],
@@ -957,7 +957,7 @@ fn alpha_step_on(
     }
 }
 
-/// α⁰: each frame's per-pixel minimiser with μ = 0, clamped (math.md §1, step 1).
+/// α⁰: each frame's per-pixel minimiser with μ = 0, clamped (docs/math.md §1, step 1).
 pub fn initial_alpha(
     frames: &[Array3<f32>],
     background: &Array3<f32>,
@@ -984,7 +984,7 @@ pub struct BackgroundStats {
     pub relative_residual: f64,
 }
 
-/// The S-step (math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j`,
+/// The S-step (docs/math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j`,
 /// `w_i = Σ_k (1 − α_ik)²`, `r_ij = Σ_k (1 − α_ik)(I_ijk − α_ik C_jk)`, by Jacobi-
 /// preconditioned CG warm-started from `background`.
 pub fn background_step(
@@ -1141,7 +1141,7 @@ fn screened_poisson_cg(
     (x, it, rnorm / bnorm)
 }
 
-/// The C-step (math.md §1, step 5): `C_j = Σ α (I − (1 − α) S) / Σ α²` over all frames (or
+/// The C-step (docs/math.md §1, step 5): `C_j = Σ α (I − (1 − α) S) / Σ α²` over all frames (or
 /// per frame with `per_frame`), clamped to `[0, c_max]`. Where Σ α² is negligible the
 /// colour is left as it was; returns false when that happened for any colour.
 pub fn color_step(
@@ -1214,7 +1214,7 @@ pub fn color_step(
     }
 }
 
-/// C⁰ (math.md §1, step 1): the `percentile` of each channel over the samples whose mean
+/// C⁰ (docs/math.md §1, step 1): the `percentile` of each channel over the samples whose mean
 /// channel exceeds the median background by more than `threshold`. None when fewer than 16
 /// such samples exist (no rain to speak of).
 pub fn initial_color(
@@ -1556,7 +1556,7 @@ fn estimate_directions(
     (est, clip, used)
 }
 
-/// Runs the EM solve of math.md §1 on a static-camera clip (frames `(height, width, 3)`,
+/// Runs the EM solve of docs/math.md §1 on a static-camera clip (frames `(height, width, 3)`,
 /// linear light).
 ///
 /// ```
@@ -1848,7 +1848,7 @@ pub const ROBUST_ALPHA_MAX: f32 = 0.9;
 /// The robust background (module docs): per pixel and channel, the weighted median over
 /// the frames of the de-rained samples `(I_ijk − α_ik C_jk) / (1 − α_ik)` with weights
 /// `1 − α_ik`, which minimises `Σ_k |I_ijk − (1 − α_ik) S_ij − α_ik C_jk|` over S_ij (the
-/// L1 form of math.md §1's data term; each term is `(1 − α)·|S − de-rained sample|`).
+/// L1 form of docs/math.md §1's data term; each term is `(1 − α)·|S − de-rained sample|`).
 /// Samples with α ≥ [`ROBUST_ALPHA_MAX`] do not vote; a pixel left with no vote keeps
 /// `fallback`'s value (the least-squares S, which fills such pixels from neighbours).
 pub fn robust_background(

@@ -1,4 +1,4 @@
-//! Rain strokes from converged α mattes (math.md §1, "After convergence ..."): rotate each
+//! Rain strokes from converged α mattes (docs/math.md §1, "After convergence ..."): rotate each
 //! α_k so its rain direction is vertical, erode then dilate, blur vertically, then pick the
 //! best individual strokes automatically and cut them into atlas cells.
 //!
@@ -192,7 +192,7 @@ pub struct Candidate {
     pub peak_alpha: f32,
     /// Mean α (after static removal, before the opening) in a ring around the stroke.
     pub surround_alpha: f32,
-    /// Ranking score, 0 unless accepted:
+    /// Ranking score (docs/math.md §11), 0 unless accepted:
     /// `contrast · E/(E + min_elongation) · sqrt(min(L / cell_height, 1)) · (1 − ½|tilt|/max_tilt)`
     /// with E the elongation and L the length: high contrast first, then thin, long enough
     /// to fill a cell without much stretching, and straight.

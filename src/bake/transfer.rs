@@ -1,5 +1,5 @@
 //! Baking the light data: zonal coefficients per channel and the cube-map table of
-//! transfer vectors t_lm(v) (math.md §4, paper §4.3).
+//! transfer vectors t_lm(v) (docs/math.md §4, paper §4.3).
 
 use crate::light::optics::{power_sum, zonal_coefficients};
 use crate::light::sh::{ShBasis, sh_count, transfer_vector_with};

@@ -1,5 +1,5 @@
-//! Environment maps (math.md §5): equirectangular panoramas loaded from files or made from
-//! a clean plate, their SH projection (math.md §4), and the exact rain colour by direct
+//! Environment maps (docs/math.md §5): equirectangular panoramas loaded from files or made from
+//! a clean plate, their SH projection (docs/math.md §4), and the exact rain colour by direct
 //! quadrature for accuracy checks.
 //!
 //! # Axis convention (shared with the runtime's camera)
@@ -96,7 +96,7 @@ pub fn sample_equirect(pano: &Array3<f32>, dir: [f64; 3]) -> [f32; 3] {
     out
 }
 
-/// SH coefficients `e_lm,j = ∫ E_j(ω) Y_lm(ω) dω` of an equirectangular panorama (math.md
+/// SH coefficients `e_lm,j = ∫ E_j(ω) Y_lm(ω) dω` of an equirectangular panorama (docs/math.md
 /// §4), bands² entries. Texels are constant over their area in θ (the row's solid angle is
 /// integrated exactly: two-point Gauss–Legendre in cos θ, exact for the polynomial part of
 /// Y) and sampled at their centre in longitude (exact for the trigonometric polynomials Y
@@ -250,7 +250,7 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Maps a clean plate onto an equirectangular environment (math.md §5). The plate is seen
+/// Maps a clean plate onto an equirectangular environment (docs/math.md §5). The plate is seen
 /// by a pinhole camera at the origin looking along −z, y up (module doc), with horizontal
 /// field of view `hfov_deg` (clamped to [0.1°, 179°]) and square pixels. Saturated plate
 /// pixels are replaced by `settings.saturated_radiance` first; the plate is box-filtered
@@ -371,8 +371,8 @@ fn frame(v: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     (a, b)
 }
 
-/// Exact rain colour `C(v) = ∫ D(∠(ω, v)) E(ω) dω` for a drop seen along `v` (math.md §3,
-/// §4), without SH: `Σ_n ∫ w_n sin 2γ · (1/2π) ∫ E(ω_n(γ, φ)) dφ dγ`, where ω_n is the
+/// Exact rain colour `C(v) = ∫ D(∠(ω, v)) E(ω) dω` for a drop seen along `v` (docs/math.md §3,
+/// §4, §12), without SH: `Σ_n ∫ w_n sin 2γ · (1/2π) ∫ E(ω_n(γ, φ)) dφ dγ`, where ω_n is the
 /// direction at angle θ_n(γ) from v with azimuth φ. Composite Gauss–Legendre in γ
 /// (1,024 nodes), 256 uniform nodes in φ, bilinear panorama samples.
 pub fn rain_color_exact(p: f64, orders: u32, pano: &Array3<f32>, v: [f64; 3]) -> [f64; 3] {

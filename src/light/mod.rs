@@ -1,4 +1,4 @@
-//! Physics shared by the baker and the runtime: raindrop optics (math.md §3), spherical
+//! Physics shared by the baker and the runtime: raindrop optics (docs/math.md §3), spherical
 //! harmonics and precomputed radiance transfer (§4), environment maps (§5).
 
 pub mod envmap;
@@ -8,13 +8,13 @@ pub mod table;
 
 use serde::{Deserialize, Serialize};
 
-/// Refractive index of water relative to air (math.md §3).
+/// Refractive index of water relative to air (docs/math.md §3).
 pub const WATER_IOR: f64 = 1.333;
 /// Most scattering orders `optics` and `extract` accept (and a pack may hold).
 pub const MAX_ORDERS: u32 = 100;
 
 /// A zonal window applied to the transfer function's SH coefficients to reduce ringing
-/// (math.md §4, "Stupid SH tricks"). Off by default: the paper used none.
+/// (docs/math.md §4, "Stupid SH tricks"). Off by default: the paper used none.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum ZonalWindow {
@@ -59,11 +59,11 @@ pub struct LightData {
     pub optics: OpticsSettings,
     /// Σ_{n ≤ orders} P_n per channel: the fraction of power the kept orders carry.
     pub power_kept: [f64; 3],
-    /// z_l for l = 0..bands-1, per channel (window already applied) (math.md §4).
+    /// z_l for l = 0..bands-1, per channel (window already applied) (docs/math.md §4).
     pub zonal: Vec<[f64; 3]>,
     /// t_lm(v) on a cube map, baked with the green channel's index; the runtime scales band
     /// l of channel j by zonal[l][j] / zonal[l][1] (zonal rotation is linear in z_l).
     pub table: table::TransferTable,
-    /// Environment coefficients e_lm per channel, bands² entries (math.md §4).
+    /// Environment coefficients e_lm per channel, bands² entries (docs/math.md §4).
     pub env_sh: Vec<[f32; 3]>,
 }

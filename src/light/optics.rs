@@ -1,6 +1,6 @@
-//! Raindrop optics (math.md §3, paper appendices A–C): Fresnel reflectance, the orders of
+//! Raindrop optics (docs/math.md §3, paper appendices A–C): Fresnel reflectance, the orders of
 //! scattering of a spherical drop, the outgoing distribution D(θ) and its zonal SH
-//! coefficients (math.md §4).
+//! coefficients (docs/math.md §4).
 //!
 //! Angles are radians unless a name ends in `_deg`. γ is the incidence angle on the drop
 //! (γ ∈ [0, π/2]), β the refraction angle, θ the scattering angle measured from the
@@ -8,7 +8,7 @@
 //!
 //! D(θ) has integrable singularities at θ = 0, θ = π and at every caustic, so every
 //! integral over D is done in γ, where the measure `w_n(γ) sin 2γ dγ` is smooth:
-//! `∫ D f dω = Σ_n ∫ w_n sin 2γ f(θ_n(γ)) dγ` (math.md §3).
+//! `∫ D f dω = Σ_n ∫ w_n sin 2γ f(θ_n(γ)) dγ` (docs/math.md §3).
 
 use crate::light::ZonalWindow;
 use crate::light::sh::window_factors;
@@ -22,7 +22,7 @@ use std::sync::OnceLock;
 /// than 1e-6 for 1.1 ≤ p ≤ 2.
 pub const TOTAL_ORDERS: u32 = 60;
 
-/// Unpolarised Fresnel reflectance `R(γ)` (math.md §3, appendix A), for incidence γ on a
+/// Unpolarised Fresnel reflectance `R(γ)` (docs/math.md §3, appendix A), for incidence γ on a
 /// medium of relative index p. The formula is multiplied through by cos⁴γ so that
 /// `m = cos β / cos γ → ∞` never appears: R(π/2) = 1 exactly. Total internal reflection
 /// (possible only for p < 1) gives 1.
@@ -63,18 +63,18 @@ fn raw_angle(n: u32, gamma: f64, beta: f64) -> f64 {
     }
 }
 
-/// Θ(x) = |mod(x + π, 2π) − π| ∈ [0, π] (math.md §3).
+/// Θ(x) = |mod(x + π, 2π) − π| ∈ [0, π] (docs/math.md §3).
 fn fold(x: f64) -> f64 {
     ((x + PI).rem_euclid(2.0 * PI) - PI).abs()
 }
 
-/// Outgoing polar angle of order n, from the forward direction (math.md §3):
+/// Outgoing polar angle of order n, from the forward direction (docs/math.md §3):
 /// `θ_n(γ) = Θ(π − 2γ − (n−1)(π − 2β))`. Order 1 is the external reflection.
 pub fn theta_n(n: u32, gamma: f64, p: f64) -> f64 {
     fold(raw_angle(n, gamma, refraction_beta(gamma, p)))
 }
 
-/// Fraction of power into order n (math.md §3): `w_1 = R`, `w_n = T² R^(n−2)`. n = 0 → 0.
+/// Fraction of power into order n (docs/math.md §3): `w_1 = R`, `w_n = T² R^(n−2)`. n = 0 → 0.
 pub fn w_n(n: u32, gamma: f64, p: f64) -> f64 {
     let r = fresnel_r(gamma, p);
     w_from_r(n, r)
@@ -89,7 +89,7 @@ fn w_from_r(n: u32, r: f64) -> f64 {
     }
 }
 
-/// Outgoing intensity of order n relative to the incident one (math.md §3, eq. 6):
+/// Outgoing intensity of order n relative to the incident one (docs/math.md §3, eq. 6):
 /// `ξ_1 = R/4`, `ξ_n = w_n sin 2γ / (4 |sin(2(n−1)β − 2γ)| |(n−1) cos γ/(p cos β) − 1|)`.
 /// At γ = 0 (n ≥ 2) the 0/0 is replaced by its limit `w_n / (4 ((n−1)/p − 1)²)`. At a
 /// caustic the value is infinite (an integrable singularity of D) and `f64::INFINITY` is
@@ -186,7 +186,7 @@ impl GammaRule {
 }
 
 /// Power into order n per unit incident flux: `P_n = ∫_0^{π/2} w_n(γ) sin 2γ dγ`
-/// (math.md §3), by γ-quadrature (accurate to ~1e-12 for 1.0001 ≤ p ≤ 2.5, n ≤ 60).
+/// (docs/math.md §3), by γ-quadrature (accurate to ~1e-12 for 1.0001 ≤ p ≤ 2.5, n ≤ 60).
 pub fn power_n(n: u32, p: f64) -> f64 {
     let rule = GammaRule::standard();
     let mut s = 0.0;
@@ -241,7 +241,7 @@ struct Branch {
     hi: f64,
 }
 
-/// The outgoing distribution D(θ) (math.md §3) with per-order, per-monotone-branch
+/// The outgoing distribution D(θ) (docs/math.md §3) with per-order, per-monotone-branch
 /// inverse tables of θ_n(γ), for pointwise evaluation (plots and comparisons; never for
 /// integration).
 #[derive(Clone, Debug)]
@@ -368,7 +368,7 @@ impl Distribution {
         out
     }
 
-    /// D(θ) = (1/π) Σ_n Σ_{γ: θ_n(γ)=θ} ξ_n(γ) (math.md §3, appendix C). Infinite (or very
+    /// D(θ) = (1/π) Σ_n Σ_{γ: θ_n(γ)=θ} ξ_n(γ) (docs/math.md §3, appendix C). Infinite (or very
     /// large) at θ = 0, θ = π and at the caustics.
     pub fn eval(&self, theta: f64) -> f64 {
         self.preimages(theta)
@@ -388,7 +388,7 @@ impl Distribution {
     }
 }
 
-/// Zonal SH coefficients of D about its own axis (math.md §4):
+/// Zonal SH coefficients of D about its own axis (docs/math.md §4):
 /// `z_l = Σ_{n ≤ orders} ∫_0^{π/2} w_n sin 2γ · Y_l0(θ_n(γ)) dγ`, l < bands, times the
 /// window's σ_l. γ-quadrature only; D is never sampled on a θ grid.
 pub fn zonal_coefficients(p: f64, orders: u32, bands: u32, window: ZonalWindow) -> Vec<f64> {

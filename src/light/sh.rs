@@ -1,4 +1,4 @@
-//! Real spherical harmonics and zonal-rotation PRT (math.md §4).
+//! Real spherical harmonics and zonal-rotation PRT (docs/math.md §4).
 //!
 //! # Convention
 //!
@@ -152,7 +152,7 @@ pub fn sh_basis(bands: u32, dir: [f64; 3], out: &mut [f64]) {
     ShBasis::new(bands).eval(dir, out);
 }
 
-/// Zonal window σ-factors per band (math.md §4, Sloan's "Stupid SH tricks"), with window
+/// Zonal window σ-factors per band (docs/math.md §4, Sloan's "Stupid SH tricks"), with window
 /// width `bands`: Hann `σ_l = (1 + cos(π l / bands)) / 2`, Lanczos
 /// `σ_l = sinc(π l / bands)`; `None` gives all ones. σ_0 = 1 always, so the total power
 /// (and hence a uniform environment's colour) is untouched.
@@ -177,7 +177,7 @@ pub fn window_factors(window: ZonalWindow, bands: u32) -> Vec<f64> {
 }
 
 /// Transfer vector of a zonal transfer function rotated to the view direction `v`:
-/// `t_lm(v) = sqrt(4π/(2l+1)) z_l Y_lm(v)` (math.md §4), bands = `zonal.len()`.
+/// `t_lm(v) = sqrt(4π/(2l+1)) z_l Y_lm(v)` (docs/math.md §4), bands = `zonal.len()`.
 ///
 /// `v` is the unit vector from the eye through the drop. Scattering angle θ = 0 (light
 /// passing straight through) then pairs with the environment direction ω = v, i.e. the
@@ -196,7 +196,7 @@ pub fn transfer_vector_with(basis: &ShBasis, zonal: &[f64], v: [f64; 3], out: &m
     basis.eval(v, out);
     for l in 0..basis.bands() as usize {
         let z = zonal.get(l).copied().unwrap_or(0.0);
-        // math.md §4: Funk–Hecke factor of a zonal kernel.
+        // docs/math.md §4: Funk–Hecke factor of a zonal kernel.
         let f = (4.0 * PI / (2 * l + 1) as f64).sqrt() * z;
         for v in &mut out[l * l..(l + 1) * (l + 1)] {
             *v *= f;
@@ -204,7 +204,7 @@ pub fn transfer_vector_with(basis: &ShBasis, zonal: &[f64], v: [f64; 3], out: &m
     }
 }
 
-/// Rain colour `C_j = Σ_k t_k e_k,j` (math.md §4), over the coefficients both have.
+/// Rain colour `C_j = Σ_k t_k e_k,j` (docs/math.md §4), over the coefficients both have.
 pub fn rain_color(t: &[f32], env_sh: &[[f32; 3]]) -> [f32; 3] {
     let mut c = [0.0f64; 3];
     for (tk, e) in t.iter().zip(env_sh) {

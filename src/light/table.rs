@@ -1,4 +1,4 @@
-//! The cube-map table of transfer vectors t_lm(v) (math.md §4). Baked by
+//! The cube-map table of transfer vectors t_lm(v) (docs/math.md §4). Baked by
 //! `bake::transfer`, stored in `light.bin`, looked up by the runtime.
 
 use serde::{Deserialize, Serialize};

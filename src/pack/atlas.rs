@@ -92,10 +92,10 @@ impl Atlas {
 /// unit apart, with zero assumed beyond both ends. 0 for an empty profile or a reference
 /// that is not positive.
 ///
-/// This is the one definition of a stroke's length and width in rainbake: the baker
-/// measures strokes in the footage with it (`bake::strokes`), and the renderer measures
-/// each atlas cell with it ([`Atlas::cell_extent`]), so a length in the manifest and a
-/// length on screen mean the same thing.
+/// This is the one definition of a stroke's length and width in rainbake (docs/math.md
+/// §11): the baker measures strokes in the footage with it (`bake::strokes`), and the
+/// renderer measures each atlas cell with it ([`Atlas::cell_extent`]), so a length in the
+/// manifest and a length on screen mean the same thing.
 ///
 /// ```
 /// use rainbake::pack::atlas::half_max_span;

@@ -49,7 +49,7 @@ pub struct RainInfo {
     pub direction_deg: f64,
     /// Confidence of the direction in [0, 1]; low means "no clear rain, vertical assumed".
     pub direction_confidence: f64,
-    /// The rain colour C (linear RGB) the solver found (math.md §1).
+    /// The rain colour C (linear RGB) the solver found (docs/math.md §1).
     pub color: [f32; 3],
 }
 

@@ -321,7 +321,7 @@ fn validate_light(
             "index of refraction {p} is outside (1, 4], which optics refuses"
         )));
     }
-    // Physical bounds (math.md §4): D is a distribution of the scattered power, Σ P_n ≤ 1,
+    // Physical bounds (docs/math.md §13): D is a distribution of the scattered power, Σ P_n ≤ 1,
     // so |z_l| = |2π ∫ D P_l √((2l+1)/4π)| ≤ √((2l+1)/4π), and a transfer coefficient
     // |t_lm(v)| = |∫ D Y_lm| ≤ max |Y_lm| ≤ √((2l+1)/4π). 1% covers quadrature error.
     let bound = |l: usize| 1.01 * ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)).sqrt();

@@ -2,10 +2,10 @@
 //! renderer (`--device cpu`). Every stage here has its WGSL counterpart with the same
 //! arithmetic, in the same order; tests compare the two pixel by pixel.
 //!
-//! # The compositing model
+//! # The compositing model (docs/math.md §16)
 //!
 //! Strokes are drawn far to near (the order [`crate::runtime::particles::quads`] returns),
-//! each with the premultiplied "over" operator. Per stroke, math.md §4 asks for
+//! each with the premultiplied "over" operator. Per stroke, docs/math.md §4 asks for
 //!
 //! ```text
 //! C' = C + c·B,   out = α C' + (1 − α)·out_before      (B = the plate pixel)
@@ -34,7 +34,7 @@ use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 
 /// The lighting both twins use: per SH coefficient k, three weights (one per channel) that
-/// turn the drop's transfer data into colour, `C_j = Σ_k x_k(v) · W_k,j` (math.md §4).
+/// turn the drop's transfer data into colour, `C_j = Σ_k x_k(v) · W_k,j` (docs/math.md §4).
 ///
 /// * Table: `x_k = t_k(v)`, the bilinear cube-map lookup of the table baked for the green
 ///   index, and `W_k,j = e_k,j · z_l,j / z_l,1` (zonal rotation is linear in z_l, so band l
@@ -78,7 +78,7 @@ impl Lighting {
                                 1.0
                             }
                         }
-                        // math.md §4: Funk–Hecke factor of the zonal kernel.
+                        // docs/math.md §4: Funk–Hecke factor of the zonal kernel.
                         Prt::ClosedForm => {
                             (4.0 * std::f64::consts::PI / (2 * l + 1) as f64).sqrt() * z[j]
                         }
@@ -211,7 +211,7 @@ pub fn quad_bounds(q: &Quad, width: u32, height: u32) -> (usize, usize, usize, u
 /// width × height), as the fragment stage and the blend state do on the GPU. `colors[i]`
 /// is quad i's C; `depth` holds the plate's camera depth per pixel (metres; `f32::MAX`
 /// where there is no surface), and a fragment whose drop is deeper is discarded
-/// (math.md §6).
+/// (docs/math.md §6).
 pub fn rasterize(
     quads: &[Quad],
     colors: &[[f32; 3]],
@@ -280,7 +280,7 @@ pub fn rasterize_into(
         });
 }
 
-/// `out = L + (1 − A + c·A)·B` and the rain's α A (module doc; math.md §4, C' = C + c·B).
+/// `out = L + (1 − A + c·A)·B` and the rain's α A (module doc; docs/math.md §4, C' = C + c·B).
 pub fn composite(
     layer: &[[f32; 4]],
     plate: &Array3<f32>,

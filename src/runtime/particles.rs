@@ -1,4 +1,4 @@
-//! Deterministic particles (math.md §7): frame t is a pure function of (seed, t), so any
+//! Deterministic particles (docs/math.md §7): frame t is a pure function of (seed, t), so any
 //! frame renders the same whether or not the frames before it were rendered.
 //!
 //! Every particle id draws its random numbers from a counter-based hash (SplitMix64 of
@@ -35,22 +35,22 @@ pub fn uniform(seed: u64, id: u64, k: u64) -> f64 {
     (draw(seed, id, k) >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// Terminal fall speed of a drop of diameter `d_mm` in m/s (math.md §7, Atlas et al.
+/// Terminal fall speed of a drop of diameter `d_mm` in m/s (docs/math.md §7, Atlas et al.
 /// 1973), never negative (the fit crosses zero near 0.1 mm).
 pub fn terminal_velocity(d_mm: f64) -> f64 {
     (9.65 - 10.3 * (-0.6 * d_mm).exp()).max(0.0)
 }
 
-/// Marshall–Palmer intercept N₀ in m⁻³ mm⁻¹ (math.md §7).
+/// Marshall–Palmer intercept N₀ in m⁻³ mm⁻¹ (docs/math.md §7).
 pub const MP_N0: f64 = 8000.0;
 
-/// Marshall–Palmer slope Λ = 4.1 R^(−0.21) in mm⁻¹ for a rain rate R in mm/h (math.md §7).
+/// Marshall–Palmer slope Λ = 4.1 R^(−0.21) in mm⁻¹ for a rain rate R in mm/h (docs/math.md §7).
 pub fn mp_lambda(rate_mm_h: f64) -> f64 {
     4.1 * rate_mm_h.powf(-0.21)
 }
 
 /// Drops per m³ with a diameter in `[d0, d1]` mm: ∫ N₀ e^(−Λd) dd
-/// = N₀/Λ · (e^(−Λ d0) − e^(−Λ d1)) (math.md §7).
+/// = N₀/Λ · (e^(−Λ d0) − e^(−Λ d1)) (docs/math.md §7).
 pub fn mp_density(rate_mm_h: f64, [d0, d1]: [f64; 2]) -> f64 {
     let l = mp_lambda(rate_mm_h);
     MP_N0 / l * ((-l * d0).exp() - (-l * d1).exp())
@@ -63,7 +63,7 @@ pub fn truncated_exp_quantile(u: f64, lambda: f64, [d0, d1]: [f64; 2]) -> f64 {
     (d0 - (-u * q).ln_1p() / lambda).clamp(d0, d1)
 }
 
-/// Rain as the renderer moves it: wind (math.md §6) on top of the fall.
+/// Rain as the renderer moves it: wind (docs/math.md §6) on top of the fall.
 pub use crate::runtime::passes::wind::Wind;
 
 /// The virtual camera: intrinsics, pose, shutter.
@@ -106,7 +106,7 @@ pub struct Lens {
 impl Lens {
     /// Diameter in pixels of the circle of confusion of a point at depth `z` metres: the
     /// thin-lens blur b = (f²/N)·|z − z_f| / (z·(z_f − f)) on the sensor (aperture f/N,
-    /// image distances from 1/f = 1/z + 1/z'), times the pixels per metre.
+    /// image distances from 1/f = 1/z + 1/z'), times the pixels per metre (docs/math.md §15).
     pub fn coc_px(&self, z: f64) -> f64 {
         let f = self.focal_m;
         (f * f / self.f_number) * (z - self.focus_m).abs() / (z * (self.focus_m - f))
@@ -222,7 +222,7 @@ impl Volume {
 
 /// What the particle system needs from one of the pack's strokes: its atlas cell, and the
 /// stroke's extent there in cell pixels as [`crate::pack::Atlas::cell_extent`] measures
-/// it (the half-maximum definition the manifest uses; math.md §7: the matte is stretched
+/// it (the half-maximum definition the manifest uses; docs/math.md §7: the matte is stretched
 /// onto the streak).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StrokeShape {
@@ -357,7 +357,7 @@ impl Rain {
     }
 
     /// Diameter (mm) of drop `id`: uniform over the range, or Marshall–Palmer's truncated
-    /// exponential by inverse CDF (math.md §7); a pure function of (seed, id).
+    /// exponential by inverse CDF (docs/math.md §7); a pure function of (seed, id).
     pub fn diameter_mm(&self, id: u64) -> f64 {
         let u = uniform(self.seed, id, 3);
         let [d0, d1] = self.diameter_mm;
@@ -385,7 +385,7 @@ pub struct Particle {
     /// Camera-space position when the shutter opens and when it closes (metres).
     pub start: [f64; 3],
     pub end: [f64; 3],
-    /// Unit world-space direction from the eye through the drop (for PRT, math.md §4).
+    /// Unit world-space direction from the eye through the drop (for PRT, docs/math.md §4).
     pub view_dir: [f64; 3],
 }
 
@@ -396,11 +396,11 @@ pub fn particle(rain: &Rain, camera: &Camera, id: u64, frame: u64) -> Particle {
     let d_mm = rain.diameter_mm(id);
     let matte =
         ((uniform(s, id, 4) * rain.mattes as f64) as u32).min(rain.mattes.saturating_sub(1));
-    // math.md §7: v(d), scaled by the artist's speed_scale.
+    // docs/math.md §7: v(d), scaled by the artist's speed_scale.
     let v = terminal_velocity(d_mm) * rain.speed_scale;
     let t = frame as f64 / camera.fps;
     let e = camera.exposure_s;
-    // math.md §6 wind: displacement is the integral of the (gusting) wind, so position
+    // docs/math.md §6 wind: displacement is the integral of the (gusting) wind, so position
     // stays a pure function of t; the streak spans the exposure's true displacement.
     let (wind_t, wind_shutter) = match &rain.wind {
         Some(w) => {
@@ -493,7 +493,7 @@ pub const MIN_WIDTH_PX: f64 = 1.5;
 /// camera or at/before the near plane (no giant quads), beyond the far plane, non-finite,
 /// or entirely off screen.
 ///
-/// Geometry (math.md §7): the streak's length is the screen distance the drop travels
+/// Geometry (docs/math.md §7, §14): the streak's length is the screen distance the drop travels
 /// during the exposure plus its projected diameter d = √(fx·fy)·D/z (at least one pixel;
 /// a sphere moving a distance L paints a streak L + d long), its width d (at least
 /// [`MIN_WIDTH_PX`]); with a lens (depth of field) both grow by the circle of confusion b
@@ -501,7 +501,7 @@ pub const MIN_WIDTH_PX: f64 = 1.5;
 /// ([`StrokeShape`]) are stretched to these, so the drawn stroke's half-maximum extent is
 /// the drop's.
 ///
-/// Opacity (`camera.opacity`): the matte gives the shape, and
+/// Opacity (`lighting.opacity`, docs/math.md §14): the matte gives the shape, and
 /// * `Physical` (the default) sets its brightness: the stroke's ∫α dA over the image is the
 ///   drop's projected area π d²/4 (Garg & Nayar 2007: a drop covers each pixel it
 ///   crosses for the time it takes to cross it, so its time-integrated coverage is its

@@ -42,7 +42,7 @@
 //! image = "depth.png"      # 16-bit PNG or EXR; metres = stored value × scale
 //! scale = 0.001            # (16-bit PNG: the integer 0..65535; EXR: the float)
 //!
-//! # Scene effects (math.md §6): each exists only when its table is present.
+//! # Scene effects (docs/math.md §6): each exists only when its table is present.
 //! [effects.depth_clip]     # rain behind the plate's depth is discarded (needs [depth])
 //! [effects.darken]         # Starik–Werman: mix with the luminance, then × factor
 //! amount = 0.4             # 0 keeps the colour, 1 is grey
@@ -112,7 +112,7 @@ pub struct Scene {
     pub plate: PlateSpec,
     #[serde(default)]
     pub depth: Option<DepthSpec>,
-    /// The scene effects asked for (math.md §6); none by default.
+    /// The scene effects asked for (docs/math.md §6); none by default.
     #[serde(default)]
     pub effects: EffectsSpec,
 }
@@ -141,7 +141,7 @@ pub struct EffectsSpec {
 #[serde(deny_unknown_fields)]
 pub struct DepthClipSpec {}
 
-/// `[effects.darken]`: Starik–Werman scene colour (math.md §6),
+/// `[effects.darken]`: Starik–Werman scene colour (docs/math.md §6),
 /// `out = factor · ((1 − amount)·B + amount·T(B))`, T(B) the Rec. 709 luminance Y(B), or,
 /// with `reference`, B's histogram matched to the reference image's, channel by channel.
 #[derive(Deserialize, Clone, Debug, PartialEq)]
@@ -344,7 +344,7 @@ pub struct RainSpec {
     #[serde(default)]
     pub count: Option<u64>,
     /// Rain rate in mm/h instead of `count`: the drop count and the diameters follow
-    /// Marshall–Palmer over `diameter_mm` (math.md §7).
+    /// Marshall–Palmer over `diameter_mm` (docs/math.md §7).
     #[serde(default)]
     pub rate_mm_h: Option<f64>,
     #[serde(default = "default_diameter")]
@@ -401,7 +401,7 @@ impl Default for RainSpec {
     }
 }
 
-/// How the rain colour C is computed (math.md §4).
+/// How the rain colour C is computed (docs/math.md §4).
 #[derive(Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Prt {
@@ -631,7 +631,7 @@ impl Scene {
     }
 
     /// The number of drops: `rain.count`, or with `rain.rate_mm_h` the Marshall–Palmer
-    /// density over the diameter range times the particle volume (math.md §7).
+    /// density over the diameter range times the particle volume (docs/math.md §7).
     pub fn drop_count(&self) -> u64 {
         match (self.rain.count, self.rain.rate_mm_h) {
             (Some(n), _) => n,

@@ -11,7 +11,7 @@ files; results that are numbers are printed as one JSON object.
       (2·RADIUS_Y+1) × (2·RADIUS_X+1) rectangle of ones.
 
   ref_e2e.py direction ALPHA.npy
-      math.md §2 with numpy.fft for every frame of a (K, H, W) stack: mean removed, Hann
+      docs/math.md §2 with numpy.fft for every frame of a (K, H, W) stack: mean removed, Hann
       window, |F| averaged along radial lines psi in [0, 180) (bilinear in the unshifted
       spectrum, normalised frequency rho from 3 bins of the shorter side up to 0.5), the best
       line on a 0.5° grid refined on a 0.001° grid. Prints {"frames": [deg, ...],
@@ -24,7 +24,7 @@ files; results that are numbers are printed as one JSON object.
       read with cv2). skimage.metrics PSNR and SSIM (data_range 1, channel_axis 2) of
       rainbake's background and of the temporal median against the true background; α
       RMSE and mean SSIM against the true α, for rainbake's α and for the per-pixel α
-      computed from the median background with the true colour (math.md §1 closed form
+      computed from the median background with the true colour (docs/math.md §1 closed form
       with μ = 0, clamped: the baseline of issue 4).
 
   ref_e2e.py sh PANO.npy BANDS
@@ -116,7 +116,7 @@ def direction(a):
     b = coarse[np.argmax(sal(coarse))]
     fine = b + np.linspace(-0.5, 0.5, 1001)
     psi = fine[np.argmax(sal(fine))] % 180.0
-    # A line at ψ in the spectrum is a streak along D ⟂ (cos ψ, sin ψ): θ = ψ (math.md §2,
+    # A line at ψ in the spectrum is a streak along D ⟂ (cos ψ, sin ψ): θ = ψ (docs/math.md §2,
     # with D = (−sin θ, cos θ)), wrapped into (−90°, 90°].
     return float(psi - 180.0 if psi > 90.0 else psi)
 

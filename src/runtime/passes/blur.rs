@@ -1,4 +1,4 @@
-//! `[effects.blur]`: separable Gaussian blur of the plate with σ in pixels (math.md §6),
+//! `[effects.blur]`: separable Gaussian blur of the plate with σ in pixels (docs/math.md §6),
 //! the CPU twin of `shaders/blur.wgsl`. Radius ⌈3σ⌉ (at least 1), weights
 //! exp(−k²/2σ²) normalised to sum 1, borders replicated (OpenCV's BORDER_REPLICATE).
 

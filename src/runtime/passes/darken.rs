@@ -1,4 +1,4 @@
-//! `[effects.darken]`: Starik–Werman scene colour (math.md §6). The CPU twin of
+//! `[effects.darken]`: Starik–Werman scene colour (docs/math.md §6). The CPU twin of
 //! `shaders/darken.wgsl`: `out = factor · ((1 − amount)·B + amount·T(B))`, with T(B) the
 //! Rec. 709 luminance Y(B) of linear RGB (rain-soaked scenes look greyer and darker), or,
 //! with a reference image, B's histogram transferred to the reference's channel by channel

@@ -1,9 +1,9 @@
-//! `[effects.fog]`: homogeneous rain fog (math.md §6), the CPU twin of `shaders/fog.wgsl`.
+//! `[effects.fog]`: homogeneous rain fog (docs/math.md §6), the CPU twin of `shaders/fog.wgsl`.
 //!
 //! Over the plate: α_fog = 1 − exp(−ε d) with d the plate's depth (metres), so
 //! `B_fog = (1 − α_fog)·B + α_fog·F`; a pixel with no surface is all fog. The fog colour F
 //! defaults to the environment's average radiance, its l = 0 SH term times
-//! Y_00 = 1/(2√π) (math.md §4).
+//! Y_00 = 1/(2√π) (docs/math.md §4).
 //!
 //! On the rain: the strokes and splatters are veiled by the fog between them and the
 //! eye: each stroke's α is multiplied by its transmittance exp(−ε z) at its own depth z,

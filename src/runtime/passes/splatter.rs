@@ -1,4 +1,4 @@
-//! `[effects.splatter]`: splatter mattes on the ground (math.md §6).
+//! `[effects.splatter]`: splatter mattes on the ground (docs/math.md §6).
 //!
 //! Splatters lie on a horizontal ground plane `height` metres below the camera (given, or
 //! the median ground height the depth map shows in its bottom quarter). Slot k of N lives

@@ -1,4 +1,4 @@
-//! `[effects.wind]` (math.md §6, the paper's §7 extension): a wind velocity added to every
+//! `[effects.wind]` (docs/math.md §6, the paper's §7 extension): a wind velocity added to every
 //! drop's fall, optionally gusting. It has no GPU resource and no pass of its own: it
 //! changes where the particles are ([`crate::runtime::particles::particle`]), so the
 //! strokes tilt and stretch along the drop's velocity relative to the (static) camera.
