@@ -277,7 +277,8 @@ def main():
     miss_text = "\n".join(f"- **missed:** {m}" for m in misses) or "- every median is within 25% of the real one."
     doc = f"""# Rendered rain next to real rain
 
-Regenerate with `python {' '.join(sys.argv)}` (after `cargo build --release`). The real clip
+Regenerate with `python scripts/realism.py RA1_FOLDER --frames {args.frames}` (after
+`cargo build --release`; RA1_FOLDER holds the clip's frames). The real clip
 is `{Path(args.clip).name}` (NTURain real rain ra1: 640×480, a slow pan, which `extract`
 aligns), frames {args.frames}; it is documentation data only and no test reads it. It is
 research data from Chen, Tan, Hou, Chau and Li, "Robust video content alignment and

@@ -4,7 +4,7 @@ median of the `gt/` frames, next to the temporal median of the rainy frames.
 
 Luma is BT.601 studio range (Y = 16 + (65.481 R + 128.553 G + 24.966 B)/255, as MATLAB's
 rgb2ycbcr), the convention of the rain-removal literature: with it the rainy median scores
-41.8 dB on ../shared/data/nturain-a1, the figure its README quotes (41.7); full-range
+41.8 dB on NTURain a1, the figure its README quotes (41.7); full-range
 BT.601 luma gives 40.5 dB for the same images.
 
 With --report (rainbake's report.json of an extract that aligned the frames), the frames
