@@ -214,8 +214,27 @@ def main():
     gain_dir, gain_alphas = render("gain", exposure, rate, frames="0-7", gain=gain)
     gained, gained_cov = measure_set(gain_alphas)
 
-    # 3. The rendered frames through the same extraction.
-    run([rb, "extract", frames_dir, "-o", out / "rendered.rainpack", "--force", "-q",
+    # 3. The rendered frames through the same extraction. A render over a still plate has no
+    # sensor noise, so `extract`'s sparsity prior (κ robust σ of each pixel's own noise)
+    # would keep streaks far fainter than any the real clip could show; the real clip's
+    # noise is added first: σ from its reference frame against its clean plate where its
+    # α is zero (1.4826 × the median absolute difference), per channel, in 8-bit units.
+    real_files = sorted(p for p in Path(args.clip).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    first = int(args.frames.split("-")[0])
+    ref = cv2.imread(str(real_files[first - 1 + report["reference_frame"]])).astype(np.float64)
+    plate8 = cv2.imread(str(out / "plate.png"), cv2.IMREAD_UNCHANGED).astype(np.float64)
+    if plate8.max() > 255:
+        plate8 /= 257.0
+    dry = read_alpha(real_alpha[report["reference_frame"]]) == 0
+    sigma = [1.4826 * np.median(np.abs(ref[..., c] - plate8[..., c])[dry]) for c in range(3)]
+    noisy_dir = out / "frames_final_noisy"
+    noisy_dir.mkdir(exist_ok=True)
+    rng = np.random.default_rng(1)
+    for f in sorted(frames_dir.glob("*.png")):
+        img = cv2.imread(str(f)).astype(np.float64)
+        img += rng.normal(0.0, 1.0, img.shape) * np.array(sigma)
+        cv2.imwrite(str(noisy_dir / f.name), np.clip(img.round(), 0, 255).astype(np.uint8))
+    run([rb, "extract", noisy_dir, "-o", out / "rendered.rainpack", "--force", "-q",
          "--alpha", out / "rendered_alpha", "--hfov", args.hfov])
     re_ex, re_ex_cov = measure_set(sorted((out / "rendered_alpha").glob("*.png")))
 
@@ -309,25 +328,32 @@ independent checks.
 Every isolated streak of every frame's α is measured the same way: its length and width are
 the extents at half maximum of its line density (α summed across and along its principal
 axis), its peak is the largest α, its orientation the principal axis in degrees from
-vertical. "render (extract)" runs `rainbake extract` on the rendered frames, so real and
-rendered rain also pass through the same solver.
+vertical. "render (extract)" runs `rainbake extract` on the rendered frames with the real
+clip's sensor noise added (σ = {', '.join(f'{v:.2f}' for v in sigma)} of 255 in B, G, R, measured on its
+reference frame where its α is zero), so real and rendered rain also pass through the same
+solver and the same noise-scaled sparsity prior, which keeps only streaks that beat the
+noise.
 
 Targets: every median of the physical render within 25% of the real one (orientation:
 within 25% of 90°).
 
 {miss_text}
 
-Why they miss, where they do: **peak α** — the physical default gives a streak the drop's
-own projected area (∫α dA = π(f·D/2z)²); at the exposure that matches the real streaks'
-length, that is a peak near {np.median(rend[:, 2]) if len(rend) else 0:.3f}, while the real clip's extracted
-streaks peak at {real_med[2]:.3f}. The real streaks carry about {gain:.1f}× the α of a drop
-of Marshall–Palmer size at these depths: they come from drops nearer or larger than the
-distribution draws, or spread by the lens (the real camera is not a pinhole; its
-streaks are also wider, **width**), and `extract` measures α against the rain colour it
-solves for, not the drop's own radiance. The last column shows the artist's lever
-(`lighting.opacity_gain = {gain:.1f}`), which closes the peak while keeping the geometry.
-**Width** — real streaks are spread by the lens, defocus and compression; the render is a
-pinhole unless `[camera] f_number` is set, and its streaks are the drop's own width (≥ 1 px).
+Why they miss, where they do: the physical render is **fainter than the real rain**. The
+physical default gives a streak the drop's own projected area (∫α dA = π(f·D/2z)²); at the
+exposure that matches the real streaks' length, its streaks peak near
+{np.median(rend[:, 2]) if len(rend) else 0:.3f} against the real clip's {real_med[2]:.3f}, and once the real clip's
+sensor noise is added, `extract` keeps only {len(re_ex)} of them (coverage {re_ex_cov:.4f}
+against {real_cov:.4f}): most rendered rain is below the noise the real rain stands out of.
+The few streaks that survive are the nearest drops', short and one pixel wide, hence the
+misses in length and width of that column too. Two causes are plausible and not yet
+separated: the rain colour (a drop refracts a wide cone of the environment, sky included,
+while the environment here is built from the plate, which holds no sky) and the drop
+population (real streaks of this length and ∫α are 2 mm drops at about 1 m; Marshall–Palmer
+in a 0.5–12 m volume puts few drops that near). **Width**: real streaks are also spread by
+the lens, defocus and compression; the render is a pinhole unless `[camera] f_number` is
+set. The last column shows the artist's lever (`lighting.opacity_gain = {gain:.1f}`), which
+raises every streak, the far haze included (hence its coverage).
 
 ![Histograms of the streak measures](realism-histograms.png)
 
