@@ -9,11 +9,16 @@
 //! effect, and a scene with an empty `[effects]` table (which must cost what rain alone
 //! costs: no effect, no pass).
 //!
+//! Issue "Rain that looks like rain": what physical photometry and depth of field cost
+//! per frame at 20k, 40k and 80k strokes, against the default look (physical, pinhole):
+//! the CPU's draw list (`Renderer::quads`) and the GPU stroke pass drawing it.
+//!
 //! `cargo bench --bench render` first measures the Table-3 sweep and the bare-pipeline
-//! ratio in interleaved rounds (robust to this VM's drifting speed) and writes them, with
-//! the colour difference and the memory, to `docs/render.md`; then the criterion groups.
-//! RAINBAKE_BENCH_QUICK=1: a short sweep, no doc written; RAINBAKE_BENCH_RATIO=1 with it
-//! adds the interleaved ratio at 80k, RAINBAKE_BENCH_RATIO_ONLY=1 stops after it,
+//! ratio, then the looks, in interleaved rounds (robust to this VM's drifting speed) and
+//! writes them, with the colour difference and the memory, to `docs/render.md`; then the
+//! criterion groups. RAINBAKE_BENCH_QUICK=1: a short sweep, no doc written;
+//! RAINBAKE_BENCH_RATIO=1 with it adds the interleaved ratio at 80k,
+//! RAINBAKE_BENCH_LOOK=1 the looks at 20k, RAINBAKE_BENCH_RATIO_ONLY=1 stops after them,
 //! RAINBAKE_BENCH_ROUNDS sets the rounds (21). Times are the GPU pass, submit to
 //! completion, without readback; `frame/...` adds the readback and the host composite.
 
@@ -109,6 +114,12 @@ fn scene(prt: &str, count: u64) -> Scene {
 
 /// [`scene`] with extra TOML (effects, depth).
 fn scene_fx(prt: &str, count: u64, extra: &str) -> Scene {
+    scene_with(prt, count, "", "", extra)
+}
+
+/// [`scene`] with extra keys in `[camera]` (a lens) and `[lighting]` (the opacity rule),
+/// and extra tables after the rest.
+fn scene_with(prt: &str, count: u64, camera: &str, lighting: &str, extra: &str) -> Scene {
     Scene::parse(
         &format!(
             r#"
@@ -117,6 +128,7 @@ width = 640
 height = 480
 hfov_deg = 40
 exposure_s = 0.016
+{camera}
 [rain]
 count = {count}
 near = 1.0
@@ -124,6 +136,7 @@ far = 15.0
 seed = 9
 [lighting]
 prt = "{prt}"
+{lighting}
 [plate]
 color = [0.3, 0.32, 0.35]
 {extra}
@@ -224,6 +237,135 @@ fn visible_quads(r: &Renderer, n: usize) -> Vec<Quad> {
         .filter(|(_, id)| *id <= cut)
         .map(|(q, _)| q)
         .collect()
+}
+
+/// The looks of issue "Rain that looks like rain": (name, `[lighting]` keys, `[camera]`
+/// keys). The first is the default, physical photometry through a pinhole, which every
+/// ratio is against; the lens is data/scene.toml's example (f/2.8 focused at 3 m, 36 mm
+/// sensor), whose circle of confusion at this camera is about 4 px at 15 m and 10 px at
+/// 1 m: most strokes become several times wider.
+const LOOKS: [(&str, &str, &str); 4] = [
+    ("physical, pinhole (default)", "opacity = \"physical\"", ""),
+    ("matte, pinhole", "opacity = \"matte\"", ""),
+    (
+        "physical, f/2.8 at 3 m",
+        "opacity = \"physical\"",
+        "f_number = 2.8\nfocus_m = 3.0",
+    ),
+    (
+        "matte, f/2.8 at 3 m",
+        "opacity = \"matte\"",
+        "f_number = 2.8\nfocus_m = 3.0",
+    ),
+];
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// What the look costs per frame, at `counts` visible strokes: the CPU's draw list
+/// (`Renderer::quads`: every particle generated, projected with the look's opacity rule
+/// and lens, culled and sorted) and the GPU stroke pass drawing it (as Table 3 times it),
+/// for each of [`LOOKS`] in `rounds` interleaved rounds. Returns the Markdown rows and
+/// the medians over the counts of the per-count median ratios, per look (CPU, GPU).
+fn look_costs(
+    pack: &Pack,
+    table: &mut Renderer,
+    counts: &[usize],
+    rounds: usize,
+) -> (String, Vec<(f64, f64)>) {
+    // A particle is a pure function of (seed, id), so a scene of `count` drops holds the
+    // first `count` of the 400k scene's: the smallest count whose default look has n
+    // visible strokes draws exactly Table 3's n strokes. The other looks draw the same
+    // drops, give or take a few at the image's edges (a wider stroke reaches in sooner).
+    let (_, ids) = table.quads(0);
+    let mut sorted = ids;
+    sorted.sort_unstable();
+    let mut rows = String::new();
+    let mut per_count: Vec<Vec<(f64, f64)>> = vec![vec![]; LOOKS.len()];
+    for &n in counts {
+        let count = sorted[n - 1] + 1;
+        // The CPU twin's renderers: `quads` is the same code whatever the device, and
+        // these allocate nothing on the GPU.
+        let looks: Vec<Renderer> = LOOKS
+            .iter()
+            .map(|(_, lighting, camera)| {
+                let s = scene_with("table", count, camera, lighting, "");
+                Renderer::new(pack, &s, Device::Cpu).unwrap()
+            })
+            .collect();
+        let gpu = table.gpu().unwrap();
+        // Pixels per stroke: the drawn rectangle (length × the matte's support across),
+        // what the stroke pass fills; one warm-up draw of each look.
+        let shape: Vec<(usize, f64)> = looks
+            .iter()
+            .map(|r| {
+                let (q, _) = r.quads(0);
+                gpu.draw(&q, false).unwrap();
+                let px: f64 = q
+                    .iter()
+                    .map(|q| 2.0 * q.half[0] as f64 * (q.across[1] - q.across[0]) as f64)
+                    .sum();
+                (q.len(), px / q.len().max(1) as f64)
+            })
+            .collect();
+        let v = LOOKS.len();
+        let (mut cpu, mut gpu_ms) = (vec![vec![]; v], vec![vec![]; v]);
+        for i in 0..rounds {
+            // Each look's draw list, then its stroke pass, in rotating order.
+            for k in 0..v {
+                let j = (i + k) % v;
+                let t = std::time::Instant::now();
+                let (q, _) = looks[j].quads(0);
+                cpu[j].push(ms_since(t));
+                let t = std::time::Instant::now();
+                gpu.draw(&q, false).unwrap();
+                gpu_ms[j].push(ms_since(t));
+            }
+        }
+        for j in 0..v {
+            // Ratios within each round, against the default's time in the same round.
+            let mut rc: Vec<f64> = (0..rounds).map(|i| cpu[j][i] / cpu[0][i]).collect();
+            let mut rg: Vec<f64> = (0..rounds).map(|i| gpu_ms[j][i] / gpu_ms[0][i]).collect();
+            let ratio = |r: &mut Vec<f64>| {
+                if j == 0 {
+                    "1".to_string()
+                } else {
+                    format!(
+                        "**{:.2}** ({:.2}–{:.2})",
+                        median(r),
+                        quantile(r, 0.25),
+                        quantile(r, 0.75)
+                    )
+                }
+            };
+            let line = format!(
+                "| {}k | {} | {} | {:.1} | {:.1} | {} | {:.1} | {} |",
+                n / 1000,
+                LOOKS[j].0,
+                shape[j].0,
+                shape[j].1,
+                // Copies: cpu[0] and gpu_ms[0] must keep their round order for the next
+                // look's ratios.
+                median(&mut cpu[j].clone()),
+                ratio(&mut rc),
+                median(&mut gpu_ms[j].clone()),
+                ratio(&mut rg),
+            );
+            per_count[j].push((median(&mut rc), median(&mut rg)));
+            eprintln!("{line}");
+            rows.push_str(&line);
+            rows.push('\n');
+        }
+    }
+    let summary = per_count
+        .into_iter()
+        .map(|r| {
+            let (mut c, mut g): (Vec<f64>, Vec<f64>) = r.into_iter().unzip();
+            (median(&mut c), median(&mut g))
+        })
+        .collect();
+    (rows, summary)
 }
 
 /// The 1-minute load average, as /proc/loadavg gives it ("?" elsewhere).
@@ -335,13 +477,17 @@ fn bench(c: &mut Criterion) {
     // draws the same quads with the three pipelines back to back (in a rotating order);
     // the medians of the per-round ratios are the figures. Without RAINBAKE_BENCH_QUICK
     // this writes docs/render.md.
-    if std::env::var_os("RAINBAKE_BENCH_RATIO").is_some() || !quick {
+    let sweep = std::env::var_os("RAINBAKE_BENCH_RATIO").is_some() || !quick;
+    let look = std::env::var_os("RAINBAKE_BENCH_LOOK").is_some() || !quick;
+    if sweep || look {
         let rounds: usize = std::env::var("RAINBAKE_BENCH_ROUNDS")
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(21usize)
             .max(1);
-        let counts: Vec<usize> = if quick {
+        let counts: Vec<usize> = if !sweep {
+            vec![]
+        } else if quick {
             vec![80_000]
         } else {
             (1..=8).map(|k| k * 10_000).collect()
@@ -393,6 +539,16 @@ fn bench(c: &mut Criterion) {
             rows.push_str(&line);
             rows.push('\n');
         }
+        // The cost of the look (physical photometry, depth of field), in rounds of its own
+        // after the sweep; three counts keep the whole bench within about ten minutes here.
+        let look_counts: Vec<usize> = if !look {
+            vec![]
+        } else if quick {
+            vec![20_000]
+        } else {
+            vec![20_000, 40_000, 80_000]
+        };
+        let (look_rows, look_summary) = look_costs(&pack, &mut table, &look_counts, rounds);
         let load_after = load_average();
         if !quick {
             let doc = format!(
@@ -415,11 +571,47 @@ fn bench(c: &mut Criterion) {
                  ## Stroke pass against stroke count (the paper's Table 3)\n\n\
                  | Visible strokes | Table PRT (ms) | Closed-form PRT (ms) | Bare quads (ms) | \
                  Table / bare | Closed form / bare |\n|---|---|---|---|---|---|\n{rows}\n\
-                 Median of the table / bare ratios over the sweep: **{:.2}** (target ≤ 1.5).\n\n\
+                 Median of the table / bare ratios over the sweep: **{:.2}** (target ≤ 1.4, \
+                 issue \"Rain that looks like rain\").\n\n\
+                 ## What the look costs: physical photometry and depth of field\n\n\
+                 The same frames in each look: `[lighting] opacity = \"physical\"` (the \
+                 default: each stroke's ∫α is its drop's projected area) or `\"matte\"` (the \
+                 paper's rule; besides α it differs only in its narrowest stroke, 1 px wide \
+                 rather than 1.5 px), through a pinhole (the default) or a thin lens \
+                 (`[camera] f_number = 2.8`, `focus_m = 3.0`, 36 mm sensor: each stroke \
+                 widened and lengthened by its circle of confusion, about 4 px at 15 m and \
+                 10 px at 1 m here). Each count is the default look's visible strokes, the \
+                 drops of Table 3's row; the other looks draw the same drops, give or take \
+                 a few percent at the image's edges (*Strokes drawn*: a wider stroke \
+                 reaches into the image sooner).\n\n\
+                 - **Draw list (CPU):** `Renderer::quads` for one frame — every particle of \
+                 the scene generated, projected with the look's opacity rule and lens (the \
+                 α of strokes under 4 px wide set from their sampled coverage), culled and \
+                 sorted far to near — on the machine's cores.\n\
+                 - **Stroke pass (GPU):** that list drawn as Table 3 times it (upload, \
+                 colour pass, stroke pass, submit to completion).\n\
+                 - **Px / stroke:** the mean drawn rectangle, what the stroke pass fills.\n\
+                 - **How:** {rounds} interleaved rounds per count (the four looks in rotating \
+                 order, each its list then its pass); medians of the times and of the \
+                 per-round ratios against the default in the same round, quartiles in \
+                 brackets.\n\n\
+                 | Visible strokes (default look) | Look | Strokes drawn | Px / stroke | \
+                 Draw list, CPU (ms) | CPU / default | Stroke pass, GPU (ms) | GPU / default |\n\
+                 |---|---|---|---|---|---|---|---|\n{look_rows}\n\
+                 Medians over the counts of the ratios to the default: matte / physical \
+                 **{:.2}** on the CPU, **{:.2}** on the GPU; depth of field / pinhole \
+                 **{:.2}** on the CPU, **{:.2}** on the GPU; matte with depth of field \
+                 {:.2} and {:.2}.\n\n\
                  ## Table lookup against closed-form PRT\n\n{colour_line}\n\n\
                  ## GPU memory of the PRT data (the paper's Table 2)\n\n{memory}",
                 machine(),
                 median(&mut ratios),
+                look_summary[1].0,
+                look_summary[1].1,
+                look_summary[2].0,
+                look_summary[2].1,
+                look_summary[3].0,
+                look_summary[3].1,
             );
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/render.md");
             std::fs::write(&path, doc).unwrap();
