@@ -272,17 +272,24 @@ fn bisect(mut a: f64, mut b: f64, f: impl Fn(f64) -> f64) -> f64 {
     0.5 * (a + b)
 }
 
+/// The γ ends of the monotone pieces of order n's unfolded angle: 0, the caustic (if any)
+/// and π/2, in order.
+fn monotone_cuts(n: u32, p: f64) -> Vec<f64> {
+    let mut cuts = vec![0.0, FRAC_PI_2];
+    if let Some(gc) = caustic_gamma(n, p).filter(|g| *g > 0.0 && *g < FRAC_PI_2) {
+        cuts.push(gc);
+    }
+    cuts.sort_by(f64::total_cmp);
+    cuts
+}
+
 impl Distribution {
     pub fn new(p: f64, orders: u32) -> Distribution {
         let mut branches = Vec::new();
         for n in 1..=orders {
             let raw = |g: f64| raw_angle(n, g, refraction_beta(g, p));
             // Monotone pieces of the unfolded angle: split at the caustic.
-            let mut cuts = vec![0.0, FRAC_PI_2];
-            if let Some(gc) = caustic_gamma(n, p).filter(|g| *g > 0.0 && *g < FRAC_PI_2) {
-                cuts.push(gc);
-            }
-            cuts.sort_by(f64::total_cmp);
+            let cuts = monotone_cuts(n, p);
             let mut all = cuts.clone();
             // Then split at every fold of Θ (raw angle a multiple of π), where θ turns at 0 or π.
             for w in cuts.windows(2) {
@@ -549,12 +556,7 @@ pub fn branch_count(p: f64, orders: u32) -> f64 {
     let mut total = 0.0;
     for n in 1..=orders {
         let raw = |g: f64| raw_angle(n, g, refraction_beta(g, p));
-        let mut cuts = vec![0.0, FRAC_PI_2];
-        if let Some(gc) = caustic_gamma(n, p).filter(|g| *g > 0.0 && *g < FRAC_PI_2) {
-            cuts.push(gc);
-        }
-        cuts.sort_by(f64::total_cmp);
-        for w in cuts.windows(2) {
+        for w in monotone_cuts(n, p).windows(2) {
             total += ((raw(w[1]) - raw(w[0])).abs() / PI).floor() + 1.0;
         }
     }
