@@ -36,6 +36,8 @@ pub enum PathError {
         input_role: String,
         input: PathBuf,
     },
+    #[error("{path}: the folder {folder} does not exist")]
+    NoFolder { path: PathBuf, folder: PathBuf },
     #[error("{path}: cannot inspect: {source}")]
     Io {
         path: PathBuf,
@@ -214,6 +216,21 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
     })?;
     let meta = match fs::metadata(&real) {
         Ok(m) => m,
+        // A file is written into an existing folder (folders and packs create theirs), so a
+        // missing folder is reported now, not after the work.
+        Err(e) if e.kind() == io::ErrorKind::NotFound && kind == OutputKind::File => {
+            let parent = real
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            return match fs::metadata(parent) {
+                Ok(m) if m.is_dir() => Ok(real),
+                _ => Err(PathError::NoFolder {
+                    path: path.to_path_buf(),
+                    folder: parent.to_path_buf(),
+                }),
+            };
+        }
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(real),
         Err(source) => {
             return Err(PathError::Io {

@@ -681,13 +681,22 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         }
         let gain = scene.lighting.opacity_gain;
         if gain != 1.0 {
-            println!("opacity_gain {gain}: every stroke's α × {gain} (the physical default is 1)");
+            say!("opacity_gain {gain}: every stroke's α × {gain} (the physical default is 1)")?;
         }
     }
     let (first, last) = match a.frames {
         Some(r) => (r.first, r.last),
         None => (0, renderer.frame_count().saturating_sub(1)),
     };
+    // One run renders at most as many frames as a plate may hold: a still serves any
+    // range, and `--frames 0-18446744073709551615` would otherwise run for ever.
+    let max = rainbake::runtime::scene::MAX_PLATE_FRAMES;
+    if last - first >= max {
+        return Err(Failure::Input(format!(
+            "--frames {first}-{last}: {} frames; one render makes at most {max} (split the range)",
+            (last - first) as u128 + 1
+        )));
+    }
     // A still image or a colour serves any frame; a folder only its own.
     if let Some(n) = renderer.frame_limit()
         && last >= n

@@ -987,3 +987,59 @@ proptest::proptest! {
         proptest::prop_assert!(stray.is_empty(), "written outside the output: {stray:?}");
     }
 }
+
+#[test]
+fn a_huge_frame_range_or_a_missing_report_folder_is_refused_before_work() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("s.toml");
+    fs::write(
+        &scene,
+        "[camera]\nwidth = 32\nheight = 24\nhfov_deg = 40\n[rain]\ncount = 50\n[lighting]\nopacity_gain = 3.0\n[plate]\ncolor = [0.2, 0.2, 0.2]\n",
+    )
+    .unwrap();
+    let out = d.path().join("frames");
+    let render = |frames: &str| {
+        Command::new(env!("CARGO_BIN_EXE_rainbake"))
+            .args([
+                os("render"),
+                shared_pack().as_os_str(),
+                os("--scene"),
+                scene.as_os_str(),
+            ])
+            .args([
+                os("--out"),
+                out.as_os_str(),
+                os("--device"),
+                os("cpu"),
+                os("--frames"),
+                os(frames),
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    // A colour plate serves any frame, but not 2^64 of them.
+    let out_all = render("0-18446744073709551615").wait_with_output().unwrap();
+    assert_eq!(out_all.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out_all.stderr).contains("split the range"));
+    // The render log (here the opacity gain's line) survives a closed pipe.
+    let mut child = render("0-1");
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.join("frame_00001.png").is_file());
+    // A report into a folder that does not exist is refused before the extract runs.
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    let report = d.path().join("no/such/r.json");
+    let (code, _, err) = extract(&clip, &pack, &["--report", report.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("does not exist"), "{err}");
+    assert!(!pack.exists());
+}
