@@ -812,7 +812,8 @@ fn inspect(a: InspectArgs) -> Result<(), Failure> {
         out(format_args!("{summary}"))?;
     }
     if let Some(path) = a.contact_sheet {
-        let img = rainbake::pack::contact::contact_sheet(&pack, 4, 16);
+        let img = rainbake::pack::contact::contact_sheet(&pack, 4, 16)
+            .map_err(|e| Failure::Input(format!("{}: {e}", a.pack.display())))?;
         let mut bytes = Vec::new();
         img.write_to(
             &mut std::io::Cursor::new(&mut bytes),

@@ -34,18 +34,44 @@ pub fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, scale: u32, col
     }
 }
 
-/// Renders the contact sheet: strokes enlarged `zoom`×, in a grid of `columns`, each with
-/// its index and score under it.
-pub fn contact_sheet(pack: &Pack, zoom: u32, columns: u32) -> RgbImage {
+/// Most pixels a contact sheet may have (192 MiB of RGB): a pack may hold 65,536 strokes
+/// or cells 16,384 px tall, which enlarged would need tens of gigabytes.
+pub const MAX_SHEET_PIXELS: u64 = 64 << 20;
+
+/// Renders the contact sheet: strokes enlarged `zoom`× (less when the sheet would exceed
+/// [`MAX_SHEET_PIXELS`]), in a grid of `columns`, each with its index and score under it.
+/// `Err` says why a pack's sheet is too large even unenlarged.
+pub fn contact_sheet(pack: &Pack, zoom: u32, columns: u32) -> Result<RgbImage, String> {
     let a = &pack.atlas;
     let n = pack.manifest.strokes.len().max(1) as u32;
     let columns = columns.clamp(1, n);
     let rows = n.div_ceil(columns);
-    let label_h = 20;
-    let pad = 8;
-    let cw = (a.cell_width * zoom).max(7 * 8) + pad;
-    let ch = a.cell_height * zoom + label_h + pad;
-    let mut img = RgbImage::from_pixel(columns * cw + pad, rows * ch + pad + 24, Rgb([32, 32, 36]));
+    let label_h = 20u64;
+    let pad = 8u64;
+    let size = |zoom: u64| {
+        let cw = (a.cell_width as u64 * zoom).max(7 * 8) + pad;
+        let ch = a.cell_height as u64 * zoom + label_h + pad;
+        (
+            columns as u64 * cw + pad,
+            rows as u64 * ch + pad + 24,
+            cw,
+            ch,
+        )
+    };
+    let Some(zoom) = (1..=zoom.max(1) as u64).rev().find(|&z| {
+        let (w, h, _, _) = size(z);
+        w * h <= MAX_SHEET_PIXELS
+    }) else {
+        let (w, h, _, _) = size(1);
+        return Err(format!(
+            "a contact sheet of {} strokes of {}×{} px would be {w}×{h} px, above {MAX_SHEET_PIXELS} pixels",
+            n, a.cell_width, a.cell_height
+        ));
+    };
+    let (sheet_w, sheet_h, cw, ch) = size(zoom);
+    let (zoom, pad) = (zoom as u32, pad as u32);
+    let (cw, ch) = (cw as u32, ch as u32);
+    let mut img = RgbImage::from_pixel(sheet_w as u32, sheet_h as u32, Rgb([32, 32, 36]));
     let title = format!(
         "{} strokes  dir {:.1} deg  conf {:.2}",
         pack.manifest.strokes.len(),
@@ -80,5 +106,5 @@ pub fn contact_sheet(pack: &Pack, zoom: u32, columns: u32) -> RgbImage {
             [150, 200, 255],
         );
     }
-    img
+    Ok(img)
 }
