@@ -62,6 +62,34 @@ fn shared_pack() -> &'static Path {
     .1
 }
 
+/// `rainbake render PACK --scene SCENE --out OUT --device cpu` and `extra`.
+fn cpu_render<'a>(
+    pack: &'a Path,
+    scene: &'a Path,
+    out: &'a Path,
+    extra: &[&'a str],
+) -> Vec<&'a OsStr> {
+    let mut args = vec![
+        os("render"),
+        pack.as_os_str(),
+        os("--scene"),
+        scene.as_os_str(),
+        os("--out"),
+        out.as_os_str(),
+        os("--device"),
+        os("cpu"),
+    ];
+    args.extend(extra.iter().map(|s| os(s)));
+    args
+}
+
+/// Writes a scene file `s.toml` in `dir`.
+fn write_scene(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("s.toml");
+    fs::write(&p, text).unwrap();
+    p
+}
+
 /// Leftover temporary names beside `target`.
 fn leftovers(target: &Path) -> Vec<String> {
     let name = format!(
@@ -394,25 +422,17 @@ fn work_above_the_memory_budget_is_refused_with_what_it_needs() {
         "{err}"
     );
     assert!(!pack.exists());
-    let scene = d.path().join("s.toml");
-    fs::write(
-        &scene,
+    let scene = write_scene(
+        d.path(),
         "[camera]\nwidth = 16384\nheight = 16384\nhfov_deg = 40\n[rain]\ncount = 1000000\n[plate]\ncolor = [0.1, 0.1, 0.1]\n",
-    )
-    .unwrap();
+    );
     let frames = d.path().join("frames");
-    let (code, _, err) = rainbake(&[
-        os("render"),
-        shared_pack().as_os_str(),
-        os("--scene"),
-        scene.as_os_str(),
-        os("--out"),
-        frames.as_os_str(),
-        os("--device"),
-        os("cpu"),
-        os("--memory-budget"),
-        os("1G"),
-    ]);
+    let (code, _, err) = rainbake(&cpu_render(
+        shared_pack(),
+        &scene,
+        &frames,
+        &["--memory-budget", "1G"],
+    ));
     assert_eq!(code, 2, "{err}");
     // 16384² × 156 bytes = 39 GiB of frame buffers.
     assert!(err.contains("frame buffers at 16384×16384"), "{err}");
@@ -520,26 +540,12 @@ fn fifos_and_costly_numbers_are_refused_without_hanging() {
     assert!(err.contains("branches"), "{err}");
     assert!(!plot.exists());
     // A 0.001° lens makes every near drop fill the frame.
-    let scene = d.path().join("s.toml");
-    fs::write(
-        &scene,
+    let scene = write_scene(
+        d.path(),
         "[camera]\nwidth = 320\nheight = 240\nhfov_deg = 0.001\n[rain]\ncount = 10000\n[plate]\ncolor = [0.2, 0.2, 0.2]\n",
-    )
-    .unwrap();
-    let out = d.path().join("frames");
-    let (code, err) = run_with_deadline(
-        &[
-            os("render"),
-            shared_pack().as_os_str(),
-            os("--scene"),
-            scene.as_os_str(),
-            os("--out"),
-            out.as_os_str(),
-            os("--device"),
-            os("cpu"),
-        ],
-        60,
     );
+    let out = d.path().join("frames");
+    let (code, err) = run_with_deadline(&cpu_render(shared_pack(), &scene, &out, &[]), 60);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("full frames"), "{err}");
 }
@@ -880,24 +886,8 @@ fn random_scene(seed: u64, dir: &Path) -> String {
 
 fn render_in(dir: &Path, pack: &Path, scene: &Path) -> i32 {
     let out = dir.join("frames");
-    let (code, err) = run_with_deadline(
-        &[
-            os("render"),
-            pack.as_os_str(),
-            os("--scene"),
-            scene.as_os_str(),
-            os("--out"),
-            out.as_os_str(),
-            os("--device"),
-            os("cpu"),
-            os("--frames"),
-            os("0-0"),
-            os("--memory-budget"),
-            os("1G"),
-            os("-q"),
-        ],
-        120,
-    );
+    let extra = ["--frames", "0-0", "--memory-budget", "1G", "-q"];
+    let (code, err) = run_with_deadline(&cpu_render(pack, scene, &out, &extra), 120);
     assert!(
         [0, 1, 2].contains(&code),
         "exit {code} (101 is a panic, 134 an abort):\n{}\n{err}",
