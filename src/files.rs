@@ -36,6 +36,10 @@ pub enum PathError {
         input_role: String,
         input: PathBuf,
     },
+    #[error(
+        "{path}: a regular file is there, where a folder of outputs would go; choose another folder"
+    )]
+    NotFolder { path: PathBuf },
     #[error("{path}: the folder {folder} does not exist")]
     NoFolder { path: PathBuf, folder: PathBuf },
     #[error("{path}: cannot inspect: {source}")]
@@ -263,9 +267,8 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
             what: "a folder",
         }),
         OutputKind::File => Ok(real),
-        OutputKind::Folder if ft.is_file() => Err(PathError::NotOurs {
+        OutputKind::Folder if ft.is_file() => Err(PathError::NotFolder {
             path: path.to_path_buf(),
-            what: "a regular file (a folder was expected)".into(),
         }),
         OutputKind::Folder => Ok(real),
         OutputKind::Pack if ft.is_file() => not_ours("a regular file".into()),
