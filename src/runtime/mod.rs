@@ -722,7 +722,14 @@ pub fn write_frame(frame: &Frame, path: &Path, format: Format) -> Result<(), Run
             let layer = Layer::new(
                 (w, h),
                 LayerAttributes::default(),
-                exr::image::Encoding::FAST_LOSSLESS,
+                // Increasing line order, not FAST_LOSSLESS's "unspecified": parallel
+                // compression would otherwise write the tiles in whatever order the
+                // threads finish, and two renders of one frame would differ in bytes.
+                exr::image::Encoding {
+                    compression: Compression::RLE,
+                    blocks: Blocks::Tiles(Vec2(64, 64)),
+                    line_order: LineOrder::Increasing,
+                },
                 channels,
             );
             let mut bytes = std::io::Cursor::new(Vec::new());
