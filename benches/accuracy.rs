@@ -1,4 +1,4 @@
-//! What accuracy costs in time (issue 7): every accuracy knob of the solver and of the light
+//! What accuracy costs in time: every accuracy knob of the solver and of the light
 //! bake, each point measured (error and seconds), one plot per knob in docs/accuracy/, and
 //! docs/accuracy.md written from the numbers of this run.
 //!

@@ -1,10 +1,10 @@
-//! The runtime's frame time (issue 5): the paper's Table 3 sweep (10k to 80k visible
+//! The runtime's frame time: the paper's Table 3 sweep (10k to 80k visible
 //! strokes at 640×480) for rainbake's stroke pass and for a bare instanced-quad pipeline
 //! drawing the same quads (constant colour, no texture or table reads) in the same run;
 //! table lookup against closed-form PRT (time, and how far apart their colours are); the
 //! GPU memory of the PRT data and the atlas (the paper's Table 2).
 //!
-//! Issue 6: `effects_640x480/*`, the whole frame (plate passes, splatters, strokes,
+//! Scene effects: `effects_640x480/*`, the whole frame (plate passes, splatters, strokes,
 //! readback, composite) with 40k visible strokes for rain alone, rain plus each scene
 //! effect, and a scene with an empty `[effects]` table (which must cost what rain alone
 //! costs: no effect, no pass).

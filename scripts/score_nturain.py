@@ -1,5 +1,5 @@
 """Scores an extracted background on NTURain-style data (a `rain/` and a `gt/` folder of
-the same frames), the way issue 4 asks: PSNR of the luma against the per-pixel temporal
+the same frames): PSNR of the luma against the per-pixel temporal
 median of the `gt/` frames, next to the temporal median of the rainy frames.
 
 Luma is BT.601 studio range (Y = 16 + (65.481 R + 128.553 G + 24.966 B)/255, as MATLAB's

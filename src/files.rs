@@ -164,51 +164,22 @@ pub fn absolute(path: &Path) -> PathBuf {
 }
 
 /// How an output is written.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug)]
 pub enum OutputKind {
     /// One file, replaced atomically.
     File,
     /// A folder rainbake adds files to (rendered frames, α mattes), created if missing.
     Folder,
-    /// A pack folder, replaced as a whole.
-    Pack,
+    /// A folder replaced as a whole, which may be replaced only when it is empty or the
+    /// function says it is one rainbake wrote (`Err` names what else is there). The kind
+    /// that knows its files supplies it, so this module knows nothing of packs
+    /// (`crate::pack::PACK_OUTPUT`).
+    Owned(Identify),
 }
 
-/// The file names a pack folder holds (see [`crate::pack`]).
-const PACK_FILES: [&str; 3] = [
-    crate::pack::MANIFEST_FILE,
-    crate::pack::ATLAS_FILE,
-    crate::pack::LIGHT_FILE,
-];
-
-/// Whether `dir` holds a pack rainbake wrote: only a pack's files, and a manifest that
-/// says `"format": "rainbake-pack"` (any version). `Err` names what else is there.
-fn identify_pack(dir: &Path) -> Result<(), String> {
-    let entries = fs::read_dir(dir).map_err(|e| format!("a folder that cannot be listed ({e})"))?;
-    let mut names = Vec::new();
-    for e in entries {
-        let e = e.map_err(|e| format!("a folder that cannot be listed ({e})"))?;
-        let name = e.file_name().to_string_lossy().into_owned();
-        if !PACK_FILES.contains(&name.as_str()) {
-            let what = e.file_type().map(describe).unwrap_or("an entry");
-            return Err(format!("{what} \"{name}\" that is not part of a pack"));
-        }
-        names.push(name);
-    }
-    if names.is_empty() {
-        return Ok(()); // an empty folder: replacing it loses nothing
-    }
-    let manifest = dir.join(crate::pack::MANIFEST_FILE);
-    let bytes = read_input(&manifest, crate::pack::manifest::MAX_MANIFEST_BYTES as u64)
-        .map_err(|_| "a folder without a readable pack manifest".to_string())?;
-    let v: serde_json::Value = serde_json::from_slice(&bytes)
-        .map_err(|_| "a folder whose manifest.json is not a rainbake manifest".to_string())?;
-    if v.get("format").and_then(|f| f.as_str()) == Some(crate::pack::manifest::PACK_FORMAT) {
-        Ok(())
-    } else {
-        Err("a folder whose manifest.json is not a rainbake manifest".into())
-    }
-}
+/// Whether a folder holds only what one kind of rainbake output writes; `Err` names what
+/// else is there.
+pub type Identify = fn(&Path) -> Result<(), String>;
 
 /// Checks that `path` may be written as an output of `kind` and returns the path to write
 /// (symlinks resolved). `force` lets a regular file or a folder rainbake did not write be
@@ -222,7 +193,7 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
         Ok(m) => m,
         // A file is written into an existing folder (folders and packs create theirs), so a
         // missing folder is reported now, not after the work.
-        Err(e) if e.kind() == io::ErrorKind::NotFound && kind == OutputKind::File => {
+        Err(e) if e.kind() == io::ErrorKind::NotFound && matches!(kind, OutputKind::File) => {
             let parent = real
                 .parent()
                 .filter(|p| !p.as_os_str().is_empty())
@@ -271,8 +242,8 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
             path: path.to_path_buf(),
         }),
         OutputKind::Folder => Ok(real),
-        OutputKind::Pack if ft.is_file() => not_ours("a regular file".into()),
-        OutputKind::Pack => match identify_pack(&real) {
+        OutputKind::Owned(_) if ft.is_file() => not_ours("a regular file".into()),
+        OutputKind::Owned(identify) => match identify(&real) {
             Ok(()) => Ok(real),
             Err(what) => not_ours(what),
         },

@@ -419,7 +419,8 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     // Every output is checked before any work, so a refusal costs nothing; the pack's
     // target is locked for the whole run, so a second extract to it stops here.
     use rainbake::files::{OutputKind, check_output, check_overlap};
-    let pack_target = check_output(&pack_path, OutputKind::Pack, a.force).map_err(input_failure)?;
+    let pack_target =
+        check_output(&pack_path, rainbake::pack::PACK_OUTPUT, a.force).map_err(input_failure)?;
     if let Some(p) = &a.report {
         check_output(p, OutputKind::File, false).map_err(input_failure)?;
     }

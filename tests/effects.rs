@@ -1,4 +1,4 @@
-//! Scene effects (issue 6): the plan holds only what a scene asks for; every effect's GPU
+//! Scene effects: the plan holds only what a scene asks for; every effect's GPU
 //! pass agrees with its CPU twin; the CPU twins agree with OpenCV / NumPy references of
 //! the formulas; Marshall–Palmer and wind against analytic results; bad input named.
 

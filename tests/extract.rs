@@ -202,7 +202,7 @@ fn light_rain_is_no_worse_than_the_median() {
         ours >= median - 1.0 || ours >= 45.0,
         "background {ours:.2} dB vs median {median:.2} dB"
     );
-    // Issue 4: α closer to the truth than α computed per pixel from the median background
+    // α closer to the truth than α computed per pixel from the median background
     // (the baseline uses the true rain colour, which favours it).
     assert!(
         rmse < rmse_pointwise,

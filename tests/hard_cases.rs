@@ -1,4 +1,4 @@
-//! The numerical stability corpus (issue 7): adversarial inputs, one `#[test]` per case,
+//! The numerical stability corpus: adversarial inputs, one `#[test]` per case,
 //! each named for its case. Every case asserts that no output holds a NaN or an infinity,
 //! and that the result is either valid (checked against an independent value wherever one
 //! exists: an analytic limit, a physical invariant, a hand-written reference) or a clear

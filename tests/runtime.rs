@@ -1,4 +1,4 @@
-//! The runtime (issue 5): GPU against its CPU twin, the CPU twin against an independent
+//! The runtime: GPU against its CPU twin, the CPU twin against an independent
 //! NumPy implementation, and the invariants a renderer of rain must keep.
 
 mod common;
@@ -347,7 +347,7 @@ fn fragments_behind_the_plate_depth_are_discarded() {
         folder: None,
         scale: 0.001,
     });
-    // Since issue 6 the clip is a declared effect; a depth alone clips nothing.
+    // The clip is a declared effect; a depth alone clips nothing.
     walled.effects.depth_clip = Some(Default::default());
     let plate = rainbake::imageio::read_rgb(
         &sample_frame_path(5),

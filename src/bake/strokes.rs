@@ -2,7 +2,7 @@
 //! α_k so its rain direction is vertical, erode then dilate, blur vertically, then pick the
 //! best individual strokes automatically and cut them into atlas cells.
 //!
-//! Conventions (fixed by the lead):
+//! Conventions (shared with the rest of the crate, see ARCHITECTURE.md "Invariants"):
 //! - α per frame is an `Array2<f32>` shaped (height, width), values in [0, 1].
 //! - A direction angle θ is in degrees from vertical, positive clockwise on screen, in
 //!   (−90°, 90°]. In pixel coordinates (x right, y down) the direction of fall is

@@ -52,7 +52,7 @@ impl Default for OpticsSettings {
     }
 }
 
-/// The numeric light data a pack carries in `light.bin` (issue 3): the optics settings,
+/// The numeric light data a pack carries in `light.bin`: the optics settings,
 /// the zonal coefficients, the baked transfer table and the environment's SH.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 pub struct LightData {

@@ -22,6 +22,47 @@ use std::path::{Path, PathBuf};
 pub const MANIFEST_FILE: &str = "manifest.json";
 pub const ATLAS_FILE: &str = "atlas.png";
 pub const LIGHT_FILE: &str = "light.bin";
+
+/// The file names a pack folder holds .
+const PACK_FILES: [&str; 3] = [MANIFEST_FILE, ATLAS_FILE, LIGHT_FILE];
+
+/// Whether `dir` holds a pack rainbake wrote: only a pack's files, and a manifest that
+/// says `"format": "rainbake-pack"` (any version). `Err` names what else is there.
+pub fn identify(dir: &Path) -> Result<(), String> {
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| format!("a folder that cannot be listed ({e})"))?;
+    let mut names = Vec::new();
+    for e in entries {
+        let e = e.map_err(|e| format!("a folder that cannot be listed ({e})"))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !PACK_FILES.contains(&name.as_str()) {
+            let what = e
+                .file_type()
+                .map(crate::files::describe)
+                .unwrap_or("an entry");
+            return Err(format!("{what} \"{name}\" that is not part of a pack"));
+        }
+        names.push(name);
+    }
+    if names.is_empty() {
+        return Ok(()); // an empty folder: replacing it loses nothing
+    }
+    let manifest = dir.join(MANIFEST_FILE);
+    let bytes = crate::files::read_input(&manifest, manifest::MAX_MANIFEST_BYTES as u64)
+        .map_err(|_| "a folder without a readable pack manifest".to_string())?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|_| "a folder whose manifest.json is not a rainbake manifest".to_string())?;
+    if v.get("format").and_then(|f| f.as_str()) == Some(manifest::PACK_FORMAT) {
+        Ok(())
+    } else {
+        Err("a folder whose manifest.json is not a rainbake manifest".into())
+    }
+}
+
+/// How `extract -o` checks its target: a pack folder, replaced as a whole, and only when it
+/// is absent, empty or a pack ([`identify`]).
+pub const PACK_OUTPUT: crate::files::OutputKind = crate::files::OutputKind::Owned(identify);
+
 /// Largest atlas side accepted (a 64-stroke atlas is 128 × 512).
 pub const MAX_ATLAS_SIDE: u32 = 16_384;
 
@@ -141,7 +182,7 @@ impl Pack {
     /// manifest's file sizes. `dir` must be absent, empty, or a pack rainbake wrote
     /// ([`crate::files::check_output`]); anything else is [`PackError::Target`].
     pub fn save(&mut self, dir: &Path) -> Result<(), PackError> {
-        crate::files::check_output(dir, crate::files::OutputKind::Pack, false)?;
+        crate::files::check_output(dir, PACK_OUTPUT, false)?;
         self.save_over(dir)
     }
 

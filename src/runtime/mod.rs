@@ -1,11 +1,11 @@
-//! The thin runtime (issue 5): renders physically lit rain strokes from a pack over plate
+//! The thin runtime: renders physically lit rain strokes from a pack over plate
 //! frames, as a scene file describes (docs/math.md §4, §6, §7).
 //!
 //! Data flow per frame t: [`particles::quads`] (a pure function of the seed and t) →
 //! colour per drop from PRT ([`cpu::Lighting`]) → the stroke pass, on the GPU
 //! ([`gpu::GpuRenderer`], `shaders/rain.wgsl`) or its CPU twin ([`cpu::rasterize`]) → the
 //! rain layer composited over the plate with C' = C + c·B ([`cpu::composite`]) → PNG or
-//! EXR. Scene effects (issue 6, docs/math.md §6) are passes around that: the plate passes
+//! EXR. Scene effects (docs/math.md §6) are passes around that: the plate passes
 //! before, splatters in the layer, fog on the strokes — only those the scene asks for,
 //! in the order [`passes`] documents ([`Renderer::plan`] lists them).
 //!

@@ -1,4 +1,4 @@
-//! End to end (issue 7): one real `rainbake extract` of `data/sample-clip` (with
+//! End to end: one real `rainbake extract` of `data/sample-clip` (with
 //! `--report`, `--background`, `--alpha`) and one `rainbake render --device cpu
 //! --dump-particles` of the pack it wrote, shared by every test of this binary; then every
 //! stage is checked against scikit-image, OpenCV, NumPy or SciPy on the same inputs
@@ -11,10 +11,10 @@
 //! | `vertical_blur_matches_cv2_gaussian_blur` | `strokes::vertical_blur` of the opened α | `cv2.GaussianBlur` (1, 2⌈3σ⌉+1) | 1e-5 (cv2 accumulates float32 with float32 weights: ~10 ulp at 1) |
 //! | `rotation_matches_cv2_and_skimage_on_the_interior` | `strokes::rotate` of α by the clip angle | `cv2.warpAffine` and skimage `warp` (order 1) | cv2: per pixel, (range of the 2×2 source cell)/32 + 1e-5 (it snaps source coordinates to 1/32 px, 1/64 px per axis); skimage 1e-5 (double-precision bilinear) |
 //! | `connected_components_match_skimage_label` | `strokes::label_components` of the thresholded α | `skimage.measure.label(connectivity=2)` | identical partition (a bijection between labels) |
-//! | `direction_matches_a_numpy_fft_of_math_md_section_2` | the report's per-frame and clip angles | NumPy FFT of the `--alpha` mattes (docs/math.md §2) | 0.2° per frame (the reference's 0.5° grid refined on 0.001°, rainbake's Brent; both interpolate the same spectrum), 0.5° clip against truth (issue 4) |
-//! | `background_and_alpha_beat_the_median_baseline_by_skimage_metrics` | `--background`, `--alpha` | `skimage.metrics` PSNR / SSIM against `data/truth` | background ≥ median + 6 dB and higher SSIM (issue 4); α RMSE below the per-pixel baseline's; rainbake's own PSNR equals skimage's to 1e-6 dB |
+//! | `direction_matches_a_numpy_fft_of_math_md_section_2` | the report's per-frame and clip angles | NumPy FFT of the `--alpha` mattes (docs/math.md §2) | 0.2° per frame (the reference's 0.5° grid refined on 0.001°, rainbake's Brent; both interpolate the same spectrum), 0.5° clip against truth |
+//! | `background_and_alpha_beat_the_median_baseline_by_skimage_metrics` | `--background`, `--alpha` | `skimage.metrics` PSNR / SSIM against `data/truth` | background ≥ median + 6 dB and higher SSIM; α RMSE below the per-pixel baseline's; rainbake's own PSNR equals skimage's to 1e-6 dB |
 //! | `environment_sh_matches_a_scipy_quadrature` | the pack's e_lm (clean plate → panorama → SH) | 4 × 4 Gauss–Legendre per texel with scipy's `sph_harm_y` | 5e-4 · e_00 (rainbake samples a texel at its centre in longitude, the reference integrates over it: for m up to ±3 they differ by ≤ (3Δλ)²/24 ≈ 2.3e-4 of each texel's weight) |
-//! | `rendered_frame_matches_a_numpy_composite` | `render --device cpu --format exr` frame 0 | `scripts/ref_composite.py` from the dumped particles, atlas and plate | PSNR ≥ 40 dB (issue 5; the reference projects and shades in f64 on its own) |
+//! | `rendered_frame_matches_a_numpy_composite` | `render --device cpu --format exr` frame 0 | `scripts/ref_composite.py` from the dumped particles, atlas and plate | PSNR ≥ 40 dB (the reference projects and shades in f64 on its own) |
 //!
 //! Nothing is skipped: a missing Python fails (tests/common/mod.rs).
 
@@ -492,7 +492,7 @@ fn background_and_alpha_beat_the_median_baseline_by_skimage_metrics() {
         f("median_alpha_rmse"),
         f("median_alpha_ssim")
     );
-    // Issue 4's heavy-rain target: at least 6 dB above the median, against the truth.
+    // The heavy-rain target: at least 6 dB above the median, against the truth.
     assert!(f("bg_psnr") >= f("median_psnr") + 6.0, "{m}");
     assert!(f("bg_ssim") > f("median_ssim"), "{m}");
     // α better than α computed per pixel from the median background.

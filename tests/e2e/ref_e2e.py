@@ -25,7 +25,7 @@ files; results that are numbers are printed as one JSON object.
       rainbake's background and of the temporal median against the true background; α
       RMSE and mean SSIM against the true α, for rainbake's α and for the per-pixel α
       computed from the median background with the true colour (docs/math.md §1 closed form
-      with μ = 0, clamped: the baseline of issue 4).
+      with μ = 0, clamped: the per-pixel baseline).
 
   ref_e2e.py sh PANO.npy BANDS
       e_lm,j = ∫ E_j(ω) Y_lm(ω) dω of a panorama taken as constant over each texel, in

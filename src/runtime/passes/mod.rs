@@ -1,4 +1,4 @@
-//! Scene effects as passes (docs/math.md §6, issue 6): a pass exists only when the scene asks
+//! Scene effects as passes (docs/math.md §6): a pass exists only when the scene asks
 //! for it. [`Plan::build`] turns a scene into the ordered list of passes that will run,
 //! each with the resources it allocates; nothing outside the plan is created, uploaded or
 //! run per frame (a scene with no `[effects]` costs what rain alone costs).

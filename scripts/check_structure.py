@@ -1,0 +1,281 @@
+#!/usr/bin/env python3
+"""The repository's structural rules, checked (CI runs this from scripts/test.sh).
+
+1. Data flows one way: no module of the library imports a module that imports it back,
+   directly or through others. A module is one file of `src/` (`a/mod.rs` is `a`); an
+   import is any path into another module (`use crate::x::y`, `crate::x::f()`, `super::`,
+   or a child module named from its parent), outside `#[cfg(test)]` blocks, whose tests may
+   read anything.
+2. Nothing in the repository points at what a reader of it cannot open: the development
+   machine's `../shared` folder, issue numbers of the tracker, or people.
+3. No source file in `src/` is over LIMIT lines unless ARCHITECTURE.md names it with a
+   reason.
+
+Standard library only: it must run before any venv exists. Exit 1 with every violation
+listed; `--graph` prints the module graph instead.
+"""
+
+import pathlib
+import re
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+SRC = ROOT / "src"
+LIMIT = 800
+
+WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def module_of(path: pathlib.Path) -> tuple:
+    rel = path.relative_to(SRC).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] in ("mod", "lib"):
+        parts = parts[:-1]
+    return tuple(parts)
+
+
+def strip_comments_and_strings(text: str) -> str:
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    text = re.sub(r"//[^\n]*", " ", text)
+    text = re.sub(r'r#*"(?:.|\n)*?"#*', '""', text)
+    text = re.sub(r'"(?:\\.|[^"\\])*"', '""', text)
+    return text
+
+
+def strip_tests(text: str) -> str:
+    """Drops `#[cfg(test)]` items: a test module, function or `use` may read anything."""
+    out, i = [], 0
+    for m in re.finditer(r"#\[cfg\(test\)\]", text):
+        if m.start() < i:
+            continue
+        out.append(text[i : m.start()])
+        j = m.end()
+        # The item runs to its first `;` (a use) or to its matching closing brace.
+        k = j
+        while k < len(text) and text[k] not in "{;":
+            k += 1
+        if k < len(text) and text[k] == "{":
+            depth = 0
+            while k < len(text):
+                if text[k] == "{":
+                    depth += 1
+                elif text[k] == "}":
+                    depth -= 1
+                    if depth == 0:
+                        break
+                k += 1
+        i = k + 1
+    out.append(text[i:])
+    return "".join(out)
+
+
+def use_paths(text: str):
+    """Yields every path (as a list of segments) that a `use` item or an expression names."""
+    # Expand `use a::{b, c::{d, e}}` into a::b, a::c::d, a::c::e.
+    for m in re.finditer(r"\buse\s+([^;]+);", text):
+        yield from expand(m.group(1).replace(" ", "").replace("\n", ""))
+    for m in re.finditer(r"\b((?:crate|super|self)(?:::[A-Za-z_][A-Za-z0-9_]*)+)", text):
+        yield m.group(1).split("::")
+
+
+def expand(tree: str, prefix=()):
+    tree = tree.strip()
+    if not tree:
+        return
+    depth, start, parts = 0, 0, []
+    if "{" in tree:
+        head, _, rest = tree.partition("{")
+        body = rest[: rest.rfind("}")]
+        head_parts = tuple(p for p in head.split("::") if p)
+        for item in split_top(body):
+            yield from expand(item, prefix + head_parts)
+        return
+    del depth, start, parts
+    segs = [p for p in tree.split("::") if p]
+    if segs and " as " in segs[-1]:
+        segs[-1] = segs[-1].split(" as ")[0]
+    segs = [s.split("as")[0] if False else s for s in segs]
+    yield list(prefix) + segs
+
+
+def split_top(body: str):
+    depth, cur = 0, ""
+    for ch in body:
+        if ch == "{":
+            depth += 1
+        elif ch == "}":
+            depth -= 1
+        if ch == "," and depth == 0:
+            yield cur
+            cur = ""
+        else:
+            cur += ch
+    if cur:
+        yield cur
+
+
+def resolve(path, here, modules):
+    """The module a path lands in (its longest module prefix), or None if outside the crate."""
+    if not path:
+        return None
+    head = path[0]
+    if head == "crate":
+        absolute = list(path[1:])
+    elif head == "super":
+        base = list(here)
+        rest = list(path)
+        while rest and rest[0] == "super":
+            base = base[:-1]
+            rest = rest[1:]
+        absolute = base + rest
+    elif head == "self":
+        absolute = list(here) + list(path[1:])
+    elif tuple(here) + (head,) in modules:
+        absolute = list(here) + list(path)
+    else:
+        return None
+    for n in range(len(absolute), -1, -1):
+        cand = tuple(absolute[:n])
+        if cand in modules:
+            return cand
+    return None
+
+
+def graph():
+    files = sorted(p for p in SRC.rglob("*.rs") if p.name != "main.rs" and "bin" not in p.parts)
+    # The binary's own modules (declared from main.rs) are the CLI, not the library.
+    lib_mods = {module_of(p): p for p in files}
+    lib_mods = {m: p for m, p in lib_mods.items() if cli_module(p) is False}
+    edges = {m: set() for m in lib_mods}
+    for mod, path in lib_mods.items():
+        text = strip_tests(strip_comments_and_strings(path.read_text()))
+        for p in use_paths(text):
+            target = resolve(p, mod, lib_mods)
+            if target is not None and target != mod and target != ():
+                edges[mod].add(target)
+    return edges
+
+
+_cli_files = None
+
+
+def cli_module(path):
+    """Whether `path` is a module of the binary (declared with `mod` from src/main.rs)."""
+    global _cli_files
+    if _cli_files is None:
+        _cli_files = set()
+        main = SRC / "main.rs"
+        if main.exists():
+            for m in re.finditer(r"^\s*(?:pub\s+)?mod\s+(\w+)\s*;", main.read_text(), re.M):
+                for cand in (SRC / f"{m.group(1)}.rs", SRC / m.group(1)):
+                    if cand.exists():
+                        _cli_files.add(cand)
+    return any(path == f or f in path.parents for f in _cli_files)
+
+
+def cycles(edges):
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(edges[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    sys.setrecursionlimit(10000)
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def name(mod):
+    return "crate" if not mod else "::".join(mod)
+
+
+def forbidden_references():
+    """Lines of tracked files that point outside the repository or at the tracker."""
+    tracked = subprocess.run(
+        ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split()
+    rules = [
+        (re.compile(r"\.\./shared|/work/shared"), "points at the development machine's ../shared"),
+        (re.compile(r"\b[Ii]ssues?\s+#?\d+\b"), "cites the tracker's issue numbers"),
+        (re.compile(r"\bthe lead\b|\bdesign card\b"), "points at people or papers outside the repository"),
+        (re.compile(r"/work/main|/root/"), "names one machine's path"),
+    ]
+    bad = []
+    me = pathlib.Path(__file__).resolve()
+    for rel in tracked:
+        path = ROOT / rel
+        if path.resolve() == me or not path.is_file():
+            continue
+        if path.suffix not in (".rs", ".md", ".toml", ".py", ".sh", ".wgsl", ".json", ".txt", ""):
+            continue
+        try:
+            text = path.read_text()
+        except (UnicodeDecodeError, OSError):
+            continue
+        for n, line in enumerate(text.splitlines(), 1):
+            for rx, why in rules:
+                if rx.search(line):
+                    bad.append(f"{rel}:{n}: {why}: {line.strip()[:100]}")
+    return bad
+
+
+def long_files():
+    arch = (ROOT / "ARCHITECTURE.md").read_text()
+    bad = []
+    for p in sorted(SRC.rglob("*.rs")):
+        n = len(p.read_text().splitlines())
+        rel = p.relative_to(ROOT).as_posix()
+        if n > LIMIT and f"`{rel}`" not in arch.split("## Long files")[-1]:
+            bad.append(
+                f"{rel}: {n} lines (over {LIMIT}; split it, or say why in ARCHITECTURE.md's \"Long files\" section)"
+            )
+    return bad
+
+
+def main():
+    edges = graph()
+    if "--graph" in sys.argv:
+        for m in sorted(edges):
+            print(f"{name(m)} -> {', '.join(name(t) for t in sorted(edges[m])) or '-'}")
+        return 0
+    problems = []
+    for comp in cycles(edges):
+        detail = "; ".join(
+            f"{name(a)} -> {name(b)}" for a in comp for b in sorted(edges[a]) if b in comp
+        )
+        problems.append(f"import cycle among {', '.join(name(m) for m in comp)} ({detail})")
+    problems += forbidden_references()
+    problems += long_files()
+    for p in problems:
+        print(p)
+    if problems:
+        print(f"{len(problems)} structural problems")
+        return 1
+    print(f"structure: {len(edges)} modules, no import cycle, no outside references, no long files")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
