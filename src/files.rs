@@ -40,8 +40,13 @@ pub enum PathError {
         "{path}: a regular file is there, where a folder of outputs would go; choose another folder"
     )]
     NotFolder { path: PathBuf },
-    #[error("{path}: the folder {folder} does not exist")]
-    NoFolder { path: PathBuf, folder: PathBuf },
+    #[error("{path}: cannot create its folder {folder}: {source}")]
+    NoFolder {
+        path: PathBuf,
+        folder: PathBuf,
+        #[source]
+        source: io::Error,
+    },
     #[error("{path}: cannot inspect: {source}")]
     Io {
         path: PathBuf,
@@ -191,18 +196,20 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
     })?;
     let meta = match fs::metadata(&real) {
         Ok(m) => m,
-        // A file is written into an existing folder (folders and packs create theirs), so a
-        // missing folder is reported now, not after the work.
+        // A file's missing folder is created now, as folders and packs create theirs, so
+        // `--report out/r.json` works on a fresh checkout, and a folder that cannot be made
+        // (a file in the way, no permission) is reported before the work, not after it.
         Err(e) if e.kind() == io::ErrorKind::NotFound && matches!(kind, OutputKind::File) => {
             let parent = real
                 .parent()
                 .filter(|p| !p.as_os_str().is_empty())
                 .unwrap_or(Path::new("."));
-            return match fs::metadata(parent) {
-                Ok(m) if m.is_dir() => Ok(real),
-                _ => Err(PathError::NoFolder {
+            return match fs::create_dir_all(parent) {
+                Ok(()) => Ok(real),
+                Err(source) => Err(PathError::NoFolder {
                     path: path.to_path_buf(),
                     folder: parent.to_path_buf(),
+                    source,
                 }),
             };
         }

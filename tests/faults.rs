@@ -979,7 +979,7 @@ proptest::proptest! {
 }
 
 #[test]
-fn a_huge_frame_range_or_a_missing_report_folder_is_refused_before_work() {
+fn a_huge_frame_range_or_an_impossible_report_folder_is_refused_before_work() {
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("s.toml");
     fs::write(
@@ -1024,12 +1024,19 @@ fn a_huge_frame_range_or_a_missing_report_folder_is_refused_before_work() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(out.join("frame_00001.png").is_file());
-    // A report into a folder that does not exist is refused before the extract runs.
+    // A report into a folder that cannot be made (a regular file stands where it would go)
+    // is refused before the extract runs; one into a folder that is merely missing gets it.
     let clip = clip_in(d.path());
     let pack = d.path().join("p.rainpack");
-    let report = d.path().join("no/such/r.json");
+    std::fs::write(d.path().join("afile"), b"mine").unwrap();
+    let report = d.path().join("afile/such/r.json");
     let (code, _, err) = extract(&clip, &pack, &["--report", report.to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("does not exist"), "{err}");
+    assert!(err.contains("afile/such/r.json"), "{err}");
     assert!(!pack.exists());
+    assert_eq!(std::fs::read(d.path().join("afile")).unwrap(), b"mine");
+    let report = d.path().join("no/such/r.json");
+    let (code, _, err) = extract(&clip, &pack, &["--report", report.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(report.is_file() && pack.join("manifest.json").is_file());
 }
