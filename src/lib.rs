@@ -1,14 +1,16 @@
 //! rainbake: turn footage of real rain into rain assets, and render physically lit rain
 //! over film plates (Wang et al., "Real-time rendering of realistic rain", 2006).
 //!
-//! The library is the product; the `rainbake` binary is a thin CLI over it. Data flows one
-//! way (see ARCHITECTURE.md): [`clip`] → [`bake`] → [`pack`] → [`runtime`], with [`light`]
-//! holding the physics that both the baker and the runtime share.
+//! The library is the product; the `rainbake` binary is a thin CLI over it, and
+//! [`commands`] holds what each of its commands does, as calls a pipeline can make too.
+//! Data flows one way (see ARCHITECTURE.md): [`clip`] → [`bake`] → [`pack`] → [`runtime`],
+//! with [`light`] holding the physics that both the baker and the runtime share.
 
 pub mod atomic;
 pub mod bake;
 pub mod budget;
 pub mod clip;
+pub mod commands;
 pub mod files;
 pub mod imageio;
 pub mod light;

@@ -75,10 +75,20 @@ pub const BYTES_PER_PIXEL: f64 = 200.0;
 /// The program, its libraries and thread stacks.
 pub const BASE_BYTES: f64 = 64.0 * (1u64 << 20) as f64;
 
-/// Checks settings whose cost is known before any frame is read: the transfer table must
-/// fit in a `light.bin` the loader accepts ([`crate::pack::codec::MAX_PAYLOAD`]).
+/// Checks the settings before any frame is read: every value within its bounds (this is the
+/// one place they are written; the CLI only parses), and the transfer table small enough
+/// to fit in a `light.bin` the loader accepts ([`crate::pack::codec::MAX_PAYLOAD`]).
 pub fn check_settings(settings: &ExtractSettings) -> Result<(), String> {
+    use crate::light::check_range;
+    let s = &settings.solve;
+    check_range("--tolerance", s.tolerance, 0.0, 1.0)?;
+    check_range("--lambda", s.lambda, 0.0, 1e6)?;
+    check_range("--mu", s.mu, 0.0, 1e6)?;
+    check_range("--sparsity", s.sparsity, 0.0, 100.0)?;
+    check_range("--strokes", settings.strokes.count as f64, 0.0, 65_536.0)?;
+    check_range("--hfov", settings.hfov_deg, 1.0, 179.0)?;
     let o = &settings.optics;
+    o.check()?;
     let values = crate::light::table::TransferTable::expected_len(o.table_resolution, o.bands)
         .map(|n| n as f64)
         .unwrap_or(f64::INFINITY);
@@ -136,9 +146,12 @@ pub enum EnvSource {
     Panorama(PathBuf),
 }
 
-/// Seconds spent in each stage.
+/// Seconds spent in each stage. `load` and `write` are the command's own (reading the
+/// frames before, writing the outputs after); `extract` leaves them 0.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Timings {
+    pub load: f64,
+    pub write: f64,
     pub align: f64,
     pub solve: f64,
     pub strokes: f64,
@@ -181,6 +194,9 @@ pub struct Report {
     pub timings_s: Timings,
     /// Human-readable remarks (e.g. "no rain found").
     pub notes: Vec<String>,
+    /// Where the pack was written (set by the command that saved it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pack: Option<String>,
 }
 
 /// What `extract` produces: the pack, the solver's solution (for `--background` and
@@ -387,6 +403,8 @@ pub fn extract(
         encoding: clip.encoding,
         env_source,
         timings_s: Timings {
+            load: 0.0,
+            write: 0.0,
             align: t_align,
             solve: t_solve,
             strokes: t_strokes,
@@ -394,6 +412,7 @@ pub fn extract(
             total: t0.elapsed().as_secs_f64(),
         },
         notes,
+        pack: None,
     };
     Ok(Extraction {
         pack: Pack {

@@ -13,6 +13,48 @@ pub const WATER_IOR: f64 = 1.333;
 /// Most scattering orders `optics` and `extract` accept (and a pack may hold).
 pub const MAX_ORDERS: u32 = 100;
 
+/// Most SH bands a pack may hold (256 coefficients).
+pub const MAX_BANDS: u32 = 16;
+/// Largest cube-map face resolution of the transfer table.
+pub const MAX_TABLE_RESOLUTION: u32 = 1024;
+
+/// `value` is finite and within `lo..=hi`, or the error names `name` and both bounds.
+pub fn check_range(name: &str, value: f64, lo: f64, hi: f64) -> Result<(), String> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(format!("{name} {value}: must be between {lo} and {hi}"))
+    }
+}
+
+impl OpticsSettings {
+    /// The bounds every optics setting must keep, for `extract`, `optics` and packs alike:
+    /// an index of refraction in (1, 4] (water is 1.333; above 4 no liquid drop is), 1 to
+    /// [`MAX_ORDERS`] orders, 1 to [`MAX_BANDS`] bands, a table face of 1 to
+    /// [`MAX_TABLE_RESOLUTION`] texels. Errors name the CLI option that sets the value.
+    pub fn check(&self) -> Result<(), String> {
+        if self
+            .ior
+            .iter()
+            .any(|p| !p.is_finite() || *p <= 1.0 || *p > 4.0)
+        {
+            let shown: Vec<String> = self.ior.iter().map(|p| p.to_string()).collect();
+            return Err(format!(
+                "--ior {}: each index must be above 1 and at most 4, e.g. 1.333 or 1.331,1.333,1.337",
+                shown.join(",")
+            ));
+        }
+        check_range("--orders", self.orders as f64, 1.0, MAX_ORDERS as f64)?;
+        check_range("--bands", self.bands as f64, 1.0, MAX_BANDS as f64)?;
+        check_range(
+            "--table-resolution",
+            self.table_resolution as f64,
+            1.0,
+            MAX_TABLE_RESOLUTION as f64,
+        )
+    }
+}
+
 /// A zonal window applied to the transfer function's SH coefficients to reduce ringing
 /// (docs/math.md §4, "Stupid SH tricks"). Off by default: the paper used none.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]

@@ -132,7 +132,20 @@ fn io_error(path: &Path, e: std::io::Error) -> PackError {
 }
 
 impl Pack {
-    /// Loads and validates a pack directory.
+    /// Loads and validates a pack directory: every file, every cross-file agreement, and
+    /// the light data's physical bounds; `light.bin` is decoded within a byte limit.
+    ///
+    /// ```no_run
+    /// use rainbake::pack::Pack;
+    /// use std::path::Path;
+    ///
+    /// let mut pack = Pack::load(Path::new("rain.rainpack"))?;
+    /// println!("{} strokes, {} SH bands", pack.manifest.strokes.len(), pack.light.optics.bands);
+    /// // Repaint or re-light it, then write it back: the old pack is replaced only once the
+    /// // new one is complete and loads.
+    /// pack.save(Path::new("rain.rainpack"))?;
+    /// # Ok::<(), rainbake::pack::PackError>(())
+    /// ```
     pub fn load(dir: &Path) -> Result<Pack, PackError> {
         match std::fs::metadata(dir) {
             Ok(m) if m.is_dir() => {}

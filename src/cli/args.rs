@@ -1,0 +1,286 @@
+//! The command line's grammar (clap): every option, its default and its help text. The
+//! values are parsed here and checked by the library (`rainbake::commands`), which holds
+//! every bound once.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "rainbake",
+    version,
+    about = "Turn footage of real rain into rain assets, and render physically lit rain over plates.",
+    long_about = "rainbake implements \"Real-time rendering of realistic rain\" (Wang et al. 2006).\n\n\
+        A typical session:\n  \
+        rainbake extract clip/ -o rain.rainpack --report report.json   # bake an asset pack\n  \
+        rainbake inspect rain.rainpack --contact-sheet strokes.png      # look at what was baked\n  \
+        rainbake optics --orders 9 --bands 4                            # the raindrop's light transfer\n  \
+        rainbake render rain.rainpack --scene scene.toml --out frames/  # rain over your plate\n\n\
+        Exit codes: 0 success; 2 bad or unreadable input, or an output path that holds something \
+        rainbake will not replace (the message names the file); 1 anything else (an output \
+        that cannot be written, a full disk, another rainbake writing the same pack)."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Extract rain from a static-camera clip into an asset pack (<CLIP> is a folder of frames).
+    Extract(ExtractArgs),
+    /// Print what a pack holds: strokes, sizes, memory, direction, colour, SH bands, table.
+    Inspect(InspectArgs),
+    /// Raindrop optics: power per scattering order, caustics, zonal SH coefficients.
+    Optics(OpticsArgs),
+    /// Render lit rain from a pack over plate frames, as a scene file describes (PNG or EXR
+    /// per frame, on the GPU through wgpu or with the CPU twin).
+    Render(RenderArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ExtractArgs {
+    /// Folder of frames (PNG 8/16-bit, JPEG, TIFF, OpenEXR), in natural order (frame2 before
+    /// frame10); other files are skipped with a note. At least 4 frames; the paper used 20.
+    pub clip: PathBuf,
+    /// The pack directory to write (default: <CLIP>.rainpack beside the clip). An existing
+    /// pack there is replaced in one atomic step once the new one is complete and loads
+    /// back. Anything else at that path (a file, a folder rainbake did not write) is
+    /// refused unless --force; a path inside the clip, or holding it, is always refused.
+    #[arg(short, long, value_name = "PACK")]
+    pub output: Option<PathBuf>,
+    /// Replace whatever is at the -o path, even a file or a folder that is not a pack
+    /// (never a device or FIFO, never the clip itself).
+    #[arg(long)]
+    pub force: bool,
+    /// Refuse to start when the extract would need more memory than this (e.g. 4G, 512M;
+    /// default: half of this machine's memory). The message says what it would need.
+    #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
+    pub memory_budget: Option<rainbake::budget::Bytes>,
+    /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
+    /// after every solver step, iterations, stroke count, seconds per stage.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG).
+    #[arg(long, value_name = "FILE")]
+    pub background: Option<PathBuf>,
+    /// Also write the rain matte α of every frame as 16-bit greyscale PNGs into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub alpha: Option<PathBuf>,
+    /// Light the rain with this equirectangular panorama (.hdr, .exr, PNG/JPEG) instead of
+    /// the environment built from the clean plate.
+    #[arg(long, value_name = "PANORAMA")]
+    pub env: Option<PathBuf>,
+    /// Use only frames A to B (inclusive; the numbers in the file names when every name has
+    /// one, else 1-based positions).
+    #[arg(long, value_name = "A-B")]
+    pub frames: Option<rainbake::clip::FrameRange>,
+    /// Solve on linear light (decode sRGB; default) or on the stored values as the paper did.
+    #[arg(long, value_enum, default_value = "linear")]
+    pub encoding: EncodingArg,
+    /// Most EM iterations (each: α-step, direction, S-step, C-step).
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<u32>,
+    /// Stop when the energy's relative decrease in an iteration falls below this.
+    #[arg(long, value_name = "TOL")]
+    pub tolerance: Option<f64>,
+    /// Weight λ of the background's smoothness (paper: 1/20).
+    #[arg(long)]
+    pub lambda: Option<f64>,
+    /// Weight μ of α's smoothness along the rain (paper: 1/4).
+    #[arg(long)]
+    pub mu: Option<f64>,
+    /// κ of the sparsity prior ν·Σα that keeps real footage's noise and moving scenery out of
+    /// α: rain must beat κ robust standard deviations of the pixel's own temporal variation
+    /// (0 = the paper's energy exactly).
+    /// [default: 4]
+    #[arg(long, value_name = "KAPPA")]
+    pub sparsity: Option<f64>,
+    /// How the sparsity prior reads each pixel's noise. `scene-motion`: from its spread below
+    /// the temporal median, which takes in what real footage does besides rain (leaves in
+    /// wind, compression, the sub-pixel residue of alignment), so α does not take it for
+    /// rain. `static`: from its darkest samples, which even dense rain cannot reach. `auto`
+    /// takes scene-motion unless the rain is so dense that it reaches below the median at
+    /// most pixels (the report's `noise_ratio` ≥ 2), then static.
+    #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
+    pub noise: NoiseArg,
+    /// Solve the frames as they are, even when the camera drifts (by default a drift of half
+    /// a pixel or more is measured by phase correlation and the frames are aligned
+    /// onto the middle one; the report gives the shift of every frame).
+    #[arg(long)]
+    pub no_align: bool,
+    /// Number of strokes to keep in the atlas.
+    #[arg(long, value_name = "N")]
+    pub strokes: Option<usize>,
+    /// Horizontal field of view of the camera, in degrees, for the plate environment.
+    #[arg(long, value_name = "DEG", default_value_t = 36.0)]
+    pub hfov: f64,
+    /// Refractive index of the drops: one value, or three (R,G,B) for dispersion.
+    #[arg(long, value_name = "P[,P,P]", value_parser = parse_ior)]
+    pub ior: Option<[f64; 3]>,
+    /// Scattering orders kept in the transfer function.
+    #[arg(long, value_name = "N")]
+    pub orders: Option<u32>,
+    /// SH bands (4 = 16 coefficients, the paper's choice).
+    #[arg(long, value_name = "L")]
+    pub bands: Option<u32>,
+    /// Cube-map face resolution of the transfer table (128 → 98,304 directions).
+    #[arg(long, value_name = "R")]
+    pub table_resolution: Option<u32>,
+    /// Zonal window against SH ringing (off by default, as in the paper).
+    #[arg(long, value_enum, default_value = "none")]
+    pub window: WindowArg,
+    /// No progress bars.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy)]
+pub enum EncodingArg {
+    Linear,
+    Encoded,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy)]
+pub enum NoiseArg {
+    Auto,
+    Static,
+    SceneMotion,
+}
+
+impl From<NoiseArg> for rainbake::bake::solve::NoiseModel {
+    fn from(n: NoiseArg) -> Self {
+        use rainbake::bake::solve::NoiseModel;
+        match n {
+            NoiseArg::Auto => NoiseModel::Auto,
+            NoiseArg::Static => NoiseModel::Static,
+            NoiseArg::SceneMotion => NoiseModel::SceneMotion,
+        }
+    }
+}
+
+#[derive(clap::ValueEnum, Clone, Copy)]
+pub enum WindowArg {
+    None,
+    Hann,
+    Lanczos,
+}
+
+impl From<WindowArg> for rainbake::light::ZonalWindow {
+    fn from(w: WindowArg) -> Self {
+        match w {
+            WindowArg::None => rainbake::light::ZonalWindow::None,
+            WindowArg::Hann => rainbake::light::ZonalWindow::Hann,
+            WindowArg::Lanczos => rainbake::light::ZonalWindow::Lanczos,
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct InspectArgs {
+    /// A pack directory written by `rainbake extract`.
+    pub pack: PathBuf,
+    /// Print the summary as JSON (for pipelines).
+    #[arg(long)]
+    pub json: bool,
+    /// Draw every stroke enlarged in a labelled grid and write it as PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub contact_sheet: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct OpticsArgs {
+    /// Relative refractive index of the drop (water in air: 1.333).
+    #[arg(long, value_name = "P", default_value_t = 1.333)]
+    pub ior: f64,
+    /// Scattering orders to keep (1 = external reflection; the paper keeps 9).
+    #[arg(long, value_name = "N", default_value_t = 9)]
+    pub orders: u32,
+    /// SH bands for the zonal coefficients (4 bands = 16 coefficients).
+    #[arg(long, value_name = "L", default_value_t = 4)]
+    pub bands: u32,
+    /// Zonal window against SH ringing (off by default, as in the paper).
+    #[arg(long, value_enum, default_value = "none")]
+    pub window: WindowArg,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw D(θ), the drop's outgoing distribution, on a log scale (the paper's Figure 3),
+    /// as a PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// A pack directory written by `rainbake extract`.
+    pub pack: PathBuf,
+    /// The scene: camera, rain, lighting, plate and depth (TOML; see data/scene.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    pub scene: PathBuf,
+    /// Folder for the rendered frames (frame_00000.png, ...), created if missing.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Render only frames A to B (inclusive, 0-based into the plate; default: all). A
+    /// still image or a colour plate serves any range.
+    /// Each frame is a pure function of the seed and its index, so ranges can be split
+    /// across machines.
+    #[arg(long, value_name = "A-B")]
+    pub frames: Option<rainbake::clip::FrameRange>,
+    /// Render on the GPU (wgpu; any Vulkan/Metal/DX12 adapter, or Mesa's lavapipe) or
+    /// with the CPU twin.
+    #[arg(long, value_name = "DEVICE", default_value = "gpu", value_parser = ["gpu", "cpu"])]
+    pub device: String,
+    /// png: 8-bit sRGB. exr: linear float R, G, B plus the rain's own α as `rain.A`.
+    #[arg(long, value_name = "FORMAT", default_value = "png", value_parser = ["png", "exr"])]
+    pub format: String,
+    /// Render over this plate instead of the scene's: a folder of frames, or one image (a
+    /// still plate, e.g. `extract --background`, under every frame of `--frames`; without
+    /// `--frames`, the scene's `plate.count` frames, default 1).
+    #[arg(long, value_name = "DIR|IMAGE")]
+    pub plate: Option<PathBuf>,
+    /// Also write the rain's own α of every frame as a 16-bit greyscale PNG
+    /// (`alpha_00000.png`, value = α·65535) into DIR: the rain mask, for compositing or as
+    /// labels for training.
+    #[arg(long, value_name = "DIR")]
+    pub alpha: Option<PathBuf>,
+    /// Also write every rendered frame's particles, stroke quads and (with
+    /// `[effects.splatter]`) splatter quads as JSON (debugging, and the input of
+    /// scripts/ref_composite.py).
+    #[arg(long, value_name = "FILE.json")]
+    pub dump_particles: Option<PathBuf>,
+    /// Print the passes that would run (in order, with the resources each allocates) and
+    /// render nothing. Only the effects the scene's `[effects.*]` tables name have a pass.
+    #[arg(long)]
+    pub plan: bool,
+    /// Refuse to start when the render would need more memory than this (e.g. 4G, 512M;
+    /// default: half of this machine's memory). The message says what it would need.
+    #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
+    pub memory_budget: Option<rainbake::budget::Bytes>,
+    /// No progress bar.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+fn parse_budget(s: &str) -> Result<rainbake::budget::Bytes, String> {
+    rainbake::budget::parse_size(s)
+}
+
+/// `1.333` or `1.331,1.333,1.337`: one index for every channel, or one per channel (R, G,
+/// B). Its bounds are the library's (`OpticsSettings::check`).
+fn parse_ior(s: &str) -> Result<[f64; 3], String> {
+    let bad = || {
+        "expected one number or three (R,G,B), each above 1, e.g. 1.333 or 1.331,1.333,1.337"
+            .to_string()
+    };
+    let vals: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
+    match vals.as_slice() {
+        [p] => Ok([*p; 3]),
+        [r, g, b] => Ok([*r, *g, *b]),
+        _ => Err(bad()),
+    }
+}

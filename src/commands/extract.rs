@@ -1,0 +1,178 @@
+//! `rainbake extract`: a clip in, a pack (and on request its report, clean plate and α
+//! mattes) out.
+//!
+//! ```no_run
+//! use rainbake::commands::extract::{run, ExtractJob};
+//! use rainbake::progress::NoProgress;
+//!
+//! let job = ExtractJob::new("shots/rain_a".into());
+//! let done = run(&job, &NoProgress).expect("extract");
+//! println!("{}: {} strokes", done.pack_path.display(), done.report.strokes);
+//! ```
+
+use super::{Failure, create_folder, tidy, write_output};
+use crate::bake::{self, EnvSource, ExtractSettings, Report};
+use crate::budget::Bytes;
+use crate::clip::LoadOptions;
+use crate::files::{OutputKind, check_output, check_overlap};
+use crate::progress::Progress;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Everything one extraction needs.
+#[derive(Clone, Debug)]
+pub struct ExtractJob {
+    /// A folder of frames.
+    pub clip: PathBuf,
+    /// The pack to write; `None`: [`default_pack_path`] of the clip.
+    pub output: Option<PathBuf>,
+    /// Replace whatever is at `output`, even what rainbake did not write (never a special
+    /// file, never an input).
+    pub force: bool,
+    /// Refuse to start above this peak memory; `None`: [`crate::budget::default_budget`].
+    pub memory_budget: Option<Bytes>,
+    /// Also write the JSON report here.
+    pub report: Option<PathBuf>,
+    /// Also write the clean plate here (.exr linear, else 16-bit sRGB PNG).
+    pub background: Option<PathBuf>,
+    /// Also write every frame's α as a 16-bit PNG into this folder.
+    pub alpha: Option<PathBuf>,
+    /// Light with this panorama instead of the clean plate.
+    pub env: Option<PathBuf>,
+    /// Which frames, decoded how.
+    pub load: LoadOptions,
+    pub settings: ExtractSettings,
+}
+
+impl ExtractJob {
+    /// A job with every default: the pack beside the clip, no extra outputs.
+    pub fn new(clip: PathBuf) -> ExtractJob {
+        ExtractJob {
+            clip,
+            output: None,
+            force: false,
+            memory_budget: None,
+            report: None,
+            background: None,
+            alpha: None,
+            env: None,
+            load: LoadOptions::default(),
+            settings: ExtractSettings::default(),
+        }
+    }
+
+    /// The pack path this job writes.
+    pub fn pack_path(&self) -> PathBuf {
+        self.output
+            .clone()
+            .unwrap_or_else(|| default_pack_path(&self.clip))
+    }
+}
+
+/// What a finished extraction reports.
+pub struct ExtractDone {
+    pub pack_path: PathBuf,
+    pub report: Report,
+    /// Wall-clock seconds of the whole job.
+    pub seconds: f64,
+}
+
+/// `shots/rain_a/` → `shots/rain_a.rainpack`.
+pub fn default_pack_path(clip: &Path) -> PathBuf {
+    let name = clip
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| !n.is_empty() && n != "." && n != "..")
+        .unwrap_or_else(|| "rain".into());
+    clip.parent()
+        .unwrap_or(Path::new("."))
+        .join(format!("{name}.rainpack"))
+}
+
+/// Runs the job: checks the settings and every output, sizes the job against the budget,
+/// loads the clip, extracts, and writes the pack and the outputs asked for.
+pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Failure> {
+    let settings = &job.settings;
+    bake::check_settings(settings).map_err(Failure::Input)?;
+    let pack_path = job.pack_path();
+    // Every output is checked before any work, so a refusal costs nothing; the pack's
+    // target is locked for the whole run, so a second extract to it stops here.
+    let pack_target = check_output(&pack_path, crate::pack::PACK_OUTPUT, job.force)?;
+    if let Some(p) = &job.report {
+        check_output(p, OutputKind::File, false)?;
+    }
+    if let Some(p) = &job.background {
+        super::check_extension(p, &["png", "exr"], "--background")?;
+        check_output(p, OutputKind::File, false)?;
+    }
+    if let Some(p) = &job.alpha {
+        check_output(p, OutputKind::Folder, false)?;
+    }
+    let mut outputs = vec![("pack", pack_path.as_path())];
+    outputs.extend(job.report.as_deref().map(|p| ("report", p)));
+    outputs.extend(job.background.as_deref().map(|p| ("background", p)));
+    outputs.extend(job.alpha.as_deref().map(|p| ("α folder", p)));
+    let mut inputs = vec![("clip", job.clip.as_path())];
+    inputs.extend(job.env.as_deref().map(|p| ("panorama", p)));
+    check_overlap(&outputs, &inputs)?;
+    tidy(job.report.iter().chain(&job.background), &job.alpha);
+    let _lock = crate::atomic::TargetLock::acquire(&pack_target)
+        .map_err(|e| Failure::Other(format!("{}: {e}", pack_path.display())))?;
+
+    let t0 = Instant::now();
+    let source = crate::clip::scan(&job.clip, &job.load).map_err(Failure::input)?;
+    let budget = job
+        .memory_budget
+        .unwrap_or_else(crate::budget::default_budget);
+    let (width, height) = source.size();
+    bake::memory_estimate(source.len(), width, height, settings)
+        .check(budget, "this extract")
+        .map_err(Failure::Input)?;
+    let clip =
+        crate::clip::load_source(source.as_ref(), &job.load, progress).map_err(Failure::input)?;
+    let t_load = t0.elapsed().as_secs_f64();
+    let env = match &job.env {
+        Some(p) => EnvSource::Panorama(p.clone()),
+        None => EnvSource::Plate,
+    };
+    let mut out = bake::extract(&clip, settings, &env, progress).map_err(Failure::input)?;
+
+    let t1 = Instant::now();
+    // Checked before the work began; `save` checks again, in case something else took the
+    // path since.
+    if job.force {
+        out.pack.save_over(&pack_target)
+    } else {
+        out.pack.save(&pack_target)
+    }?;
+    if let Some(path) = &job.background {
+        crate::imageio::write_rgb_auto(path, &out.background_linear).map_err(Failure::other)?;
+    }
+    if let Some(dir) = &job.alpha {
+        create_folder(dir)?;
+        for (k, (alpha, src)) in out.solution.alpha.iter().zip(&clip.paths).enumerate() {
+            let stem = src
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| format!("{k:05}"));
+            crate::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), alpha)
+                .map_err(Failure::other)?;
+        }
+    }
+    let mut report = out.report;
+    report.timings_s.load = t_load;
+    report.timings_s.write = t1.elapsed().as_secs_f64();
+    report.pack = Some(pack_path.display().to_string());
+    if let Some(path) = &job.report {
+        // Through a JSON value, whose keys are sorted: the report's layout does not move
+        // when a field is added to the struct.
+        let value = serde_json::to_value(&report).map_err(Failure::other)?;
+        let bytes = serde_json::to_vec_pretty(&value).map_err(Failure::other)?;
+        write_output(path, &bytes)?;
+    }
+    Ok(ExtractDone {
+        pack_path,
+        report,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,122 @@
+//! What each `rainbake` command does, as library calls: [`extract`], [`render`],
+//! [`inspect`] and [`optics`]. The CLI (`src/main.rs`) only parses its arguments into these
+//! jobs, prints what they return and turns a [`Failure`] into an exit code; a pipeline can
+//! run the same jobs without the binary.
+//!
+//! Every job checks all its outputs before any work (nothing rainbake did not write is
+//! replaced, no output lies inside an input: [`crate::files`]), writes each file atomically
+//! ([`crate::atomic`]) and reports through [`crate::progress::Progress`]; none prints.
+
+pub mod extract;
+pub mod inspect;
+pub mod optics;
+pub mod render;
+
+use std::path::{Path, PathBuf};
+
+/// Why a job failed: the user's input (a bad file, a bad value, a refused output path, a job
+/// above the memory budget; the CLI's exit code 2) or anything else (an output that cannot
+/// be written, a full disk; exit code 1). The message names the file and the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum Failure {
+    #[error("{0}")]
+    Input(String),
+    #[error("{0}")]
+    Other(String),
+}
+
+impl Failure {
+    /// The process exit code for this failure: 2 for bad input, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Failure::Input(_) => 2,
+            Failure::Other(_) => 1,
+        }
+    }
+
+    pub(crate) fn input(e: impl std::fmt::Display) -> Failure {
+        Failure::Input(e.to_string())
+    }
+
+    pub(crate) fn other(e: impl std::fmt::Display) -> Failure {
+        Failure::Other(e.to_string())
+    }
+}
+
+impl From<crate::files::PathError> for Failure {
+    fn from(e: crate::files::PathError) -> Self {
+        Failure::input(e)
+    }
+}
+
+impl From<crate::pack::PackError> for Failure {
+    fn from(e: crate::pack::PackError) -> Self {
+        use crate::pack::PackError;
+        match e {
+            PackError::Write { .. } | PackError::Encode(_) | PackError::Unreadable(_) => {
+                Failure::other(e)
+            }
+            other => Failure::input(other),
+        }
+    }
+}
+
+impl From<crate::runtime::RuntimeError> for Failure {
+    fn from(e: crate::runtime::RuntimeError) -> Self {
+        if e.is_input() {
+            Failure::input(e)
+        } else {
+            Failure::other(e)
+        }
+    }
+}
+
+/// Refuses an output name whose extension promises a format rainbake would not write.
+pub fn check_extension(path: &Path, allowed: &[&str], option: &str) -> Result<(), Failure> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext {
+        Some(e) if allowed.contains(&e.as_str()) => Ok(()),
+        _ => Err(Failure::Input(format!(
+            "{}: {option} writes {}; give the file that extension",
+            path.display(),
+            allowed
+                .iter()
+                .map(|e| format!(".{e}"))
+                .collect::<Vec<_>>()
+                .join(" or ")
+        ))),
+    }
+}
+
+/// Removes what killed runs left beside these file outputs and inside these output folders
+/// (their temporary files; see [`crate::atomic::clean_leftovers_in`]).
+pub(crate) fn tidy<'a>(
+    files: impl IntoIterator<Item = &'a PathBuf>,
+    folders: impl IntoIterator<Item = &'a PathBuf>,
+) {
+    for f in files {
+        let parent = f
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        crate::atomic::clean_leftovers_in(parent);
+    }
+    for d in folders {
+        crate::atomic::clean_leftovers_in(d);
+    }
+}
+
+/// Writes `bytes` to `path` atomically, as an output the user asked for.
+pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    crate::atomic::write_file(path, bytes)
+        .map_err(|e| Failure::Other(format!("{}: cannot write: {e}", path.display())))
+}
+
+/// Creates an output folder (and its parents).
+pub(crate) fn create_folder(dir: &Path) -> Result<(), Failure> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Failure::Other(format!("{}: cannot create: {e}", dir.display())))
+}

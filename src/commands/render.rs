@@ -1,0 +1,267 @@
+//! `rainbake render`: lit rain from a pack over plate frames, as a scene file describes.
+//!
+//! ```no_run
+//! use rainbake::commands::render::{prepare, RenderJob};
+//! use rainbake::progress::NoProgress;
+//!
+//! let job = RenderJob::new("rain.rainpack".into(), "scene.toml".into(), "frames".into());
+//! let prepared = prepare(&job).expect("scene and pack");
+//! for line in &prepared.log {
+//!     println!("{line}");
+//! }
+//! let done = prepared.render(&NoProgress).expect("render");
+//! println!("{} frames on {}", done.frames, done.device);
+//! ```
+
+use super::{Failure, create_folder, tidy, write_output};
+use crate::budget::Bytes;
+use crate::clip::FrameRange;
+use crate::files::{OutputKind, check_output, check_overlap};
+use crate::pack::Pack;
+use crate::progress::Progress;
+use crate::runtime::scene::{MAX_PLATE_FRAMES, Scene};
+use crate::runtime::{Device, Format, Renderer, write_frame};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Everything one render needs.
+#[derive(Clone, Debug)]
+pub struct RenderJob {
+    pub pack: PathBuf,
+    pub scene: PathBuf,
+    /// The folder the frames go into (`frame_00000.png`, …), created if missing.
+    pub out: PathBuf,
+    /// Frames A to B; `None`: every frame of the plate (a still: `plate.count`).
+    pub frames: Option<FrameRange>,
+    pub device: Device,
+    pub format: Format,
+    /// Render over this plate (a folder of frames or one image) instead of the scene's.
+    pub plate: Option<PathBuf>,
+    /// Also write the rain's α of every frame as a 16-bit PNG into this folder.
+    pub alpha: Option<PathBuf>,
+    /// Also write every frame's particles and quads as JSON here.
+    pub dump_particles: Option<PathBuf>,
+    /// Refuse to start above this peak memory; `None`: [`crate::budget::default_budget`].
+    pub memory_budget: Option<Bytes>,
+}
+
+impl RenderJob {
+    /// A job with every default: all frames, on the GPU, as PNG, no extra outputs.
+    pub fn new(pack: PathBuf, scene: PathBuf, out: PathBuf) -> RenderJob {
+        RenderJob {
+            pack,
+            scene,
+            out,
+            frames: None,
+            device: Device::Gpu,
+            format: Format::Png,
+            plate: None,
+            alpha: None,
+            dump_particles: None,
+            memory_budget: None,
+        }
+    }
+}
+
+/// The pack and the scene, with the job's plate applied.
+fn load(job: &RenderJob) -> Result<(Pack, Scene), Failure> {
+    let pack = Pack::load(&job.pack)?;
+    let mut scene = Scene::load(&job.scene).map_err(Failure::input)?;
+    if let Some(p) = &job.plate {
+        if !p.exists() {
+            return Err(Failure::Input(format!(
+                "{}: --plate: no such file or folder",
+                p.display()
+            )));
+        }
+        scene.plate.frames = Some(p.clone());
+        scene.plate.color = None;
+    }
+    Ok((pack, scene))
+}
+
+/// The passes the job would run, in order, with the resources each allocates (`--plan`):
+/// nothing is rendered and no output is written.
+pub fn plan(job: &RenderJob) -> Result<String, Failure> {
+    let (pack, scene) = load(job)?;
+    check_paths(job, &scene)?;
+    let env_sh = if scene.lighting.env == "pack" {
+        pack.light.env_sh.clone()
+    } else {
+        // The fog colour's default needs the environment; the plan reads it as the
+        // renderer would.
+        let p = PathBuf::from(&scene.lighting.env);
+        let pano = crate::light::envmap::load_panorama(&p).map_err(Failure::input)?;
+        crate::light::envmap::project_equirect(&pano, pack.light.optics.bands)
+    };
+    let (plan, _) = crate::runtime::passes::Plan::build(&pack, &scene, &env_sh)?;
+    Ok(plan.to_string())
+}
+
+/// A render ready to run: the renderer built, the frame range settled.
+pub struct Prepared {
+    job: RenderJob,
+    renderer: Renderer,
+    first: u64,
+    last: u64,
+    started: Instant,
+    /// What the render will do, for the log: the drop count and where it comes from, the
+    /// passes, the opacity gain when it is not 1.
+    pub log: Vec<String>,
+    /// Remarks for the user (a depth map no effect reads).
+    pub notes: Vec<String>,
+}
+
+/// What a finished render reports.
+pub struct RenderDone {
+    pub frames: u64,
+    pub first: u64,
+    pub last: u64,
+    pub device: String,
+    /// Wall-clock seconds from building the renderer to the last frame written.
+    pub seconds: f64,
+}
+
+/// Loads the pack and the scene, checks every output, builds the renderer within the
+/// memory budget and settles the frame range; renders nothing yet.
+pub fn prepare(job: &RenderJob) -> Result<Prepared, Failure> {
+    let (pack, scene) = load(job)?;
+    check_paths(job, &scene)?;
+    let started = Instant::now();
+    let budget = job
+        .memory_budget
+        .unwrap_or_else(crate::budget::default_budget);
+    let renderer = Renderer::with_budget(&pack, &scene, job.device, budget)?;
+    let mut log = Vec::new();
+    let mut notes = Vec::new();
+    {
+        let plan = renderer.plan();
+        let names: Vec<&str> = plan.passes.iter().map(|p| p.id.name()).collect();
+        log.push(format!(
+            "rain: {} drops ({}); passes: {}",
+            plan.drops,
+            plan.drops_from,
+            names.join(" → ")
+        ));
+        if plan.depth_use.starts_with("given but unused") {
+            notes.push(format!("depth {}", plan.depth_use));
+        }
+        let gain = scene.lighting.opacity_gain;
+        if gain != 1.0 {
+            log.push(format!(
+                "opacity_gain {gain}: every stroke's α × {gain} (the physical default is 1)"
+            ));
+        }
+    }
+    let (first, last) = match job.frames {
+        Some(r) => (r.first, r.last),
+        None => (0, renderer.frame_count().saturating_sub(1)),
+    };
+    // One run renders at most as many frames as a plate may hold: a still serves any
+    // range, and `--frames 0-18446744073709551615` would otherwise run for ever.
+    if last - first >= MAX_PLATE_FRAMES {
+        return Err(Failure::Input(format!(
+            "--frames {first}-{last}: {} frames; one render makes at most {MAX_PLATE_FRAMES} (split the range)",
+            (last - first) as u128 + 1
+        )));
+    }
+    // A still image or a colour serves any frame; a folder only its own.
+    if let Some(n) = renderer.frame_limit()
+        && last >= n
+    {
+        return Err(Failure::Input(format!(
+            "--frames {first}-{last}: the plate has {n} frames (0 to {})",
+            n.saturating_sub(1)
+        )));
+    }
+    Ok(Prepared {
+        job: job.clone(),
+        renderer,
+        first,
+        last,
+        started,
+        log,
+        notes,
+    })
+}
+
+impl Prepared {
+    /// Renders every frame of the range and writes it (and its α, and the particle dump)
+    /// atomically.
+    pub fn render(mut self, progress: &dyn Progress) -> Result<RenderDone, Failure> {
+        let job = &self.job;
+        for dir in std::iter::once(&job.out).chain(&job.alpha) {
+            create_folder(dir)?;
+        }
+        let ext = match job.format {
+            Format::Png => "png",
+            Format::Exr => "exr",
+        };
+        progress.stage("render", self.last - self.first + 1);
+        let mut dumps = Vec::new();
+        for index in self.first..=self.last {
+            let frame = self.renderer.render_frame(index)?;
+            write_frame(
+                &frame,
+                &job.out.join(format!("frame_{index:05}.{ext}")),
+                job.format,
+            )?;
+            if let Some(dir) = &job.alpha {
+                let p = dir.join(format!("alpha_{index:05}.png"));
+                crate::imageio::write_png_gray16(&p, &frame.alpha).map_err(Failure::other)?;
+            }
+            if job.dump_particles.is_some() {
+                dumps.push(self.renderer.dump(index));
+            }
+            progress.advance(1);
+        }
+        let device = self.renderer.device_name();
+        if let Some(path) = &job.dump_particles {
+            let v = serde_json::json!({ "device": device, "frames": dumps });
+            write_output(path, &serde_json::to_vec(&v).map_err(Failure::other)?)?;
+        }
+        Ok(RenderDone {
+            frames: self.last - self.first + 1,
+            first: self.first,
+            last: self.last,
+            device,
+            seconds: self.started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// The render's outputs (the frames folder, the α folder, the particle dump) may not
+/// replace anything rainbake did not write, nor lie inside or around any of its inputs.
+fn check_paths(job: &RenderJob, scene: &Scene) -> Result<(), Failure> {
+    check_output(&job.out, OutputKind::Folder, false)?;
+    let mut outputs = vec![("frames folder", job.out.as_path())];
+    if let Some(p) = &job.alpha {
+        check_output(p, OutputKind::Folder, false)?;
+        outputs.push(("α folder", p.as_path()));
+    }
+    if let Some(p) = &job.dump_particles {
+        check_output(p, OutputKind::File, false)?;
+        outputs.push(("particle dump", p.as_path()));
+    }
+    let env = (scene.lighting.env != "pack").then(|| PathBuf::from(&scene.lighting.env));
+    let mut inputs: Vec<(&str, &std::path::Path)> =
+        vec![("pack", job.pack.as_path()), ("scene", job.scene.as_path())];
+    inputs.extend(scene.plate.frames.as_deref().map(|p| ("plate", p)));
+    if let Some(d) = &scene.depth {
+        inputs.extend(d.image.as_deref().map(|p| ("depth", p)));
+        inputs.extend(d.folder.as_deref().map(|p| ("depth folder", p)));
+    }
+    inputs.extend(env.as_deref().map(|p| ("panorama", p)));
+    if let Some(s) = &scene.effects.splatter {
+        inputs.extend(s.mattes.as_deref().map(|p| ("splatter mattes", p)));
+    }
+    if let Some(d) = &scene.effects.darken {
+        inputs.extend(d.reference.as_deref().map(|p| ("darken reference", p)));
+    }
+    check_overlap(&outputs, &inputs)?;
+    tidy(
+        &job.dump_particles,
+        std::iter::once(&job.out).chain(&job.alpha),
+    );
+    Ok(())
+}
