@@ -79,6 +79,7 @@ fn pack() -> Pack {
                 frames: vec![],
                 width: 640,
                 height: 480,
+                video: None,
             },
             settings: serde_json::json!({}),
             rain: RainInfo {

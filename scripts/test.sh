@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what the tests need on a fresh machine (Debian/Ubuntu: Mesa's CPU Vulkan driver
-# for the GPU tests, the pinned Python venv for the reference tests), then runs every test,
+# for the GPU tests, ffmpeg for the video tests, the pinned Python venv for the reference
+# tests), then runs every test,
 # clippy with -D warnings, and rustfmt's check. This is the README's test command and what
 # CI runs (.ci/run).
 set -euo pipefail
@@ -8,7 +9,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 
 need_apt=()
-for pkg in mesa-vulkan-drivers libvulkan1; do
+for pkg in mesa-vulkan-drivers libvulkan1 ffmpeg; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then

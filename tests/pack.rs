@@ -68,6 +68,7 @@ fn sample_pack(strokes: usize) -> Pack {
             frames: vec!["f1.png".into(), "f2.png".into(), "f3.png".into()],
             width: 320,
             height: 240,
+            video: None,
         },
         settings: serde_json::json!({"lambda": 0.05}),
         rain: RainInfo {

@@ -359,6 +359,7 @@ pub fn extract(
             frames,
             width: clip.width as u32,
             height: clip.height as u32,
+            video: clip.video.clone(),
         },
         settings: serde_json::to_value(settings).unwrap_or(serde_json::Value::Null),
         rain: RainInfo {

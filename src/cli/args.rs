@@ -27,7 +27,8 @@ pub struct Cli {
 
 #[derive(Subcommand)]
 pub enum Command {
-    /// Extract rain from a static-camera clip into an asset pack (<CLIP> is a folder of frames).
+    /// Extract rain from a static-camera clip into an asset pack (<CLIP>: a folder of frames
+    /// or a video file).
     Extract(ExtractArgs),
     /// Print what a pack holds: strokes, sizes, memory, direction, colour, SH bands, table.
     Inspect(InspectArgs),
@@ -40,8 +41,11 @@ pub enum Command {
 
 #[derive(clap::Args)]
 pub struct ExtractArgs {
-    /// Folder of frames (PNG 8/16-bit, JPEG, TIFF, OpenEXR), in natural order (frame2 before
-    /// frame10); other files are skipped with a note. At least 4 frames; the paper used 20.
+    /// The footage: a folder of frames (PNG 8/16-bit, JPEG, TIFF, OpenEXR) in natural order
+    /// (frame2 before frame10; other files are skipped with a note), or a video file (.mov,
+    /// .mp4, .mkv, .avi, .mxf, …; any codec the installed ffmpeg decodes, read through the
+    /// ffmpeg program, 10/12-bit kept, BT.709 or sRGB undone to linear). At least 4 frames;
+    /// the paper used 20.
     pub clip: PathBuf,
     /// The pack directory to write (default: <CLIP>.rainpack beside the clip). An existing
     /// pack there is replaced in one atomic step once the new one is complete and loads
@@ -71,8 +75,8 @@ pub struct ExtractArgs {
     /// the environment built from the clean plate.
     #[arg(long, value_name = "PANORAMA")]
     pub env: Option<PathBuf>,
-    /// Use only frames A to B (inclusive; the numbers in the file names when every name has
-    /// one, else 1-based positions).
+    /// Use only frames A to B (inclusive): in a folder, the numbers in the file names when
+    /// every name has one, else 1-based positions; in a video, its frame numbers from 0.
     #[arg(long, value_name = "A-B")]
     pub frames: Option<rainbake::clip::FrameRange>,
     /// Solve on linear light (decode sRGB; default) or on the stored values as the paper did.

@@ -72,6 +72,16 @@ fn is_frame_file(path: &Path) -> bool {
 pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError> {
     let what = match std::fs::metadata(dir) {
         Ok(m) if m.is_dir() => None,
+        Ok(m) if m.is_file() => Some(format!(
+            "it is a regular file; footage is a folder of frames or a video file ({})",
+            super::VIDEO_EXTENSIONS
+                .iter()
+                .take(6)
+                .map(|e| format!(".{e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+                + ", …"
+        )),
         Ok(m) => Some(format!("it is {}", crate::files::describe(m.file_type()))),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Some("it does not exist".into()),
         Err(e) => Some(format!("cannot be read: {e}")),

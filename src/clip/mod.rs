@@ -8,10 +8,12 @@
 //! through the same sources.
 
 mod folder;
+mod video;
 
 pub use folder::{
     FRAME_EXTENSIONS, FolderSource, frame_number, list_frames, natural_cmp, select_range,
 };
+pub use video::{Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video};
 
 use crate::imageio::{DecodeLimits, Encoding, ImageIoError};
 use crate::progress::Progress;
@@ -33,6 +35,8 @@ pub struct Clip {
     /// SHA-256 over every frame file's name and bytes, in order: identifies the source.
     pub digest: String,
     pub encoding: Encoding,
+    /// The video the frames came from, if they did.
+    pub video: Option<crate::pack::manifest::VideoOrigin>,
 }
 
 impl Clip {
@@ -70,6 +74,7 @@ impl Clip {
             height: h,
             digest: hex(&hasher.finalize()),
             encoding: Encoding::Linear,
+            video: None,
         })
     }
 
@@ -118,6 +123,8 @@ pub enum ClipError {
         y: usize,
         channel: usize,
     },
+    #[error("{path}: {what}")]
+    Video { path: PathBuf, what: String },
     #[error(transparent)]
     Image(#[from] ImageIoError),
 }
@@ -198,13 +205,36 @@ pub trait FrameSource: Send + Sync {
         encoding: Encoding,
         limits: DecodeLimits,
     ) -> Result<Array3<f32>, ClipError>;
+    /// Every frame, in order, advancing `progress` by one a frame. By default each is
+    /// [`FrameSource::read`] in parallel; a stream (a video) reads them in one pass.
+    fn read_all(
+        &self,
+        encoding: Encoding,
+        limits: DecodeLimits,
+        progress: &dyn Progress,
+    ) -> Result<Vec<Array3<f32>>, ClipError> {
+        use rayon::prelude::*;
+        (0..self.len())
+            .into_par_iter()
+            .map(|k| {
+                let img = self.read(k, encoding, limits);
+                progress.advance(1);
+                img
+            })
+            .collect()
+    }
     /// SHA-256 (lower-case hex) of what identifies the source's frames, for the pack's
     /// `source_digest`.
     fn digest(&self) -> Result<String, ClipError>;
+    /// What a container source is, for the pack's manifest (`None`: a folder of files).
+    fn video(&self) -> Option<crate::pack::manifest::VideoOrigin> {
+        None
+    }
 }
 
-/// The source for `path` with the options' frame range applied: a folder of frames (a
-/// plate may be a single frame; a clip needs [`MIN_FRAMES`], see [`scan`]).
+/// The source for `path` with the options' frame range applied: a video file (by its
+/// extension, read through ffmpeg: [`VideoSource`]) or a folder of frames (a plate may be a
+/// single frame; a clip needs [`MIN_FRAMES`], see [`scan`]).
 pub fn open(path: &Path, options: &LoadOptions) -> Result<Box<dyn FrameSource>, ClipError> {
     open_at_least(path, options, 1)
 }
@@ -214,6 +244,9 @@ fn open_at_least(
     options: &LoadOptions,
     min_frames: usize,
 ) -> Result<Box<dyn FrameSource>, ClipError> {
+    if is_video(path) && std::fs::metadata(path).is_ok_and(|m| !m.is_dir()) {
+        return Ok(Box::new(VideoSource::open(path, options, min_frames)?));
+    }
     Ok(Box::new(FolderSource::open(path, options, min_frames)?))
 }
 
@@ -242,24 +275,18 @@ pub fn load_source(
     }
     let (width, height) = source.size();
     progress.stage("decode", source.len() as u64);
-    use rayon::prelude::*;
-    let images = (0..source.len())
-        .into_par_iter()
-        .map(|k| {
-            let img = source.read(k, options.encoding, options.limits)?;
-            let path = source.frame_path(k);
-            check_sample_range(&path, &img)?;
-            progress.advance(1);
-            if img.dim() != (height, width, 3) {
-                return Err(ClipError::SizeMismatch {
-                    path,
-                    expected: (width, height),
-                    got: (img.dim().1, img.dim().0),
-                });
-            }
-            Ok(img)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let images = source.read_all(options.encoding, options.limits, progress)?;
+    for (k, img) in images.iter().enumerate() {
+        let path = source.frame_path(k);
+        check_sample_range(&path, img)?;
+        if img.dim() != (height, width, 3) {
+            return Err(ClipError::SizeMismatch {
+                path,
+                expected: (width, height),
+                got: (img.dim().1, img.dim().0),
+            });
+        }
+    }
     Ok(Clip {
         frames: images,
         paths: (0..source.len()).map(|k| source.frame_path(k)).collect(),
@@ -267,6 +294,7 @@ pub fn load_source(
         height,
         digest: source.digest()?,
         encoding: options.encoding,
+        video: source.video(),
     })
 }
 

@@ -40,6 +40,25 @@ pub struct Source {
     pub frames: Vec<String>,
     pub width: u32,
     pub height: u32,
+    /// Set when the source was a video file: what it was and which of its frames were used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<VideoOrigin>,
+}
+
+/// A video source as `ffprobe` described it.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VideoOrigin {
+    /// The container (ffmpeg's format name, e.g. `mov,mp4,m4a,3gp,3g2,mj2`).
+    pub container: String,
+    pub codec: String,
+    pub pixel_format: String,
+    pub fps: f64,
+    /// The colour transfer the frames were decoded with (`bt709`, `srgb`, `linear`).
+    pub transfer: String,
+    /// The first and last frame number used (ffmpeg's numbering, from 0).
+    pub first_frame: u64,
+    pub last_frame: u64,
 }
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]

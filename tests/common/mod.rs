@@ -191,6 +191,7 @@ pub fn pack_of_mattes(
             frames: vec!["f.png".into()],
             width: 160,
             height: 120,
+            video: None,
         },
         settings: serde_json::json!({}),
         rain: RainInfo {

@@ -1,0 +1,478 @@
+//! A video file as footage, read through the `ffmpeg` program: `ffprobe` says what the file
+//! holds (container, codec, size, frame rate, frame count, colour transfer) before any
+//! frame is decoded, and `ffmpeg` sends the frames down a pipe, with no temporary image
+//! files: 16-bit RGB (`rgb48le`) for footage of more than 8 bits, which keeps 10- and
+//! 12-bit precision, and 8-bit RGB (`rgb24`) for the rest, widened here exactly (v·257:
+//! ffmpeg's own 8 → 16-bit widening is v·256 less a dither, off by up to 0.4%).
+//!
+//! The colour transfer is the stream's own: BT.709 (and its 10/12-bit BT.2020 twins) is
+//! undone with the inverse of the BT.709 camera curve, sRGB (and an unstated transfer, as
+//! image files are read) with the sRGB curve; a linear stream is kept linear.
+//! Frame numbers count from 0, as ffmpeg numbers them; `--frames A-B` selects in them.
+
+use super::{ClipError, FrameSource, LoadOptions};
+use crate::imageio::{DecodeLimits, Encoding, ImageIoError};
+use crate::progress::Progress;
+use ndarray::Array3;
+use sha2::{Digest, Sha256};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+/// File extensions taken for video containers (lower case).
+pub const VIDEO_EXTENSIONS: &[&str] = &[
+    "mov", "mp4", "m4v", "mkv", "avi", "mxf", "webm", "mpg", "mpeg", "ts", "m2ts", "mts", "wmv",
+    "flv", "ogv", "y4m", "nut",
+];
+
+/// Whether `path` names a video container (by its extension).
+pub fn is_video(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+/// How a stream's values map to light.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Transfer {
+    /// ITU-R BT.709 (also BT.601 and BT.2020 at 10/12 bits, the same curve).
+    Bt709,
+    /// IEC 61966-2-1; also assumed where the stream states none, as for image files.
+    Srgb,
+    /// Already linear.
+    Linear,
+}
+
+impl Transfer {
+    fn from_ffprobe(name: Option<&str>) -> Transfer {
+        match name {
+            Some("bt709" | "smpte170m" | "bt470bg" | "bt2020-10" | "bt2020-12" | "smpte240m") => {
+                Transfer::Bt709
+            }
+            Some("linear") => Transfer::Linear,
+            _ => Transfer::Srgb,
+        }
+    }
+
+    /// The linear value of an encoded one in [0, 1] (docs/math.md §1: the solver works on
+    /// linear light).
+    fn to_linear(self, v: f32) -> f32 {
+        match self {
+            Transfer::Srgb => crate::imageio::srgb_to_linear(v),
+            Transfer::Linear => v,
+            // The inverse of the BT.709 OETF: V = 4.5 L below L = 0.018, else
+            // V = 1.099 L^0.45 − 0.099.
+            Transfer::Bt709 => {
+                if v < 0.081 {
+                    v / 4.5
+                } else {
+                    ((v + 0.099) / 1.099).powf(1.0 / 0.45)
+                }
+            }
+        }
+    }
+}
+
+/// What `ffprobe` says of a video file.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct VideoInfo {
+    pub container: String,
+    pub codec: String,
+    pub pixel_format: String,
+    pub width: usize,
+    pub height: usize,
+    /// Frames per second (the stream's r_frame_rate).
+    pub fps: f64,
+    /// Frames in the file (counted, not taken from the header).
+    pub frames: u64,
+    pub transfer: Transfer,
+    /// More than 8 bits a sample (read as 16-bit RGB).
+    pub deep: bool,
+}
+
+/// Whether an ffmpeg pixel format holds more than 8 bits a sample (`yuv422p10le`,
+/// `gbrp16le`, `rgb48le`, `p010le`, …).
+fn is_deep(pix_fmt: &str) -> bool {
+    [
+        "p9", "p10", "p12", "p14", "p16", "48", "64", "f16", "f32", "010", "210", "410", "y210",
+    ]
+    .iter()
+    .any(|t| pix_fmt.contains(t))
+}
+
+/// A video file, probed, with the frame numbers to read.
+#[derive(Clone, Debug)]
+pub struct VideoSource {
+    pub path: PathBuf,
+    pub info: VideoInfo,
+    /// The first and last frame number read (inclusive).
+    pub first: u64,
+    pub last: u64,
+}
+
+/// The program that reads videos, and the package that installs it.
+const FFMPEG_HELP: &str = "reading a video needs the ffmpeg program (ffmpeg and ffprobe on \
+     PATH): install it (Debian/Ubuntu: apt install ffmpeg; macOS: brew install ffmpeg), or \
+     give a folder of frames";
+
+fn tool(name: &str) -> Command {
+    let mut c = Command::new(name);
+    c.stdin(Stdio::null());
+    c
+}
+
+/// Whether `name` starts at all (absent from PATH, it does not).
+fn missing(e: &std::io::Error) -> bool {
+    e.kind() == std::io::ErrorKind::NotFound
+}
+
+fn video_error(path: &Path, what: impl Into<String>) -> ClipError {
+    ClipError::Video {
+        path: path.to_path_buf(),
+        what: what.into(),
+    }
+}
+
+impl VideoSource {
+    /// Probes `path` (which must be a regular file) and applies the options' frame range.
+    pub fn open(
+        path: &Path,
+        options: &LoadOptions,
+        min_frames: usize,
+    ) -> Result<VideoSource, ClipError> {
+        // A FIFO or a device is refused before ffmpeg could block on it.
+        crate::files::open_input(path).map_err(|e| ImageIoError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let out = tool("ffprobe")
+            .args(["-v", "error", "-select_streams", "v:0", "-count_packets"])
+            .args([
+                "-show_entries",
+                "stream=codec_name,width,height,pix_fmt,r_frame_rate,color_transfer,nb_read_packets:format=format_name",
+                "-of",
+                "json",
+            ])
+            .arg(path)
+            .output()
+            .map_err(|e| {
+                if missing(&e) {
+                    video_error(path, FFMPEG_HELP)
+                } else {
+                    video_error(path, format!("ffprobe did not run: {e}"))
+                }
+            })?;
+        if !out.status.success() {
+            let msg = String::from_utf8_lossy(&out.stderr);
+            return Err(video_error(
+                path,
+                format!(
+                    "ffprobe cannot read it: {}",
+                    msg.lines().last().unwrap_or("no reason given").trim()
+                ),
+            ));
+        }
+        let info = parse_probe(path, &out.stdout)?;
+        if info.width == 0 || info.height == 0 || info.frames == 0 {
+            return Err(video_error(path, "it holds no video frames"));
+        }
+        let side = info.width.max(info.height) as u32;
+        if side > options.limits.max_side {
+            return Err(ImageIoError::TooLarge {
+                path: path.to_path_buf(),
+                width: info.width as u32,
+                height: info.height as u32,
+                limit: options.limits.max_side,
+            }
+            .into());
+        }
+        let (first, last) = match options.range {
+            None => (0, info.frames - 1),
+            Some(r) if r.first < info.frames => (r.first, r.last.min(info.frames - 1)),
+            Some(r) => {
+                return Err(ClipError::BadRange {
+                    dir: path.to_path_buf(),
+                    range: r.to_string(),
+                    message: format!(
+                        "the video has {} frames (numbered 0 to {})",
+                        info.frames,
+                        info.frames - 1
+                    ),
+                });
+            }
+        };
+        let count = (last - first + 1) as usize;
+        if count < min_frames.max(1) {
+            return Err(ClipError::TooFewFrames {
+                dir: path.to_path_buf(),
+                count,
+            });
+        }
+        Ok(VideoSource {
+            path: path.to_path_buf(),
+            info,
+            first,
+            last,
+        })
+    }
+
+    /// Runs ffmpeg over frames `first..=last`, calling `each` with every frame's 16-bit
+    /// samples in order.
+    fn decode(&self, first: u64, last: u64, mut each: impl FnMut(&[u16])) -> Result<(), ClipError> {
+        let (w, h) = (self.info.width, self.info.height);
+        let (pix_fmt, bytes_per_sample) = if self.info.deep {
+            ("rgb48le", 2)
+        } else {
+            ("rgb24", 1)
+        };
+        let mut child = tool("ffmpeg")
+            .args(["-v", "error", "-nostdin", "-i"])
+            .arg(&self.path)
+            .args([
+                "-map",
+                "0:v:0",
+                "-vf",
+                &format!("select=between(n\\,{first}\\,{last})"),
+                "-fps_mode",
+                "passthrough",
+                "-f",
+                "rawvideo",
+                "-pix_fmt",
+                pix_fmt,
+                "pipe:1",
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                if missing(&e) {
+                    video_error(&self.path, FFMPEG_HELP)
+                } else {
+                    video_error(&self.path, format!("ffmpeg did not run: {e}"))
+                }
+            })?;
+        let mut stdout = child.stdout.take().expect("piped");
+        let mut stderr = child.stderr.take().expect("piped");
+        // Drain stderr beside the frames, so a chatty ffmpeg cannot fill its pipe and stall.
+        let errors = std::thread::spawn(move || {
+            let mut s = String::new();
+            let _ = stderr.read_to_string(&mut s);
+            s
+        });
+        let mut bytes = vec![0u8; w * h * 3 * bytes_per_sample];
+        let mut samples = vec![0u16; w * h * 3];
+        let mut got = 0u64;
+        let want = last - first + 1;
+        while got < want {
+            match read_full(&mut stdout, &mut bytes) {
+                Ok(true) => {}
+                Ok(false) => break,
+                Err(e) => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(video_error(&self.path, format!("reading ffmpeg: {e}")));
+                }
+            }
+            if bytes_per_sample == 2 {
+                for (s, b) in samples.iter_mut().zip(bytes.chunks_exact(2)) {
+                    *s = u16::from_le_bytes([b[0], b[1]]);
+                }
+            } else {
+                for (s, b) in samples.iter_mut().zip(&bytes) {
+                    *s = *b as u16 * 257;
+                }
+            }
+            each(&samples);
+            got += 1;
+        }
+        drop(stdout);
+        let status = child
+            .wait()
+            .map_err(|e| video_error(&self.path, format!("ffmpeg: {e}")))?;
+        let log = errors.join().unwrap_or_default();
+        if got < want {
+            let why = log
+                .lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(|l| format!(": {}", l.trim()))
+                .unwrap_or_default();
+            return Err(video_error(
+                &self.path,
+                format!(
+                    "ffmpeg decoded {got} of the {want} frames {first}-{last} (the file is damaged or truncated{why})"
+                ),
+            ));
+        }
+        // All the frames came: a complaint about what follows them (a damaged tail) is not
+        // this job's.
+        let _ = status;
+        Ok(())
+    }
+
+    fn to_frame(&self, samples: &[u16], encoding: Encoding) -> Array3<f32> {
+        let (w, h) = (self.info.width, self.info.height);
+        let transfer = self.info.transfer;
+        // One table for every 16-bit code: the transfer curve is evaluated 65,536 times, not
+        // once per sample.
+        let lut: Vec<f32> = (0..=u16::MAX)
+            .map(|c| {
+                let v = c as f32 / 65535.0;
+                match encoding {
+                    Encoding::Linear => transfer.to_linear(v),
+                    Encoding::Encoded => v,
+                }
+            })
+            .collect();
+        Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+            lut[samples[(y * w + x) * 3 + c] as usize]
+        })
+    }
+}
+
+/// Fills `buf` from `r`; false at a clean end of stream before the first byte.
+fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<bool> {
+    let mut filled = 0;
+    while filled < buf.len() {
+        match r.read(&mut buf[filled..]) {
+            Ok(0) if filled == 0 => return Ok(false),
+            Ok(0) => {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::UnexpectedEof,
+                    "a frame cut short",
+                ));
+            }
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(true)
+}
+
+fn parse_probe(path: &Path, json: &[u8]) -> Result<VideoInfo, ClipError> {
+    let v: serde_json::Value = serde_json::from_slice(json)
+        .map_err(|e| video_error(path, format!("ffprobe's answer is not JSON: {e}")))?;
+    let stream = v["streams"]
+        .get(0)
+        .ok_or_else(|| video_error(path, "it has no video stream"))?;
+    let text = |k: &str| stream[k].as_str().unwrap_or("").to_string();
+    let number = |k: &str| {
+        stream[k]
+            .as_u64()
+            .or_else(|| stream[k].as_str().and_then(|s| s.parse().ok()))
+            .unwrap_or(0)
+    };
+    let fps = {
+        let r = text("r_frame_rate");
+        match r.split_once('/') {
+            Some((a, b)) => match (a.parse::<f64>(), b.parse::<f64>()) {
+                (Ok(a), Ok(b)) if b > 0.0 => a / b,
+                _ => 0.0,
+            },
+            None => r.parse().unwrap_or(0.0),
+        }
+    };
+    let pixel_format = text("pix_fmt");
+    Ok(VideoInfo {
+        container: v["format"]["format_name"]
+            .as_str()
+            .unwrap_or("")
+            .to_string(),
+        codec: text("codec_name"),
+        deep: is_deep(&pixel_format),
+        pixel_format,
+        width: number("width") as usize,
+        height: number("height") as usize,
+        fps,
+        frames: number("nb_read_packets"),
+        transfer: Transfer::from_ffprobe(stream["color_transfer"].as_str()),
+    })
+}
+
+impl FrameSource for VideoSource {
+    fn origin(&self) -> &Path {
+        &self.path
+    }
+
+    fn len(&self) -> usize {
+        (self.last - self.first + 1) as usize
+    }
+
+    fn size(&self) -> (usize, usize) {
+        (self.info.width, self.info.height)
+    }
+
+    /// `shot.mov/frame_00012`: the file, and the frame number ffmpeg gives it.
+    fn frame_path(&self, k: usize) -> PathBuf {
+        self.path
+            .join(format!("frame_{:05}", self.first + k as u64))
+    }
+
+    fn read(
+        &self,
+        k: usize,
+        encoding: Encoding,
+        _limits: DecodeLimits,
+    ) -> Result<Array3<f32>, ClipError> {
+        let n = self.first + k as u64;
+        let mut frame = None;
+        self.decode(n, n, |s| frame = Some(self.to_frame(s, encoding)))?;
+        Ok(frame.expect("decode checked the count"))
+    }
+
+    /// One pass of ffmpeg over the range: frames come down the pipe in order.
+    fn read_all(
+        &self,
+        encoding: Encoding,
+        _limits: DecodeLimits,
+        progress: &dyn Progress,
+    ) -> Result<Vec<Array3<f32>>, ClipError> {
+        let mut frames = Vec::with_capacity(self.len());
+        self.decode(self.first, self.last, |s| {
+            frames.push(self.to_frame(s, encoding));
+            progress.advance(1);
+        })?;
+        Ok(frames)
+    }
+
+    fn video(&self) -> Option<crate::pack::manifest::VideoOrigin> {
+        let i = &self.info;
+        Some(crate::pack::manifest::VideoOrigin {
+            container: i.container.clone(),
+            codec: i.codec.clone(),
+            pixel_format: i.pixel_format.clone(),
+            fps: i.fps,
+            transfer: serde_json::to_value(i.transfer)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default(),
+            first_frame: self.first,
+            last_frame: self.last,
+        })
+    }
+
+    /// The file's bytes and the frame numbers read.
+    fn digest(&self) -> Result<String, ClipError> {
+        let mut hasher = Sha256::new();
+        let mut file = crate::files::open_input(&self.path).map_err(|e| ImageIoError::Io {
+            path: self.path.clone(),
+            source: e,
+        })?;
+        let mut buf = vec![0u8; 1 << 20];
+        loop {
+            let n = file.read(&mut buf).map_err(|e| ImageIoError::Io {
+                path: self.path.clone(),
+                source: e,
+            })?;
+            if n == 0 {
+                break;
+            }
+            hasher.update(&buf[..n]);
+        }
+        hasher.update(self.first.to_le_bytes());
+        hasher.update(self.last.to_le_bytes());
+        Ok(super::hex(&hasher.finalize()))
+    }
+}
