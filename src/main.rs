@@ -106,6 +106,13 @@ struct ExtractArgs {
     /// most pixels (the report's `noise_ratio` ≥ 2), then static.
     #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
     noise: NoiseArg,
+    /// How the α-step's box-constrained quadratic is solved. `psor` (default): projected
+    /// successive over-relaxation, exact coordinate steps on the box, a few sweeps per step.
+    /// `lbfgs`: argmin's L-BFGS with the box as a penalty, a measured alternative (its α
+    /// lands within ~0.002 RMSE of PSOR's on the sample clips) at about 10× the solve time
+    /// (docs/accuracy.md, "α solvers").
+    #[arg(long, value_name = "psor|lbfgs", default_value_t = rainbake::bake::solve::SolveSettings::default().alpha_solver)]
+    alpha_solver: rainbake::bake::solve::AlphaMethod,
     /// Solve the frames as they are, even when the camera drifts (by default a drift of half
     /// a pixel or more is measured by phase correlation and the frames are aligned
     /// onto the middle one; the report gives the shift of every frame).
@@ -382,6 +389,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     }
     settings.align = !a.no_align;
     settings.solve.noise = a.noise.into();
+    settings.solve.alpha_solver = a.alpha_solver;
     if let Some(n) = a.strokes {
         check_range("--strokes", n as f64, 0.0, 65_536.0)?;
         settings.strokes.count = n;

@@ -10,8 +10,8 @@ use proptest::prelude::*;
 use rainbake::bake::direction::{DirectionEstimate, DirectionFinder, clip_direction};
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::solve::{
-    AlphaProblem, SolveError, SolveSettings, alpha_step, background_step, color_step, energy,
-    initial_alpha, solve, solve_alpha_lbfgs,
+    AlphaMethod, AlphaProblem, AlphaSolver, Lbfgs, NoiseModel, SolveError, SolveSettings,
+    alpha_step, background_step, color_step, energy, initial_alpha, solve, solve_alpha_lbfgs,
 };
 use rainbake::progress::NoProgress;
 use std::process::Command;
@@ -1085,4 +1085,236 @@ print(" ".join(repr(float(v)) for v in out))
             "Φ⁻¹({p}) {got} vs {want}"
         );
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// The α solvers behind one seam: PSOR (default) and argmin's L-BFGS
+
+/// A frame whose α problem has pixels beyond C (α wants > 1), below S (α wants < 0) and in
+/// between, over a background that stays well away from the rain colour, so that
+/// a_i + ε ≥ m > 0 and the minimiser is unique.
+fn box_problem(seed: u64) -> (Array3<f32>, Array3<f32>, [f32; 3]) {
+    let (h, w) = (10usize, 12usize);
+    let mut rng = Rng(seed);
+    let s = smooth_background(w, h, &mut rng);
+    let c = [0.95f32, 0.95, 0.95];
+    let frame = Array3::from_shape_fn((h, w, 3), |(y, x, j)| {
+        let a = match (x + 3 * y) % 7 {
+            0 => 1.4,
+            1 => -0.4,
+            2 | 3 => 0.5,
+            _ => 0.05,
+        };
+        (1.0 - a) * s[[y, x, j]] + a * c[j] + 0.01 * rng.normal() as f32
+    });
+    (frame, s, c)
+}
+
+fn l2(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| ((p - q) as f64).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+#[test]
+fn lbfgs_reaches_the_psor_minimiser_within_its_penalty_bound() {
+    for (angle, seed) in [(0.0, 3u64), (-30.0, 4), (50.0, 5)] {
+        let (frame, s, c) = box_problem(seed);
+        let d = rainbake::bake::direction::direction_vector(angle);
+        let settings = SolveSettings::default();
+        let p = AlphaProblem::new(&frame, &s, c, d, &settings);
+        // α*: PSOR run to convergence (held to the KKT conditions by the test above).
+        let mut star = p.pointwise();
+        let (_, change) = p.solve_psor(&mut star, 100_000, 1e-10, 1.0);
+        assert!(change <= 1e-9, "PSOR did not converge: {change}");
+        // ν* = −∇q(α*), by central differences of the independent frame energy: the
+        // multipliers of the active bounds (≈ 0 at interior pixels).
+        let a64: Vec<f64> = star.iter().map(|&v| v as f64).collect();
+        let (mut nu2, mut lower, mut upper, mut interior) = (0.0f64, 0, 0, 0);
+        for i in 0..a64.len() {
+            let (mut plus, mut minus) = (a64.clone(), a64.clone());
+            plus[i] += 1e-3;
+            minus[i] -= 1e-3;
+            let g = (frame_energy(&frame, &s, c, d, &plus, settings.mu, settings.epsilon)
+                - frame_energy(&frame, &s, c, d, &minus, settings.mu, settings.epsilon))
+                / 2e-3;
+            if a64[i] <= 0.0 {
+                lower += 1;
+            } else if a64[i] >= 1.0 {
+                upper += 1;
+            } else {
+                interior += 1;
+            }
+            nu2 += g * g;
+        }
+        assert!(
+            lower > 0 && upper > 0 && interior > 0,
+            "{lower} {upper} {interior}"
+        );
+        // m = min_i (a_i + ε), a_i = Σ_j (C_j − S_ij)²: q's Hessian is at least 2m·I.
+        let m = s
+            .outer_iter()
+            .flat_map(|row| {
+                row.outer_iter()
+                    .map(|px| (0..3).map(|j| ((c[j] - px[j]) as f64).powi(2)).sum::<f64>())
+                    .collect::<Vec<_>>()
+            })
+            .fold(f64::INFINITY, f64::min)
+            + settings.epsilon;
+        // The penalised minimiser α_ρ of q + ρ·dist(α, box)² satisfies
+        // 2m‖α_ρ − α*‖² ≤ max_v (v·ν* − 2ρ‖v‖²) = ‖ν*‖²/(8ρ), so
+        // ‖α_ρ − α*‖ ≤ ‖ν*‖ / (4√(ρm)); clamping onto the box only moves it closer.
+        let rho = 1e4;
+        let bound = nu2.sqrt() / (4.0 * (rho * m).sqrt());
+        let start = p.pointwise();
+        assert!(
+            bound < 0.1 * l2(&start, &star),
+            "bound {bound} too loose to test anything"
+        );
+        let mut a = start.clone();
+        let work = Lbfgs {
+            iterations: 2000,
+            penalty: rho,
+        }
+        .solve(&p, &mut a);
+        let dist = l2(&a, &star);
+        assert!(
+            dist <= 1.05 * bound + 1e-5,
+            "{angle}°: ‖α_L-BFGS − α*‖ = {dist:.3e} over the bound {bound:.3e} ({} iterations)",
+            work.iterations
+        );
+        assert!(a.iter().all(|v| (0.0..=1.0).contains(v)));
+        assert!(p.cost(&a) <= p.cost(&start));
+    }
+}
+
+#[test]
+fn lbfgs_keeps_held_pixels_at_zero() {
+    let (frame, s, c) = box_problem(8);
+    let mut p = AlphaProblem::new(&frame, &s, c, [0.0, 1.0], &SolveSettings::default());
+    let mut a = p.pointwise();
+    let support: Vec<bool> = a.iter().map(|&v| v > 0.3).collect();
+    for (v, &on) in a.iter_mut().zip(&support) {
+        if !on {
+            *v = 0.0;
+        }
+    }
+    p.restrict_to(&support);
+    let before = p.cost(&a);
+    let work = Lbfgs::DEFAULT.solve(&p, &mut a);
+    assert!(work.iterations > 0, "{work:?}");
+    assert!(p.cost(&a) < before, "{} vs {before}", p.cost(&a));
+    for (v, &on) in a.iter().zip(&support) {
+        assert!(on || *v == 0.0, "held pixel moved to {v}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+
+    #[test]
+    fn lbfgs_alpha_steps_never_raise_energy(k in 4usize..=5, seed in 0u64..1_000_000) {
+        let (frames, _, _) = random_clip(k, seed);
+        let settings = SolveSettings { alpha_solver: AlphaMethod::LBFGS, ..SolveSettings::default() };
+        let scale: f64 = frames.iter().flat_map(|f| f.iter()).map(|&v| (v as f64).powi(2)).sum::<f64>() + 1.0;
+        let tol = 1e-9 * scale;
+        let s = temporal_median(&frames);
+        let colors = vec![[0.9f32; 3]; k];
+        let mut alpha = initial_alpha(&frames, &s, &colors, &settings);
+        let dirs = vec![rainbake::bake::direction::direction_vector(20.0); k];
+        let e0 = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+        let mut e = e0;
+        for _ in 0..3 {
+            alpha_step(&frames, &s, &colors, &dirs, &mut alpha, &settings);
+            let e1 = energy(&frames, &alpha, &s, colors[0], &dirs, &settings).total;
+            prop_assert!(e1 <= e + tol, "L-BFGS α-step raised E: {} -> {}", e, e1);
+            prop_assert!(alpha.iter().flat_map(|a| a.iter()).all(|v| (0.0..=1.0).contains(v)));
+            e = e1;
+        }
+        // α⁰ ignores μ, so there is something to gain.
+        prop_assert!(e < e0 - tol, "three α-steps gained nothing: {} -> {}", e0, e);
+    }
+}
+
+#[test]
+fn lbfgs_solve_records_never_rise_and_beat_the_median() {
+    let syn = synthetic(32, 24, 5, 10.0, 15, 17);
+    let settings = SolveSettings {
+        alpha_solver: AlphaMethod::LBFGS,
+        ..SolveSettings::default()
+    };
+    let sol = solve(&syn.frames, &settings, &NoProgress).unwrap();
+    assert!(all_finite(&sol));
+    for pair in sol.energy.windows(2) {
+        if !matches!(
+            pair[1].step.as_str(),
+            "direction" | "debias" | "robust-background"
+        ) {
+            assert!(pair[1].total <= pair[0].total, "{}: {pair:?}", pair[1].step);
+        }
+    }
+    let (p_solve, p_median) = (psnr(&sol.background, &syn.s), psnr(&sol.median, &syn.s));
+    assert!(
+        p_solve > p_median,
+        "{p_solve:.2} dB vs median {p_median:.2} dB"
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// One default for the library and the CLI
+
+#[test]
+fn cli_default_extract_records_the_library_default_settings() {
+    use rainbake::bake::ExtractSettings;
+    use std::ffi::OsString;
+    assert_eq!(SolveSettings::default().noise, NoiseModel::Auto);
+    let dir = tempfile::tempdir().unwrap();
+    let clip = dir.path().join("clip");
+    std::fs::create_dir(&clip).unwrap();
+    let mut rng = Rng(5);
+    for k in 0..4u32 {
+        let img = image::RgbImage::from_fn(32, 24, |x, y| {
+            if (x + 2 * k) % 9 == 0 && y > 3 {
+                image::Rgb([230, 235, 240])
+            } else {
+                let v = (60.0 + 30.0 * rng.uniform()) as u8;
+                image::Rgb([v, v + 10, v + 20])
+            }
+        });
+        img.save(clip.join(format!("frame_{k}.png"))).unwrap();
+    }
+    // The manifest records the settings the extract ran with; a default CLI run must have
+    // run with the library's default, and a flag must change only what it names.
+    let check = |extra: &[&str], solver: AlphaMethod| {
+        let pack = dir.path().join(format!("{solver}.rainpack"));
+        let mut args: Vec<OsString> = vec![
+            "extract".into(),
+            clip.clone().into(),
+            "-o".into(),
+            pack.clone().into(),
+            "-q".into(),
+        ];
+        args.extend(extra.iter().map(OsString::from));
+        let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+        let (code, _, err) = common::rainbake(&refs);
+        assert_eq!(code, 0, "{err}");
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(pack.join("manifest.json")).unwrap()).unwrap();
+        let want = ExtractSettings {
+            solve: SolveSettings {
+                alpha_solver: solver,
+                ..SolveSettings::default()
+            },
+            ..ExtractSettings::default()
+        };
+        // The way the manifest was written (a value, then text) and read, so both sides
+        // meet the same f32 widening and the same float parser.
+        let want = serde_json::to_value(&want).unwrap().to_string();
+        let want: serde_json::Value = serde_json::from_str(&want).unwrap();
+        assert_eq!(manifest["settings"], want);
+    };
+    check(&[], AlphaMethod::Psor);
+    check(&["--alpha-solver", "lbfgs"], AlphaMethod::LBFGS);
 }

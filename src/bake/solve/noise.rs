@@ -1,0 +1,242 @@
+//! The sparsity prior's noise model (docs/math.md §9, an extension beyond §1).
+//!
+//! The paper's energy (ν = 0) is degenerate on real footage. Whenever S lies below the
+//! darkest observation of a pixel, every I between S and C is explained exactly by a
+//! fractional α, so lowering S and letting α absorb every temporal variation (sensor noise,
+//! moving foliage, compression) lowers the data term by as much as the scene varies; on a
+//! real 16-frame clip (NTURain a1) the background came out 21.3 dB Y-PSNR against 40.5 dB
+//! for the plain temporal median. Rain is *sparse*: most pixels of most frames carry none.
+//! The linear prior ν Σ α (an L1 penalty, α ≥ 0) says so: it costs ν per unit of α, so a
+//! pixel only takes rain when its evidence b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij) exceeds
+//! ν/2 (the α-step's b_i becomes b_i − ν/2; S- and C-steps do not see it, since α is fixed
+//! there). ν must scale with the footage, so it is set once, before the first step, from a
+//! robust noise estimate per pixel ([`sparsity_weights`], [`NoiseModel`], chosen per clip), as
+//! κ = [`super::SolveSettings::sparsity`] (default 4) robust standard deviations. ν is a constant
+//! of the energy for the whole solve, so every non-direction step still never raises E, and
+//! the term is reported on its own ([`super::EnergyRecord::sparsity`]). κ = 0 gives the paper's
+//! energy exactly (and skips debiasing, `phases.rs`).
+
+use super::energy::Prior;
+use super::samples::samples3;
+use super::stats::inverse_normal_cdf;
+use crate::progress::Progress;
+use ndarray::Array3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+use std::sync::Arc;
+
+/// Under [`NoiseModel::Static`], the most a pixel's noise may exceed the clip's median noise.
+pub const STATIC_NOISE_SPREAD: f32 = 3.0;
+
+/// [`NoiseModel::Auto`] reads the clip's rain as dense, and so takes
+/// [`NoiseModel::Static`], when the clip's median spread below the temporal median is at
+/// least this many times its median bottom gap. Both are calibrated to σ for normal noise,
+/// so noise alone gives a ratio near 1 (8-bit quantisation and heavy tails raise it a
+/// little: 1.37 on NTURain a1, 1.69 on the light sample clip), while rain that reaches
+/// below the median at most pixels raises it far more (3.06 on the heavy sample clip).
+/// Erring low is the safer side: Static on real footage costs a few dB of background,
+/// SceneMotion under dense rain leaves the rain in it.
+pub const DENSE_RAIN_RATIO: f32 = 2.0;
+
+/// How [`sparsity_weights`] reads a pixel's noise from its samples (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseModel {
+    /// Chooses per clip ([`DENSE_RAIN_RATIO`]): [`NoiseModel::SceneMotion`], unless the
+    /// rain is so dense that it reaches below the temporal median at most pixels, which
+    /// only [`NoiseModel::Static`] survives.
+    #[default]
+    Auto,
+    /// A static scene: noise is the spread at the bottom of a pixel's samples, which rain
+    /// (it only brightens) cannot reach unless it covers nearly every frame, so dense rain is
+    /// never mistaken for noise. Real footage is noisier than its darkest samples say
+    /// (compression, flicker, leaves), so there α also takes some of the scene.
+    Static,
+    /// The background itself moves (foliage in wind, camera drift, compression): noise is
+    /// the spread below the temporal median, which takes in that motion so α does not
+    /// absorb it, at the price of reading rain that covers most frames of a pixel as noise.
+    SceneMotion,
+}
+
+/// The sparsity prior's ν per pixel and how its noise was read ([`sparsity_weights`]).
+#[derive(Clone, Debug)]
+pub struct NoiseEstimate {
+    /// ν_i, row-major per pixel.
+    pub weights: Vec<f32>,
+    /// The model used: [`NoiseModel::Static`] or [`NoiseModel::SceneMotion`] (never Auto).
+    pub model: NoiseModel,
+    /// The clip's median spread below the median over its median bottom gap, the statistic
+    /// [`NoiseModel::Auto`] decides on ([`DENSE_RAIN_RATIO`]); 1 when both are zero.
+    pub dense_ratio: f64,
+}
+
+/// ν_i of the sparsity prior from the footage (module docs), row-major per pixel:
+/// `ν_i = 2κ · σ_i`, σ_i a robust standard deviation of pixel i's rain evidence
+/// `b_ik = Σ_j (C⁰_j − S⁰_ij) I_ijk` (up to a constant per pixel; S⁰ the median, C⁰ the
+/// initial rain colour), which rain only ever raises:
+///
+/// * [`NoiseModel::Static`]: σ_i = (b₍ᵣ₎ − b₍₀₎) / g(K, r), the gap from the lowest sample
+///   to the r-th lowest above it, r = max(1, K/8), over that gap's expected value for K
+///   standard normal samples ([`expected_normal_gap`]: 0.73 at K = 4, 0.58 at K = 8, 0.78
+///   at K = 16); rain reaches it only where it covers more than 7 frames out of 8.
+/// * [`NoiseModel::SceneMotion`]: σ_i = 1.4826 · median |b_ik − b_i(S⁰)| over the samples
+///   below the median (a half-normal's median is 0.674σ, like a MAD).
+/// * [`NoiseModel::Auto`]: both are computed; their clip medians' ratio picks one.
+///
+/// The clip-wide median of σ_i is a floor, so a pixel whose few samples happen to agree is
+/// not made over-sensitive; under [`NoiseModel::Static`], [`STATIC_NOISE_SPREAD`] floors is
+/// also a ceiling. All zeros when κ = 0.
+pub fn sparsity_weights(
+    frames: &[Array3<f32>],
+    median: &Array3<f32>,
+    color: [f32; 3],
+    kappa: f64,
+    noise: NoiseModel,
+) -> NoiseEstimate {
+    let bg = samples3(median);
+    let n = bg.len() / 3;
+    if kappa <= 0.0 || frames.is_empty() {
+        return NoiseEstimate {
+            weights: vec![0.0; n],
+            model: match noise {
+                NoiseModel::Auto => NoiseModel::SceneMotion,
+                m => m,
+            },
+            dense_ratio: 1.0,
+        };
+    }
+    let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
+    let gap_rank = (imgs.len() / 8).max(1).min(imgs.len() - 1);
+    let gap_scale = expected_normal_gap(imgs.len(), gap_rank) as f32;
+    // Both estimates per pixel: [bottom gap, spread below the median].
+    let mut both = vec![[0.0f32; 2]; n];
+    both.par_chunks_mut(1024).enumerate().for_each_init(
+        || Vec::with_capacity(imgs.len()),
+        |buf: &mut Vec<f32>, (c, chunk)| {
+            for (o, v) in chunk.iter_mut().enumerate() {
+                let i = c * 1024 + o;
+                let centre: f32 = (0..3)
+                    .map(|j| (color[j] - bg[3 * i + j]) * bg[3 * i + j])
+                    .sum();
+                buf.clear();
+                buf.extend(imgs.iter().map(|img| {
+                    (0..3)
+                        .map(|j| (color[j] - bg[3 * i + j]) * img[3 * i + j])
+                        .sum::<f32>()
+                        - centre
+                }));
+                buf.sort_unstable_by(|p, q| p.total_cmp(q));
+                let gap = (buf[gap_rank] - buf[0]) / gap_scale;
+                // The samples below the median are buf[..below], ascending; the median of
+                // their distances to it is the one at rank below/2 counted from the top.
+                let below = buf.partition_point(|&b| b < 0.0);
+                let spread = if below == 0 {
+                    0.0
+                } else {
+                    -1.4826 * buf[below - 1 - below / 2]
+                };
+                *v = [gap, spread];
+            }
+        },
+    );
+    let median_of = |k: usize| {
+        let mut col: Vec<f32> = both.iter().map(|v| v[k]).collect();
+        let mid = col.len() / 2;
+        *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
+    };
+    let (gap_floor, spread_floor) = (median_of(0), median_of(1));
+    let dense_ratio = if gap_floor > 0.0 {
+        (spread_floor / gap_floor) as f64
+    } else if spread_floor > 0.0 {
+        f64::INFINITY
+    } else {
+        1.0
+    };
+    let model = match noise {
+        NoiseModel::Auto if dense_ratio >= DENSE_RAIN_RATIO as f64 => NoiseModel::Static,
+        NoiseModel::Auto => NoiseModel::SceneMotion,
+        m => m,
+    };
+    let (k, floor) = match model {
+        NoiseModel::Static => (0, gap_floor),
+        _ => (1, spread_floor),
+    };
+    // A static scene's noise varies little across the frame (shot noise grows only with the
+    // square root of brightness), so there σ_i is also capped at STATIC_NOISE_SPREAD floors:
+    // a pixel that rain covers in nearly every frame would otherwise read its rain as noise.
+    let cap = match model {
+        NoiseModel::Static => STATIC_NOISE_SPREAD * floor,
+        _ => f32::INFINITY,
+    };
+    let scale = (2.0 * kappa) as f32;
+    let weights = both
+        .iter()
+        .map(|v| scale * v[k].clamp(floor, cap.max(floor)))
+        .collect();
+    NoiseEstimate {
+        weights,
+        model,
+        dense_ratio,
+    }
+}
+
+/// E[X₍ᵣ₊₁₎ − X₍₁₎] for `k` standard normal samples (order statistics counted from 1), by
+/// Blom's approximation E[X₍ᵢ₎] ≈ Φ⁻¹((i − 0.375)/(k + 0.25)), within 2% of the exact
+/// values for k ≥ 4 (e.g. k = 8, r = 1: 0.581 against 0.572; k = 16, r = 2: 0.777
+/// against 0.776, from tables of normal order statistics).
+pub fn expected_normal_gap(k: usize, r: usize) -> f64 {
+    let e = |i: usize| inverse_normal_cdf((i as f64 - 0.375) / (k as f64 + 0.25));
+    e(r + 1) - e(1)
+}
+
+/// The prior a solve runs with, and how its noise was read.
+#[derive(Clone, Debug)]
+pub struct ChosenPrior {
+    pub prior: Prior,
+    /// The model used ([`NoiseModel::Auto`] resolved; as asked when ν was given).
+    pub model: NoiseModel,
+    /// [`NoiseEstimate::dense_ratio`]; None when ν was given or κ = 0.
+    pub ratio: Option<f64>,
+}
+
+/// The solve's prior: ν = `weight` for every pixel when given, else ν_i from
+/// [`sparsity_weights`] with κ = `kappa` (S⁰ = `median`, C⁰ = `color`); notes the model
+/// chosen. Fixed before the first step, so E is one function through the EM phase.
+pub fn choose_prior(
+    frames: &[Array3<f32>],
+    median: &Array3<f32>,
+    color: [f32; 3],
+    kappa: f64,
+    weight: Option<f64>,
+    noise: NoiseModel,
+    progress: &dyn Progress,
+) -> ChosenPrior {
+    if let Some(v) = weight {
+        return ChosenPrior {
+            prior: Prior::Uniform(v),
+            model: noise,
+            ratio: None,
+        };
+    }
+    let est = sparsity_weights(frames, median, color, kappa, noise);
+    if kappa > 0.0 {
+        progress.note(&match est.model {
+            NoiseModel::Static => format!(
+                "solve: dense rain (spread below the median {:.1}× the bottom gap): \
+                 noise read from each pixel's darkest samples (--noise static)",
+                est.dense_ratio
+            ),
+            _ => format!(
+                "solve: noise read from each pixel's spread below the median \
+                 (--noise scene-motion; spread {:.2}× the bottom gap)",
+                est.dense_ratio
+            ),
+        });
+    }
+    ChosenPrior {
+        prior: Prior::PerPixel(Arc::new(est.weights)),
+        model: est.model,
+        ratio: (kappa > 0.0).then_some(est.dense_ratio),
+    }
+}

@@ -1,0 +1,432 @@
+//! The phases of the solve as data ([`Phase`]: which [`Step`]s, how many rounds, which
+//! energy), driven by one loop ([`State::run`]): step, evaluate E, undo a step that raised
+//! it, record (docs/math.md §1 step 6, §9).
+//!
+//! 1. **EM** (docs/math.md §1): α, direction, S and C in turn under the energy with the
+//!    sparsity prior, until one round lowers E by less than the tolerance.
+//! 2. **Debiasing** (docs/math.md §9): the L1 prior shrinks every α by ν/(2a), and the
+//!    S-step then reads the shrunk rain as background. So after a sparse solve the paper's
+//!    energy (ν = 0) is minimised again for `debias_iterations` rounds of α-, S- and
+//!    C-steps, with α held at 0 outside the support the sparse solve found (the "relaxed
+//!    lasso"). Held support keeps the degenerate "darker S, more α" trade of ν = 0 away from
+//!    the frames that rain missed, which anchor S. The energy's definition changes at the
+//!    record "debias" (ν drops out); within the phase E never rises.
+//! 3. **Robust background** (docs/math.md §9): real footage breaks the static-camera model
+//!    a little everywhere (drift of a pixel or two, leaves in wind), and a least-squares S
+//!    is then the *mean* of the samples that rain missed, while a median is what stays
+//!    sharp. S becomes the minimiser of the data term's L1 form, the weighted median of the
+//!    de-rained samples ([`robust_background`]); with exact α every de-rained sample is S
+//!    itself, so on footage that fits the model it changes nothing. A last α-step (on the
+//!    same support) then fits α to the new S. The record "robust-background" changes the
+//!    objective for S, so E may rise there.
+//!
+//! After every step E is evaluated in f64 and recorded. A step that minimises E over its
+//! own variables and still came out higher (only possible through f32 round-off in a step
+//! that had nothing left to gain) is undone and counted, so the record never rises except
+//! at the steps that change the energy's definition ([`Step`]).
+
+use super::alpha::alpha_step_with;
+use super::background::{BackgroundSystem, background_step_with, robust_background};
+use super::color::color_step;
+use super::energy::{EnergyRecord, EnergyTerms, Objective, StepName, energy_terms};
+use super::problem::AlphaSolver;
+use crate::bake::direction::{
+    DirectionEstimate, DirectionFinder, clip_direction, direction_vector,
+};
+use crate::progress::Progress;
+use ndarray::{Array2, Array3};
+use rayon::prelude::*;
+
+/// One step of a phase, named by what it changes. [`Step::Direction`] changes the energy's
+/// definition (D_k) and [`Step::RobustBackground`] minimises another objective (the L1 S), so
+/// E may rise at those two, and they are never undone; the others are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Step {
+    /// α by the solve's [`AlphaSolver`] (docs/math.md §1, step 2).
+    Alpha,
+    /// D_k from the spectrum of α_k (docs/math.md §2; §1, step 3).
+    Direction,
+    /// S by least squares (docs/math.md §1, step 4).
+    Background,
+    /// S by the data term's L1 form (docs/math.md §9).
+    RobustBackground,
+    /// C in closed form, clamped (docs/math.md §1, step 5).
+    Color,
+}
+
+/// Which energy a phase minimises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Energy {
+    /// With the sparsity prior the solve chose ([`Run::with_prior`]).
+    WithPrior,
+    /// The paper's, ν = 0 ([`Run::plain`]).
+    Plain,
+}
+
+/// The iteration a phase's records carry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Numbering {
+    /// The round (EM).
+    Round,
+    /// The EM iterations run, plus the round (debiasing continues the count).
+    AfterEm,
+    /// The EM iterations run (a closing phase).
+    AtEm,
+}
+
+/// A phase of the solve, as data.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Phase {
+    /// The steps of one round, in order, each with the name its record carries.
+    pub steps: Vec<(Step, StepName)>,
+    /// Most rounds; a round that lowers E by less than the tolerance is the last.
+    pub rounds: u32,
+    pub energy: Energy,
+    /// Hold α at 0 off the support it has when the phase starts.
+    pub hold_support: bool,
+    /// Record E under the phase's energy before the first round, under this name.
+    pub opening: Option<StepName>,
+    pub numbering: Numbering,
+    /// Advance the progress bar once per round.
+    pub reports_progress: bool,
+}
+
+impl Phase {
+    /// EM: α, direction (when `update_direction`), S and C, under the prior.
+    pub fn em(rounds: u32, update_direction: bool) -> Phase {
+        let mut steps = vec![(Step::Alpha, StepName::Alpha)];
+        if update_direction {
+            steps.push((Step::Direction, StepName::Direction));
+        }
+        steps.push((Step::Background, StepName::Background));
+        steps.push((Step::Color, StepName::Color));
+        Phase {
+            steps,
+            rounds,
+            energy: Energy::WithPrior,
+            hold_support: false,
+            opening: None,
+            numbering: Numbering::Round,
+            reports_progress: true,
+        }
+    }
+
+    /// Debiasing: α, S and C under ν = 0 on the sparse solve's support.
+    pub fn debias(rounds: u32) -> Phase {
+        Phase {
+            steps: vec![
+                (Step::Alpha, StepName::DebiasAlpha),
+                (Step::Background, StepName::DebiasBackground),
+                (Step::Color, StepName::DebiasColor),
+            ],
+            rounds,
+            energy: Energy::Plain,
+            hold_support: true,
+            opening: Some(StepName::Debias),
+            numbering: Numbering::AfterEm,
+            reports_progress: false,
+        }
+    }
+
+    /// The robust background and a last α-step, under the energy (and support) the solve
+    /// ended with: ν = 0 on the support after debiasing, else the prior's.
+    pub fn robust(after_debias: bool) -> Phase {
+        Phase {
+            steps: vec![
+                (Step::RobustBackground, StepName::RobustBackground),
+                (Step::Alpha, StepName::RobustAlpha),
+            ],
+            rounds: 1,
+            energy: if after_debias {
+                Energy::Plain
+            } else {
+                Energy::WithPrior
+            },
+            hold_support: after_debias,
+            opening: None,
+            numbering: Numbering::AtEm,
+            reports_progress: false,
+        }
+    }
+}
+
+/// What stays fixed through a solve: the frames, the energies (with the prior chosen for
+/// this clip, solver state rather than a setting), the α solver and the steps' limits.
+pub struct Run<'a> {
+    pub frames: &'a [Array3<f32>],
+    /// E with the sparsity prior the solve chose.
+    pub with_prior: Objective,
+    /// E with ν = 0.
+    pub plain: Objective,
+    pub solver: &'a dyn AlphaSolver,
+    pub background: BackgroundSystem,
+    pub per_frame_color: bool,
+    /// The C-step's upper bound, max(1, max I).
+    pub c_max: f32,
+    /// A frame's direction below this confidence takes the clip's.
+    pub min_confidence: f64,
+    /// A round that lowers E by less than this fraction of E is a phase's last.
+    pub tolerance: f64,
+    pub progress: &'a dyn Progress,
+}
+
+impl Run<'_> {
+    fn objective(&self, energy: Energy) -> &Objective {
+        match energy {
+            Energy::WithPrior => &self.with_prior,
+            Energy::Plain => &self.plain,
+        }
+    }
+}
+
+/// What one phase did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseRun {
+    pub rounds: u32,
+    /// Whether a round lowered E by less than the tolerance.
+    pub converged: bool,
+    /// Whether a C-step found the mattes too empty and kept the colour.
+    pub color_kept: bool,
+}
+
+/// The unknowns of the solve (α, S, C, D) and what it has recorded.
+pub struct State {
+    pub alpha: Vec<Array2<f32>>,
+    pub background: Array3<f32>,
+    pub colors: Vec<[f32; 3]>,
+    /// The unit D_k the energy uses.
+    pub dirs: Vec<[f64; 2]>,
+    /// D_k's angles (a low-confidence frame takes the clip's).
+    pub used_angles: Vec<f64>,
+    pub estimates: Vec<DirectionEstimate>,
+    pub clip_direction: DirectionEstimate,
+    /// E now, under the energy of the phase running.
+    pub e: EnergyTerms,
+    pub records: Vec<EnergyRecord>,
+    /// Steps undone because they raised E.
+    pub reverted: u32,
+    /// EM iterations run, which the later phases' records count from.
+    pub em_iterations: u32,
+}
+
+impl State {
+    /// The state at α⁰, S⁰, C⁰ with D vertical, and its record "init" under the prior.
+    pub fn new(
+        alpha: Vec<Array2<f32>>,
+        background: Array3<f32>,
+        colors: Vec<[f32; 3]>,
+        run: &Run,
+    ) -> State {
+        let k = alpha.len();
+        let used_angles = vec![0.0f64; k];
+        let mut s = State {
+            dirs: used_angles.iter().map(|&a| direction_vector(a)).collect(),
+            used_angles,
+            alpha,
+            background,
+            colors,
+            estimates: vec![DirectionEstimate::VERTICAL; k],
+            clip_direction: DirectionEstimate::VERTICAL,
+            e: EnergyTerms {
+                data: 0.0,
+                smooth_background: 0.0,
+                smooth_alpha: 0.0,
+                ridge: 0.0,
+                sparsity: 0.0,
+                total: 0.0,
+            },
+            records: Vec::new(),
+            reverted: 0,
+            em_iterations: 0,
+        };
+        s.e = s.evaluate(run, &run.with_prior);
+        s.records.push(EnergyRecord::new(StepName::Init, 0, s.e));
+        s
+    }
+
+    fn evaluate(&self, run: &Run, objective: &Objective) -> EnergyTerms {
+        energy_terms(
+            run.frames,
+            &self.alpha,
+            &self.background,
+            &self.colors,
+            &self.dirs,
+            objective,
+        )
+    }
+
+    /// Runs one phase: its rounds of steps, each evaluated, undone if it raised E (unless
+    /// it redefines E), and recorded.
+    pub fn run(&mut self, phase: &Phase, run: &Run) -> PhaseRun {
+        let objective = run.objective(phase.energy);
+        let support: Option<Vec<Vec<bool>>> = phase.hold_support.then(|| {
+            self.alpha
+                .iter()
+                .map(|a| a.iter().map(|&v| v > 0.0).collect())
+                .collect()
+        });
+        let em = self.em_iterations;
+        let iteration = |round: u32| match phase.numbering {
+            Numbering::Round => round,
+            Numbering::AfterEm => em + round,
+            Numbering::AtEm => em,
+        };
+        if let Some(name) = phase.opening {
+            self.e = self.evaluate(run, objective);
+            self.records
+                .push(EnergyRecord::new(name, iteration(0), self.e));
+        }
+        let mut out = PhaseRun::default();
+        for round in 1..=phase.rounds {
+            let e_start = self.e.total;
+            for &(step, name) in &phase.steps {
+                self.take(step, run, objective, support.as_deref(), &mut out);
+                self.records
+                    .push(EnergyRecord::new(name, iteration(round), self.e));
+            }
+            if phase.reports_progress {
+                run.progress.advance(1);
+            }
+            out.rounds = round;
+            if (e_start - self.e.total).abs() <= run.tolerance * e_start.abs().max(1e-30) {
+                out.converged = true;
+                break;
+            }
+        }
+        out
+    }
+
+    /// One step, leaving `self.e` at E after it.
+    fn take(
+        &mut self,
+        step: Step,
+        run: &Run,
+        objective: &Objective,
+        support: Option<&[Vec<bool>]>,
+        out: &mut PhaseRun,
+    ) {
+        match step {
+            Step::Alpha => self.guarded(
+                run,
+                objective,
+                |s| &mut s.alpha,
+                |s| {
+                    alpha_step_with(
+                        run.frames,
+                        &s.background,
+                        &s.colors,
+                        &s.dirs,
+                        &mut s.alpha,
+                        objective,
+                        run.solver,
+                        support,
+                    );
+                },
+            ),
+            Step::Background => self.guarded(
+                run,
+                objective,
+                |s| &mut s.background,
+                |s| {
+                    background_step_with(
+                        run.frames,
+                        &s.alpha,
+                        &s.colors,
+                        &mut s.background,
+                        &run.background,
+                    );
+                },
+            ),
+            Step::Color => self.guarded(
+                run,
+                objective,
+                |s| &mut s.colors,
+                |s| {
+                    let all = color_step(
+                        run.frames,
+                        &s.alpha,
+                        &s.background,
+                        &mut s.colors,
+                        run.per_frame_color,
+                        run.c_max,
+                    );
+                    out.color_kept |= !all;
+                },
+            ),
+            Step::Direction => {
+                self.used_angles = self.estimate_directions(run.min_confidence);
+                self.dirs = self
+                    .used_angles
+                    .iter()
+                    .map(|&a| direction_vector(a))
+                    .collect();
+                self.e = self.evaluate(run, objective);
+            }
+            Step::RobustBackground => {
+                self.background =
+                    robust_background(run.frames, &self.alpha, &self.colors, &self.background);
+                self.e = self.evaluate(run, objective);
+            }
+        }
+    }
+
+    /// Runs `step` on the part of the state it changes, and restores that part (counting
+    /// it) if E rose: a step minimises E over its own variables, so a rise can only be f32
+    /// round-off in a step that had nothing left to gain.
+    fn guarded<T: Clone>(
+        &mut self,
+        run: &Run,
+        objective: &Objective,
+        part: fn(&mut State) -> &mut T,
+        step: impl FnOnce(&mut State),
+    ) {
+        let before = part(self).clone();
+        step(self);
+        let e_new = self.evaluate(run, objective);
+        if e_new.total > self.e.total {
+            *part(self) = before;
+            self.reverted += 1;
+        } else {
+            self.e = e_new;
+        }
+    }
+
+    /// Sets the per-frame and clip directions from α, and returns the angles D_k would take
+    /// (a frame below `min_confidence` takes the clip's); D_k itself is left as it is.
+    pub fn estimate_directions(&mut self, min_confidence: f64) -> Vec<f64> {
+        let (est, clip, used) = estimate_directions(&self.alpha, min_confidence);
+        self.estimates = est;
+        self.clip_direction = clip;
+        used
+    }
+}
+
+/// Per-frame directions from α, and the D_k the energy will use: a frame below
+/// `min_confidence` takes the clip's direction.
+fn estimate_directions(
+    alpha: &[Array2<f32>],
+    min_confidence: f64,
+) -> (Vec<DirectionEstimate>, DirectionEstimate, Vec<f64>) {
+    let (h, w) = alpha[0].dim();
+    let est: Vec<DirectionEstimate> = alpha
+        .par_iter()
+        .map_init(|| DirectionFinder::new(w, h), |f, a| f.estimate(a))
+        .collect();
+    let clip = clip_direction(&est);
+    let clip_angle = if clip.confidence >= min_confidence {
+        clip.angle_deg
+    } else {
+        0.0
+    };
+    let used = est
+        .iter()
+        .map(|e| {
+            if e.confidence >= min_confidence {
+                e.angle_deg
+            } else {
+                clip_angle
+            }
+        })
+        .collect();
+    (est, clip, used)
+}

@@ -1,0 +1,131 @@
+//! One frame's α-step problem (docs/math.md §1, step 2), and the seam its solvers plug into
+//! ([`AlphaSolver`]: projected SOR in `psor.rs`, argmin's L-BFGS in `lbfgs.rs`).
+
+use super::energy::Objective;
+use super::operator::DirectionalDifference;
+use super::samples::samples3;
+use ndarray::Array3;
+
+/// One frame's α-step problem (docs/math.md §1, step 2): minimise
+/// `q(α) = Σ_i ((a_i + ε) α_i² − 2 b_i α_i) + μ ‖Gα‖²` over `0 ≤ α ≤ 1`, which is that
+/// frame's share of E up to a constant.
+pub struct AlphaProblem {
+    pub width: usize,
+    pub height: usize,
+    /// a_i + ε.
+    pub(super) diag: Vec<f32>,
+    pub(super) b: Vec<f32>,
+    pub(super) mu: f64,
+    pub(super) op: DirectionalDifference,
+    /// Where α is held at 0 ([`AlphaProblem::restrict_to`]); None when nowhere.
+    pub(super) held: Option<Vec<bool>>,
+}
+
+impl AlphaProblem {
+    /// Builds frame k's problem from I_k, S, C_k and D_k (docs/math.md §1: a_i = Σ_j (C_j −
+    /// S_ij)², b_i = Σ_j (C_j − S_ij)(I_ijk − S_ij), less ν_i/2 for the prior of §9).
+    pub fn with_objective(
+        frame: &Array3<f32>,
+        background: &Array3<f32>,
+        color: [f32; 3],
+        direction: [f64; 2],
+        objective: &Objective,
+    ) -> AlphaProblem {
+        let (h, w, _) = frame.dim();
+        let img = samples3(frame);
+        let bg = samples3(background);
+        let eps = objective.epsilon as f32;
+        let mut diag = vec![0.0f32; w * h];
+        let mut b = vec![0.0f32; w * h];
+        for i in 0..w * h {
+            let (mut ai, mut bi) = (0.0f32, 0.0f32);
+            for j in 0..3 {
+                let s = bg[3 * i + j];
+                let cs = color[j] - s;
+                ai += cs * cs;
+                bi += cs * (img[3 * i + j] - s);
+            }
+            diag[i] = ai + eps;
+            // The sparsity prior ν_i α_i is linear in α: it shifts b by ν_i/2.
+            b[i] = bi - 0.5 * objective.prior.at(i);
+        }
+        AlphaProblem {
+            width: w,
+            height: h,
+            diag,
+            b,
+            mu: objective.mu,
+            op: DirectionalDifference::new(direction),
+            held: None,
+        }
+    }
+
+    /// Holds α_i at 0 wherever `support[i]` is false (debiasing, docs/math.md §9): b_i
+    /// becomes hugely negative there, so every projected update lands on the bound 0 and
+    /// the term −2 b_i α_i stays exactly 0; solvers that do not project read
+    /// [`AlphaProblem::is_held`]. α must be 0 there on entry.
+    pub fn restrict_to(&mut self, support: &[bool]) {
+        for (b, &on) in self.b.iter_mut().zip(support) {
+            if !on {
+                *b = -1e30;
+            }
+        }
+        self.held = Some(support.iter().map(|&on| !on).collect());
+    }
+
+    /// Whether α_i is held at 0.
+    pub fn is_held(&self, i: usize) -> bool {
+        self.held.as_ref().is_some_and(|h| h[i])
+    }
+
+    /// q(α) in f64.
+    pub fn cost(&self, alpha: &[f32]) -> f64 {
+        let mut acc = 0.0;
+        for ((&a, &d), &b) in alpha.iter().zip(&self.diag).zip(&self.b) {
+            let a = a as f64;
+            acc += d as f64 * a * a - 2.0 * b as f64 * a;
+        }
+        acc + self.mu * self.op.norm_sq(alpha, self.width, self.height)
+    }
+
+    /// ∇q(α) = 2((diag(a) + εI + μGᵀG) α − b), in f64.
+    pub fn gradient(&self, alpha: &[f64], out: &mut [f64]) {
+        self.op.apply_normal(alpha, self.width, self.height, out);
+        for i in 0..alpha.len() {
+            out[i] = 2.0 * (self.diag[i] as f64 * alpha[i] - self.b[i] as f64 + self.mu * out[i]);
+        }
+    }
+
+    /// The per-pixel minimiser with μ = 0, clamped: α_i = clamp(b_i / (a_i + ε), 0, 1).
+    pub fn pointwise(&self) -> Vec<f32> {
+        self.diag
+            .iter()
+            .zip(&self.b)
+            .map(|(&d, &b)| {
+                if d > 0.0 {
+                    (b / d).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+}
+
+/// A solver of [`AlphaProblem`]: the seam between the solve and the ways of minimising q
+/// over the box (ARCHITECTURE.md, "How to add an α solver").
+pub trait AlphaSolver: Sync {
+    /// Lowers q over `0 ≤ α ≤ 1` from `alpha` (row-major, in [0, 1] on entry, and 0 where
+    /// the problem holds α at 0), keeping the box and the held pixels. It must never return
+    /// a higher q than it was given: the solve's record of E relies on it.
+    fn solve(&self, problem: &AlphaProblem, alpha: &mut [f32]) -> AlphaWork;
+}
+
+/// What one [`AlphaSolver::solve`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct AlphaWork {
+    /// PSOR sweeps or L-BFGS iterations.
+    pub iterations: u32,
+    /// The largest change of one α: in the last sweep (PSOR), or over the solve (L-BFGS).
+    pub change: f64,
+}
