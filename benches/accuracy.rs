@@ -5,12 +5,17 @@
 //! `cargo bench --bench accuracy` regenerates everything (about 3–5 minutes on the 2-core
 //! development box). `RAINBAKE_ACCURACY_RUNS=n` sets the timing repeats (default 3; the
 //! median is reported), `RAINBAKE_ACCURACY_QUICK=1` runs one repeat and fewer solver
-//! points (for checking the script, not for the doc).
+//! points (for checking the script, not for the doc). A filter argument runs only the
+//! knobs it names (`cargo bench --bench accuracy -- 7`); with `RAINBAKE_ACCURACY_MERGE=1`
+//! their sections replace the same-numbered ones in docs/accuracy.md (added if missing),
+//! the rest left as measured.
 
 use ndarray::{Array2, Array3};
 use plotters::prelude::*;
 use rainbake::bake::direction::direction_vector;
-use rainbake::bake::solve::{AlphaProblem, Solution, SolveSettings, solve, solve_alpha_lbfgs};
+use rainbake::bake::solve::{
+    AlphaMethod, AlphaProblem, Lbfgs, Solution, SolveSettings, StepName, solve, solve_alpha_lbfgs,
+};
 use rainbake::bake::transfer::{bake_light, bake_table};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
 use rainbake::light::envmap::{project_equirect, rain_color_exact};
@@ -367,13 +372,18 @@ struct Truth {
 }
 
 fn load_truth() -> Truth {
+    load_truth_of("sample-clip")
+}
+
+/// `data/<name>` and its ground truth `data/truth/<name>`.
+fn load_truth_of(name: &str) -> Truth {
     let clip = rainbake::clip::load(
-        &repo().join("data/sample-clip"),
+        &repo().join("data").join(name),
         &Default::default(),
         &NoProgress,
     )
-    .expect("data/sample-clip");
-    let dir = repo().join("data/truth/sample-clip");
+    .expect("sample clip");
+    let dir = repo().join("data/truth").join(name);
     let json: Value =
         serde_json::from_slice(&std::fs::read(dir.join("truth.json")).expect("truth.json"))
             .expect("truth.json parses");
@@ -427,7 +437,7 @@ fn em_energy(sol: &Solution) -> f64 {
     sol.energy
         .iter()
         .rev()
-        .find(|r| r.step == "color")
+        .find(|r| r.step == StepName::Color)
         .or(sol.energy.last())
         .map(|r| r.total)
         .unwrap_or(f64::NAN)
@@ -932,6 +942,183 @@ fn knob_steps(t: &Truth, out: &Path, json: &mut Value) -> Section {
             psor8.2,
             fmt_ms(psor8.3),
             lb_close
+        ),
+    }
+}
+
+// ---------------------------------------------------------------- knob 7: the α solver
+
+/// One whole solve with one α solver, scored against the truth and against PSOR's α.
+struct SolverPoint {
+    clip: &'static str,
+    solver: String,
+    point: SolvePoint,
+    /// RMSE between this solve's α and the default (PSOR) solve's.
+    rmse_vs_psor: f64,
+}
+
+fn knob_alpha_solver(out: &Path, json: &mut Value) -> Section {
+    eprintln!("knob 7: the α solver (PSOR against argmin's L-BFGS), whole solves");
+    let n = solve_runs();
+    let d = SolveSettings::default();
+    let iters: Vec<u32> = if quick() { vec![5] } else { vec![10, 20] };
+    let mut pts: Vec<SolverPoint> = Vec::new();
+    let mut groups: Vec<(String, Vec<usize>, Vec<String>)> = Vec::new();
+    for clip in ["sample-clip", "sample-clip-light"] {
+        let t = load_truth_of(clip);
+        let (_, psor_sol) = timed(1, || solve(&t.frames, &d, &NoProgress).expect("solve"));
+        let mut push = |solver: String, s: &SolveSettings| {
+            let (seconds, sol) = timed(n, || solve(&t.frames, s, &NoProgress).expect("solve"));
+            let point = SolvePoint {
+                label: format!("{clip}, {solver}"),
+                seconds,
+                energy: em_energy(&sol),
+                iterations: sol.iterations,
+                rmse: alpha_rmse(&sol.alpha, &t.alpha),
+                psnr: psnr(&sol.background, &t.background),
+            };
+            let rmse_vs_psor = alpha_rmse(&sol.alpha, &psor_sol.alpha);
+            eprintln!(
+                "  {}: {:.2} s, E {:.4}, α RMSE {:.4} (vs PSOR's α {:.4}), S {:.2} dB",
+                point.label, point.seconds, point.energy, point.rmse, rmse_vs_psor, point.psnr
+            );
+            pts.push(SolverPoint {
+                clip,
+                solver,
+                point,
+                rmse_vs_psor,
+            });
+            pts.len() - 1
+        };
+        let p0 = push(format!("PSOR, {} sweeps (default)", d.alpha_sweeps), &d);
+        groups.push((format!("{clip}: PSOR"), vec![p0], vec!["psor".into()]));
+        let mut lb = Vec::new();
+        for &k in &iters {
+            let s = SolveSettings {
+                alpha_solver: AlphaMethod::Lbfgs(Lbfgs {
+                    iterations: k,
+                    ..Lbfgs::DEFAULT
+                }),
+                ..d.clone()
+            };
+            let default = if k == Lbfgs::DEFAULT.iterations {
+                ", `--alpha-solver lbfgs`"
+            } else {
+                ""
+            };
+            lb.push(push(format!("L-BFGS, {k} iterations{default}"), &s));
+        }
+        groups.push((
+            format!("{clip}: L-BFGS"),
+            lb,
+            iters.iter().map(|k| format!("{k} it")).collect(),
+        ));
+    }
+    draw_plot(&Plot {
+        path: &out.join("alpha_solvers.png"),
+        title: "alpha solver: PSOR vs argmin L-BFGS, whole solves (both sample clips)".into(),
+        xlabel: "solve time (s)".into(),
+        ylabel: "alpha RMSE vs truth".into(),
+        logx: true,
+        logy: false,
+        series: groups
+            .iter()
+            .enumerate()
+            .map(|(i, (name, idx, labels))| Series {
+                label: name.clone(),
+                color: PALETTE[i % PALETTE.len()],
+                points: idx
+                    .iter()
+                    .map(|&j| (pts[j].point.seconds, pts[j].point.rmse))
+                    .collect(),
+                point_labels: labels.clone(),
+            })
+            .collect(),
+        default: Some((0, 0, "default".into())),
+    })
+    .expect("plot");
+    json["alpha_solver"] = Value::Array(
+        pts.iter()
+            .map(|p| {
+                json!({"clip": p.clip, "solver": p.solver, "iterations": p.point.iterations,
+                       "energy": p.point.energy, "alpha_rmse": p.point.rmse,
+                       "alpha_rmse_vs_psor": p.rmse_vs_psor,
+                       "background_psnr_db": p.point.psnr, "seconds": p.point.seconds})
+            })
+            .collect(),
+    );
+    let psor_of = |clip: &str| {
+        pts.iter()
+            .find(|p| p.clip == clip && p.solver.starts_with("PSOR"))
+            .expect("PSOR point")
+    };
+    let rows = pts
+        .iter()
+        .map(|p| {
+            let base = psor_of(p.clip);
+            vec![
+                p.clip.to_string(),
+                p.solver.clone(),
+                format!("{:.5}", p.point.energy),
+                format!("{:.4}", p.point.rmse),
+                format!("{:.4}", p.rmse_vs_psor),
+                format!("{:.2}", p.point.psnr),
+                format!("{:.2}", p.point.seconds),
+                format!("{:.1}×", p.point.seconds / base.point.seconds),
+            ]
+        })
+        .collect();
+    let lb_default = |clip: &str| {
+        pts.iter()
+            .filter(|p| p.clip == clip && !p.solver.starts_with("PSOR"))
+            .find(|p| p.solver.contains("--alpha-solver"))
+            .or_else(|| pts.iter().rfind(|p| p.clip == clip))
+            .expect("L-BFGS point")
+    };
+    let summary = ["sample-clip", "sample-clip-light"]
+        .iter()
+        .map(|c| {
+            let (a, b) = (psor_of(c), lb_default(c));
+            format!(
+                "on {c}, {} reaches α RMSE {:.4} and {:.2} dB against PSOR's {:.4} and {:.2} dB (its α within {:.4} RMSE of PSOR's), at {:.1}× PSOR's time ({:.2} s against {:.2} s)",
+                b.solver.split(',').next().unwrap_or("L-BFGS"),
+                b.point.rmse,
+                b.point.psnr,
+                a.point.rmse,
+                a.point.psnr,
+                b.rmse_vs_psor,
+                b.point.seconds / a.point.seconds,
+                b.point.seconds,
+                a.point.seconds
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    Section {
+        title: "7. The α solver: PSOR against argmin's L-BFGS".into(),
+        intro: format!(
+            "The whole solve (defaults otherwise, as the CLI runs it) with each α solver behind the `AlphaSolver` seam (`rainbake extract --alpha-solver psor|lbfgs`), on both sample clips (`data/sample-clip`, heavy rain, and `data/sample-clip-light`, 320×240×20 each), scored against `data/truth/`. L-BFGS is argmin's (More–Thuente line search, memory {}) on the box as a penalty of weight {:e}, result clamped; every α-step is warm-started, like PSOR's. \"α RMSE vs PSOR\" compares the two solves' α with each other. Time: median of {n} solves; measured on {} (the 2-core development box, 1-minute load {} when the section started). This section alone: `RAINBAKE_ACCURACY_MERGE=1 cargo bench --bench accuracy -- 7` (a few minutes), which replaces it here and leaves the others as they were measured.",
+            rainbake::bake::solve::LBFGS_MEMORY,
+            Lbfgs::DEFAULT.penalty,
+            machine(),
+            loadavg()
+        ),
+        header: [
+            "Clip",
+            "α solver",
+            "E (after last C-step)",
+            "α RMSE",
+            "α RMSE vs PSOR",
+            "Background PSNR (dB)",
+            "Seconds",
+            "Time / PSOR",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+        plots: vec!["accuracy/alpha_solvers.png".into()],
+        why: format!(
+            "PSOR stays the default: {summary}. Each PSOR sweep is an exact coordinate minimisation on the box in f32 with a 3×3 stencil, while each L-BFGS iteration evaluates the penalised q and its gradient in f64 at least once in its line search, and the penalty only approximates the box. L-BFGS is kept as a real, selectable second solver, to check PSOR against on new footage."
         ),
     }
 }
@@ -1551,6 +1738,52 @@ fn knob_window(ex: &Exact, out: &Path, json: &mut Value) -> Section {
     }
 }
 
+/// One section as markdown: title, intro, table, plots, the default's reason.
+fn section_md(s: &Section) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "## {}\n\n{}\n", s.title, s.intro);
+    md += &md_table(&s.header, &s.rows);
+    md.push('\n');
+    for p in &s.plots {
+        let _ = writeln!(md, "![{}]({p})\n", s.title);
+    }
+    let _ = writeln!(md, "**Why the default is where it is:** {}\n", s.why);
+    md
+}
+
+/// `doc` with the sections numbered as in `new` ("## N. …" up to the next "## ")
+/// replaced, or added in number order; the rest kept as it was.
+fn merge_sections(doc: &str, new: &[(usize, String)]) -> String {
+    let number = |chunk: &str| -> Option<usize> {
+        chunk
+            .strip_prefix("## ")?
+            .split('.')
+            .next()?
+            .trim()
+            .parse()
+            .ok()
+    };
+    let mut head = String::new();
+    let mut chunks: Vec<(usize, String)> = Vec::new();
+    for line in doc.split_inclusive('\n') {
+        if let Some(k) = number(line) {
+            chunks.push((k, String::new()));
+        }
+        match chunks.last_mut() {
+            Some((_, c)) => c.push_str(line),
+            None => head.push_str(line),
+        }
+    }
+    for (k, text) in new {
+        match chunks.iter_mut().find(|c| c.0 == *k) {
+            Some(c) => c.1 = text.clone(),
+            None => chunks.push((*k, text.clone())),
+        }
+    }
+    chunks.sort_by_key(|c| c.0);
+    head + &chunks.into_iter().map(|c| c.1).collect::<String>()
+}
+
 // ---------------------------------------------------------------- main
 
 fn machine() -> String {
@@ -1622,6 +1855,9 @@ fn main() {
             sections.push((6, knob_window(&ex, &out, &mut json)));
         }
     }
+    if want('7') {
+        sections.push((7, knob_alpha_solver(&out, &mut json)));
+    }
     if want('1') || want('2') {
         let t = load_truth();
         if want('1') {
@@ -1644,15 +1880,29 @@ fn main() {
     let _ = std::fs::create_dir_all(&target);
     let _ = std::fs::write(target.join("accuracy.json"), &text);
 
+    let merge = std::env::var("RAINBAKE_ACCURACY_MERGE").is_ok_and(|v| v == "1");
+    if only.is_some() && merge && !quick() {
+        let path = docs.join("accuracy.md");
+        let old = std::fs::read_to_string(&path).expect("docs/accuracy.md");
+        let new: Vec<(usize, String)> = sections.iter().map(|(k, s)| (*k, section_md(s))).collect();
+        std::fs::write(&path, merge_sections(&old, &new)).expect("docs/accuracy.md");
+        eprintln!(
+            "merged knob(s) {} into docs/accuracy.md",
+            only.unwrap_or_default()
+        );
+        return;
+    }
     if only.is_some() || quick() {
-        eprintln!("partial or quick run: docs/accuracy.md left as it is");
+        eprintln!(
+            "partial or quick run: docs/accuracy.md left as it is (RAINBAKE_ACCURACY_MERGE=1 merges a partial run's sections)"
+        );
         return;
     }
     let mut md = String::new();
     let _ = writeln!(md, "# What accuracy costs in time\n");
     let _ = writeln!(
         md,
-        "Regenerate everything here (tables, plots, the sentences' numbers) with one command:\n\n    cargo bench --bench accuracy\n\n(`benches/accuracy.rs`; release build; the plots go to `docs/accuracy/*.png`, the raw numbers to `$CARGO_TARGET_DIR/accuracy.json`.) Every point below was measured in that run; times are the median of {} runs unless a section says otherwise. On each plot the default is circled in red.\n",
+        "Regenerate everything here (tables, plots, the sentences' numbers) with one command:\n\n    cargo bench --bench accuracy\n\n(`benches/accuracy.rs`; release build; the plots go to `docs/accuracy/*.png`, the raw numbers to `$CARGO_TARGET_DIR/accuracy.json`; `RAINBAKE_ACCURACY_MERGE=1 cargo bench --bench accuracy -- 7` re-measures only the knobs named, here §7, and replaces their sections, which then say their own machine and load.) Every point below was measured in that run; times are the median of {} runs unless a section says otherwise. On each plot the default is circled in red.\n",
         runs()
     );
     let _ = writeln!(
@@ -1671,13 +1921,7 @@ fn main() {
         }
     );
     for (_, s) in &sections {
-        let _ = writeln!(md, "## {}\n\n{}\n", s.title, s.intro);
-        md += &md_table(&s.header, &s.rows);
-        md.push('\n');
-        for p in &s.plots {
-            let _ = writeln!(md, "![{}]({p})\n", s.title);
-        }
-        let _ = writeln!(md, "**Why the default is where it is:** {}\n", s.why);
+        md += &section_md(s);
     }
     std::fs::write(docs.join("accuracy.md"), md).expect("docs/accuracy.md");
     eprintln!("wrote docs/accuracy.md and docs/accuracy/*.png in {elapsed:.0} s");

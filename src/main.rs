@@ -107,10 +107,10 @@ struct ExtractArgs {
     #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
     noise: NoiseArg,
     /// How the α-step's box-constrained quadratic is solved. `psor` (default): projected
-    /// successive over-relaxation, exact coordinate steps on the box, a few sweeps per step.
-    /// `lbfgs`: argmin's L-BFGS with the box as a penalty, a measured alternative (its α
-    /// lands within ~0.002 RMSE of PSOR's on the sample clips) at about 10× the solve time
-    /// (docs/accuracy.md, "α solvers").
+    /// successive over-relaxation, exact coordinate steps on the box, 5 sweeps per step.
+    /// `lbfgs`: argmin's L-BFGS (10 iterations per step) with the box as a penalty, an
+    /// independent solver to check PSOR against; on the sample clips it takes about 9× the
+    /// solve time and leaves α 1.4–2.5× as far from the truth (docs/accuracy.md §7).
     #[arg(long, value_name = "psor|lbfgs", default_value_t = rainbake::bake::solve::SolveSettings::default().alpha_solver)]
     alpha_solver: rainbake::bake::solve::AlphaMethod,
     /// Solve the frames as they are, even when the camera drifts (by default a drift of half

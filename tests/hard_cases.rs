@@ -571,7 +571,7 @@ fn sh_single_very_bright_texel() {
 }
 
 // ---------------------------------------------------------------------------------------
-// The solver (src/bake/solve.rs, docs/math.md §1)
+// The solver (src/bake/solve/, docs/math.md §1)
 
 #[test]
 fn solver_exactly_four_frames() {

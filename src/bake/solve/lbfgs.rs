@@ -16,8 +16,8 @@ pub const LBFGS_MEMORY: usize = 7;
 
 /// L-BFGS with a bound penalty. Cost: each iteration evaluates q and ∇q (a pass over the
 /// frame each, in f64) once or more in its line search, and a unit of its progress costs
-/// far more than a PSOR sweep (docs/accuracy.md, "α solvers"); it is here as a measured
-/// alternative, not for speed.
+/// far more than a PSOR sweep: the whole solve takes about 9× as long (docs/accuracy.md
+/// §7). It is here as an independent second solver to check PSOR against, not for speed.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct Lbfgs {
@@ -29,9 +29,11 @@ pub struct Lbfgs {
 }
 
 impl Lbfgs {
-    /// 20 iterations per α-step (warm-started, like PSOR's sweeps), penalty 10⁴.
+    /// 10 iterations per α-step (warm-started, like PSOR's sweeps), penalty 10⁴: on the
+    /// sample clips 20 took twice the time and left α further from the truth
+    /// (docs/accuracy.md §7).
     pub const DEFAULT: Lbfgs = Lbfgs {
-        iterations: 20,
+        iterations: 10,
         penalty: 1e4,
     };
 }
@@ -97,11 +99,20 @@ fn outside(v: f64) -> f64 {
 impl CostFunction for Penalised<'_> {
     type Param = Array1<f64>;
     type Output = f64;
+    /// In f64 throughout, μ‖Gα‖² as αᵀ(GᵀG α), so that the cost agrees with the gradient to
+    /// f64 round-off: the line search compares costs that differ by far less than f32
+    /// rounding of α would move them near the minimiser.
     fn cost(&self, x: &Array1<f64>) -> Result<f64, Error> {
-        let a: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let xs = x.as_slice().expect("contiguous");
+        let mut gtg = vec![0.0; xs.len()];
+        self.p
+            .op
+            .apply_normal(xs, self.p.width, self.p.height, &mut gtg);
         let mut pen = 0.0;
         let mut exact = 0.0;
-        for (i, &v) in x.iter().enumerate() {
+        let mut smooth = 0.0;
+        for (i, &v) in xs.iter().enumerate() {
+            smooth += v * gtg[i];
             if self.p.is_held(i) {
                 continue;
             }
@@ -110,8 +121,7 @@ impl CostFunction for Penalised<'_> {
             let o = outside(v);
             pen += o * o;
         }
-        let smooth = self.p.mu * self.p.op.norm_sq(&a, self.p.width, self.p.height);
-        Ok(exact + smooth + self.penalty * pen)
+        Ok(exact + self.p.mu * smooth + self.penalty * pen)
     }
 }
 
