@@ -39,6 +39,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     set(&mut solve.mu, a.mu);
     set(&mut solve.sparsity, a.sparsity);
     solve.noise = a.noise.into();
+    solve.alpha_solver = a.alpha_solver;
     s.align = !a.no_align;
     set(&mut s.strokes.count, a.strokes);
     s.hfov_deg = a.hfov;

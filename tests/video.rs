@@ -164,7 +164,10 @@ fn extract_reads_a_video_and_its_frame_numbers() {
     let v = &m["source"]["video"];
     assert_eq!(v["codec"], "ffv1", "{v}");
     assert!(v["container"].as_str().unwrap().contains("matroska"), "{v}");
-    assert_eq!((v["first_frame"].as_u64(), v["last_frame"].as_u64()), (Some(4), Some(15)));
+    assert_eq!(
+        (v["first_frame"].as_u64(), v["last_frame"].as_u64()),
+        (Some(4), Some(15))
+    );
     assert_eq!(v["fps"].as_f64(), Some(24.0));
     assert_eq!(m["source"]["frames"][0], "frame_00004");
     // The same range of the folder (1-based names: frame_0005 … frame_0016 are video frames

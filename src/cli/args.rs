@@ -108,6 +108,13 @@ pub struct ExtractArgs {
     /// most pixels (the report's `noise_ratio` ≥ 2), then static.
     #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
     pub noise: NoiseArg,
+    /// How the α-step's box-constrained quadratic is solved. `psor` (default): projected
+    /// successive over-relaxation, exact coordinate steps on the box, 5 sweeps per step.
+    /// `lbfgs`: argmin's L-BFGS (10 iterations per step) with the box as a penalty, an
+    /// independent solver to check PSOR against; on the sample clips it takes about 9× the
+    /// solve time and leaves α 1.4–2.5× as far from the truth (docs/accuracy.md §7).
+    #[arg(long, value_name = "psor|lbfgs", default_value_t = rainbake::bake::solve::SolveSettings::default().alpha_solver)]
+    pub alpha_solver: rainbake::bake::solve::AlphaMethod,
     /// Solve the frames as they are, even when the camera drifts (by default a drift of half
     /// a pixel or more is measured by phase correlation and the frames are aligned
     /// onto the middle one; the report gives the shift of every frame).
