@@ -124,7 +124,7 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "N")]
     pub strokes: Option<usize>,
     /// Horizontal field of view of the camera, in degrees, for the plate environment.
-    #[arg(long, value_name = "DEG", default_value_t = 36.0)]
+    #[arg(long, value_name = "DEG", default_value_t = rainbake::bake::ExtractSettings::default().hfov_deg)]
     pub hfov: f64,
     /// Refractive index of the drops: one value, or three (R,G,B) for dispersion.
     #[arg(long, value_name = "P[,P,P]", value_parser = parse_ior)]
