@@ -18,8 +18,7 @@ use rainbake::light::optics::{TOTAL_ORDERS, power_sum, zonal_coefficients};
 use rainbake::light::sh::{sh_count, transfer_vector};
 use rainbake::light::{OpticsSettings, WATER_IOR, ZonalWindow};
 use rainbake::progress::NoProgress;
-use rainbake::runtime::cpu::Lighting;
-use rainbake::runtime::scene::Prt;
+use rainbake::runtime::lighting::{Lighting, Prt};
 use serde_json::{Value, json};
 use std::f64::consts::PI;
 use std::fmt::Write as _;
@@ -1140,7 +1139,7 @@ fn knob_bands(ex: &Exact, out: &Path, json: &mut Value) -> Section {
     Section {
         title: "3. SH bands".into(),
         intro: format!(
-            "Rain colour `C = Σ t_lm e_lm` (closed-form PRT, `runtime::cpu::Lighting`, no 0.7·B compensation) against the exact γ-φ integral `light::envmap::rain_color_exact` (1,024 γ nodes × 256 φ nodes, no SH) for {} view directions in two environments (a sky gradient, and the same with a 3° sun of radiance 40), 9 orders, no window. Error: mean over views of ‖C − C_exact‖ / ‖C_exact‖. Bake: `bake_light` (zonal coefficients + the 128² table), median of {n}. Shading: `Lighting::color` per drop over 40,000 random directions on one core (median of ≥ 9 passes), closed form (cost grows with bands²) and table (a colour-cube lookup, independent of bands).",
+            "Rain colour `C = Σ t_lm e_lm` (closed-form PRT, `runtime::lighting::Lighting`, no 0.7·B compensation) against the exact γ-φ integral `light::envmap::rain_color_exact` (1,024 γ nodes × 256 φ nodes, no SH) for {} view directions in two environments (a sky gradient, and the same with a 3° sun of radiance 40), 9 orders, no window. Error: mean over views of ‖C − C_exact‖ / ‖C_exact‖. Bake: `bake_light` (zonal coefficients + the 128² table), median of {n}. Shading: `Lighting::color` per drop over 40,000 random directions on one core (median of ≥ 9 passes), closed form (cost grows with bands²) and table (a colour-cube lookup, independent of bands).",
             ex.views.len()
         ),
         header: [

@@ -30,8 +30,8 @@ use rainbake::pack::manifest::{
     self, AtlasInfo, LightInfo, Manifest, RainInfo, Source, StrokeEntry,
 };
 use rainbake::pack::{Atlas, Pack};
-use rainbake::runtime::particles::Quad;
 use rainbake::runtime::scene::Scene;
+use rainbake::runtime::sim::Quad;
 use rainbake::runtime::{Device, Renderer};
 use std::path::Path;
 use std::time::Duration;
@@ -301,7 +301,7 @@ fn look_costs(
             .iter()
             .map(|r| {
                 let (q, _) = r.quads(0);
-                gpu.draw(&q, false).unwrap();
+                gpu.draw(&q).unwrap();
                 let px: f64 = q
                     .iter()
                     .map(|q| 2.0 * q.half[0] as f64 * (q.across[1] - q.across[0]) as f64)
@@ -319,7 +319,7 @@ fn look_costs(
                 let (q, _) = looks[j].quads(0);
                 cpu[j].push(ms_since(t));
                 let t = std::time::Instant::now();
-                gpu.draw(&q, false).unwrap();
+                gpu.draw(&q).unwrap();
                 gpu_ms[j].push(ms_since(t));
             }
         }
@@ -502,7 +502,11 @@ fn bench(c: &mut Criterion) {
             let time = |r: &mut Renderer, bare: bool| {
                 let gpu = r.gpu().unwrap();
                 let t = std::time::Instant::now();
-                gpu.draw(&quads, bare).unwrap();
+                if bare {
+                    gpu.draw_bare(&quads).unwrap();
+                } else {
+                    gpu.draw(&quads).unwrap();
+                }
                 t.elapsed().as_secs_f64() * 1e3
             };
             let (mut tt, mut tc, mut tb, mut rt, mut rc) = (vec![], vec![], vec![], vec![], vec![]);
@@ -560,7 +564,7 @@ fn bench(c: &mut Criterion) {
                  quads, the colour pass, the instanced stroke pass, submit to completion; no \
                  readback. The quads are the lowest-id visible particles of one scene \
                  (64 strokes of 16×64, the default 128² table, 4 bands).\n\
-                 - **Bare pipeline:** the same quads through `rain.wgsl`'s `vs_bare`/`fs_bare`: \
+                 - **Bare pipeline:** the same quads through `shaders/bare.wgsl`'s `vs_bare`/`fs_bare` (the `bench-bare` feature): \
                  the same vertex expansion and the same exact in-quad test, so the same \
                  pixels, but a constant colour, no colour pass and no texture or table read.\n\
                  - **How:** {rounds} interleaved rounds per count (table, closed form, bare, \
@@ -636,16 +640,16 @@ fn bench(c: &mut Criterion) {
         table.render_quads(&quads, &plate, None).unwrap();
         let gpu = table.gpu().unwrap();
         g.bench_with_input(BenchmarkId::new("rain_table", n), &quads, |b, q| {
-            b.iter(|| gpu.draw(q, false).unwrap())
+            b.iter(|| gpu.draw(q).unwrap())
         });
         g.bench_with_input(BenchmarkId::new("bare_quads", n), &quads, |b, q| {
-            b.iter(|| gpu.draw(q, true).unwrap())
+            b.iter(|| gpu.draw_bare(q).unwrap())
         });
         if n == 40_000 || (quick && n == 80_000) {
             closed.render_quads(&quads, &plate, None).unwrap();
             let gc = closed.gpu().unwrap();
             g.bench_with_input(BenchmarkId::new("rain_closed_form", n), &quads, |b, q| {
-                b.iter(|| gc.draw(q, false).unwrap())
+                b.iter(|| gc.draw(q).unwrap())
             });
             g.bench_with_input(
                 BenchmarkId::new("frame_with_readback", n),

@@ -24,6 +24,8 @@ export RAINBAKE_PYTHON="$root/.venv/bin/python"
 
 cargo fmt --check
 cargo clippy --all-targets --locked -- -D warnings
+# The benchmark's bare pipeline and benches/render.rs need the bench-bare feature.
+cargo clippy --all-targets --locked --features bench-bare -- -D warnings
 # Library, binary, integration and doc tests (benches are compiled by clippy above and
 # run with `cargo bench`).
 cargo test --locked

@@ -1,11 +1,12 @@
-// The rain stroke pass (docs/math.md §4, §6, §7). src/runtime/cpu.rs is its executable
-// specification: every function below has a twin there with the same arithmetic.
+// The rain stroke pass (docs/math.md §4, §6, §7). Its executable specification is the CPU
+// twin (src/runtime/passes/rain/twin.rs, src/runtime/sim/quad.rs, src/runtime/lighting.rs):
+// every function below has a twin there with the same arithmetic.
 //
 // A compute pass lights each drop once (cs_colors) into a buffer the stroke pass reads as
 // a second per-instance vertex input; then one instance per stroke quad (computed by
-// src/runtime/particles.rs), drawn far to near
+// src/runtime/sim/strokes.rs), drawn far to near
 // with premultiplied "over" blending into a transparent Rgba16Float rain layer (L, A); the
-// host composites it over the plate: out = L + (1 − A + c·A)·B (cpu.rs module doc).
+// host composites it over the plate: out = L + (1 − A + c·A)·B (passes/composite.rs doc).
 
 struct Params {
     size: vec2<f32>,        // target width, height in pixels
@@ -28,9 +29,9 @@ struct Params {
 // (face * (res + 2) + row + 1) * (res + 2) + col + 1, border texels holding the seam and
 // corner values TransferTable::lookup would compute, so the lookup needs no branches.
 @group(0) @binding(1) var<storage, read> table: array<vec4<f32>>;
-// Closed form: per coefficient k, the colour weights W_k (rgb, a unused); cpu.rs `Lighting`.
+// Closed form: per coefficient k, the colour weights W_k (rgb, a unused); runtime/lighting.rs `Lighting`.
 @group(0) @binding(2) var<storage, read> weights: array<vec4<f32>>;
-// The instance buffer read as floats: 14 per quad (particles.rs `Quad`), dir at 8..11.
+// The instance buffer read as floats: 14 per quad (sim/quad.rs `Quad`), dir at 8..11.
 @group(0) @binding(6) var<storage, read> quads_in: array<f32>;
 @group(0) @binding(7) var<storage, read_write> colors_out: array<vec4<f32>>;
 // Render stages.
@@ -38,7 +39,7 @@ struct Params {
 @group(0) @binding(5) var depth_map: texture_2d<f32>;
 
 // Set when the pipeline is built: true only when the scene asks for depth_clip and gives
-// a depth (passes/mod.rs Plan), so any other scene compiles no depth test at all.
+// a depth (passes/rain), so any other scene compiles no depth test at all.
 override HAS_DEPTH: bool = false;
 
 struct Instance {
@@ -49,7 +50,7 @@ struct Instance {
     @location(4) depth: f32,
     @location(5) dir: vec3<f32>,
     @location(6) cell: u32,
-    @location(8) across: vec2<f32>,      // the drawn offsets across the streak (particles.rs Quad)
+    @location(8) across: vec2<f32>,      // the drawn offsets across the streak (sim/quad.rs Quad)
 };
 
 struct VsOut {
@@ -60,7 +61,7 @@ struct VsOut {
     @location(2) @interpolate(flat) bounds: vec3<f32>,
     // Premultiplied by the stroke's α scale: (C·s, s); the fragment multiplies by the matte.
     @location(3) @interpolate(flat) color: vec4<f32>,
-    // The matte's texel coordinates as affine functions of (b, a), as cpu.rs quad_alpha
+    // The matte's texel coordinates as affine functions of (b, a), as sim/quad.rs quad_alpha
     // computes them (k_x, k_y, then the cell's origin x, y in the atlas).
     @location(4) @interpolate(flat) tex_map: vec4<f32>,
     @location(5) @interpolate(flat) depth: f32,
@@ -195,7 +196,8 @@ fn cs_colors(@builtin(global_invocation_id) gid: vec3<u32>) {
 const MARGIN: f32 = 0.125;
 
 // The quad of one stroke (corner vi of a 4-vertex strip), shared by the rain pass and the
-// bare benchmark pipeline so both cover exactly the same pixels.
+// bare benchmark pipeline (shaders/bare.wgsl, appended to this file with the bench-bare
+// feature) so both cover exactly the same pixels.
 fn stroke_quad(vi: u32, inst: Instance) -> VsOut {
     let sx = select(-1.0, 1.0, (vi & 1u) == 1u);
     let sy = select(-1.0, 1.0, (vi & 2u) == 2u);
@@ -232,7 +234,7 @@ fn vs_main(@builtin(vertex_index) vi: u32, inst: Instance, @location(7) color: v
 
 // ---- Fragment stage: matte, C' = C + c·B, depth test ----------------------------------
 
-// cpu.rs quad_alpha at the pixel centre: the in-quad test, then the matte bilinear
+// sim/quad.rs quad_alpha at the pixel centre: the in-quad test, then the matte bilinear
 // between texel centres, clamped to the cell. Each atlas texel holds its 2×2
 // neighbourhood, already clamped to the cell (gpu.rs gather_atlas), so the four taps are
 // one fetch.
@@ -263,25 +265,6 @@ fn fs_main(v: VsOut) -> @location(0) vec4<f32> {
     let bot = q.b * (1.0 - fx) + q.a * fx;
     // Premultiplied (α·C, α) with α = matte × scale; the blend adds (1 − α)·dst. A zero
     // matte writes nothing. The c·B of C' = C + c·B (docs/math.md §4) is added once per pixel
-    // in the host composite (cpu.rs module doc).
+    // in the host composite (passes/composite.rs doc).
     return (top * (1.0 - fy) + bot * fy) * v.color;
-}
-
-// ---- The benchmark's baseline: the same quads, a constant colour, no texture reads ------
-
-@fragment
-fn fs_bare(v: VsOut) -> @location(0) vec4<f32> {
-    let p = floor(v.pos.xy) + vec2<f32>(0.5);
-    let d = p - v.center;
-    let a = d.x * v.axis.x + d.y * v.axis.y;
-    let b = d.x * v.axis.y - d.y * v.axis.x;
-    if (abs(a) > v.bounds.x || b < v.bounds.y || b > v.bounds.z) {
-        discard;
-    }
-    return vec4<f32>(0.5, 0.5, 0.5, 0.5);
-}
-
-@vertex
-fn vs_bare(@builtin(vertex_index) vi: u32, inst: Instance) -> VsOut {
-    return stroke_quad(vi, inst);
 }

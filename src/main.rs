@@ -649,17 +649,7 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         (Format::Png, "png")
     };
     if a.plan {
-        let env_sh = if scene.lighting.env == "pack" {
-            pack.light.env_sh.clone()
-        } else {
-            // The fog colour's default needs the environment; the plan reads it as the
-            // renderer would.
-            let p = PathBuf::from(&scene.lighting.env);
-            let pano = rainbake::light::envmap::load_panorama(&p).map_err(input_failure)?;
-            rainbake::light::envmap::project_equirect(&pano, pack.light.optics.bands)
-        };
-        let (plan, _) =
-            rainbake::runtime::passes::Plan::build(&pack, &scene, &env_sh).map_err(rt)?;
+        let plan = rainbake::runtime::plan(&pack, &scene).map_err(rt)?;
         out(format_args!("{plan}"))?;
         return Ok(());
     }

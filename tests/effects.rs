@@ -8,9 +8,9 @@ use common::{gpu_renderer, gpu_wanted, psnr, repo, sample_frame_path};
 use ndarray::{Array2, Array3};
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
-use rainbake::runtime::particles::{self, Camera, Rain};
 use rainbake::runtime::passes::{self, PassId, Plan};
 use rainbake::runtime::scene::Scene;
+use rainbake::runtime::sim::{self as particles, Camera, Rain};
 use rainbake::runtime::{Device, Renderer};
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -403,7 +403,7 @@ fn the_fog_colour_defaults_to_the_environment_average() {
     let mut env = vec![[0.0f32; 3]; 16];
     let l = [0.3f32, 0.5, 0.7];
     env[0] = l.map(|v| v * (4.0 * std::f32::consts::PI).sqrt());
-    let spec = rainbake::runtime::scene::FogSpec {
+    let spec = rainbake::runtime::passes::fog::FogSpec {
         density: 1.0,
         color: None,
     };
@@ -690,7 +690,13 @@ fn splatter_mattes_missing_or_not_greyscale_are_named() {
     // The greyscale one alone is a good set.
     std::fs::remove_file(folder.join("b.png")).unwrap();
     let r = Renderer::new(&pack, &with_mattes(&folder), Device::Cpu).unwrap();
-    assert_eq!(r.effects().splatter.as_ref().unwrap().0.cells, 1);
+    assert_eq!(
+        r.pass::<passes::splatter::SplatterPass>()
+            .unwrap()
+            .field
+            .cells,
+        1
+    );
 }
 
 #[test]

@@ -14,8 +14,8 @@ use common::{angle_diff, gpu_renderer, psnr, rainbake, short_stroke_pack, synthe
 use ndarray::{Array2, Array3};
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
-use rainbake::runtime::particles::{self, Particle};
 use rainbake::runtime::scene::Scene;
+use rainbake::runtime::sim::{self as particles, Particle};
 use rainbake::runtime::{Device, Renderer};
 use std::path::Path;
 

@@ -7,8 +7,8 @@ use common::{gpu_renderer, psnr, rainbake, repo, sample_frame_path};
 use ndarray::Array3;
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
-use rainbake::runtime::particles::{self, Camera, Particle, StrokeShape};
 use rainbake::runtime::scene::Scene;
+use rainbake::runtime::sim::{self as particles, Camera, Particle, StrokeShape};
 use rainbake::runtime::{Device, Frame, Renderer};
 use std::path::Path;
 
@@ -541,7 +541,7 @@ fn thin_drops_keep_their_coverage_as_reduced_alpha() {
 #[test]
 fn the_gathered_atlas_holds_each_texels_neighbourhood_clamped_to_its_cell() {
     use rainbake::pack::Atlas;
-    use rainbake::runtime::gpu::gather_atlas;
+    use rainbake::runtime::passes::rain::gpu::gather_atlas;
     // Two 2×2 cells side by side: [1 2 | 5 6] over [3 4 | 7 8].
     let atlas = Atlas {
         cell_width: 2,
@@ -567,7 +567,7 @@ fn the_gathered_atlas_holds_each_texels_neighbourhood_clamped_to_its_cell() {
 #[test]
 fn quads_cropped_to_the_matte_support_lose_no_pixel() {
     use rainbake::pack::Atlas;
-    use rainbake::runtime::cpu::quad_alpha;
+    use rainbake::runtime::sim::quad_alpha;
     // One 16×4 cell lit in columns 5..=9: bilinear sampling reads columns ⌊col − ½⌋ and the
     // next, so the matte can be non-zero for col ∈ (4.5, 10.5).
     let m = ndarray::Array2::from_shape_fn(
@@ -603,7 +603,7 @@ fn quads_cropped_to_the_matte_support_lose_no_pixel() {
         full_area += (2.0 * q.half[1]) as f64;
         crop_area += (q.across[1] - q.across[0]) as f64;
         let (x0, x1, y0, y1) =
-            rainbake::runtime::cpu::quad_bounds(&full, s.camera.width, s.camera.height);
+            rainbake::runtime::sim::quad_bounds(&full, s.camera.width, s.camera.height);
         for y in y0..y1 {
             for x in x0..x1 {
                 let p = [x as f32 + 0.5, y as f32 + 0.5];

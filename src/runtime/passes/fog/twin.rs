@@ -11,11 +11,9 @@
 //! seen from the drop, not from the eye; the difference is α·T·(1 − T)·(F − B_behind),
 //! small for thin, faint strokes.)
 
-use crate::runtime::particles::Quad;
+use crate::runtime::sim::Quad;
 use ndarray::{Array2, Array3};
 
-/// The WGSL of the pass.
-pub const WGSL: &str = include_str!("../../../shaders/fog.wgsl");
 
 /// Depths at or above this mean "no surface" (the loader stores `f32::MAX`).
 pub const NO_SURFACE: f32 = 3.0e38;
@@ -34,7 +32,7 @@ pub struct Fog {
 
 impl Fog {
     /// The scene's fog; without a colour, the environment's average radiance e_00·Y_00.
-    pub fn from_spec(spec: &crate::runtime::scene::FogSpec, env_sh: &[[f32; 3]]) -> Fog {
+    pub fn from_spec(spec: &super::table::FogSpec, env_sh: &[[f32; 3]]) -> Fog {
         let e0 = env_sh.first().copied().unwrap_or([0.0; 3]);
         Fog {
             density: spec.density as f32,

@@ -7,8 +7,6 @@
 use ndarray::Array3;
 use std::sync::Arc;
 
-/// The WGSL of the pass.
-pub const WGSL: &str = include_str!("../../../shaders/darken.wgsl");
 
 /// The pass's settings.
 #[derive(Clone, Debug, PartialEq)]
@@ -118,7 +116,7 @@ impl Lut {
 
 impl Darken {
     pub fn from_spec(
-        spec: &crate::runtime::scene::DarkenSpec,
+        spec: &super::table::DarkenSpec,
         target: Option<Arc<HistogramTarget>>,
     ) -> Darken {
         Darken {

@@ -15,11 +15,13 @@
 //! with the same C' = C + c·B model. Both twins draw the splatters first, far to near,
 //! then the rain over them, into the one rain layer (passes/mod.rs, the order).
 
+use super::table::SplatterSpec;
 use crate::pack::Atlas;
-use crate::runtime::RuntimeError;
-use crate::runtime::particles::{Camera, Quad, Rain, apply, draw, uniform};
-use crate::runtime::scene::SplatterSpec;
+use crate::runtime::error::RuntimeError;
+use crate::runtime::passes::fog::NO_SURFACE;
+use crate::runtime::sim::{Camera, Quad, Rain, apply, draw, uniform};
 use ndarray::Array2;
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 /// Rain magnitude 1: 500 drops per m³ (Marshall–Palmer gives that near 3.5 mm/h over
@@ -35,14 +37,14 @@ pub const DEPTH_BIAS: f32 = 0.03;
 
 /// The built-in set (data/splatters, made by scripts/make_splatters.py).
 const BUILTIN: [&[u8]; 8] = [
-    include_bytes!("../../../data/splatters/splatter_01.png"),
-    include_bytes!("../../../data/splatters/splatter_02.png"),
-    include_bytes!("../../../data/splatters/splatter_03.png"),
-    include_bytes!("../../../data/splatters/splatter_04.png"),
-    include_bytes!("../../../data/splatters/splatter_05.png"),
-    include_bytes!("../../../data/splatters/splatter_06.png"),
-    include_bytes!("../../../data/splatters/splatter_07.png"),
-    include_bytes!("../../../data/splatters/splatter_08.png"),
+    include_bytes!("../../../../data/splatters/splatter_01.png"),
+    include_bytes!("../../../../data/splatters/splatter_02.png"),
+    include_bytes!("../../../../data/splatters/splatter_03.png"),
+    include_bytes!("../../../../data/splatters/splatter_04.png"),
+    include_bytes!("../../../../data/splatters/splatter_05.png"),
+    include_bytes!("../../../../data/splatters/splatter_06.png"),
+    include_bytes!("../../../../data/splatters/splatter_07.png"),
+    include_bytes!("../../../../data/splatters/splatter_08.png"),
 ];
 
 const KEY: &str = "effects.splatter.mattes";
@@ -54,15 +56,31 @@ fn bad(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
     }
 }
 
-fn decode(bytes: &[u8], path: &Path) -> Result<Array2<f32>, RuntimeError> {
-    let img = image::load_from_memory(bytes).map_err(|e| bad(path, format!("not a PNG: {e}")))?;
-    let (w, h) = (img.width() as usize, img.height() as usize);
+/// A matte's size, checked: 1 to 512 px a side.
+fn check_size(path: &Path, w: usize, h: usize) -> Result<(), RuntimeError> {
     if w == 0 || h == 0 || w > 512 || h > 512 {
         return Err(bad(
             path,
             format!("{w}×{h}: a matte must be 1 to 512 px a side"),
         ));
     }
+    Ok(())
+}
+
+fn not_grey(path: &Path, color: image::ColorType) -> RuntimeError {
+    bad(
+        path,
+        format!(
+            "not greyscale ({color:?}): a splatter matte is an 8- or 16-bit greyscale PNG \
+             (255 = opaque water)"
+        ),
+    )
+}
+
+fn decode(bytes: &[u8], path: &Path) -> Result<Array2<f32>, RuntimeError> {
+    let img = image::load_from_memory(bytes).map_err(|e| bad(path, format!("not a PNG: {e}")))?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    check_size(path, w, h)?;
     let v: Vec<f32> = match img {
         image::DynamicImage::ImageLuma8(g) => {
             g.into_raw().iter().map(|v| *v as f32 / 255.0).collect()
@@ -70,55 +88,88 @@ fn decode(bytes: &[u8], path: &Path) -> Result<Array2<f32>, RuntimeError> {
         image::DynamicImage::ImageLuma16(g) => {
             g.into_raw().iter().map(|v| *v as f32 / 65535.0).collect()
         }
-        other => {
-            return Err(bad(
-                path,
-                format!(
-                    "not greyscale ({:?}): a splatter matte is an 8- or 16-bit greyscale PNG \
-                     (255 = opaque water)",
-                    other.color()
-                ),
-            ));
-        }
+        other => return Err(not_grey(path, other.color())),
     };
     Ok(Array2::from_shape_vec((h, w), v).expect("decoded size"))
+}
+
+/// A matte's width and height from its header alone (no pixel decoded), with the checks
+/// [`decode`] makes of them: size and greyscale.
+fn header(bytes: &[u8], path: &Path) -> Result<(usize, usize), RuntimeError> {
+    use image::ImageDecoder;
+    let decoder = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| bad(path, format!("not a PNG: {e}")))?
+        .into_decoder()
+        .map_err(|e| bad(path, format!("not a PNG: {e}")))?;
+    let (w, h) = decoder.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    check_size(path, w, h)?;
+    match decoder.color_type() {
+        image::ColorType::L8 | image::ColorType::L16 => Ok((w, h)),
+        other => Err(not_grey(path, other)),
+    }
+}
+
+/// A matte's name and bytes.
+type Source = (PathBuf, Cow<'static, [u8]>);
+
+/// The mattes' names and bytes: the built-in set, or every `*.png` of `folder` (sorted by
+/// name).
+fn sources(folder: Option<&Path>) -> Result<Vec<Source>, RuntimeError> {
+    let Some(dir) = folder else {
+        return Ok(BUILTIN
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                let name = PathBuf::from(format!("<built-in splatter_{:02}.png>", i + 1));
+                (name, Cow::Borrowed(*b))
+            })
+            .collect());
+    };
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| bad(dir, format!("cannot read the folder: {e}")))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(bad(dir, "the folder holds no PNG mattes"));
+    }
+    files
+        .into_iter()
+        .map(|p| {
+            let bytes = crate::files::read_input(&p, 64 << 20)
+                .map_err(|e| bad(&p, format!("cannot read: {e}")))?;
+            Ok((p, Cow::Owned(bytes)))
+        })
+        .collect()
+}
+
+/// Columns of the splatter atlas.
+const COLUMNS: u32 = 8;
+
+/// The atlas [`load_set`] will make, from the mattes' headers: how many mattes, and the
+/// atlas's width and height in pixels (each cell as large as the largest matte).
+pub fn set_size(folder: Option<&Path>) -> Result<(u32, [u32; 2]), RuntimeError> {
+    let sizes: Vec<(usize, usize)> = sources(folder)?
+        .iter()
+        .map(|(p, b)| header(b, p))
+        .collect::<Result<_, _>>()?;
+    let cw = sizes.iter().map(|s| s.0).max().unwrap_or(1) as u32;
+    let ch = sizes.iter().map(|s| s.1).max().unwrap_or(1) as u32;
+    let rows = (sizes.len() as u32).div_ceil(COLUMNS).max(1);
+    Ok((sizes.len() as u32, [COLUMNS * cw, rows * ch]))
 }
 
 /// The splatter mattes as an atlas, and how many there are: the built-in set, or every
 /// `*.png` of `folder` (sorted by name), each centred in a cell as large as the largest.
 pub fn load_set(folder: Option<&Path>) -> Result<(Atlas, u32), RuntimeError> {
-    let mattes: Vec<Array2<f32>> = match folder {
-        None => BUILTIN
-            .iter()
-            .enumerate()
-            .map(|(i, b)| {
-                decode(
-                    b,
-                    &PathBuf::from(format!("<built-in splatter_{:02}.png>", i + 1)),
-                )
-            })
-            .collect::<Result<_, _>>()?,
-        Some(dir) => {
-            let entries = std::fs::read_dir(dir)
-                .map_err(|e| bad(dir, format!("cannot read the folder: {e}")))?;
-            let mut files: Vec<PathBuf> = entries
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
-                .collect();
-            files.sort();
-            if files.is_empty() {
-                return Err(bad(dir, "the folder holds no PNG mattes"));
-            }
-            files
-                .iter()
-                .map(|p| {
-                    let bytes = crate::files::read_input(p, 64 << 20)
-                        .map_err(|e| bad(p, format!("cannot read: {e}")))?;
-                    decode(&bytes, p)
-                })
-                .collect::<Result<_, _>>()?
-        }
-    };
+    let mattes: Vec<Array2<f32>> = sources(folder)?
+        .iter()
+        .map(|(p, b)| decode(b, p))
+        .collect::<Result<_, _>>()?;
     let cw = mattes.iter().map(|m| m.dim().1).max().unwrap_or(1);
     let ch = mattes.iter().map(|m| m.dim().0).max().unwrap_or(1);
     let centred: Vec<Array2<f32>> = mattes
@@ -136,7 +187,7 @@ pub fn load_set(folder: Option<&Path>) -> Result<(Atlas, u32), RuntimeError> {
         })
         .collect();
     Ok((
-        Atlas::from_mattes(&centred, cw as u32, ch as u32, 8),
+        Atlas::from_mattes(&centred, cw as u32, ch as u32, COLUMNS),
         centred.len() as u32,
     ))
 }
@@ -151,7 +202,7 @@ pub fn ground_height(depth: &Array2<f32>, camera: &Camera) -> Option<f64> {
     for y in (h - h / 4).min(h.saturating_sub(1))..h {
         for x in 0..w {
             let d = depth[[y, x]];
-            if d >= super::fog::NO_SURFACE {
+            if d >= NO_SURFACE {
                 continue;
             }
             let d = d as f64;
@@ -259,7 +310,7 @@ impl Splatters {
     /// culled (outside near/far, off screen, or covering less than [`MIN_COVERAGE`]). A
     /// splatter under a pixel across either way is drawn one pixel across with its α
     /// scaled by its true extent, so its coverage (α × area) is kept, as for thin strokes
-    /// (particles.rs `project`).
+    /// (`sim::strokes::project`).
     fn quad(&self, camera: &Camera, p: [f64; 3], cell: u32, alpha: f64) -> Option<Quad> {
         let r = 0.5 * self.size_m;
         let c = apply(&camera.to_camera, p);

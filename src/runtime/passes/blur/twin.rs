@@ -4,8 +4,6 @@
 
 use ndarray::Array3;
 
-/// The WGSL of the pass.
-pub const WGSL: &str = include_str!("../../../shaders/blur.wgsl");
 
 /// The pass's settings and its kernel.
 #[derive(Clone, Debug, PartialEq)]

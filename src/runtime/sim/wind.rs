@@ -1,6 +1,6 @@
 //! `[effects.wind]` (docs/math.md §6, the paper's §7 extension): a wind velocity added to every
 //! drop's fall, optionally gusting. It has no GPU resource and no pass of its own: it
-//! changes where the particles are ([`crate::runtime::particles::particle`]), so the
+//! changes where the particles are (`sim::drops::particle`), so the
 //! strokes tilt and stretch along the drop's velocity relative to the (static) camera.
 //!
 //! Gusts: the speed is multiplied by g(t) = 1 + gust · Σ_k a_k sin(ω_k t + φ_k) with
@@ -8,8 +8,11 @@
 //! phases come from the seed. The displacement ∫_0^t g is closed-form, so a drop's
 //! position at t needs no history (frame t renders the same alone or in a range).
 
-use crate::runtime::particles::{Camera, uniform};
-use crate::runtime::scene::{WindFrame, WindSpec};
+pub mod table;
+
+use super::camera::Camera;
+use super::random::uniform;
+use table::{WindFrame, WindSpec};
 
 /// Sinusoids in the gust signal.
 const GUSTS: usize = 3;

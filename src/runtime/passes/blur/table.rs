@@ -1,0 +1,34 @@
+//! `[effects.blur]`: the table (the pass is `passes/blur`).
+
+use crate::runtime::scene::table::{Context, Invalid, Table};
+use serde::Deserialize;
+
+/// Largest `effects.blur.sigma` (pixels): a kernel of 301 taps.
+pub const MAX_BLUR_SIGMA: f64 = 50.0;
+
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BlurSpec {
+    /// σ in pixels; the kernel radius is ⌈3σ⌉.
+    pub sigma: f64,
+}
+
+impl Table for BlurSpec {
+    fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
+        let bad = |k: &str, m: String| Err((k.to_string(), m));
+        let has_depth = ctx.has_depth;
+        let _ = has_depth;
+        let b = self;
+        if !(b.sigma.is_finite() && b.sigma > 0.0 && b.sigma <= MAX_BLUR_SIGMA)
+        {
+            return bad(
+                "effects.blur.sigma",
+                format!(
+                    "{}: must be above 0 and at most {MAX_BLUR_SIGMA} pixels",
+                    b.sigma
+                ),
+            );
+        }
+        Ok(())
+    }
+}

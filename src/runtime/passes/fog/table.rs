@@ -1,0 +1,50 @@
+//! `[effects.fog]`: the table (the pass is `passes/fog`).
+
+use crate::runtime::scene::table::{Context, Invalid, Table};
+use serde::Deserialize;
+
+#[derive(Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FogSpec {
+    /// ε in 1/m (the paper's 1.35–1.8 were in its own depth units).
+    pub density: f64,
+    /// Linear RGB; default the environment's average radiance e_00·Y_00.
+    #[serde(default)]
+    pub color: Option<[f32; 3]>,
+}
+
+impl Table for FogSpec {
+    const FIXED_ARRAYS: &'static [(&'static str, usize)] = &[("color", 3)];
+
+    fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
+        let bad = |k: &str, m: String| Err((k.to_string(), m));
+        let has_depth = ctx.has_depth;
+        let _ = has_depth;
+        let f = self;
+            if !(f.density.is_finite() && f.density >= 0.0 && f.density <= 1000.0) {
+                return bad(
+                    "effects.fog.density",
+                    format!(
+                        "{}: must be between 0 and 1000 per metre (not negative)",
+                        f.density
+                    ),
+                );
+            }
+            if let Some(c) = f.color
+                && c.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+            {
+                return bad(
+                    "effects.fog.color",
+                    format!("{c:?}: components must be finite and not negative"),
+                );
+            }
+            if !has_depth {
+                return bad(
+                    "effects.fog",
+                    "fog needs the plate's depth: add [depth] image = \"…\" or folder = \"…\""
+                        .into(),
+                );
+            }
+        Ok(())
+    }
+}
