@@ -13,7 +13,8 @@
 //! per frame at 20k, 40k and 80k strokes, against the default look (physical, pinhole):
 //! the CPU's draw list (`Renderer::quads`) and the GPU stroke pass drawing it.
 //!
-//! `cargo bench --bench render` first measures the Table-3 sweep and the bare-pipeline
+//! `cargo bench --bench render --features bench-bare` (the feature builds the bare
+//! pipeline; without it cargo skips this bench) first measures the Table-3 sweep and the bare-pipeline
 //! ratio, then the looks, in interleaved rounds (robust to this VM's drifting speed) and
 //! writes them, with the colour difference and the memory, to `docs/render.md`; then the
 //! criterion groups. RAINBAKE_BENCH_QUICK=1: a short sweep, no doc written;
@@ -557,7 +558,7 @@ fn bench(c: &mut Criterion) {
         if !quick {
             let doc = format!(
                 "# The runtime's frame time (generated)\n\n\
-                 Written by `cargo bench --bench render` (benches/render.rs); do not edit.\n\n\
+                 Written by `cargo bench --bench render --features bench-bare` (benches/render.rs); do not edit.\n\n\
                  - **Device:** {device}\n\
                  - **Machine:** {}; load average {load_before} before, {load_after} after\n\
                  - **What is timed:** one frame's stroke pass at 640×480 — upload of the \

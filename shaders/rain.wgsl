@@ -236,7 +236,7 @@ fn vs_main(@builtin(vertex_index) vi: u32, inst: Instance, @location(7) color: v
 
 // sim/quad.rs quad_alpha at the pixel centre: the in-quad test, then the matte bilinear
 // between texel centres, clamped to the cell. Each atlas texel holds its 2×2
-// neighbourhood, already clamped to the cell (gpu.rs gather_atlas), so the four taps are
+// neighbourhood, already clamped to the cell (passes/rain/gpu.rs gather_atlas), so the four taps are
 // one fetch.
 @fragment
 fn fs_main(v: VsOut) -> @location(0) vec4<f32> {

@@ -780,6 +780,59 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
 }
 
 #[test]
+fn render_plan_reads_headers_and_decodes_no_pixel() {
+    // A depth PNG whose header is whole (320×240, 16-bit grey) but whose pixel data is cut
+    // off: the plan, which needs the depth only to know the splatters' ground will be
+    // found there, reads the header and succeeds; a render, which decodes it to find the
+    // ground, fails naming the file.
+    let dir = tempfile::tempdir().unwrap();
+    let pack_dir = dir.path().join("p.rainpack");
+    test_pack(8).save(&pack_dir).unwrap();
+    let s = parse(&base_text("", None));
+    let depth = dir.path().join("depth.png");
+    write_depth_png(&depth, &ground_depth(&s));
+    let bytes = std::fs::read(&depth).unwrap();
+    std::fs::write(&depth, &bytes[..bytes.len() / 3]).unwrap();
+    assert!(
+        image::ImageReader::open(&depth)
+            .unwrap()
+            .into_dimensions()
+            .is_ok()
+    );
+    assert!(image::open(&depth).is_err(), "the cut PNG still decodes");
+    let scene = dir.path().join("scene.toml");
+    let splatter = "[effects.splatter]\ndensity = 2.0\n";
+    std::fs::write(&scene, base_text(splatter, Some(&depth))).unwrap();
+    let run = |extra: &[&str], out: &str| {
+        let out = dir.path().join(out);
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "render".as_ref(),
+            pack_dir.as_os_str(),
+            "--scene".as_ref(),
+            scene.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        common::rainbake(&args)
+    };
+    let (code, stdout, err) = run(&["--plan"], "plan");
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains(". splatter"), "{stdout}");
+    assert!(stdout.contains("ground from the depth"), "{stdout}");
+    let (code, _, err) = run(&["--device", "cpu", "--frames", "0-0", "--quiet"], "frames");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("depth.png"), "{err}");
+    // A depth of the wrong size is found from its header alone, by the plan too.
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(32, 24)
+        .save(&depth)
+        .unwrap();
+    let (code, _, err) = run(&["--plan"], "plan");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("depth is 32×24"), "{err}");
+}
+
+#[test]
 fn darkening_towards_a_reference_matches_skimage_histogram_matching() {
     use rainbake::runtime::passes::darken::{Darken, HistogramTarget};
     use std::sync::Arc;
