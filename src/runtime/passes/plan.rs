@@ -68,71 +68,14 @@ impl Plan {
         entries.push(rain_pass.plan(riders));
         entries.push(composite::plan(scene.lighting.compensation));
         let fogged = passes.iter().any(|(_, p)| p.reads_depth());
-        let depth_use = match (scene.depth(), fx.depth_clip.is_some(), fogged) {
-            (Depth::None, _, _) => "none".to_string(),
-            (_, clip, fogged) => {
-                let mut uses = Vec::new();
-                if clip {
-                    uses.push("depth_clip");
-                }
-                if fogged {
-                    uses.push("fog");
-                }
-                if fx.splatter.as_ref().is_some_and(|s| s.height.is_none()) {
-                    uses.push("splatter ground (frame 0)");
-                }
-                if uses.is_empty() {
-                    "given but unused: no effect reads it (add [effects.depth_clip] to clip \
-                     the rain)"
-                        .to_string()
-                } else {
-                    uses.join(", ")
-                }
-            }
-        };
-        let drops_from = match (scene.rain.count, scene.rain.rate_mm_h) {
-            (None, Some(r)) => format!(
-                "Marshall–Palmer at {r} mm/h: {:.1} drops/m³ over {:.1} m³, diameters {:?} mm",
-                mp_density(r, scene.rain.diameter_mm),
-                rain.volume.size.iter().product::<f64>(),
-                scene.rain.diameter_mm
-            ),
-            (Some(_), _) => "rain.count".to_string(),
-            (None, None) => format!(
-                "the default count ({})",
-                crate::runtime::scene::DEFAULT_DROP_COUNT
-            ),
-        };
-        let lens = match camera.lens {
-            None => "pinhole (no camera.f_number): no depth of field is computed".to_string(),
-            Some(l) => format!(
-                "thin lens f = {:.1} mm at f/{}, focus {} m: circle of confusion {:.1} px at {} m, \
-                 {:.1} px at {} m",
-                l.focal_m * 1e3,
-                l.f_number,
-                l.focus_m,
-                l.coc_px(scene.rain.near),
-                scene.rain.near,
-                l.coc_px(scene.rain.far),
-                scene.rain.far
-            ),
-        };
-        let opacity = match camera.opacity {
-            Opacity::Physical => {
-                "physical: each stroke's ∫α = its drop's projected area π d²/4".to_string()
-            }
-            Opacity::Matte => {
-                "matte: the matte's own α (scaled below one pixel of width)".to_string()
-            }
-        } + &format!(", opacity_gain {}", camera.opacity_gain);
         Plan {
             width: w,
             height: h,
             drops: rain.count,
-            drops_from,
-            depth_use,
-            lens,
-            opacity,
+            drops_from: drops_from(scene, rain),
+            depth_use: depth_use(scene, fogged),
+            lens: lens(scene, camera),
+            opacity: opacity(camera),
             passes: entries,
         }
     }
@@ -153,6 +96,79 @@ impl Plan {
             .flat_map(|p| p.resources.iter().map(move |r| (p.id, r)))
             .collect()
     }
+}
+
+/// What the depth is used for, in words; `fogged`: a pass reads every frame's depth.
+fn depth_use(scene: &Scene, fogged: bool) -> String {
+    let fx = &scene.effects;
+    match (scene.depth(), fx.depth_clip.is_some(), fogged) {
+        (Depth::None, _, _) => "none".to_string(),
+        (_, clip, fogged) => {
+            let mut uses = Vec::new();
+            if clip {
+                uses.push("depth_clip");
+            }
+            if fogged {
+                uses.push("fog");
+            }
+            if fx.splatter.as_ref().is_some_and(|s| s.height.is_none()) {
+                uses.push("splatter ground (frame 0)");
+            }
+            if uses.is_empty() {
+                "given but unused: no effect reads it (add [effects.depth_clip] to clip \
+                 the rain)"
+                    .to_string()
+            } else {
+                uses.join(", ")
+            }
+        }
+    }
+}
+
+/// How the drop count came about.
+fn drops_from(scene: &Scene, rain: &Rain) -> String {
+    match (scene.rain.count, scene.rain.rate_mm_h) {
+        (None, Some(r)) => format!(
+            "Marshall–Palmer at {r} mm/h: {:.1} drops/m³ over {:.1} m³, diameters {:?} mm",
+            mp_density(r, scene.rain.diameter_mm),
+            rain.volume.size.iter().product::<f64>(),
+            scene.rain.diameter_mm
+        ),
+        (Some(_), _) => "rain.count".to_string(),
+        (None, None) => format!(
+            "the default count ({})",
+            crate::runtime::scene::DEFAULT_DROP_COUNT
+        ),
+    }
+}
+
+/// The lens in words: a pinhole, or depth of field's thin lens and its blur at near and far.
+fn lens(scene: &Scene, camera: &Camera) -> String {
+    match camera.lens {
+        None => "pinhole (no camera.f_number): no depth of field is computed".to_string(),
+        Some(l) => format!(
+            "thin lens f = {:.1} mm at f/{}, focus {} m: circle of confusion {:.1} px at {} m, \
+             {:.1} px at {} m",
+            l.focal_m * 1e3,
+            l.f_number,
+            l.focus_m,
+            l.coc_px(scene.rain.near),
+            scene.rain.near,
+            l.coc_px(scene.rain.far),
+            scene.rain.far
+        ),
+    }
+}
+
+/// The strokes' opacity rule in words.
+fn opacity(camera: &Camera) -> String {
+    let rule = match camera.opacity {
+        Opacity::Physical => {
+            "physical: each stroke's ∫α = its drop's projected area π d²/4".to_string()
+        }
+        Opacity::Matte => "matte: the matte's own α (scaled below one pixel of width)".to_string(),
+    };
+    format!("{rule}, opacity_gain {}", camera.opacity_gain)
 }
 
 impl fmt::Display for Plan {
