@@ -8,9 +8,9 @@ use common::{gpu_renderer, gpu_wanted, psnr, repo, sample_frame_path};
 use ndarray::{Array2, Array3};
 use rainbake::light::{OpticsSettings, ZonalWindow};
 use rainbake::pack::Pack;
-use rainbake::runtime::particles::{self, Camera, Rain};
 use rainbake::runtime::passes::{self, PassId, Plan};
 use rainbake::runtime::scene::Scene;
+use rainbake::runtime::sim::{self as particles, Camera, Rain};
 use rainbake::runtime::{Device, Renderer};
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -403,7 +403,7 @@ fn the_fog_colour_defaults_to_the_environment_average() {
     let mut env = vec![[0.0f32; 3]; 16];
     let l = [0.3f32, 0.5, 0.7];
     env[0] = l.map(|v| v * (4.0 * std::f32::consts::PI).sqrt());
-    let spec = rainbake::runtime::scene::FogSpec {
+    let spec = rainbake::runtime::passes::fog::FogSpec {
         density: 1.0,
         color: None,
     };
@@ -690,7 +690,13 @@ fn splatter_mattes_missing_or_not_greyscale_are_named() {
     // The greyscale one alone is a good set.
     std::fs::remove_file(folder.join("b.png")).unwrap();
     let r = Renderer::new(&pack, &with_mattes(&folder), Device::Cpu).unwrap();
-    assert_eq!(r.effects().splatter.as_ref().unwrap().0.cells, 1);
+    assert_eq!(
+        r.pass::<passes::splatter::SplatterPass>()
+            .unwrap()
+            .field
+            .cells,
+        1
+    );
 }
 
 #[test]
@@ -771,6 +777,59 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
     for w in order.windows(2) {
         assert!(pos(&all, w[0]) < pos(&all, w[1]), "{all}");
     }
+}
+
+#[test]
+fn render_plan_reads_headers_and_decodes_no_pixel() {
+    // A depth PNG whose header is whole (320×240, 16-bit grey) but whose pixel data is cut
+    // off: the plan, which needs the depth only to know the splatters' ground will be
+    // found there, reads the header and succeeds; a render, which decodes it to find the
+    // ground, fails naming the file.
+    let dir = tempfile::tempdir().unwrap();
+    let pack_dir = dir.path().join("p.rainpack");
+    test_pack(8).save(&pack_dir).unwrap();
+    let s = parse(&base_text("", None));
+    let depth = dir.path().join("depth.png");
+    write_depth_png(&depth, &ground_depth(&s));
+    let bytes = std::fs::read(&depth).unwrap();
+    std::fs::write(&depth, &bytes[..bytes.len() / 3]).unwrap();
+    assert!(
+        image::ImageReader::open(&depth)
+            .unwrap()
+            .into_dimensions()
+            .is_ok()
+    );
+    assert!(image::open(&depth).is_err(), "the cut PNG still decodes");
+    let scene = dir.path().join("scene.toml");
+    let splatter = "[effects.splatter]\ndensity = 2.0\n";
+    std::fs::write(&scene, base_text(splatter, Some(&depth))).unwrap();
+    let run = |extra: &[&str], out: &str| {
+        let out = dir.path().join(out);
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "render".as_ref(),
+            pack_dir.as_os_str(),
+            "--scene".as_ref(),
+            scene.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        common::rainbake(&args)
+    };
+    let (code, stdout, err) = run(&["--plan"], "plan");
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains(". splatter"), "{stdout}");
+    assert!(stdout.contains("ground from the depth"), "{stdout}");
+    let (code, _, err) = run(&["--device", "cpu", "--frames", "0-0", "--quiet"], "frames");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("depth.png"), "{err}");
+    // A depth of the wrong size is found from its header alone, by the plan too.
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(32, 24)
+        .save(&depth)
+        .unwrap();
+    let (code, _, err) = run(&["--plan"], "plan");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("depth is 32×24"), "{err}");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! `frame10`), a frame range in the numbers the names carry, every header read before any
 //! pixel is decoded.
 
-use super::{ClipError, FrameRange, FrameSource, LoadOptions, hex};
+use super::source::{ClipError, FrameRange, FrameSource, LoadOptions, hex};
 use crate::imageio::{self, DecodeLimits, Encoding, ImageIoError};
 use ndarray::Array3;
 use sha2::{Digest, Sha256};
@@ -74,7 +74,7 @@ pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError
         Ok(m) if m.is_dir() => None,
         Ok(m) if m.is_file() => Some(format!(
             "it is a regular file; footage is a folder of frames or a video file ({})",
-            super::VIDEO_EXTENSIONS
+            super::video::VIDEO_EXTENSIONS
                 .iter()
                 .take(6)
                 .map(|e| format!(".{e}"))

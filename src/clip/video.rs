@@ -10,7 +10,7 @@
 //! image files are read) with the sRGB curve; a linear stream is kept linear.
 //! Frame numbers count from 0, as ffmpeg numbers them; `--frames A-B` selects in them.
 
-use super::{ClipError, FrameSource, LoadOptions};
+use super::source::{ClipError, FrameSource, LoadOptions, hex};
 use crate::imageio::{DecodeLimits, Encoding, ImageIoError};
 use crate::progress::Progress;
 use ndarray::Array3;
@@ -473,6 +473,6 @@ impl FrameSource for VideoSource {
         }
         hasher.update(self.first.to_le_bytes());
         hasher.update(self.last.to_le_bytes());
-        Ok(super::hex(&hasher.finalize()))
+        Ok(hex(&hasher.finalize()))
     }
 }

@@ -85,16 +85,7 @@ fn load(job: &RenderJob) -> Result<(Pack, Scene), Failure> {
 pub fn plan(job: &RenderJob) -> Result<String, Failure> {
     let (pack, scene) = load(job)?;
     check_paths(job, &scene)?;
-    let env_sh = if scene.lighting.env == "pack" {
-        pack.light.env_sh.clone()
-    } else {
-        // The fog colour's default needs the environment; the plan reads it as the
-        // renderer would.
-        let p = PathBuf::from(&scene.lighting.env);
-        let pano = crate::light::envmap::load_panorama(&p).map_err(Failure::input)?;
-        crate::light::envmap::project_equirect(&pano, pack.light.optics.bands)
-    };
-    let (plan, _) = crate::runtime::passes::Plan::build(&pack, &scene, &env_sh)?;
+    let plan = crate::runtime::plan(&pack, &scene)?;
     Ok(plan.to_string())
 }
 
