@@ -261,3 +261,73 @@ fn a_damaged_video_or_a_missing_ffmpeg_is_a_clear_error() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+#[test]
+fn a_video_plate_renders_like_the_folder_it_was_made_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let video = dir.path().join("plate.mkv");
+    encode_sample(&video, &["-c:v", "ffv1", "-pix_fmt", "bgr0"]);
+    let mut env = vec![[0.0f32; 3]; 16];
+    env[0] = [1.5, 1.5, 1.5];
+    let optics = rainbake::light::OpticsSettings {
+        table_resolution: 16,
+        ..Default::default()
+    };
+    let pack = dir.path().join("p.rainpack");
+    common::synthetic_pack(8, env, optics).save(&pack).unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "[camera]\nwidth = 320\nheight = 240\nhfov_deg = 36\n[rain]\ncount = 3000\n[plate]\ncolor = [0.1, 0.1, 0.1]\n",
+    )
+    .unwrap();
+    let render = |plate: &Path, out: &str| {
+        let out = dir.path().join(out);
+        let (code, _, err) = rainbake(&[
+            "render".as_ref(),
+            pack.as_os_str(),
+            "--scene".as_ref(),
+            scene.as_os_str(),
+            "--plate".as_ref(),
+            plate.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--device".as_ref(),
+            "cpu".as_ref(),
+            "--frames".as_ref(),
+            "17-19".as_ref(),
+            "-q".as_ref(),
+        ]);
+        assert_eq!(code, 0, "{err}");
+        out
+    };
+    let (a, b) = (
+        render(&video, "from_video"),
+        render(&sample_clip(), "from_folder"),
+    );
+    for k in 17..=19 {
+        let name = format!("frame_{k:05}.png");
+        assert_eq!(
+            std::fs::read(a.join(&name)).unwrap(),
+            std::fs::read(b.join(&name)).unwrap(),
+            "{name}"
+        );
+    }
+    // The plate's 20 frames are its limit, for a video as for a folder.
+    let (code, _, err) = rainbake(&[
+        "render".as_ref(),
+        pack.as_os_str(),
+        "--scene".as_ref(),
+        scene.as_os_str(),
+        "--plate".as_ref(),
+        video.as_os_str(),
+        "--out".as_ref(),
+        dir.path().join("x").as_os_str(),
+        "--device".as_ref(),
+        "cpu".as_ref(),
+        "--frames".as_ref(),
+        "18-20".as_ref(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("20 frames"), "{err}");
+}

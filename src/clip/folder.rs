@@ -186,6 +186,11 @@ impl FolderSource {
         if let Some(range) = options.range {
             frames = select_range(dir, frames, range)?;
         }
+        if frames.is_empty() && min_frames <= 1 {
+            return Err(ClipError::Empty {
+                dir: dir.to_path_buf(),
+            });
+        }
         if frames.len() < min_frames.max(1) {
             return Err(ClipError::TooFewFrames {
                 dir: dir.to_path_buf(),

@@ -24,6 +24,8 @@ pub enum ClipError {
         "{dir}: {count} frame(s) found; at least {MIN_FRAMES} are needed (\"S and α can be solved as long as the video has more than three frames\")"
     )]
     TooFewFrames { dir: PathBuf, count: usize },
+    #[error("{dir}: holds no image files (PNG, JPEG, TIFF, EXR)")]
+    Empty { dir: PathBuf },
     #[error("{path}: frame is {}×{}, but the clip's first frame is {}×{}", got.0, got.1, expected.0, expected.1)]
     SizeMismatch {
         path: PathBuf,

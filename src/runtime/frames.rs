@@ -2,6 +2,7 @@
 //! colour), read frame by frame; depth images as metres; and the rendered frame written
 //! as PNG or EXR.
 
+use crate::clip::{FrameSource, LoadOptions};
 use crate::imageio::{DecodeLimits, Encoding};
 use crate::runtime::error::{RuntimeError, input, list_folder};
 use crate::runtime::scene::{Depth, Plate};
@@ -26,10 +27,9 @@ pub struct Frame {
 }
 
 pub enum PlateFrames {
-    Folder {
-        dir: PathBuf,
-        files: Vec<PathBuf>,
-    },
+    /// Footage: a folder of frames or a video, read through the same sources as a clip
+    /// (`crate::clip::open`).
+    Footage(Box<dyn FrameSource>),
     /// One image for every frame; `count` is only the default range's length.
     Still {
         file: PathBuf,
@@ -52,32 +52,33 @@ impl PlateFrames {
     /// range), a folder of frames, or a colour.
     pub fn new(plate: Plate, count: Option<u64>) -> Result<PlateFrames, RuntimeError> {
         Ok(match plate {
-            Plate::Frames(file) if file.is_file() => PlateFrames::Still {
-                file,
-                count: count.unwrap_or(1).max(1),
-            },
-            Plate::Frames(dir) => {
-                let files = list_folder(&dir)?;
-                PlateFrames::Folder { dir, files }
+            Plate::Frames(file) if file.is_file() && !crate::clip::is_video(&file) => {
+                PlateFrames::Still {
+                    file,
+                    count: count.unwrap_or(1).max(1),
+                }
             }
+            Plate::Frames(path) => PlateFrames::Footage(
+                crate::clip::open(&path, &LoadOptions::default()).map_err(|e| input(&path, e))?,
+            ),
             Plate::Color { rgb, count } => PlateFrames::Color { rgb, count },
         })
     }
 
-    /// Frames rendered by default: a folder's file count, or a still image's or solid
+    /// Frames rendered by default: the footage's frame count, or a still image's or solid
     /// colour's `plate.count` (default 1).
     pub fn count(&self) -> u64 {
         match self {
-            PlateFrames::Folder { files, .. } => files.len() as u64,
+            PlateFrames::Footage(source) => source.len() as u64,
             PlateFrames::Still { count, .. } | PlateFrames::Color { count, .. } => *count,
         }
     }
 
-    /// The last frame the plate can serve plus one: a folder's file count, or `None` for
-    /// a still image or a colour, which serve any frame.
+    /// The last frame the plate can serve plus one: the footage's frame count, or `None`
+    /// for a still image or a colour, which serve any frame.
     pub fn limit(&self) -> Option<u64> {
         match self {
-            PlateFrames::Folder { files, .. } => Some(files.len() as u64),
+            PlateFrames::Footage(source) => Some(source.len() as u64),
             _ => None,
         }
     }
@@ -92,9 +93,7 @@ impl PlateFrames {
                 message: format!("the plate has {n} frames (0 to {})", n.saturating_sub(1)),
             });
         }
-        let read = |path: &Path, what: &str| {
-            let img = crate::imageio::read_rgb(path, Encoding::Linear, DecodeLimits::default())
-                .map_err(|e| input(path, e))?;
+        let check = |img: Array3<f32>, path: &Path, what: &str| {
             let (ih, iw, _) = img.dim();
             if (iw, ih) != (w, h) {
                 return Err(input(
@@ -105,14 +104,26 @@ impl PlateFrames {
             Ok(img)
         };
         match self {
-            PlateFrames::Still { file, .. } => read(file, "image"),
+            PlateFrames::Still { file, .. } => check(
+                crate::imageio::read_rgb(file, Encoding::Linear, DecodeLimits::default())
+                    .map_err(|e| input(file, e))?,
+                file,
+                "image",
+            ),
             PlateFrames::Color { rgb, .. } => {
                 Ok(Array3::from_shape_fn((h, w, 3), |(_, _, c)| rgb[c]))
             }
-            PlateFrames::Folder { dir, files } => read(
-                &files[index as usize],
-                &format!("frame (folder {})", dir.display()),
-            ),
+            PlateFrames::Footage(source) => {
+                let path = source.frame_path(index as usize);
+                let img = source
+                    .read(index as usize, Encoding::Linear, DecodeLimits::default())
+                    .map_err(|e| input(&path, e))?;
+                check(
+                    img,
+                    &path,
+                    &format!("frame (of {})", source.origin().display()),
+                )
+            }
         }
     }
 }
