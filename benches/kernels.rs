@@ -13,6 +13,7 @@ use ndarray::{Array2, Array3, ArrayD, Axis, IxDyn};
 use rainbake::bake::direction::DirectionFinder;
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::strokes;
+use rainbake::imageops::{morphology, rotation};
 use rustfft::num_complex::Complex32;
 use rustfft::{Fft, FftPlanner};
 use std::hint::black_box;
@@ -135,10 +136,10 @@ fn kernels(c: &mut Criterion) {
     for (rx, ry) in [(0usize, 2usize), (3, 3)] {
         let (kw, kh) = (2 * rx + 1, 2 * ry + 1);
         g.bench_function(format!("erode_{kw}x{kh}"), |b| {
-            b.iter(|| strokes::erode(black_box(&image), rx, ry))
+            b.iter(|| morphology::erode(black_box(&image), rx, ry))
         });
         g.bench_function(format!("dilate_{kw}x{kh}"), |b| {
-            b.iter(|| strokes::dilate(black_box(&image), rx, ry))
+            b.iter(|| morphology::dilate(black_box(&image), rx, ry))
         });
     }
     g.bench_function("vblur_sigma1.5", |b| {
@@ -155,7 +156,7 @@ fn kernels(c: &mut Criterion) {
         })
     });
     g.bench_function("rotate_12deg", |b| {
-        b.iter(|| strokes::rotate(black_box(&image), 12.0))
+        b.iter(|| rotation::rotate(black_box(&image), 12.0))
     });
     let mut finder = DirectionFinder::new(w, h);
     g.bench_function(format!("direction_{w}x{h}"), |b| {

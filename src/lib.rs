@@ -11,6 +11,7 @@ pub mod budget;
 pub mod clip;
 pub mod files;
 pub mod imageio;
+pub mod imageops;
 pub mod light;
 pub mod pack;
 pub mod progress;

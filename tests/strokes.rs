@@ -1,4 +1,5 @@
-//! Stroke extraction (src/bake/strokes.rs) against OpenCV / scikit-image references
+//! Stroke extraction (src/bake/strokes/) and the image operations it composes
+//! (src/imageops/) against OpenCV / scikit-image references
 //! (scripts/ref_morph.py, run with the venv's Python) and against synthetic α fields whose
 //! streaks are drawn here with known geometry.
 
@@ -9,9 +10,12 @@ use std::process::Command;
 
 use ndarray::Array2;
 use rainbake::bake::strokes::{
-    Rotation, StrokeSettings, Verdict, blur_radius, dilate, erode, extract_strokes,
-    frame_candidates, label_components, remove_static_alpha, rotate, stroke_at, vertical_blur,
+    StrokeSettings, Verdict, extract_strokes, frame_candidates, remove_static_alpha, stroke_at,
 };
+use rainbake::imageops::label::label_components;
+use rainbake::imageops::morphology::{dilate, erode};
+use rainbake::imageops::rotation::{Rotation, rotate};
+use rainbake::imageops::{Border, gaussian};
 use rainbake::progress::{CollectNotes, NoProgress};
 
 // ---------------------------------------------------------------------------------------
@@ -235,8 +239,8 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
         (1, 9, 1.0),
     ] {
         let a = noise(h, w, 5);
-        let ours = vertical_blur(&a, sigma);
-        let r = blur_radius(sigma);
+        let ours = gaussian::vertical_blur(&a, sigma, Border::Reflect101);
+        let r = gaussian::radius(sigma);
         assert_eq!(r, (3.0 * sigma).ceil() as usize);
         let theirs = reference("vblur", &a, &[sigma.to_string(), r.to_string()]);
         let (worst, _) = max_abs_diff_where(&ours, &theirs, |_, _| true);

@@ -7,10 +7,10 @@
 //! | test | rainbake | reference | tolerance (why) |
 //! |---|---|---|---|
 //! | `temporal_median_matches_numpy_median` | `bake::median::temporal_median` of the decoded clip | `numpy.median(axis=0)` | exact (both take (a + b)/2 of the same two f32) |
-//! | `erosion_and_dilation_match_cv2_and_skimage` | `strokes::erode`, `dilate` on a rotated α of the bake, the extractor's rectangle | `cv2.erode`/`cv2.dilate`, `skimage.morphology.erosion`/`dilation` | exact (min/max select values; no arithmetic) |
-//! | `vertical_blur_matches_cv2_gaussian_blur` | `strokes::vertical_blur` of the opened α | `cv2.GaussianBlur` (1, 2⌈3σ⌉+1) | 1e-5 (cv2 accumulates float32 with float32 weights: ~10 ulp at 1) |
-//! | `rotation_matches_cv2_and_skimage_on_the_interior` | `strokes::rotate` of α by the clip angle | `cv2.warpAffine` and skimage `warp` (order 1) | cv2: per pixel, (range of the 2×2 source cell)/32 + 1e-5 (it snaps source coordinates to 1/32 px, 1/64 px per axis); skimage 1e-5 (double-precision bilinear) |
-//! | `connected_components_match_skimage_label` | `strokes::label_components` of the thresholded α | `skimage.measure.label(connectivity=2)` | identical partition (a bijection between labels) |
+//! | `erosion_and_dilation_match_cv2_and_skimage` | `imageops::morphology::erode`, `dilate` on a rotated α of the bake, the extractor's rectangle | `cv2.erode`/`cv2.dilate`, `skimage.morphology.erosion`/`dilation` | exact (min/max select values; no arithmetic) |
+//! | `vertical_blur_matches_cv2_gaussian_blur` | `imageops::gaussian::vertical_blur` (border `strokes::BLUR_BORDER`) of the opened α | `cv2.GaussianBlur` (1, 2⌈3σ⌉+1) | 1e-5 (cv2 accumulates float32 with float32 weights: ~10 ulp at 1) |
+//! | `rotation_matches_cv2_and_skimage_on_the_interior` | `imageops::rotation::rotate` of α by the clip angle | `cv2.warpAffine` and skimage `warp` (order 1) | cv2: per pixel, (range of the 2×2 source cell)/32 + 1e-5 (it snaps source coordinates to 1/32 px, 1/64 px per axis); skimage 1e-5 (double-precision bilinear) |
+//! | `connected_components_match_skimage_label` | `imageops::label::label_components` of the thresholded α | `skimage.measure.label(connectivity=2)` | identical partition (a bijection between labels) |
 //! | `direction_matches_a_numpy_fft_of_math_md_section_2` | the report's per-frame and clip angles | NumPy FFT of the `--alpha` mattes (docs/math.md §2) | 0.2° per frame (the reference's 0.5° grid refined on 0.001°, rainbake's Brent; both interpolate the same spectrum), 0.5° clip against truth |
 //! | `background_and_alpha_beat_the_median_baseline_by_skimage_metrics` | `--background`, `--alpha` | `skimage.metrics` PSNR / SSIM against `data/truth` | background ≥ median + 6 dB and higher SSIM; α RMSE below the per-pixel baseline's; rainbake's own PSNR equals skimage's to 1e-6 dB |
 //! | `environment_sh_matches_a_scipy_quadrature` | the pack's e_lm (clean plate → panorama → SH) | 4 × 4 Gauss–Legendre per texel with scipy's `sph_harm_y` | 5e-4 · e_00 (rainbake samples a texel at its centre in longitude, the reference integrates over it: for m up to ±3 they differ by ≤ (3Δλ)²/24 ≈ 2.3e-4 of each texel's weight) |
@@ -27,8 +27,12 @@ use common::{
 };
 use ndarray::{Array2, Array3};
 use rainbake::bake::median::temporal_median;
-use rainbake::bake::strokes::{self, Rotation, StrokeSettings};
+use rainbake::bake::strokes::{self, StrokeSettings};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
+use rainbake::imageops::gaussian;
+use rainbake::imageops::label::label_components;
+use rainbake::imageops::morphology::{dilate, erode};
+use rainbake::imageops::rotation::{Rotation, rotate};
 use rainbake::pack::Pack;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -149,7 +153,7 @@ fn p(path: &Path) -> &str {
 fn rotated_alpha(b: &Bake, k: usize) -> (Array2<f32>, f64) {
     let angle = b.report["direction_deg"].as_f64().unwrap();
     let stat = strokes::remove_static_alpha(&b.alpha).unwrap();
-    (strokes::rotate(&stat[k], angle), angle)
+    (rotate(&stat[k], angle), angle)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -193,7 +197,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
     let [ex, ey] = s.erode_radius;
     let [dx, dy] = s.dilate_radius;
     // The extractor's opening, stage by stage, each stage fed the same input as ours.
-    let eroded = strokes::erode(&a, ex, ey);
+    let eroded = erode(&a, ex, ey);
     let e_cv = b.root.join("erode_cv.npy");
     run_py(
         "scripts/ref_morph.py",
@@ -219,7 +223,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
             &dy.to_string(),
         ],
     );
-    let opened = strokes::dilate(&eroded, dx, dy);
+    let opened = dilate(&eroded, dx, dy);
     assert_eq!(opened, read_npy2(&d_cv), "dilate vs cv2.dilate");
     // skimage with the same rectangle (its reflect padding repeats pixels already inside the
     // window, so it ignores the outside as cv2 does).
@@ -241,7 +245,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
         "erode vs skimage.morphology.erosion"
     );
     assert_eq!(
-        strokes::dilate(&a, ex, ey),
+        dilate(&a, ex, ey),
         read_npy2(&d_sk),
         "dilate vs skimage.morphology.dilation"
     );
@@ -263,11 +267,11 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
     let (a, _) = rotated_alpha(b, 5);
     let [ex, ey] = s.erode_radius;
     let [dx, dy] = s.dilate_radius;
-    let opened = strokes::dilate(&strokes::erode(&a, ex, ey), dx, dy);
+    let opened = dilate(&erode(&a, ex, ey), dx, dy);
     let input = b.root.join("blur_in.npy");
     write_npy2(&input, &opened);
     let out = b.root.join("blur_cv.npy");
-    let r = strokes::blur_radius(s.blur_sigma);
+    let r = gaussian::radius(s.blur_sigma);
     run_py(
         "scripts/ref_morph.py",
         &[
@@ -278,7 +282,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
             &r.to_string(),
         ],
     );
-    let ours = strokes::vertical_blur(&opened, s.blur_sigma);
+    let ours = gaussian::vertical_blur(&opened, s.blur_sigma, strokes::BLUR_BORDER);
     let (worst, _) = max_abs_diff_where(&ours, &read_npy2(&out), |_, _| true);
     eprintln!(
         "vertical blur (σ = {}) vs cv2.GaussianBlur: max |Δ| = {worst:e}",
@@ -295,7 +299,7 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
     let a = &stat[7];
     let (h, w) = a.dim();
     let angle = b.report["direction_deg"].as_f64().unwrap();
-    let ours = strokes::rotate(a, angle);
+    let ours = rotate(a, angle);
     let rot = Rotation::new(h, w, angle);
     let (oh, ow) = rot.rotated_dim;
     let input = b.root.join("rot_in.npy");
@@ -360,12 +364,13 @@ fn connected_components_match_skimage_label() {
     let (a, _) = rotated_alpha(b, 9);
     let [ex, ey] = s.erode_radius;
     let [dx, dy] = s.dilate_radius;
-    let smooth = strokes::vertical_blur(
-        &strokes::dilate(&strokes::erode(&a, ex, ey), dx, dy),
+    let smooth = gaussian::vertical_blur(
+        &dilate(&erode(&a, ex, ey), dx, dy),
         s.blur_sigma,
+        strokes::BLUR_BORDER,
     );
     let mask = smooth.mapv(|v| v > s.threshold);
-    let (ours, n) = strokes::label_components(&mask);
+    let (ours, n) = label_components(&mask);
     let input = b.root.join("label_in.npy");
     write_npy2(&input, &mask.mapv(|m| if m { 1.0 } else { 0.0 }));
     let out = b.root.join("label_sk.npy");

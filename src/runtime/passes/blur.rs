@@ -2,7 +2,9 @@
 //! the CPU twin of `shaders/blur.wgsl`. Radius ⌈3σ⌉ (at least 1), weights
 //! exp(−k²/2σ²) normalised to sum 1, borders replicated (OpenCV's BORDER_REPLICATE).
 
-use ndarray::Array3;
+use ndarray::{Array3, Axis};
+
+use crate::imageops::{Border, gaussian};
 
 /// The WGSL of the pass.
 pub const WGSL: &str = include_str!("../../../shaders/blur.wgsl");
@@ -22,14 +24,13 @@ impl Blur {
     /// assert!((b.weights.iter().sum::<f32>() - 1.0).abs() < 1e-6);
     /// ```
     pub fn new(sigma: f64) -> Blur {
-        let r = ((3.0 * sigma).ceil() as i64).max(1);
-        let raw: Vec<f64> = (-r..=r)
-            .map(|k| (-((k * k) as f64) / (2.0 * sigma * sigma)).exp())
-            .collect();
-        let sum: f64 = raw.iter().sum();
+        let r = gaussian::radius(sigma).max(1);
         Blur {
             sigma,
-            weights: raw.iter().map(|w| (w / sum) as f32).collect(),
+            weights: gaussian::kernel(sigma, r)
+                .iter()
+                .map(|&w| w as f32)
+                .collect(),
         }
     }
 
@@ -37,41 +38,14 @@ impl Blur {
         self.weights.len() / 2
     }
 
-    /// Blurs a linear RGB plate `(h, w, 3)`: along x, then along y.
+    /// Blurs a linear RGB plate `(h, w, 3)`: along x, then along y, taps summed from −r to r
+    /// in f32 as the shader does.
     pub fn apply(&self, plate: &mut Array3<f32>) {
         let (h, w, _) = plate.dim();
         if h == 0 || w == 0 {
             return;
         }
-        let src = plate.as_standard_layout().into_owned();
-        let tmp = self.pass(src.as_slice().expect("standard layout"), w, h, true);
-        let out = self.pass(&tmp, w, h, false);
-        *plate = Array3::from_shape_vec((h, w, 3), out).expect("same shape");
-    }
-
-    /// One direction, taps summed from −r to r in f32 as the shader does.
-    fn pass(&self, src: &[f32], w: usize, h: usize, horizontal: bool) -> Vec<f32> {
-        use rayon::prelude::*;
-        let r = self.radius() as i64;
-        let mut dst = vec![0.0f32; w * h * 3];
-        dst.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
-            for x in 0..w {
-                let mut acc = [0.0f32; 3];
-                for k in -r..=r {
-                    let (sx, sy) = if horizontal {
-                        ((x as i64 + k).clamp(0, w as i64 - 1) as usize, y)
-                    } else {
-                        (x, (y as i64 + k).clamp(0, h as i64 - 1) as usize)
-                    };
-                    let j = (sy * w + sx) * 3;
-                    let wt = self.weights[(k + r) as usize];
-                    for c in 0..3 {
-                        acc[c] += wt * src[j + c];
-                    }
-                }
-                row[x * 3..x * 3 + 3].copy_from_slice(&acc);
-            }
-        });
-        dst
+        let tmp = gaussian::convolve_axis(plate.view(), &self.weights, Axis(1), Border::Replicate);
+        *plate = gaussian::convolve_axis(tmp.view(), &self.weights, Axis(0), Border::Replicate);
     }
 }

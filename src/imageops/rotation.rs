@@ -1,0 +1,210 @@
+//! Rotation about the image centre onto an expanded canvas, and the bilinear sample it
+//! interpolates with.
+
+use ndarray::{Array2, Axis};
+use rayon::prelude::*;
+
+use super::border::Border;
+
+/// The border rule of [`rotate`] and [`bilinear`]: a tap outside the image reads 0.
+pub const BORDER: Border = Border::Zero;
+
+/// Bilinear sample of `image` at (x, y) (pixel centres at integers), in f64, border rule
+/// [`BORDER`]: with (x₀, y₀) = (⌊x⌋, ⌊y⌋) and (f, g) the fractions,
+/// `((1−f)·a₀₀ + f·a₁₀)(1−g) + ((1−f)·a₀₁ + f·a₁₁)·g`.
+///
+/// ```
+/// use ndarray::array;
+/// use rainbake::imageops::rotation::bilinear;
+/// let a = array![[0.0f32, 1.0], [2.0, 3.0]];
+/// assert_eq!(bilinear(&a, 0.5, 0.5), 1.5);
+/// // Half a pixel past the right edge: half of a₁₀, half of an outside 0.
+/// assert_eq!(bilinear(&a, 1.5, 0.0), 0.5);
+/// ```
+pub fn bilinear(image: &Array2<f32>, x: f64, y: f64) -> f64 {
+    let (h, w) = image.dim();
+    let (xf, yf) = (x.floor(), y.floor());
+    let (fx, fy) = (x - xf, y - yf);
+    let (xi, yi) = (xf as i64, yf as i64);
+    let tap = |x: i64, y: i64| -> f64 {
+        match (BORDER.index(x, w), BORDER.index(y, h)) {
+            (Some(x), Some(y)) => image[[y, x]] as f64,
+            _ => 0.0,
+        }
+    };
+    let top = tap(xi, yi) * (1.0 - fx) + tap(xi + 1, yi) * fx;
+    let bottom = tap(xi, yi + 1) * (1.0 - fx) + tap(xi + 1, yi + 1) * fx;
+    top * (1.0 - fy) + bottom * fy
+}
+
+/// The exact geometry of [`rotate`]: the output canvas is expanded to hold the whole frame.
+///
+/// With c = cos θ, s = sin θ, source centre (cx, cy) = ((w−1)/2, (h−1)/2) and output centre
+/// (cx', cy') = ((W−1)/2, (H−1)/2), a source pixel (x, y) lands at
+/// `x' = c(x−cx) + s(y−cy) + cx'`, `y' = −s(x−cx) + c(y−cy) + cy'`, which maps
+/// D = (−sin θ, cos θ) to (0, 1). This is OpenCV's `getRotationMatrix2D(centre, θ, 1)`
+/// plus the centre shift. W = ⌈w|c| + h|s|⌉, H = ⌈w|s| + h|c|⌉.
+#[derive(Clone, Copy, Debug)]
+pub struct Rotation {
+    /// Angle used (non-finite angles become 0).
+    pub angle_deg: f64,
+    /// Source (height, width).
+    pub source_dim: (usize, usize),
+    /// Output (height, width).
+    pub rotated_dim: (usize, usize),
+    cos: f64,
+    sin: f64,
+    src_centre: (f64, f64),
+    dst_centre: (f64, f64),
+}
+
+impl Rotation {
+    /// Geometry for a `height × width` frame whose rain falls at `angle_deg`.
+    ///
+    /// ```
+    /// use rainbake::imageops::rotation::Rotation;
+    /// let r = Rotation::new(10, 20, 90.0);
+    /// assert_eq!(r.rotated_dim, (20, 10));
+    /// ```
+    pub fn new(height: usize, width: usize, angle_deg: f64) -> Rotation {
+        let angle_deg = if angle_deg.is_finite() {
+            angle_deg
+        } else {
+            0.0
+        };
+        let (sin, cos) = angle_deg.to_radians().sin_cos();
+        let (h, w) = (height as f64, width as f64);
+        // The epsilon keeps 90° (cos ≈ 6e-17) from growing the canvas by one pixel.
+        let out_w = if width == 0 || height == 0 {
+            0
+        } else {
+            ((w * cos.abs() + h * sin.abs() - 1e-6).ceil() as usize).max(1)
+        };
+        let out_h = if width == 0 || height == 0 {
+            0
+        } else {
+            ((w * sin.abs() + h * cos.abs() - 1e-6).ceil() as usize).max(1)
+        };
+        Rotation {
+            angle_deg,
+            source_dim: (height, width),
+            rotated_dim: (out_h, out_w),
+            cos,
+            sin,
+            src_centre: ((w - 1.0) / 2.0, (h - 1.0) / 2.0),
+            dst_centre: ((out_w as f64 - 1.0) / 2.0, (out_h as f64 - 1.0) / 2.0),
+        }
+    }
+
+    /// Original-frame pixel coordinates → rotated-frame coordinates.
+    pub fn to_rotated(&self, x: f64, y: f64) -> (f64, f64) {
+        let (dx, dy) = (x - self.src_centre.0, y - self.src_centre.1);
+        (
+            self.cos * dx + self.sin * dy + self.dst_centre.0,
+            -self.sin * dx + self.cos * dy + self.dst_centre.1,
+        )
+    }
+
+    /// Rotated-frame coordinates → original-frame pixel coordinates.
+    pub fn to_original(&self, x: f64, y: f64) -> (f64, f64) {
+        let (dx, dy) = (x - self.dst_centre.0, y - self.dst_centre.1);
+        (
+            self.cos * dx - self.sin * dy + self.src_centre.0,
+            self.sin * dx + self.cos * dy + self.src_centre.1,
+        )
+    }
+
+    /// Whether a rotated-frame point sees the original frame at least `margin` pixels away
+    /// from its border (rotation keeps distances, so this is the distance in either frame).
+    pub fn is_inside(&self, x: f64, y: f64, margin: f64) -> bool {
+        let (sx, sy) = self.to_original(x, y);
+        let (h, w) = self.source_dim;
+        sx >= margin
+            && sy >= margin
+            && sx <= w as f64 - 1.0 - margin
+            && sy <= h as f64 - 1.0 - margin
+    }
+}
+
+/// Rotates an image about its centre by `angle_deg` (clockwise on screen), so that a
+/// direction D = (−sin θ, cos θ) becomes vertical (rain falling at θ falls straight down).
+///
+/// Output size: expanded to hold the whole frame ([`Rotation`] gives the exact mapping).
+/// Interpolation: [`bilinear`] in f64 coordinates, border rule [`BORDER`] (like
+/// `cv2.warpAffine(..., BORDER_CONSTANT, 0)` and `skimage.transform.warp(order=1,
+/// mode="constant")`). An angle of 0 returns an exact copy.
+///
+/// ```
+/// use ndarray::Array2;
+/// use rainbake::imageops::rotation::rotate;
+/// let a = Array2::<f32>::ones((4, 6));
+/// assert_eq!(rotate(&a, 0.0), a);
+/// assert_eq!(rotate(&a, 90.0).dim(), (6, 4));
+/// ```
+pub fn rotate(image: &Array2<f32>, angle_deg: f64) -> Array2<f32> {
+    let (h, w) = image.dim();
+    let rot = Rotation::new(h, w, angle_deg);
+    let mut out = Array2::<f32>::zeros(rot.rotated_dim);
+    if h == 0 || w == 0 {
+        return out;
+    }
+    out.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(yo, mut row)| {
+            for (xo, v) in row.iter_mut().enumerate() {
+                let (sx, sy) = rot.to_original(xo as f64, yo as f64);
+                if sx <= -1.0 || sy <= -1.0 || sx >= w as f64 || sy >= h as f64 {
+                    continue;
+                }
+                *v = bilinear(image, sx, sy) as f32;
+            }
+        });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn quarter_turn_moves_pixels_by_hand() {
+        // 90° on a 2 × 3 (h × w) image: c = 0, s = 1, centres (1, ½) and (½, 1), so
+        // x' = y and y' = 2 − x: the right column becomes the top row.
+        let a = array![[1.0f32, 2.0, 3.0], [4.0, 5.0, 6.0]];
+        let r = rotate(&a, 90.0);
+        assert_eq!(r.dim(), (3, 2));
+        assert_eq!(r, array![[3.0f32, 6.0], [2.0, 5.0], [1.0, 4.0]]);
+    }
+
+    #[test]
+    fn round_trip_of_the_mapping() {
+        let rot = Rotation::new(31, 47, 12.0);
+        for (x, y) in [(0.0, 0.0), (46.0, 30.0), (10.5, 3.25)] {
+            let (u, v) = rot.to_rotated(x, y);
+            let (bx, by) = rot.to_original(u, v);
+            assert!((bx - x).abs() < 1e-9 && (by - y).abs() < 1e-9);
+        }
+        // The canvas holds the whole frame: every source corner lands inside it.
+        let (oh, ow) = rot.rotated_dim;
+        for (x, y) in [(0.0, 0.0), (46.0, 0.0), (0.0, 30.0), (46.0, 30.0)] {
+            let (u, v) = rot.to_rotated(x, y);
+            assert!(u > -0.5 && v > -0.5 && u < ow as f64 - 0.5 && v < oh as f64 - 0.5);
+        }
+    }
+
+    #[test]
+    fn taps_outside_read_zero() {
+        let a = Array2::<f32>::ones((3, 3));
+        // Half a pixel past the left edge: half the weight on an outside tap.
+        assert_eq!(bilinear(&a, -0.5, 1.0), 0.5);
+        assert_eq!(bilinear(&a, 2.25, 1.0), 0.75);
+        assert_eq!(bilinear(&a, 1.0, -1.0), 0.0);
+        // A rotated constant image keeps 1 well inside and fades to 0 at the canvas corners.
+        let r = rotate(&Array2::<f32>::ones((20, 20)), 45.0);
+        let (h, w) = r.dim();
+        assert_eq!(r[[h / 2, w / 2]], 1.0);
+        assert_eq!(r[[0, 0]], 0.0);
+    }
+}
