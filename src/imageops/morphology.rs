@@ -1,7 +1,9 @@
-//! Grey-level erosion and dilation by a rectangle, separable, O(1) per pixel (van Herk /
-//! Gil–Werman: block prefix and suffix extrema).
+//! Grey-level erosion and dilation by a rectangle, separable: a pass along x, then one along
+//! y over whole rows. Small radii take the direct extremum of the window's taps; larger
+//! ones van Herk / Gil–Werman (block prefix and suffix extrema, O(1) per pixel).
 
-use ndarray::{Array2, Axis, Zip};
+use ndarray::Array2;
+use rayon::prelude::*;
 
 use super::border::Border;
 
@@ -12,77 +14,159 @@ use super::border::Border;
 /// `cv2.dilate` (`BORDER_CONSTANT` with ±∞).
 pub const BORDER: Border = Border::Replicate;
 
-/// Running min (or max) over windows of `2r+1` samples, pixels outside ignored ([`BORDER`]),
-/// in O(1) per sample.
-fn extremum_1d(src: &[f32], r: usize, take_max: bool, out: &mut [f32]) {
-    let n = src.len();
+/// Whether small windows take the direct extremum of their 2r + 1 taps: for r ≤ this, that
+/// is fewer operations per sample than van Herk's three passes.
+const DIRECT_MAX_RADIUS: usize = 4;
+
+/// The extremum a filter takes, with its identity (the value outside the image stands for,
+/// see [`BORDER`]).
+#[derive(Clone, Copy)]
+struct Extremum {
+    take_max: bool,
+}
+
+impl Extremum {
+    fn identity(self) -> f32 {
+        if self.take_max {
+            f32::NEG_INFINITY
+        } else {
+            f32::INFINITY
+        }
+    }
+
+    /// `acc[i] = op(acc[i], src[i])` over a whole run of samples (vectorises).
+    #[inline]
+    fn fold_into(self, acc: &mut [f32], src: &[f32]) {
+        if self.take_max {
+            acc.iter_mut().zip(src).for_each(|(a, &b)| *a = a.max(b));
+        } else {
+            acc.iter_mut().zip(src).for_each(|(a, &b)| *a = a.min(b));
+        }
+    }
+}
+
+/// Running extremum over windows of 2r + 1 items of a signal of `n` items, each item a run
+/// of `lane` samples stored one after another (lane = 1: a row's pixels; lane = width:
+/// an image's rows, so a vertical pass works on whole rows). Items outside are ignored.
+/// `scratch` is reused between calls (van Herk needs two padded copies).
+fn running_extremum(
+    src: &[f32],
+    lane: usize,
+    r: usize,
+    e: Extremum,
+    out: &mut [f32],
+    scratch: &mut Vec<f32>,
+) {
+    let n = src.len() / lane.max(1);
     if r == 0 || n == 0 {
         out.copy_from_slice(src);
         return;
     }
+    if r <= DIRECT_MAX_RADIUS && lane == 1 {
+        // Along a row: the row padded with r identities each side, then tap j of every
+        // pixel is the padded row shifted by j, folded in whole.
+        scratch.clear();
+        scratch.resize(n + 2 * r, e.identity());
+        scratch[r..r + n].copy_from_slice(src);
+        out.copy_from_slice(&scratch[..n]);
+        for j in 1..=2 * r {
+            e.fold_into(out, &scratch[j..j + n]);
+        }
+        return;
+    }
+    if r <= DIRECT_MAX_RADIUS {
+        for (i, dst) in out.chunks_exact_mut(lane).enumerate() {
+            let (lo, hi) = (i.saturating_sub(r), (i + r).min(n - 1));
+            dst.copy_from_slice(&src[lo * lane..(lo + 1) * lane]);
+            for j in lo + 1..=hi {
+                e.fold_into(dst, &src[j * lane..(j + 1) * lane]);
+            }
+        }
+        return;
+    }
+    // van Herk / Gil–Werman: the signal padded with r identities in front and identities up
+    // to a whole number of blocks of k = 2r + 1 items; g holds each block's prefix extrema,
+    // h its suffix extrema, and the window over padded items i ..= i + 2r (centred on data
+    // item i) is op(h[i], g[i + 2r]).
     let k = 2 * r + 1;
-    let (ident, op): (f32, fn(f32, f32) -> f32) = if take_max {
-        (f32::NEG_INFINITY, f32::max)
-    } else {
-        (f32::INFINITY, f32::min)
-    };
-    // Padded signal: r identities, the data, then identities up to a whole number of blocks.
-    let padded_len = (n + 2 * r).div_ceil(k) * k;
-    let at = |i: usize| -> f32 {
-        if i >= r && i - r < n {
-            src[i - r]
-        } else {
-            ident
-        }
-    };
-    let padded: Vec<f32> = (0..padded_len).map(at).collect();
-    let mut g = padded.clone();
-    let mut hbuf = padded;
-    for block in g.chunks_mut(k) {
-        for i in 1..block.len() {
-            block[i] = op(block[i - 1], block[i]);
+    let padded_len = (n + 2 * r).div_ceil(k) * k * lane;
+    scratch.clear();
+    scratch.resize(2 * padded_len, e.identity());
+    let (g, h) = scratch.split_at_mut(padded_len);
+    g[r * lane..(r + n) * lane].copy_from_slice(src);
+    h[r * lane..(r + n) * lane].copy_from_slice(src);
+    for block in g.chunks_exact_mut(k * lane) {
+        for i in 1..k {
+            let (done, rest) = block.split_at_mut(i * lane);
+            e.fold_into(&mut rest[..lane], &done[(i - 1) * lane..]);
         }
     }
-    for block in hbuf.chunks_mut(k) {
-        for i in (0..block.len() - 1).rev() {
-            block[i] = op(block[i + 1], block[i]);
+    for block in h.chunks_exact_mut(k * lane) {
+        for i in (0..k - 1).rev() {
+            let (head, tail) = block.split_at_mut((i + 1) * lane);
+            e.fold_into(&mut head[i * lane..], &tail[..lane]);
         }
     }
-    for (i, o) in out.iter_mut().enumerate() {
-        // Window over padded[i ..= i + 2r] is centred on data sample i.
-        *o = op(hbuf[i], g[i + 2 * r]);
+    for (i, dst) in out.chunks_exact_mut(lane).enumerate() {
+        dst.copy_from_slice(&h[i * lane..(i + 1) * lane]);
+        e.fold_into(dst, &g[(i + 2 * r) * lane..(i + 2 * r + 1) * lane]);
     }
 }
 
-fn rank_filter(
-    alpha: &Array2<f32>,
-    radius_x: usize,
-    radius_y: usize,
-    take_max: bool,
-) -> Array2<f32> {
-    let mut tmp = alpha.clone();
+fn rank_filter(image: &Array2<f32>, radius_x: usize, radius_y: usize, e: Extremum) -> Array2<f32> {
+    let (h, w) = image.dim();
+    let src = image.as_standard_layout();
+    let src = src.as_slice().expect("standard layout");
+    if w == 0 || h == 0 || (radius_x == 0 && radius_y == 0) {
+        return image.clone();
+    }
+    let mut tmp = src.to_vec();
     if radius_x > 0 {
-        Zip::from(tmp.lanes_mut(Axis(1)))
-            .and(alpha.lanes(Axis(1)))
-            .par_for_each(|mut o, i| {
-                let src: Vec<f32> = i.to_vec();
-                let mut dst = vec![0.0; src.len()];
-                extremum_1d(&src, radius_x, take_max, &mut dst);
-                o.assign(&ndarray::ArrayView1::from(&dst));
+        tmp.par_chunks_mut(w)
+            .zip(src.par_chunks(w))
+            .for_each_init(Vec::new, |scratch, (dst, row)| {
+                running_extremum(row, 1, radius_x, e, dst, scratch)
             });
     }
     if radius_y > 0 {
-        let mid = tmp.clone();
-        Zip::from(tmp.lanes_mut(Axis(0)))
-            .and(mid.lanes(Axis(0)))
-            .par_for_each(|mut o, i| {
-                let src: Vec<f32> = i.to_vec();
-                let mut dst = vec![0.0; src.len()];
-                extremum_1d(&src, radius_y, take_max, &mut dst);
-                o.assign(&ndarray::ArrayView1::from(&dst));
+        // The vertical pass reads the horizontal one's output (or the image itself).
+        let horizontal = (radius_x > 0).then(|| tmp.clone());
+        let mid: &[f32] = horizontal.as_deref().unwrap_or(src);
+        if radius_y <= DIRECT_MAX_RADIUS {
+            // Output rows are independent: each reads 2r + 1 rows of `mid`.
+            tmp.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
+                let (lo, hi) = (y.saturating_sub(radius_y), (y + radius_y).min(h - 1));
+                dst.copy_from_slice(&mid[lo * w..(lo + 1) * w]);
+                for j in lo + 1..=hi {
+                    e.fold_into(dst, &mid[j * w..(j + 1) * w]);
+                }
             });
+        } else {
+            // Whole rows are the items; strips of columns run in parallel.
+            let strip = w.div_ceil(rayon::current_num_threads().max(1)).max(64);
+            let strips: Vec<(usize, Vec<f32>)> = (0..w)
+                .step_by(strip)
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .map(|x0| {
+                    let sw = strip.min(w - x0);
+                    let cols: Vec<f32> = (0..h)
+                        .flat_map(|y| mid[y * w + x0..y * w + x0 + sw].iter().copied())
+                        .collect();
+                    let mut out = vec![0.0; cols.len()];
+                    running_extremum(&cols, sw, radius_y, e, &mut out, &mut Vec::new());
+                    (x0, out)
+                })
+                .collect();
+            for (x0, out) in strips {
+                let sw = out.len() / h;
+                for (y, part) in out.chunks_exact(sw).enumerate() {
+                    tmp[y * w + x0..y * w + x0 + sw].copy_from_slice(part);
+                }
+            }
+        }
     }
-    tmp
+    Array2::from_shape_vec((h, w), tmp).expect("same shape")
 }
 
 /// Grey-level erosion: the minimum over a (2·radius_x+1) × (2·radius_y+1) rectangle
@@ -95,7 +179,7 @@ fn rank_filter(
 /// assert_eq!(erode(&a, 1, 0), array![[0.5f32, 0.5, 0.5, 1.0]]);
 /// ```
 pub fn erode(image: &Array2<f32>, radius_x: usize, radius_y: usize) -> Array2<f32> {
-    rank_filter(image, radius_x, radius_y, false)
+    rank_filter(image, radius_x, radius_y, Extremum { take_max: false })
 }
 
 /// Grey-level dilation: the maximum over a (2·radius_x+1) × (2·radius_y+1) rectangle
@@ -108,7 +192,7 @@ pub fn erode(image: &Array2<f32>, radius_x: usize, radius_y: usize) -> Array2<f3
 /// assert_eq!(dilate(&a, 0, 1), array![[0.25f32], [0.25], [0.25], [0.0]]);
 /// ```
 pub fn dilate(image: &Array2<f32>, radius_x: usize, radius_y: usize) -> Array2<f32> {
-    rank_filter(image, radius_x, radius_y, true)
+    rank_filter(image, radius_x, radius_y, Extremum { take_max: true })
 }
 
 #[cfg(test)]
@@ -184,7 +268,8 @@ mod tests {
             s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
             (s >> 40) as f32 / (1u64 << 24) as f32
         });
-        for (rx, ry) in [(0, 2), (3, 3), (1, 0), (9, 12), (30, 1)] {
+        // Direct windows (r ≤ 4), van Herk (r ≥ 5), and windows wider than the image.
+        for (rx, ry) in [(0, 2), (3, 3), (1, 0), (4, 5), (5, 4), (9, 12), (30, 1)] {
             assert_eq!(
                 erode(&a, rx, ry),
                 brute(&a, rx, ry, false),
@@ -195,6 +280,15 @@ mod tests {
                 brute(&a, rx, ry, true),
                 "dilate {rx} {ry}"
             );
+        }
+        // Wide enough for the vertical van Herk pass to split into strips of columns.
+        let wide = Array2::from_shape_fn((11, 150), |_| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        });
+        for (rx, ry) in [(0, 6), (2, 7)] {
+            assert_eq!(erode(&wide, rx, ry), brute(&wide, rx, ry, false));
+            assert_eq!(dilate(&wide, rx, ry), brute(&wide, rx, ry, true));
         }
     }
 

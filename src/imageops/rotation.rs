@@ -32,8 +32,21 @@ pub fn bilinear(image: &Array2<f32>, x: f64, y: f64) -> f64 {
             _ => 0.0,
         }
     };
-    let top = tap(xi, yi) * (1.0 - fx) + tap(xi + 1, yi) * fx;
-    let bottom = tap(xi, yi + 1) * (1.0 - fx) + tap(xi + 1, yi + 1) * fx;
+    let cell = [
+        tap(xi, yi),
+        tap(xi + 1, yi),
+        tap(xi, yi + 1),
+        tap(xi + 1, yi + 1),
+    ];
+    blend(cell, fx, fy)
+}
+
+/// The bilinear blend of a 2 × 2 cell `[a₀₀, a₁₀, a₀₁, a₁₁]` at fractions (fx, fy): the one
+/// formula [`bilinear`] and [`rotate`]'s inside path share, so both round alike.
+#[inline]
+fn blend([a00, a10, a01, a11]: [f64; 4], fx: f64, fy: f64) -> f64 {
+    let top = a00 * (1.0 - fx) + a10 * fx;
+    let bottom = a01 * (1.0 - fx) + a11 * fx;
     top * (1.0 - fy) + bottom * fy
 }
 
@@ -148,6 +161,8 @@ pub fn rotate(image: &Array2<f32>, angle_deg: f64) -> Array2<f32> {
     if h == 0 || w == 0 {
         return out;
     }
+    let src = image.as_standard_layout();
+    let data = src.as_slice().expect("standard layout");
     out.axis_iter_mut(Axis(0))
         .into_par_iter()
         .enumerate()
@@ -157,7 +172,17 @@ pub fn rotate(image: &Array2<f32>, angle_deg: f64) -> Array2<f32> {
                 if sx <= -1.0 || sy <= -1.0 || sx >= w as f64 || sy >= h as f64 {
                     continue;
                 }
-                *v = bilinear(image, sx, sy) as f32;
+                let (xf, yf) = (sx.floor(), sy.floor());
+                let (xi, yi) = (xf as i64, yf as i64);
+                // A cell wholly inside reads its taps straight from the row-major samples;
+                // only cells over the border go through the border rule.
+                *v = if xi >= 0 && yi >= 0 && xi + 1 < w as i64 && yi + 1 < h as i64 {
+                    let i = yi as usize * w + xi as usize;
+                    let cell = [data[i], data[i + 1], data[i + w], data[i + w + 1]];
+                    blend(cell.map(f64::from), sx - xf, sy - yf) as f32
+                } else {
+                    bilinear(image, sx, sy) as f32
+                };
             }
         });
     out
