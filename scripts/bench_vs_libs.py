@@ -14,7 +14,9 @@ in one run; writes docs/performance.md.
    the median of --repeats samples, after one warm-up call.
 4. Writes the table of medians and ratios (rainbake ÷ library: above 1, rainbake is
    slower), the machine, the versions and the load, and, where rainbake is slower than
-   OpenCV, why and what it would take.
+   OpenCV, why and what it would take; then rainbake's image operations against
+   imageproc's (the bench's `imageproc_*` ids, with whether each result is bit-identical,
+   as the bench prints it).
 
 Run it on an otherwise idle machine: both sides use every core they find (rayon for
 rainbake, OpenCV's own pool); NumPy, SciPy and scikit-image are single-threaded here.
@@ -62,15 +64,22 @@ def target_dir():
 
 
 def run_criterion(data_dir):
+    """{bench id: median seconds}, and the bench's lines saying whether imageproc's result
+    is bit-identical to rainbake's."""
     env = dict(os.environ, RAINBAKE_BENCH_DATA=str(data_dir))
-    subprocess.run(["cargo", "bench", "--bench", "kernels"], cwd=ROOT, env=env, check=True)
+    run = subprocess.run(
+        ["cargo", "bench", "--bench", "kernels"], cwd=ROOT, env=env, check=True,
+        stderr=subprocess.PIPE, text=True,
+    )
+    sys.stderr.write(run.stderr)
+    identical = [line.strip() for line in run.stderr.splitlines() if "identical:" in line]
     out = {}
     base = target_dir() / "criterion" / "kernels"
     for d in sorted(base.iterdir()):
         est = d / "new" / "estimates.json"
         if est.is_file():
             out[d.name] = json.loads(est.read_text())["median"]["point_estimate"] / 1e9
-    return out
+    return out, identical
 
 
 def median_time(fn, repeats):
@@ -100,6 +109,7 @@ def library_calls(stack, image):
     import scipy.fft
     import scipy.ndimage as ndi
     from skimage.filters import gaussian
+    from skimage.measure import label
     from skimage.morphology import dilation, erosion
     from skimage.transform import rotate
 
@@ -150,6 +160,22 @@ def library_calls(stack, image):
         ("scikit-image", "skimage.transform.rotate, order 1, resize",
          lambda: rotate(image, 12.0, resize=True, order=1, mode="constant", preserve_range=True)),
     ]
+    mask = image > np.sort(image, axis=None)[image.size // 2]
+    mask_u8 = mask.astype(np.uint8)
+    calls[f"label_{w}x{h}"] = [
+        ("OpenCV", "cv2.connectedComponents, 8-connectivity",
+         lambda: cv2.connectedComponents(mask_u8, connectivity=8, ltype=cv2.CV_32S)),
+        ("scikit-image", "skimage.measure.label, connectivity 2",
+         lambda: label(mask, connectivity=2)),
+    ]
+    rgb = np.ascontiguousarray(stack[0])
+    calls["plateblur_sigma1.5"] = [
+        ("OpenCV", f"cv2.GaussianBlur, ksize ({2 * r + 1}, {2 * r + 1}), BORDER_REPLICATE",
+         lambda: cv2.GaussianBlur(rgb, (2 * r + 1, 2 * r + 1), sigmaX=1.5, sigmaY=1.5,
+                                  borderType=cv2.BORDER_REPLICATE)),
+        ("SciPy", "scipy.ndimage.gaussian_filter, σ (1.5, 1.5, 0), truncate 3",
+         lambda: ndi.gaussian_filter(rgb, (1.5, 1.5, 0), truncate=3.0, mode="nearest")),
+    ]
     calls[f"direction_{w}x{h}"] = [
         ("NumPy", "docs/math.md §2 in NumPy (tests/e2e/ref_e2e.py)", lambda: direction(image)),
     ]
@@ -160,27 +186,31 @@ def library_calls(stack, image):
 # each kernel where the measured ratio to OpenCV is above 1.
 WHY = {
     "erode": (
-        "rainbake runs the van Herk / Gil–Werman running minimum lane by lane: every row "
-        "and every column is copied into a fresh padded `Vec`, scanned forwards and "
-        "backwards, and copied back, and the vertical pass walks columns with a stride of a "
-        "whole row. OpenCV filters whole rows at a time with SIMD min/max (8 floats per AVX2 "
-        "instruction), with no allocation per lane, and for a small rectangle simply takes "
-        "the minimum of 2r+1 rows. Closing the gap: do the vertical pass row-wise "
-        "(`out_row = min(out_row, in_row[y+j])` over whole slices, which LLVM vectorises), "
-        "reuse the buffers, and use the direct 2r+1-tap minimum for radii below ~4, keeping "
-        "van Herk for large ones."
+        "rainbake's pass along x folds shifted slices of each padded row and its pass along "
+        "y folds whole rows (the direct 2r+1-tap extremum for r ≤ 4, van Herk above), which "
+        "LLVM vectorises, with no allocation per lane; the gap left is OpenCV's hand-written "
+        "SIMD (8 floats per AVX2 instruction, several rows per loop) and, for a rectangle "
+        "wider than one pixel, one more copy of the image between rainbake's two passes. "
+        "Closing it: explicit SIMD (`std::arch` "
+        "or a portable-SIMD crate) over several rows at once, and the passes fused per "
+        "band of rows so the intermediate stays in cache."
     ),
     "dilate": (
         "One code path with erosion (maximum instead of minimum), so the same reasons and "
         "the same cure."
     ),
     "vblur": (
-        "rainbake blurs column by column in f64, computing the reflect-101 index of every "
-        "tap with a branchy loop; OpenCV convolves whole rows at a time in f32 with SIMD and "
-        "border rows prepared once. Closing the gap: accumulate whole rows "
-        "(`out_row += k_j · in_row[reflect(y + j)]`, border indices computed once per row), "
-        "in f32 or in f64 lanes, so the inner loop is a vectorised multiply–add over a "
-        "contiguous row."
+        "rainbake sums whole rows (`acc_row += k_j · row[reflect(y + j)]`, the border row "
+        "chosen once per tap) but in f64, widening every f32 sample: half the lanes per SIMD "
+        "instruction of OpenCV's f32 sums. The extractor's "
+        "results are defined by the f64 sums (an f32 sum would change its mattes in the last "
+        "bits), so the cure is explicit SIMD rather than f32."
+    ),
+    "plateblur": (
+        "The same row-wise pass as the vertical blur, in f32 as the shader sums, along x "
+        "then y with the intermediate plate written out in between; OpenCV runs both "
+        "passes over bands of rows that stay in cache, with hand-written SIMD. Closing the "
+        "gap: fuse the two passes per band of rows."
     ),
     "fft2": (
         "The row and column passes are rustfft's (SIMD, planned once), so the gap is outside "
@@ -193,12 +223,20 @@ WHY = {
         "would halve the work again."
     ),
     "rotate": (
-        "rainbake maps every output pixel back with a full f64 affine transform and reads "
-        "the four taps through a bounds-checked closure; OpenCV computes the source "
-        "coordinates incrementally in fixed point and interpolates with SIMD, with a fast "
-        "path for pixels whose taps are all inside. Closing the gap: step the source "
-        "coordinates by a constant per output pixel, split each row into its inside span "
-        "(no bounds checks, vectorisable f32 bilinear) and its border ends."
+        "rainbake maps every output pixel back with the full f64 affine transform and "
+        "interpolates in f64 (a cell wholly inside reads its taps without the border rule); "
+        "OpenCV steps the source coordinates incrementally in fixed point and interpolates "
+        "with SIMD. Stepping the coordinates would round differently from the per-pixel "
+        "transform and change the extractor's output, so what is left is SIMD over the "
+        "inside span of each row."
+    ),
+    "label": (
+        "rainbake floods each component from its first pixel with an explicit stack (every "
+        "pixel visited through random access to its eight neighbours); OpenCV's default for "
+        "8-connectivity is a two-scan union–find over 2×2 blocks driven by a decision "
+        "forest (Bolelli et al.'s Spaghetti), which reads the image in order. Closing the "
+        "gap: a two-scan labelling whose final relabel keeps rainbake's order (raster order "
+        "of each component's first pixel)."
     ),
 }
 
@@ -242,7 +280,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         np.save(Path(tmp) / "frames.npy", stack)
         np.save(Path(tmp) / "image.npy", image)
-        ours = run_criterion(tmp)
+        ours, identical = run_criterion(tmp)
     calls = library_calls(stack, image)
     theirs = {}
     for bench, libs in calls.items():
@@ -261,17 +299,21 @@ def main():
         "dilate_1x5": "Dilation, 1×5 rectangle (the extractor's)",
         "dilate_7x7": "Dilation, 7×7 square",
         "vblur_sigma1.5": "Vertical Gaussian blur, σ = 1.5 (radius 5)",
+        "plateblur_sigma1.5": "Plate blur, RGB 640×480, σ = 1.5 (radius 5, both axes)",
+        f"label_{w}x{h}": f"Connected components, 8-connected, {w}×{h} mask (image above its median)",
         f"fft2_{w}x{h}": f"2-D FFT, complex, {w}×{h}",
         "rotate_12deg": "Rotation by 12°, bilinear, expanded canvas",
         f"direction_{w}x{h}": "Rain direction of one frame (window, 2-D FFT, radial salience, refinement)",
     }
     rust_fn = {
         "median": "`bake::median::temporal_median`",
-        "erode": "`bake::strokes::erode`",
-        "dilate": "`bake::strokes::dilate`",
-        "vblur": "`bake::strokes::vertical_blur`",
+        "erode": "`imageops::morphology::erode`",
+        "dilate": "`imageops::morphology::dilate`",
+        "vblur": "`bake::strokes::vertical_blur` (`imageops::gaussian::vertical_blur`, f64 sums, border reflect-101)",
+        "plateblur": "`runtime::passes::blur::Blur::apply` (`imageops::gaussian::convolve_axis`, f32 sums, border replicate)",
+        "label": "`imageops::label::label_components`",
         "fft2": "rustfft rows + transpose + columns, as in `bake::align` / `bake::direction`",
-        "rotate": "`bake::strokes::rotate`",
+        "rotate": "`imageops::rotation::rotate`",
         "direction": "`bake::direction::DirectionFinder::estimate`",
     }
     lines = [
@@ -300,7 +342,8 @@ def main():
         f"SciPy {scipy.__version__}, scikit-image {skimage.__version__}, OpenCV {cv2.__version__} "
         f"({cv2.getNumThreads()} threads).",
         "- **Threads:** rainbake's kernels use rayon over all cores where they are parallel "
-        "(median, erosion, dilation, blur, rotation; the FFT and the direction run on one core); "
+        "(median, erosion, dilation, blurs, rotation; the FFT, the direction and the labelling run "
+        "on one core); "
         "OpenCV uses its own pool; NumPy, SciPy and scikit-image are single-threaded here.",
         "",
         "Ratio = rainbake's time ÷ the library's: below 1 rainbake is faster, above 1 slower.",
@@ -344,7 +387,33 @@ def main():
         "No OpenCV call computes a temporal median or the rain direction; those rows compare "
         "with NumPy only.",
         "",
+        "## rainbake's image operations against imageproc's",
+        "",
+        "The same arrays, each side timed with its conversions to and from the types it takes "
+        "(ndarray ↔ `image::ImageBuffer`), since a switch would pay them too. imageproc's "
+        "grey-level erosion takes 8-bit images only, so it runs on the image quantised to u8 "
+        "(speed only: α is f32).",
+        "",
+        "| Operation | rainbake (ms) | imageproc call | imageproc (ms) | Ratio |",
+        "|---|---:|---|---:|---:|",
     ]
+    versus = [
+        ("plateblur_sigma1.5", "imageproc_plateblur_sigma1.5", "filter::separable_filter (Rgb<f32>)"),
+        ("vblur_sigma1.5", "imageproc_vblur_sigma1.5", "filter::vertical_filter (f32 kernel)"),
+        ("rotate_12deg", "imageproc_rotate_12deg", "geometric_transformations::warp_into, bilinear"),
+        ("erode_1x5", "imageproc_erode_1x5_u8", "morphology::grayscale_erode, 1×5 mask, u8"),
+        (f"label_{w}x{h}", f"imageproc_label_{w}x{h}", "region_labelling::connected_components, 8-connected"),
+    ]
+    for ours_id, theirs_id, desc in versus:
+        if theirs_id not in ours:
+            raise SystemExit(f"criterion has no result for {theirs_id}: is benches/kernels.rs in step?")
+        lines.append(
+            f"| {kernel_names.get(ours_id, ours_id)} | {fmt_ms(ours[ours_id])} | {desc} | "
+            f"{fmt_ms(ours[theirs_id])} | {ours[ours_id] / ours[theirs_id]:.2f} |"
+        )
+    lines += ["", "Bit-identical to rainbake's result (as benches/kernels.rs checks it):", ""]
+    lines += [f"- {line}" for line in identical]
+    lines.append("")
     Path(args.out).write_text("\n".join(lines))
     print(f"wrote {args.out}")
 

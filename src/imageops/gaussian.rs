@@ -157,7 +157,11 @@ pub fn convolve_axis<T: Accumulator>(
                 // The row with its border taps laid out once; tap j of every pixel is then
                 // the same slice shifted by j pixels.
                 let row = &data[y * row_len..(y + 1) * row_len];
-                for (i, px) in padded.chunks_exact_mut(c).enumerate() {
+                let pad = r as usize;
+                padded[pad * c..pad * c + row_len].copy_from_slice(row);
+                let ends = (0..pad).chain(pad + w..w + 2 * pad);
+                for i in ends {
+                    let px = &mut padded[i * c..(i + 1) * c];
                     match border.index(i as i64 - r, w) {
                         Some(p) => px.copy_from_slice(&row[p * c..(p + 1) * c]),
                         None => px.fill(0.0),
