@@ -46,9 +46,10 @@ impl Extremum {
 }
 
 /// Running extremum over windows of 2r + 1 items of a signal of `n` items, each item a run
-/// of `lane` samples stored one after another (lane = 1: a row's pixels; lane = width:
-/// an image's rows, so a vertical pass works on whole rows). Items outside are ignored.
-/// `scratch` is reused between calls (van Herk needs two padded copies).
+/// of `lane` samples stored one after another (lane = 1: a row's pixels; lane > 1: rows of
+/// a strip of columns, so a vertical pass works on whole rows). Items outside are ignored.
+/// Along a row, small radii take the direct extremum; otherwise van Herk. `scratch` is
+/// reused between calls (van Herk needs two padded copies).
 fn running_extremum(
     src: &[f32],
     lane: usize,
@@ -71,16 +72,6 @@ fn running_extremum(
         out.copy_from_slice(&scratch[..n]);
         for j in 1..=2 * r {
             e.fold_into(out, &scratch[j..j + n]);
-        }
-        return;
-    }
-    if r <= DIRECT_MAX_RADIUS {
-        for (i, dst) in out.chunks_exact_mut(lane).enumerate() {
-            let (lo, hi) = (i.saturating_sub(r), (i + r).min(n - 1));
-            dst.copy_from_slice(&src[lo * lane..(lo + 1) * lane]);
-            for j in lo + 1..=hi {
-                e.fold_into(dst, &src[j * lane..(j + 1) * lane]);
-            }
         }
         return;
     }
