@@ -13,6 +13,7 @@ pub mod clip;
 pub mod commands;
 pub mod files;
 pub mod imageio;
+pub mod imageops;
 pub mod light;
 pub mod pack;
 pub mod progress;
