@@ -23,6 +23,9 @@ fi
 scripts/setup-venv.sh
 export RAINBAKE_PYTHON="$root/.venv/bin/python"
 
+# The structure: no import cycle in src/, nothing that points outside the repository, no
+# over-long source file (standard-library Python, before anything is built).
+python3 scripts/check_structure.py
 cargo fmt --check
 cargo clippy --all-targets --locked -- -D warnings
 # The benchmark's bare pipeline and benches/render.rs need the bench-bare feature.

@@ -870,13 +870,13 @@ fn strokes_empty_full_and_degenerate_mattes() {
     for (h, w) in [(1usize, 1usize), (1, 17), (17, 1), (0, 0), (0, 5)] {
         let a = Array2::from_shape_fn((h, w), |(y, x)| ((x * 7 + y * 3) % 5) as f32 / 4.0);
         for angle in [0.0, 12.0, 90.0, -45.0] {
-            let r = strokes::rotate(&a, angle);
+            let r = rainbake::imageops::rotation::rotate(&a, angle);
             assert!(all_finite(r.iter()), "rotate {h}×{w} by {angle}");
         }
         // Radii past the image: the window covers everything, so erosion is the global
         // minimum and dilation the global maximum (pixels outside are ignored).
-        let e = strokes::erode(&a, 50, 50);
-        let d = strokes::dilate(&a, 50, 50);
+        let e = rainbake::imageops::morphology::erode(&a, 50, 50);
+        let d = rainbake::imageops::morphology::dilate(&a, 50, 50);
         if h * w > 0 {
             let lo = a.iter().copied().fold(f32::INFINITY, f32::min);
             let hi = a.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -893,7 +893,7 @@ fn strokes_empty_full_and_degenerate_mattes() {
                 assert!(b.iter().all(|v| *v <= hi + 1e-6 && *v >= -1e-6));
             }
         }
-        let (labels, n) = strokes::label_components(&a.mapv(|v| v > 0.5));
+        let (labels, n) = rainbake::imageops::label::label_components(&a.mapv(|v| v > 0.5));
         assert_eq!(labels.dim(), a.dim());
         assert!(labels.iter().all(|l| *l <= n));
     }

@@ -218,7 +218,21 @@ pub enum ExtractError {
     Env(#[from] envmap::EnvError),
 }
 
-/// Runs the whole bake on a loaded clip.
+/// Runs the whole bake on a loaded clip: align, solve, direction, strokes, light. The
+/// `rainbake extract` command ([`crate::commands::extract`]) adds the checks of its
+/// outputs, the memory budget and the files it writes.
+///
+/// ```no_run
+/// use rainbake::bake::{EnvSource, ExtractSettings, extract};
+/// use rainbake::progress::NoProgress;
+///
+/// let clip = rainbake::clip::load("shots/rain_a".as_ref(), &Default::default(), &NoProgress)?;
+/// let out = extract(&clip, &ExtractSettings::default(), &EnvSource::Plate, &NoProgress)?;
+/// println!("direction {:+.2}°, {} strokes", out.report.direction_deg, out.report.strokes);
+/// let mut pack = out.pack;
+/// pack.save("shots/rain_a.rainpack".as_ref())?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn extract(
     clip: &Clip,
     settings: &ExtractSettings,

@@ -137,6 +137,21 @@ impl Renderer {
     /// Prepares a scene: particles, lighting (the pack's environment or the scene's
     /// panorama), the passes, the plate and depth sources, and the device; within the
     /// default memory budget ([`crate::budget::default_budget`]).
+    ///
+    /// ```no_run
+    /// use rainbake::pack::Pack;
+    /// use rainbake::runtime::{Device, Format, Renderer, scene::Scene, write_frame};
+    ///
+    /// let pack = Pack::load("rain.rainpack".as_ref())?;
+    /// let scene = Scene::load("data/scene-street.toml".as_ref())?;
+    /// let mut renderer = Renderer::new(&pack, &scene, Device::Gpu)?;
+    /// for t in 0..24 {
+    ///     // Frame t is a pure function of the seed and t: ranges split across machines.
+    ///     let frame = renderer.render_frame(t)?;
+    ///     write_frame(&frame, format!("frame_{t:05}.exr").as_ref(), Format::Exr)?;
+    /// }
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn new(pack: &Pack, scene: &Scene, device: Device) -> Result<Renderer, RuntimeError> {
         Renderer::with_budget(pack, scene, device, crate::budget::default_budget())
     }

@@ -46,10 +46,6 @@ use score::{measure, rank};
 pub use frame::BLUR_BORDER;
 pub use score::{Candidate, Verdict};
 pub use settings::{StrokeSettings, StrokeSettingsError};
-// The general operations the extractor composes, under the names its callers know.
-pub use crate::imageops::label::label_components;
-pub use crate::imageops::morphology::{dilate, erode};
-pub use crate::imageops::rotation::rotate;
 
 /// The extractor's blur along the rain ([`extract_strokes`], after the opening): a vertical
 /// Gaussian of σ px ([`gaussian::vertical_blur`]), border rule [`BLUR_BORDER`].

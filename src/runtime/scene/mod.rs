@@ -170,6 +170,18 @@ impl Scene {
 
     /// Parses and validates scene text; `path` names the file in errors. Paths stay as
     /// written.
+    ///
+    /// ```
+    /// use rainbake::runtime::scene::Scene;
+    ///
+    /// let text = "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 40\n[rain]\ncount = 10\n\
+    ///             [plate]\ncolor = [0.2, 0.2, 0.2]\n";
+    /// let scene = Scene::parse(text, "inline.toml".as_ref()).unwrap();
+    /// assert_eq!((scene.camera.width, scene.camera.height), (64, 48));
+    /// // Unknown keys are errors that name the key and its line.
+    /// let err = Scene::parse("[camera]\nwidht = 64\n", "typo.toml".as_ref()).unwrap_err();
+    /// assert!(err.to_string().contains("widht"));
+    /// ```
     pub fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
         // Array lengths first: serde's own complaint about a short array names no key.
         if let Some((key, message)) = check_array_lengths(text) {
