@@ -37,7 +37,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     set(&mut solve.tolerance, a.tolerance);
     set(&mut solve.lambda, a.lambda);
     set(&mut solve.mu, a.mu);
-    set(&mut solve.sparsity, a.sparsity);
+    solve.sparsity = a.sparsity;
     solve.noise = a.noise.into();
     solve.alpha_solver = a.alpha_solver;
     s.align = !a.no_align;

@@ -97,9 +97,8 @@ pub struct ExtractArgs {
     /// κ of the sparsity prior ν·Σα that keeps real footage's noise and moving scenery out of
     /// α: rain must beat κ robust standard deviations of the pixel's own temporal variation
     /// (0 = the paper's energy exactly).
-    /// [default: 4]
-    #[arg(long, value_name = "KAPPA")]
-    pub sparsity: Option<f64>,
+    #[arg(long, value_name = "KAPPA", default_value_t = rainbake::bake::solve::SolveSettings::default().sparsity)]
+    pub sparsity: f64,
     /// How the sparsity prior reads each pixel's noise. `scene-motion`: from its spread below
     /// the temporal median, which takes in what real footage does besides rain (leaves in
     /// wind, compression, the sub-pixel residue of alignment), so α does not take it for
