@@ -228,6 +228,52 @@ pub fn write_file_with(
     result
 }
 
+/// A file another program writes by name (an encoder's output), made atomic: it writes
+/// the temporary sibling [`PendingFile::path`], and [`PendingFile::commit`] syncs it and
+/// renames it over the target. Dropped without a commit (an error, a panic), the temporary
+/// file is removed and the target is left as it was.
+pub struct PendingFile {
+    tmp: PathBuf,
+    real: PathBuf,
+    committed: bool,
+}
+
+impl PendingFile {
+    /// Reserves a temporary sibling for `target` (a symlink is written through; a folder or
+    /// special file at `target` is refused).
+    pub fn new(target: &Path) -> io::Result<PendingFile> {
+        let real = file_target(target)?;
+        Ok(PendingFile {
+            tmp: sibling(&real, TMP),
+            real,
+            committed: false,
+        })
+    }
+
+    /// Where the program must write.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Syncs the written file and renames it over the target.
+    pub fn commit(mut self) -> io::Result<()> {
+        fs::File::open(&self.tmp)?.sync_all()?;
+        fault_point();
+        fs::rename(&self.tmp, &self.real)?;
+        self.committed = true;
+        fault_point();
+        Ok(())
+    }
+}
+
+impl Drop for PendingFile {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// Exclusive right to write one folder target, for as long as it is held (the whole run).
 /// Held per process: taking it again in the same process (the CLI takes it before the
 /// work, [`replace_dir`] takes it again) succeeds at once.

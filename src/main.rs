@@ -148,6 +148,7 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
     job.plate = a.plate;
     job.alpha = a.alpha;
     job.dump_particles = a.dump_particles;
+    job.preview = a.preview;
     job.memory_budget = a.memory_budget;
     if a.plan {
         return out(format_args!("{}", commands::render::plan(&job)?));

@@ -331,3 +331,75 @@ fn a_video_plate_renders_like_the_folder_it_was_made_from() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("20 frames"), "{err}");
 }
+
+#[test]
+fn render_encodes_an_h264_preview_of_its_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut env = vec![[0.0f32; 3]; 16];
+    env[0] = [1.5, 1.5, 1.5];
+    let optics = rainbake::light::OpticsSettings {
+        table_resolution: 16,
+        ..Default::default()
+    };
+    let pack = dir.path().join("p.rainpack");
+    common::synthetic_pack(8, env, optics).save(&pack).unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "[camera]\nwidth = 320\nheight = 240\nhfov_deg = 36\nfps = 30\nexposure_s = 0.004\n\
+         [rain]\ncount = 20000\n[plate]\ncolor = [0.05, 0.06, 0.08]\n",
+    )
+    .unwrap();
+    let (out, preview) = (dir.path().join("frames"), dir.path().join("rain.mp4"));
+    let args = |preview: &Path| {
+        vec![
+            "render".into(),
+            pack.clone().into_os_string(),
+            "--scene".into(),
+            scene.clone().into_os_string(),
+            "--out".into(),
+            out.clone().into_os_string(),
+            "--device".into(),
+            "cpu".into(),
+            "--frames".into(),
+            "0-5".into(),
+            "--preview".into(),
+            preview.as_os_str().to_owned(),
+            "-q".into(),
+        ]
+    };
+    let a = args(&preview);
+    let refs: Vec<&std::ffi::OsStr> = a.iter().map(|s| s.as_os_str()).collect();
+    let (code, _, err) = rainbake(&refs);
+    assert_eq!(code, 0, "{err}");
+    // The preview holds the six frames at the scene's rate, and decodes (through rainbake's
+    // own video reader) to the PNG frames within H.264's loss at CRF 18.
+    let source = clip::open(&preview, &encoded()).unwrap();
+    assert_eq!((source.len(), source.size()), (6, (320, 240)));
+    let c = clip::load_source(source.as_ref(), &encoded(), &NoProgress).unwrap();
+    assert_eq!(c.video.as_ref().unwrap().fps, 30.0);
+    let (mut se, mut n) = (0.0f64, 0.0f64);
+    for (k, frame) in c.frames.iter().enumerate() {
+        let png = image::open(out.join(format!("frame_{k:05}.png")))
+            .unwrap()
+            .to_rgb8();
+        for ((y, x, ch), v) in frame.indexed_iter() {
+            let want = png.get_pixel(x as u32, y as u32)[ch] as f64 / 255.0;
+            se += (*v as f64 - want).powi(2);
+            n += 1.0;
+        }
+    }
+    let psnr = 10.0 * (n / se).log10();
+    assert!(psnr >= 30.0, "preview against the frames: {psnr:.2} dB");
+    // Without ffmpeg the render is refused before its first frame, naming the program.
+    let empty = tempfile::tempdir().unwrap();
+    let other = dir.path().join("other.mp4");
+    let o = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(args(&other))
+        .env("PATH", empty.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("ffmpeg") && !other.exists(), "{err}");
+}

@@ -259,6 +259,11 @@ pub struct RenderArgs {
     /// scripts/ref_composite.py).
     #[arg(long, value_name = "FILE.json")]
     pub dump_particles: Option<PathBuf>,
+    /// Also encode the rendered frames as an H.264 preview (.mp4, .mov or .mkv): 8-bit
+    /// sRGB as the PNG frames, 4:2:0 at CRF 18, at the scene's frame rate, through the
+    /// ffmpeg program (install the `ffmpeg` package). Written in place only once complete.
+    #[arg(long, value_name = "FILE.mp4")]
+    pub preview: Option<PathBuf>,
     /// Print the passes that would run (in order, with the resources each allocates) and
     /// render nothing. Only the effects the scene's `[effects.*]` tables name have a pass.
     #[arg(long)]

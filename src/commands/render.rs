@@ -19,6 +19,7 @@ use crate::clip::FrameRange;
 use crate::files::{OutputKind, check_output, check_overlap};
 use crate::pack::Pack;
 use crate::progress::Progress;
+use crate::runtime::preview::{PREVIEW_EXTENSIONS, Preview, check_ffmpeg};
 use crate::runtime::scene::{MAX_PLATE_FRAMES, Scene};
 use crate::runtime::{Device, Format, Renderer, write_frame};
 use std::path::PathBuf;
@@ -41,6 +42,8 @@ pub struct RenderJob {
     pub alpha: Option<PathBuf>,
     /// Also write every frame's particles and quads as JSON here.
     pub dump_particles: Option<PathBuf>,
+    /// Also encode the frames as an H.264 preview here (.mp4, .mov or .mkv; needs ffmpeg).
+    pub preview: Option<PathBuf>,
     /// Refuse to start above this peak memory; `None`: [`crate::budget::default_budget`].
     pub memory_budget: Option<Bytes>,
 }
@@ -58,6 +61,7 @@ impl RenderJob {
             plate: None,
             alpha: None,
             dump_particles: None,
+            preview: None,
             memory_budget: None,
         }
     }
@@ -188,6 +192,18 @@ impl Prepared {
             Format::Png => "png",
             Format::Exr => "exr",
         };
+        let mut preview = match &job.preview {
+            Some(path) => {
+                let c = self.renderer.camera();
+                Some(Preview::start(
+                    path,
+                    c.width as usize,
+                    c.height as usize,
+                    c.fps,
+                )?)
+            }
+            None => None,
+        };
         progress.stage("render", self.last - self.first + 1);
         let mut dumps = Vec::new();
         for index in self.first..=self.last {
@@ -204,7 +220,13 @@ impl Prepared {
             if job.dump_particles.is_some() {
                 dumps.push(self.renderer.dump(index));
             }
+            if let Some(p) = preview.as_mut() {
+                p.push(&frame)?;
+            }
             progress.advance(1);
+        }
+        if let Some(p) = preview {
+            p.finish()?;
         }
         let device = self.renderer.device_name();
         if let Some(path) = &job.dump_particles {
@@ -233,6 +255,12 @@ fn check_paths(job: &RenderJob, scene: &Scene) -> Result<(), Failure> {
     if let Some(p) = &job.dump_particles {
         check_output(p, OutputKind::File, false)?;
         outputs.push(("particle dump", p.as_path()));
+    }
+    if let Some(p) = &job.preview {
+        super::check_extension(p, PREVIEW_EXTENSIONS, "--preview")?;
+        check_output(p, OutputKind::File, false)?;
+        check_ffmpeg(p)?;
+        outputs.push(("preview", p.as_path()));
     }
     let env = (scene.lighting.env != "pack").then(|| PathBuf::from(&scene.lighting.env));
     let mut inputs: Vec<(&str, &std::path::Path)> =

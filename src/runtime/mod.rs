@@ -31,6 +31,7 @@ pub mod gpu;
 pub mod lighting;
 pub mod pass;
 pub mod passes;
+pub mod preview;
 pub mod renderer;
 pub mod scene;
 pub mod setup;
