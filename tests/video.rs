@@ -100,6 +100,13 @@ fn a_lossless_16_bit_video_decodes_to_the_exact_samples() {
     assert_eq!(source.len(), 5);
     assert_eq!(source.size(), (w as usize, h as usize));
     let c = clip::load_source(source.as_ref(), &encoded(), &NoProgress).unwrap();
+    // One frame at a time (as a plate is read): in order, the decoder is continued; out of
+    // order, it starts again at the frame asked for. Either way, the same samples.
+    let limits = rainbake::imageio::DecodeLimits::default();
+    for k in [3usize, 4, 1, 2, 4] {
+        let one = source.read(k, Encoding::Encoded, limits).unwrap();
+        assert_eq!(one, c.frames[k], "frame {k} read alone");
+    }
     for (k, frame) in c.frames.iter().enumerate() {
         for ((y, x, ch), v) in frame.indexed_iter() {
             let want = code(k as u32, x as u32, y as u32, ch as u32) as f32 / 65535.0;

@@ -102,13 +102,15 @@ fn is_deep(pix_fmt: &str) -> bool {
 }
 
 /// A video file, probed, with the frame numbers to read.
-#[derive(Clone, Debug)]
 pub struct VideoSource {
     pub path: PathBuf,
     pub info: VideoInfo,
     /// The first and last frame number read (inclusive).
     pub first: u64,
     pub last: u64,
+    /// The decoder of the last frame read one at a time (a plate, frame after frame): the
+    /// next frame continues it instead of decoding the file again from its start.
+    stream: std::sync::Mutex<Option<Stream>>,
 }
 
 /// The program that reads videos, and the package that installs it.
@@ -214,100 +216,21 @@ impl VideoSource {
             info,
             first,
             last,
+            stream: std::sync::Mutex::new(None),
         })
     }
 
     /// Runs ffmpeg over frames `first..=last`, calling `each` with every frame's 16-bit
     /// samples in order.
     fn decode(&self, first: u64, last: u64, mut each: impl FnMut(&[u16])) -> Result<(), ClipError> {
-        let (w, h) = (self.info.width, self.info.height);
-        let (pix_fmt, bytes_per_sample) = if self.info.deep {
-            ("rgb48le", 2)
-        } else {
-            ("rgb24", 1)
-        };
-        let mut child = tool("ffmpeg")
-            .args(["-v", "error", "-nostdin", "-i"])
-            .arg(&self.path)
-            .args([
-                "-map",
-                "0:v:0",
-                "-vf",
-                &format!("select=between(n\\,{first}\\,{last})"),
-                "-fps_mode",
-                "passthrough",
-                "-f",
-                "rawvideo",
-                "-pix_fmt",
-                pix_fmt,
-                "pipe:1",
-            ])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| {
-                if missing(&e) {
-                    video_error(&self.path, FFMPEG_HELP)
-                } else {
-                    video_error(&self.path, format!("ffmpeg did not run: {e}"))
-                }
-            })?;
-        let mut stdout = child.stdout.take().expect("piped");
-        let mut stderr = child.stderr.take().expect("piped");
-        // Drain stderr beside the frames, so a chatty ffmpeg cannot fill its pipe and stall.
-        let errors = std::thread::spawn(move || {
-            let mut s = String::new();
-            let _ = stderr.read_to_string(&mut s);
-            s
-        });
-        let mut bytes = vec![0u8; w * h * 3 * bytes_per_sample];
-        let mut samples = vec![0u16; w * h * 3];
-        let mut got = 0u64;
-        let want = last - first + 1;
-        while got < want {
-            match read_full(&mut stdout, &mut bytes) {
-                Ok(true) => {}
-                Ok(false) => break,
-                Err(e) => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err(video_error(&self.path, format!("reading ffmpeg: {e}")));
-                }
-            }
-            if bytes_per_sample == 2 {
-                for (s, b) in samples.iter_mut().zip(bytes.chunks_exact(2)) {
-                    *s = u16::from_le_bytes([b[0], b[1]]);
-                }
-            } else {
-                for (s, b) in samples.iter_mut().zip(&bytes) {
-                    *s = *b as u16 * 257;
-                }
+        let mut stream = Stream::start(self, first, last)?;
+        let mut samples = vec![0u16; self.info.width * self.info.height * 3];
+        while stream.next <= last {
+            if !stream.next_frame(&mut samples)? {
+                return Err(stream.shortfall());
             }
             each(&samples);
-            got += 1;
         }
-        drop(stdout);
-        let status = child
-            .wait()
-            .map_err(|e| video_error(&self.path, format!("ffmpeg: {e}")))?;
-        let log = errors.join().unwrap_or_default();
-        if got < want {
-            let why = log
-                .lines()
-                .rev()
-                .find(|l| !l.trim().is_empty())
-                .map(|l| format!(": {}", l.trim()))
-                .unwrap_or_default();
-            return Err(video_error(
-                &self.path,
-                format!(
-                    "ffmpeg decoded {got} of the {want} frames {first}-{last} (the file is damaged or truncated{why})"
-                ),
-            ));
-        }
-        // All the frames came: a complaint about what follows them (a damaged tail) is not
-        // this job's.
-        let _ = status;
         Ok(())
     }
 
@@ -328,6 +251,127 @@ impl VideoSource {
         Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
             lut[samples[(y * w + x) * 3 + c] as usize]
         })
+    }
+}
+
+/// One ffmpeg process decoding frames `next..=last` down a pipe, in order.
+struct Stream {
+    path: PathBuf,
+    child: std::process::Child,
+    stdout: std::process::ChildStdout,
+    errors: Option<std::thread::JoinHandle<String>>,
+    first: u64,
+    next: u64,
+    last: u64,
+    deep: bool,
+    bytes: Vec<u8>,
+}
+
+impl Stream {
+    fn start(src: &VideoSource, first: u64, last: u64) -> Result<Stream, ClipError> {
+        let (w, h) = (src.info.width, src.info.height);
+        let (pix_fmt, bytes_per_sample) = if src.info.deep {
+            ("rgb48le", 2)
+        } else {
+            ("rgb24", 1)
+        };
+        let mut child = tool("ffmpeg")
+            .args(["-v", "error", "-nostdin", "-i"])
+            .arg(&src.path)
+            .args([
+                "-map",
+                "0:v:0",
+                "-vf",
+                &format!("select=between(n\\,{first}\\,{last})"),
+                "-fps_mode",
+                "passthrough",
+                "-f",
+                "rawvideo",
+                "-pix_fmt",
+                pix_fmt,
+                "pipe:1",
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                if missing(&e) {
+                    video_error(&src.path, FFMPEG_HELP)
+                } else {
+                    video_error(&src.path, format!("ffmpeg did not run: {e}"))
+                }
+            })?;
+        let stdout = child.stdout.take().expect("piped");
+        let mut stderr = child.stderr.take().expect("piped");
+        // Drain stderr beside the frames, so a chatty ffmpeg cannot fill its pipe and stall.
+        let errors = std::thread::spawn(move || {
+            let mut s = String::new();
+            let _ = stderr.read_to_string(&mut s);
+            s
+        });
+        Ok(Stream {
+            path: src.path.clone(),
+            child,
+            stdout,
+            errors: Some(errors),
+            first,
+            next: first,
+            last,
+            deep: src.info.deep,
+            bytes: vec![0u8; w * h * 3 * bytes_per_sample],
+        })
+    }
+
+    /// The next frame's samples into `samples`; false when ffmpeg ended before it.
+    fn next_frame(&mut self, samples: &mut [u16]) -> Result<bool, ClipError> {
+        match read_full(&mut self.stdout, &mut self.bytes) {
+            Ok(true) => {}
+            Ok(false) => return Ok(false),
+            Err(e) => return Err(video_error(&self.path, format!("reading ffmpeg: {e}"))),
+        }
+        if self.deep {
+            for (s, b) in samples.iter_mut().zip(self.bytes.chunks_exact(2)) {
+                *s = u16::from_le_bytes([b[0], b[1]]);
+            }
+        } else {
+            for (s, b) in samples.iter_mut().zip(&self.bytes) {
+                *s = *b as u16 * 257;
+            }
+        }
+        self.next += 1;
+        Ok(true)
+    }
+
+    /// The error for a stream that ended early, in ffmpeg's own last words.
+    fn shortfall(&mut self) -> ClipError {
+        let _ = self.child.wait();
+        let log = self
+            .errors
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default();
+        let why = log
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .map(|l| format!(": {}", l.trim()))
+            .unwrap_or_default();
+        let (got, want) = (self.next - self.first, self.last - self.first + 1);
+        video_error(
+            &self.path,
+            format!(
+                "ffmpeg decoded {got} of the {want} frames {}-{} (the file is damaged or truncated{why})",
+                self.first, self.last
+            ),
+        )
+    }
+}
+
+impl Drop for Stream {
+    fn drop(&mut self) {
+        // Frames not read are not wanted: stop the decoder rather than wait for it.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 }
 
@@ -417,9 +461,28 @@ impl FrameSource for VideoSource {
         _limits: DecodeLimits,
     ) -> Result<Array3<f32>, ClipError> {
         let n = self.first + k as u64;
-        let mut frame = None;
-        self.decode(n, n, |s| frame = Some(self.to_frame(s, encoding)))?;
-        Ok(frame.expect("decode checked the count"))
+        if n > self.last {
+            return Err(video_error(
+                &self.path,
+                format!(
+                    "frame {n} is beyond the frames {}-{} read",
+                    self.first, self.last
+                ),
+            ));
+        }
+        let mut slot = self.stream.lock().unwrap_or_else(|e| e.into_inner());
+        // Frames in order continue one decoder; any other frame starts a new one there.
+        if slot.as_ref().is_none_or(|s| s.next != n) {
+            *slot = Some(Stream::start(self, n, self.last)?);
+        }
+        let stream = slot.as_mut().expect("just set");
+        let mut samples = vec![0u16; self.info.width * self.info.height * 3];
+        if !stream.next_frame(&mut samples)? {
+            let e = stream.shortfall();
+            *slot = None;
+            return Err(e);
+        }
+        Ok(self.to_frame(&samples, encoding))
     }
 
     /// One pass of ffmpeg over the range: frames come down the pipe in order.
