@@ -24,9 +24,6 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 SRC = ROOT / "src"
 LIMIT = 800
 
-WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-
-
 def module_of(path: pathlib.Path) -> tuple:
     rel = path.relative_to(SRC).with_suffix("")
     parts = list(rel.parts)
@@ -72,18 +69,17 @@ def strip_tests(text: str) -> str:
 
 def use_paths(text: str):
     """Yields every path (as a list of segments) that a `use` item or an expression names."""
-    # Expand `use a::{b, c::{d, e}}` into a::b, a::c::d, a::c::e.
+    # Expand `use a::{b, c::{d, e}}` into a::b, a::c::d, a::c::e; `x as y` names x.
     for m in re.finditer(r"\buse\s+([^;]+);", text):
-        yield from expand(m.group(1).replace(" ", "").replace("\n", ""))
+        tree = re.sub(r"\s+as\s+\w+", "", m.group(1))
+        yield from expand(re.sub(r"\s+", "", tree))
     for m in re.finditer(r"\b((?:crate|super|self)(?:::[A-Za-z_][A-Za-z0-9_]*)+)", text):
         yield m.group(1).split("::")
 
 
 def expand(tree: str, prefix=()):
-    tree = tree.strip()
     if not tree:
         return
-    depth, start, parts = 0, 0, []
     if "{" in tree:
         head, _, rest = tree.partition("{")
         body = rest[: rest.rfind("}")]
@@ -91,12 +87,7 @@ def expand(tree: str, prefix=()):
         for item in split_top(body):
             yield from expand(item, prefix + head_parts)
         return
-    del depth, start, parts
-    segs = [p for p in tree.split("::") if p]
-    if segs and " as " in segs[-1]:
-        segs[-1] = segs[-1].split(" as ")[0]
-    segs = [s.split("as")[0] if False else s for s in segs]
-    yield list(prefix) + segs
+    yield list(prefix) + [p for p in tree.split("::") if p]
 
 
 def split_top(body: str):

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference implementations for rainbake's stroke operations (src/bake/strokes.rs).
+"""Reference implementations for rainbake's image operations (src/imageops/, used by src/bake/strokes/).
 
 The Rust tests (tests/strokes.rs) write float32 .npy inputs to a temporary folder, run this
 script once per operation and compare the .npy it writes with their own results. Every

@@ -14,6 +14,11 @@ set -euo pipefail
 bin=$(realpath "$1")
 out=$2
 root=$(cd "$(dirname "$0")/.." && pwd)
+# Only an earlier snapshot (or an empty folder) is replaced: never a folder of anything else.
+if [ -e "$out" ] && [ ! -f "$out/SHA256SUMS" ] && [ -n "$(ls -A "$out" 2>/dev/null)" ]; then
+  echo "$out: exists and is not a snapshot (no SHA256SUMS); choose another folder" >&2
+  exit 2
+fi
 rm -rf "$out"
 mkdir -p "$out"
 cd "$root"

@@ -176,9 +176,10 @@ fn clean_matching(
 }
 
 /// The real path a write to `target` must replace: symlinks followed (the link itself is
-/// kept), and only a regular file or nothing may be there.
+/// kept), and only a regular file or nothing may be there. A missing folder for it is made.
 fn file_target(target: &Path) -> io::Result<PathBuf> {
     let real = crate::files::resolve_links(target)?;
+    fs::create_dir_all(parent_of(&real))?;
     match fs::metadata(&real) {
         Ok(m) if !m.is_file() => Err(io::Error::new(
             io::ErrorKind::InvalidInput,
@@ -202,30 +203,15 @@ pub fn write_file_with(
     target: &Path,
     fill: impl FnOnce(&mut fs::File) -> io::Result<()>,
 ) -> io::Result<()> {
-    let real = file_target(target)?;
-    let tmp = sibling(&real, TMP);
-    let result = (|| {
-        let mut f = fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)?;
-        fault_point();
-        fill(&mut f)?;
-        // A replaced file keeps its permissions.
-        if let Ok(m) = fs::metadata(&real) {
-            let _ = f.set_permissions(m.permissions());
-        }
-        f.sync_all()?;
-        drop(f);
-        fault_point();
-        fs::rename(&tmp, &real)?;
-        fault_point();
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result
+    let pending = PendingFile::new(target)?;
+    let mut f = fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(pending.path())?;
+    fault_point();
+    fill(&mut f)?;
+    drop(f);
+    pending.commit()
 }
 
 /// A file another program writes by name (an encoder's output), made atomic: it writes
@@ -255,9 +241,15 @@ impl PendingFile {
         &self.tmp
     }
 
-    /// Syncs the written file and renames it over the target.
+    /// Syncs the written file and renames it over the target; a replaced file's
+    /// permissions are kept.
     pub fn commit(mut self) -> io::Result<()> {
-        fs::File::open(&self.tmp)?.sync_all()?;
+        let f = fs::File::open(&self.tmp)?;
+        if let Ok(m) = fs::metadata(&self.real) {
+            let _ = f.set_permissions(m.permissions());
+        }
+        f.sync_all()?;
+        drop(f);
         fault_point();
         fs::rename(&self.tmp, &self.real)?;
         self.committed = true;

@@ -196,22 +196,26 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
     })?;
     let meta = match fs::metadata(&real) {
         Ok(m) => m,
-        // A file's missing folder is created now, as folders and packs create theirs, so
-        // `--report out/r.json` works on a fresh checkout, and a folder that cannot be made
-        // (a file in the way, no permission) is reported before the work, not after it.
+        // A file's missing folder is made when the file is written (as folders and packs
+        // make theirs), so `--report out/r.json` works on a fresh checkout; nothing is made
+        // now, while the other checks may still refuse the job. A folder that could not be
+        // made (a file in its way) is reported now, not after the work.
         Err(e) if e.kind() == io::ErrorKind::NotFound && matches!(kind, OutputKind::File) => {
-            let parent = real
-                .parent()
-                .filter(|p| !p.as_os_str().is_empty())
-                .unwrap_or(Path::new("."));
-            return match fs::create_dir_all(parent) {
-                Ok(()) => Ok(real),
-                Err(source) => Err(PathError::NoFolder {
-                    path: path.to_path_buf(),
-                    folder: parent.to_path_buf(),
-                    source,
-                }),
-            };
+            let mut folder = real.parent();
+            while let Some(f) = folder.filter(|f| !f.as_os_str().is_empty()) {
+                match fs::metadata(f) {
+                    Ok(m) if m.is_dir() => break,
+                    Ok(_) => {
+                        return Err(PathError::NoFolder {
+                            path: path.to_path_buf(),
+                            folder: f.to_path_buf(),
+                            source: io::Error::from(io::ErrorKind::NotADirectory),
+                        });
+                    }
+                    Err(_) => folder = f.parent(),
+                }
+            }
+            return Ok(real);
         }
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(real),
         Err(source) => {

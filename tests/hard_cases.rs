@@ -853,7 +853,7 @@ fn direction_constant_alpha() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Strokes (src/bake/strokes.rs)
+// Strokes (src/bake/strokes/, src/imageops/)
 
 #[test]
 fn strokes_empty_full_and_degenerate_mattes() {

@@ -6,12 +6,11 @@
 
 mod common;
 
-use common::{rainbake, synthetic_pack};
-use rainbake::light::{OpticsSettings, ZonalWindow};
-use std::path::{Path, PathBuf};
+use common::{grey_test_pack, rainbake};
+use std::path::PathBuf;
 
 fn data() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("data")
+    common::repo().join("data")
 }
 
 fn scene() -> toml::Table {
@@ -121,17 +120,8 @@ fn street_sky_is_as_bright_as_the_plate_road_says() {
 #[test]
 fn street_scene_renders_visible_streaks_at_its_shutter() {
     let dir = tempfile::tempdir().unwrap();
-    let optics = OpticsSettings {
-        ior: [1.331, 1.333, 1.337],
-        orders: 9,
-        bands: 4,
-        window: ZonalWindow::None,
-        table_resolution: 16,
-    };
-    let mut env = vec![[0.0f32; 3]; 16];
-    env[0] = [1.5, 1.5, 1.5];
     let pack_path = dir.path().join("p.rainpack");
-    synthetic_pack(8, env, optics).save(&pack_path).unwrap();
+    grey_test_pack(8).save(&pack_path).unwrap();
     // The scene without its splashes (opaque water on the road, drawn into the same rain
     // layer), its paths made absolute so it can be read from the temporary folder.
     let mut s = scene();

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn sample_clip() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/sample-clip")
+    common::repo().join("data/sample-clip")
 }
 
 /// Runs ffmpeg quietly; the tests need it (scripts/test.sh installs the package).
@@ -274,23 +274,16 @@ fn a_video_plate_renders_like_the_folder_it_was_made_from() {
     let dir = tempfile::tempdir().unwrap();
     let video = dir.path().join("plate.mkv");
     encode_sample(&video, &["-c:v", "ffv1", "-pix_fmt", "bgr0"]);
-    let mut env = vec![[0.0f32; 3]; 16];
-    env[0] = [1.5, 1.5, 1.5];
-    let optics = rainbake::light::OpticsSettings {
-        table_resolution: 16,
-        ..Default::default()
-    };
     let pack = dir.path().join("p.rainpack");
-    common::synthetic_pack(8, env, optics).save(&pack).unwrap();
+    common::grey_test_pack(8).save(&pack).unwrap();
     let scene = dir.path().join("s.toml");
     std::fs::write(
         &scene,
         "[camera]\nwidth = 320\nheight = 240\nhfov_deg = 36\n[rain]\ncount = 3000\n[plate]\ncolor = [0.1, 0.1, 0.1]\n",
     )
     .unwrap();
-    let render = |plate: &Path, out: &str| {
-        let out = dir.path().join(out);
-        let (code, _, err) = rainbake(&[
+    let render = |plate: &Path, out: &str, frames: &str| {
+        rainbake(&[
             "render".as_ref(),
             pack.as_os_str(),
             "--scene".as_ref(),
@@ -298,19 +291,21 @@ fn a_video_plate_renders_like_the_folder_it_was_made_from() {
             "--plate".as_ref(),
             plate.as_os_str(),
             "--out".as_ref(),
-            out.as_os_str(),
+            dir.path().join(out).as_os_str(),
             "--device".as_ref(),
             "cpu".as_ref(),
             "--frames".as_ref(),
-            "17-19".as_ref(),
+            frames.as_ref(),
             "-q".as_ref(),
-        ]);
-        assert_eq!(code, 0, "{err}");
-        out
+        ])
     };
+    for (plate, out) in [(&video, "from_video"), (&sample_clip(), "from_folder")] {
+        let (code, _, err) = render(plate, out, "17-19");
+        assert_eq!(code, 0, "{err}");
+    }
     let (a, b) = (
-        render(&video, "from_video"),
-        render(&sample_clip(), "from_folder"),
+        dir.path().join("from_video"),
+        dir.path().join("from_folder"),
     );
     for k in 17..=19 {
         let name = format!("frame_{k:05}.png");
@@ -321,20 +316,7 @@ fn a_video_plate_renders_like_the_folder_it_was_made_from() {
         );
     }
     // The plate's 20 frames are its limit, for a video as for a folder.
-    let (code, _, err) = rainbake(&[
-        "render".as_ref(),
-        pack.as_os_str(),
-        "--scene".as_ref(),
-        scene.as_os_str(),
-        "--plate".as_ref(),
-        video.as_os_str(),
-        "--out".as_ref(),
-        dir.path().join("x").as_os_str(),
-        "--device".as_ref(),
-        "cpu".as_ref(),
-        "--frames".as_ref(),
-        "18-20".as_ref(),
-    ]);
+    let (code, _, err) = render(&video, "x", "18-20");
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("20 frames"), "{err}");
 }
@@ -342,14 +324,8 @@ fn a_video_plate_renders_like_the_folder_it_was_made_from() {
 #[test]
 fn render_encodes_an_h264_preview_of_its_frames() {
     let dir = tempfile::tempdir().unwrap();
-    let mut env = vec![[0.0f32; 3]; 16];
-    env[0] = [1.5, 1.5, 1.5];
-    let optics = rainbake::light::OpticsSettings {
-        table_resolution: 16,
-        ..Default::default()
-    };
     let pack = dir.path().join("p.rainpack");
-    common::synthetic_pack(8, env, optics).save(&pack).unwrap();
+    common::grey_test_pack(8).save(&pack).unwrap();
     let scene = dir.path().join("s.toml");
     std::fs::write(
         &scene,

@@ -234,12 +234,11 @@ impl VideoSource {
         Ok(())
     }
 
-    fn to_frame(&self, samples: &[u16], encoding: Encoding) -> Array3<f32> {
-        let (w, h) = (self.info.width, self.info.height);
+    /// The value of every 16-bit code under `encoding`: the transfer curve is evaluated
+    /// 65,536 times for a clip, not once per sample.
+    fn code_values(&self, encoding: Encoding) -> Vec<f32> {
         let transfer = self.info.transfer;
-        // One table for every 16-bit code: the transfer curve is evaluated 65,536 times, not
-        // once per sample.
-        let lut: Vec<f32> = (0..=u16::MAX)
+        (0..=u16::MAX)
             .map(|c| {
                 let v = c as f32 / 65535.0;
                 match encoding {
@@ -247,9 +246,13 @@ impl VideoSource {
                     Encoding::Encoded => v,
                 }
             })
-            .collect();
+            .collect()
+    }
+
+    fn to_frame(&self, samples: &[u16], values: &[f32]) -> Array3<f32> {
+        let (w, h) = (self.info.width, self.info.height);
         Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
-            lut[samples[(y * w + x) * 3 + c] as usize]
+            values[samples[(y * w + x) * 3 + c] as usize]
         })
     }
 }
@@ -482,7 +485,7 @@ impl FrameSource for VideoSource {
             *slot = None;
             return Err(e);
         }
-        Ok(self.to_frame(&samples, encoding))
+        Ok(self.to_frame(&samples, &self.code_values(encoding)))
     }
 
     /// One pass of ffmpeg over the range: frames come down the pipe in order.
@@ -493,8 +496,9 @@ impl FrameSource for VideoSource {
         progress: &dyn Progress,
     ) -> Result<Vec<Array3<f32>>, ClipError> {
         let mut frames = Vec::with_capacity(self.len());
+        let values = self.code_values(encoding);
         self.decode(self.first, self.last, |s| {
-            frames.push(self.to_frame(s, encoding));
+            frames.push(self.to_frame(s, &values));
             progress.advance(1);
         })?;
         Ok(frames)

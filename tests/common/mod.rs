@@ -133,6 +133,18 @@ pub fn synthetic_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSetti
 /// stretched along (the margin of 2 px kept above and below) to fill the 64-row cell,
 /// their width kept in pixels (`bake::strokes` cut). The ends ramp over 2 source px, so
 /// in the cell they are soft and long.
+/// A small pack for tests that need any pack at all: `strokes` synthetic mattes, a grey
+/// environment (e_00 = 1.5), water's optics with a 16² table (fast to bake and load).
+pub fn grey_test_pack(strokes: usize) -> Pack {
+    let mut env = vec![[0.0f32; 3]; 16];
+    env[0] = [1.5, 1.5, 1.5];
+    let optics = OpticsSettings {
+        table_resolution: 16,
+        ..Default::default()
+    };
+    synthetic_pack(strokes, env, optics)
+}
+
 pub fn short_stroke_pack(strokes: usize, env_sh: Vec<[f32; 3]>, optics: OpticsSettings) -> Pack {
     let src_len = |k: usize| 6.0 + (k % 10) as f32;
     let mattes: Vec<ndarray::Array2<f32>> = (0..strokes)
