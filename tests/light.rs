@@ -935,12 +935,17 @@ fn report_and_plot() {
         .filter(|p| p.0[0] < 64 && p.0[1] < 64 && p.0[2] < 64)
         .count();
     assert!(dark > 1000, "plot has {dark} dark pixels");
-    // Unwritable path → an error naming it, not a panic.
-    let bad = dir.path().join("missing/dir/d.png");
+    // Unwritable path (a file stands where its folder would be made) → an error naming it,
+    // not a panic; a merely missing folder is made.
+    std::fs::write(dir.path().join("blocker"), b"x").unwrap();
+    let bad = dir.path().join("blocker/dir/d.png");
     let err = plot_distribution(&bad, WATER_IOR, 2)
         .unwrap_err()
         .to_string();
-    assert!(err.contains("missing"), "{err}");
+    assert!(err.contains("blocker"), "{err}");
+    let deep = dir.path().join("missing/dir/d.png");
+    plot_distribution(&deep, WATER_IOR, 2).unwrap();
+    assert!(deep.is_file());
 }
 
 // ---------- exact vs PRT colour (figures printed; physical bounds asserted) ----------
