@@ -58,6 +58,17 @@ fn sibling(target: &Path, tag: &str) -> PathBuf {
     ))
 }
 
+/// A fresh scratch folder `.<name>.rainbake-tmp-<pid>-<n>` in `root` (made if missing), after
+/// removing the scratch folders and temporary files that dead runs left there: a killed
+/// tiled extraction's spill is reclaimed by the next run that uses the same temporary root.
+pub fn scratch_dir(root: &Path, name: &str) -> io::Result<PathBuf> {
+    fs::create_dir_all(root)?;
+    clean_leftovers_in(root);
+    let dir = sibling(&root.join(name), TMP);
+    fs::create_dir(&dir)?;
+    Ok(dir)
+}
+
 /// Called after every file-system step; see the module's test hooks.
 fn fault_point() {
     use std::sync::OnceLock;

@@ -56,6 +56,9 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.alpha = a.alpha;
     job.env = a.env;
     job.load.range = a.frames;
+    job.tiles.size = a.tile;
+    job.tiles.overlap = a.tile_overlap;
+    job.tiles.temp_dir = a.temp_dir;
     job.load.encoding = match a.encoding {
         EncodingArg::Linear => rainbake::imageio::Encoding::Linear,
         EncodingArg::Encoded => rainbake::imageio::Encoding::Encoded,

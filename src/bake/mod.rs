@@ -14,6 +14,7 @@ pub mod direction;
 pub mod median;
 pub mod solve;
 pub mod strokes;
+pub mod tiles;
 pub mod transfer;
 
 use crate::clip::Clip;
@@ -194,9 +195,26 @@ pub struct Report {
     pub timings_s: Timings,
     /// Human-readable remarks (e.g. "no rain found").
     pub notes: Vec<String>,
+    /// How the frame was cut into tiles (`--tile`); absent when it was solved whole.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tiling: Option<TilingReport>,
     /// Where the pack was written (set by the command that saved it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pack: Option<String>,
+}
+
+/// How a tiled extraction cut the frame (docs/math.md §17).
+#[derive(Clone, Debug, Serialize)]
+pub struct TilingReport {
+    pub tiles: usize,
+    /// Side of a tile's core, and the margin solved around it and dropped (overlap plus
+    /// the alignment's reserve).
+    pub core_px: usize,
+    pub margin_px: usize,
+    /// The patches of the frame whose mosaic the clip-wide quantities were solved on.
+    pub proxy: Vec<tiles::plan::Rect>,
+    /// Scratch space the frames and α took on disk.
+    pub scratch_bytes: u64,
 }
 
 /// What `extract` produces: the pack, the solver's solution (for `--background` and
@@ -216,6 +234,10 @@ pub enum ExtractError {
     Solve(#[from] solve::SolveError),
     #[error(transparent)]
     Env(#[from] envmap::EnvError),
+    #[error(transparent)]
+    Clip(#[from] crate::clip::ClipError),
+    #[error(transparent)]
+    Spill(#[from] tiles::spill::SpillError),
 }
 
 /// Runs the whole bake on a loaded clip: align, solve, direction, strokes, light. The
@@ -258,21 +280,7 @@ pub fn extract(
         &clip.frames
     };
     if moved {
-        let msg = if settings.align {
-            format!(
-                "the camera moves: up to {drift:.1} px against frame {} (translation by phase \
-                 correlation); frames were aligned onto it before solving, so α, the \
-                 background and the strokes are on that frame's grid (--no-align to solve \
-                 the frames as they are)",
-                reference + 1
-            )
-        } else {
-            format!(
-                "the camera moves: up to {drift:.1} px against frame {}; the frames were \
-                 solved unaligned (--no-align), so scene edges may appear in α",
-                reference + 1
-            )
-        };
+        let msg = drift_note(drift, reference, settings.align);
         progress.note(&msg);
         notes.push(msg);
     }
@@ -284,30 +292,141 @@ pub fn extract(
 
     let t1 = Instant::now();
     let angles = solution.used_angles_deg.clone();
-    let per_frame: Vec<f64> = solution.directions.iter().map(|d| d.angle_deg).collect();
     let cut = strokes::extract_strokes(&solution.alpha, &angles, &settings.strokes, progress);
+    let t_strokes = t1.elapsed().as_secs_f64();
+    let solved = Solved {
+        background: &solution.background,
+        color: solution.color,
+        direction: solution.direction,
+        directions_deg: solution.directions.iter().map(|d| d.angle_deg).collect(),
+        camera_shift_px: shifts,
+        aligned: moved && settings.align,
+        reference_frame: reference,
+        noise_model: solution.noise_model,
+        noise_ratio: solution.noise_ratio,
+        energy: solution.energy.clone(),
+        iterations: solution.iterations,
+        converged: solution.converged,
+    };
+    let info = ClipInfo::of(clip);
+    let timings = Timings {
+        align: t_align,
+        solve: t_solve,
+        strokes: t_strokes,
+        ..Timings::default()
+    };
+    let (pack, background_linear, report) = finish(
+        &info, solved, cut, settings, env, notes, timings, t0, progress,
+    )?;
+    Ok(Extraction {
+        pack,
+        solution,
+        background_linear,
+        report,
+    })
+}
+
+/// The note for a camera that drifted `drift` px against frame `reference` (0-based).
+pub(crate) fn drift_note(drift: f64, reference: usize, align: bool) -> String {
+    if align {
+        format!(
+            "the camera moves: up to {drift:.1} px against frame {} (translation by phase \
+             correlation); frames were aligned onto it before solving, so α, the \
+             background and the strokes are on that frame's grid (--no-align to solve \
+             the frames as they are)",
+            reference + 1
+        )
+    } else {
+        format!(
+            "the camera moves: up to {drift:.1} px against frame {}; the frames were \
+             solved unaligned (--no-align), so scene edges may appear in α",
+            reference + 1
+        )
+    }
+}
+
+/// What identifies the footage in the pack and the report.
+pub struct ClipInfo {
+    /// Each frame's file name (for a video, the file and frame).
+    pub frames: Vec<String>,
+    pub width: usize,
+    pub height: usize,
+    pub digest: String,
+    pub encoding: crate::imageio::Encoding,
+    pub video: Option<crate::pack::manifest::VideoOrigin>,
+}
+
+impl ClipInfo {
+    pub fn of(clip: &Clip) -> ClipInfo {
+        ClipInfo {
+            frames: clip.paths.iter().map(|p| file_name(p)).collect(),
+            width: clip.width,
+            height: clip.height,
+            digest: clip.digest.clone(),
+            encoding: clip.encoding,
+            video: clip.video.clone(),
+        }
+    }
+}
+
+pub(crate) fn file_name(p: &std::path::Path) -> String {
+    p.file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// The solve's results that the pack and the report take, whole clip or tiled.
+pub(crate) struct Solved<'a> {
+    /// S in the values the solver worked on.
+    pub background: &'a ndarray::Array3<f32>,
+    pub color: [f32; 3],
+    pub direction: direction::DirectionEstimate,
+    pub directions_deg: Vec<f64>,
+    pub camera_shift_px: Vec<align::Shift>,
+    pub aligned: bool,
+    pub reference_frame: usize,
+    pub noise_model: solve::NoiseModel,
+    pub noise_ratio: Option<f64>,
+    pub energy: Vec<solve::EnergyRecord>,
+    pub iterations: u32,
+    pub converged: bool,
+}
+
+/// The stages after the strokes, shared by the whole and the tiled extraction: the light
+/// (from the clean plate or a panorama), the atlas, the manifest and the report.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    info: &ClipInfo,
+    solved: Solved,
+    cut: Vec<strokes::Stroke>,
+    settings: &ExtractSettings,
+    env: &EnvSource,
+    mut notes: Vec<String>,
+    mut timings: Timings,
+    t0: Instant,
+    progress: &dyn Progress,
+) -> Result<(Pack, ndarray::Array3<f32>, Report), ExtractError> {
     if cut.is_empty() {
         let msg = "no rain strokes found: the clip's α is (nearly) empty; the pack has no strokes"
             .to_string();
         progress.note(&msg);
         notes.push(msg);
     }
-    let t_strokes = t1.elapsed().as_secs_f64();
 
     // With `--encoding encoded` the solver worked on stored sRGB values; light and every
     // output are linear, so decode the plate and the colour here, once.
-    let encoded = clip.encoding == crate::imageio::Encoding::Encoded;
+    let encoded = info.encoding == crate::imageio::Encoding::Encoded;
     let background_linear = if encoded {
-        solution.background.mapv(crate::imageio::srgb_to_linear)
+        solved.background.mapv(crate::imageio::srgb_to_linear)
     } else {
-        solution.background.clone()
+        solved.background.clone()
     };
     let rain_color = if encoded {
-        solution.color.map(crate::imageio::srgb_to_linear)
+        solved.color.map(crate::imageio::srgb_to_linear)
     } else {
-        solution.color
+        solved.color
     };
-
     let t2 = Instant::now();
     progress.stage("light", 0);
     let bands = settings.optics.bands;
@@ -329,7 +448,8 @@ pub fn extract(
         }
     };
     let light: LightData = transfer::bake_light(&settings.optics, env_sh);
-    let t_light = t2.elapsed().as_secs_f64();
+    timings.light = t2.elapsed().as_secs_f64();
+    timings.total = t0.elapsed().as_secs_f64();
 
     let mattes: Vec<_> = cut.iter().map(|s| s.matte.clone()).collect();
     let atlas = Atlas::from_mattes(
@@ -354,31 +474,21 @@ pub fn extract(
             score: s.score,
         })
         .collect();
-    let frames = clip
-        .paths
-        .iter()
-        .map(|p| {
-            p.file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect();
     let manifest = Manifest {
         format: manifest::PACK_FORMAT.into(),
         format_version: manifest::PACK_FORMAT_VERSION,
         rainbake_version: env!("CARGO_PKG_VERSION").into(),
         source: Source {
-            digest: clip.digest.clone(),
-            frames,
-            width: clip.width as u32,
-            height: clip.height as u32,
-            video: clip.video.clone(),
+            digest: info.digest.clone(),
+            frames: info.frames.clone(),
+            width: info.width as u32,
+            height: info.height as u32,
+            video: info.video.clone(),
         },
         settings: serde_json::to_value(settings).unwrap_or(serde_json::Value::Null),
         rain: RainInfo {
-            direction_deg: solution.direction.angle_deg,
-            direction_confidence: solution.direction.confidence,
+            direction_deg: solved.direction.angle_deg,
+            direction_confidence: solved.direction.confidence,
             color: rain_color,
         },
         atlas: AtlasInfo {
@@ -399,44 +509,36 @@ pub fn extract(
         strokes: entries,
     };
     let report = Report {
-        frames: clip.len(),
-        width: clip.width,
-        height: clip.height,
-        direction_deg: solution.direction.angle_deg,
-        directions_deg: per_frame,
-        direction_confidence: solution.direction.confidence,
+        frames: info.frames.len(),
+        width: info.width,
+        height: info.height,
+        direction_deg: solved.direction.angle_deg,
+        directions_deg: solved.directions_deg,
+        direction_confidence: solved.direction.confidence,
         rain_color,
-        camera_shift_px: shifts,
-        aligned: moved && settings.align,
-        reference_frame: reference,
-        noise_model: solution.noise_model,
-        noise_ratio: solution.noise_ratio,
-        energy: solution.energy.clone(),
-        iterations: solution.iterations,
-        converged: solution.converged,
+        camera_shift_px: solved.camera_shift_px,
+        aligned: solved.aligned,
+        reference_frame: solved.reference_frame,
+        noise_model: solved.noise_model,
+        noise_ratio: solved.noise_ratio,
+        energy: solved.energy,
+        iterations: solved.iterations,
+        converged: solved.converged,
         strokes: cut.len(),
-        encoding: clip.encoding,
+        encoding: info.encoding,
         env_source,
-        timings_s: Timings {
-            load: 0.0,
-            write: 0.0,
-            align: t_align,
-            solve: t_solve,
-            strokes: t_strokes,
-            light: t_light,
-            total: t0.elapsed().as_secs_f64(),
-        },
+        timings_s: timings,
         notes,
+        tiling: None,
         pack: None,
     };
-    Ok(Extraction {
-        pack: Pack {
+    Ok((
+        Pack {
             manifest,
             atlas,
             light,
         },
-        solution,
         background_linear,
         report,
-    })
+    ))
 }

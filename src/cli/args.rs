@@ -119,6 +119,23 @@ pub struct ExtractArgs {
     /// onto the middle one; the report gives the shift of every frame).
     #[arg(long)]
     pub no_align: bool,
+    /// Solve the frame in tiles of N × N pixels (with a margin solved and dropped around
+    /// each), so that peak memory is set by one tile rather than the frame; the clip-wide
+    /// quantities (rain colour, direction, the prior's noise floors) come from a solve of a
+    /// central tile-sized proxy, and the frames and α go through scratch files (--temp-dir).
+    /// `auto` (default) tiles only a clip whose whole solve would need more than 2 GiB,
+    /// sizing tiles to about 0.75 GiB each; `off` never tiles.
+    #[arg(long, value_name = "auto|off|N", default_value = "auto")]
+    pub tile: rainbake::bake::tiles::plan::TileSize,
+    /// Margin, in pixels, solved around every tile and dropped (plus 16 px reserved for the
+    /// camera-drift alignment).
+    #[arg(long, value_name = "PX", default_value_t = rainbake::bake::tiles::plan::DEFAULT_OVERLAP)]
+    pub tile_overlap: usize,
+    /// Folder for a tiled extraction's scratch files (every frame's tiles and α, removed
+    /// when done; its free space is checked first). Default: the system's temporary folder
+    /// ($TMPDIR, else /tmp).
+    #[arg(long, value_name = "DIR")]
+    pub temp_dir: Option<PathBuf>,
     /// Number of strokes to keep in the atlas.
     #[arg(long, value_name = "N")]
     pub strokes: Option<usize>,

@@ -152,7 +152,9 @@ pub fn load_source(
     })
 }
 
-fn check_sample_range(path: &Path, img: &Array3<f32>) -> Result<(), ClipError> {
+/// Refuses a frame with a sample beyond ±[`MAX_SAMPLE`] (not footage; its square would
+/// overflow the energy), naming the file and the pixel.
+pub fn check_sample_range(path: &Path, img: &Array3<f32>) -> Result<(), ClipError> {
     match img.indexed_iter().find(|(_, v)| v.abs() > MAX_SAMPLE) {
         None => Ok(()),
         Some(((y, x, c), v)) => Err(ClipError::SampleRange {

@@ -48,6 +48,14 @@ pub enum ClipError {
         y: usize,
         channel: usize,
     },
+    #[error("{path}: pixel ({x}, {y}) channel {channel} is {value} (not a finite number)")]
+    NonFinite {
+        path: PathBuf,
+        value: f32,
+        x: usize,
+        y: usize,
+        channel: usize,
+    },
     #[error("{path}: {what}")]
     Video { path: PathBuf, what: String },
     #[error(transparent)]
@@ -147,6 +155,11 @@ pub trait FrameSource: Send + Sync {
                 img
             })
             .collect()
+    }
+    /// Whether frames are best read one after another, in order (a stream: a video), rather
+    /// than several at once ([`FrameSource::read`] in parallel, a folder's files).
+    fn sequential(&self) -> bool {
+        false
     }
     /// SHA-256 (lower-case hex) of what identifies the source's frames, for the pack's
     /// `source_digest`.

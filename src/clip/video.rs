@@ -457,6 +457,10 @@ impl FrameSource for VideoSource {
             .join(format!("frame_{:05}", self.first + k as u64))
     }
 
+    fn sequential(&self) -> bool {
+        true
+    }
+
     fn read(
         &self,
         k: usize,

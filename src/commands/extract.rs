@@ -11,7 +11,8 @@
 //! ```
 
 use super::{Failure, create_folder, tidy, write_output};
-use crate::bake::{self, EnvSource, ExtractSettings, Report};
+use crate::bake::tiles::{TileOptions, TiledExtraction};
+use crate::bake::{self, EnvSource, ExtractError, ExtractSettings, Report};
 use crate::budget::Bytes;
 use crate::clip::LoadOptions;
 use crate::files::{OutputKind, check_output, check_overlap};
@@ -41,6 +42,8 @@ pub struct ExtractJob {
     pub env: Option<PathBuf>,
     /// Which frames, decoded how.
     pub load: LoadOptions,
+    /// Whether and how to solve in tiles.
+    pub tiles: TileOptions,
     pub settings: ExtractSettings,
 }
 
@@ -57,6 +60,7 @@ impl ExtractJob {
             alpha: None,
             env: None,
             load: LoadOptions::default(),
+            tiles: TileOptions::default(),
             settings: ExtractSettings::default(),
         }
     }
@@ -125,42 +129,100 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         .memory_budget
         .unwrap_or_else(crate::budget::default_budget);
     let (width, height) = source.size();
-    bake::memory_estimate(source.len(), width, height, settings)
-        .check(budget, "this extract")
-        .map_err(Failure::Input)?;
-    let clip =
-        crate::clip::load_source(source.as_ref(), &job.load, progress).map_err(Failure::input)?;
-    let t_load = t0.elapsed().as_secs_f64();
     let env = match &job.env {
         Some(p) => EnvSource::Panorama(p.clone()),
         None => EnvSource::Plate,
     };
-    let mut out = bake::extract(&clip, settings, &env, progress).map_err(Failure::input)?;
+    let core = job.tiles.core_for(source.len(), width, height, settings);
+    let estimate = match core {
+        Some(c) => bake::tiles::memory_estimate(
+            source.len(),
+            width,
+            height,
+            c,
+            job.tiles.margin(),
+            settings,
+        ),
+        None => bake::memory_estimate(source.len(), width, height, settings),
+    };
+    estimate
+        .check(budget, "this extract")
+        .map_err(Failure::Input)?;
+    let (out, alpha): (Extracted, Mattes) = match core {
+        Some(core) => {
+            let t = bake::tiles::extract(
+                source.as_ref(),
+                &job.load,
+                settings,
+                &env,
+                &job.tiles,
+                core,
+                progress,
+            )
+            .map_err(failure)?;
+            let TiledExtraction {
+                pack,
+                background_linear,
+                alpha,
+                paths,
+                report,
+            } = t;
+            (
+                Extracted {
+                    pack,
+                    background_linear,
+                    report,
+                },
+                Mattes::Spilled(alpha, paths),
+            )
+        }
+        None => {
+            let clip = crate::clip::load_source(source.as_ref(), &job.load, progress)
+                .map_err(Failure::input)?;
+            let t_load = t0.elapsed().as_secs_f64();
+            let mut out = bake::extract(&clip, settings, &env, progress).map_err(failure)?;
+            out.report.timings_s.load = t_load;
+            (
+                Extracted {
+                    pack: out.pack,
+                    background_linear: out.background_linear,
+                    report: out.report,
+                },
+                Mattes::Whole(out.solution.alpha, clip.paths),
+            )
+        }
+    };
+    let Extracted {
+        pack,
+        background_linear,
+        mut report,
+    } = out;
 
     let t1 = Instant::now();
     // Checked before the work began; `save` checks again, in case something else took the
     // path since.
+    let mut pack = pack;
     if job.force {
-        out.pack.save_over(&pack_target)
+        pack.save_over(&pack_target)
     } else {
-        out.pack.save(&pack_target)
+        pack.save(&pack_target)
     }?;
     if let Some(path) = &job.background {
-        crate::imageio::write_rgb_auto(path, &out.background_linear).map_err(Failure::other)?;
+        crate::imageio::write_rgb_auto(path, &background_linear).map_err(Failure::other)?;
     }
     if let Some(dir) = &job.alpha {
         create_folder(dir)?;
-        for (k, (alpha, src)) in out.solution.alpha.iter().zip(&clip.paths).enumerate() {
+        for k in 0..alpha.len() {
+            let src = alpha.path(k);
             let stem = src
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| format!("{k:05}"));
-            crate::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), alpha)
+            let a = alpha.frame(k)?;
+            crate::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), &a)
                 .map_err(Failure::other)?;
         }
     }
-    let mut report = out.report;
-    report.timings_s.load = t_load;
     report.timings_s.write = t1.elapsed().as_secs_f64();
     report.pack = Some(pack_path.display().to_string());
     if let Some(path) = &job.report {
@@ -175,4 +237,51 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         report,
         seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// The pack, clean plate and report of either kind of extraction.
+struct Extracted {
+    pack: crate::pack::Pack,
+    background_linear: ndarray::Array3<f32>,
+    report: Report,
+}
+
+/// Every frame's α: in memory (a whole solve) or in the tiled solve's scratch file.
+enum Mattes {
+    Whole(Vec<ndarray::Array2<f32>>, Vec<PathBuf>),
+    Spilled(bake::tiles::spill::AlphaSpill, Vec<PathBuf>),
+}
+
+impl Mattes {
+    fn len(&self) -> usize {
+        match self {
+            Mattes::Whole(a, _) => a.len(),
+            Mattes::Spilled(a, _) => a.frames,
+        }
+    }
+
+    fn path(&self, k: usize) -> &Path {
+        match self {
+            Mattes::Whole(_, p) | Mattes::Spilled(_, p) => &p[k],
+        }
+    }
+
+    fn frame(&self, k: usize) -> Result<std::borrow::Cow<'_, ndarray::Array2<f32>>, Failure> {
+        match self {
+            Mattes::Whole(a, _) => Ok(std::borrow::Cow::Borrowed(&a[k])),
+            Mattes::Spilled(a, _) => a
+                .frame(k)
+                .map(std::borrow::Cow::Owned)
+                .map_err(Failure::other),
+        }
+    }
+}
+
+/// Bad footage or settings are the user's to fix (exit 2); scratch space that runs out or
+/// cannot be written is the machine's (exit 1).
+fn failure(e: ExtractError) -> Failure {
+    match e {
+        ExtractError::Spill(e) => Failure::other(e),
+        e => Failure::input(e),
+    }
 }

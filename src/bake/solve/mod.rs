@@ -66,6 +66,7 @@ use crate::bake::median::temporal_median;
 use crate::progress::Progress;
 use ndarray::{Array2, Array3};
 use phases::Phase;
+pub use phases::{PhaseTrace, Schedule, used_angles};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -310,6 +311,21 @@ pub struct Solution {
     pub noise_model: NoiseModel,
     /// [`NoiseEstimate::dense_ratio`]; None when ν was given, not estimated.
     pub noise_ratio: Option<f64>,
+    /// The clip-wide quantities this solve used, step by step: what the solve of a tile
+    /// of this frame follows ([`solve_part`]).
+    pub schedule: Schedule,
+}
+
+/// What the solve of one part of a frame (a tile with its margin) takes from the solve of
+/// the whole, or of a proxy of the whole: the quantities that are not local to a pixel's
+/// neighbourhood (docs/math.md §17). C⁰, C_k after every C-step, D_k after every direction
+/// step, the rounds of every phase, the prior's noise model and clip-wide floors, and the
+/// C-step's bound.
+#[derive(Clone, Copy, Debug)]
+pub struct Follow<'a> {
+    pub schedule: &'a Schedule,
+    /// The C-step's bound's argument, max I over the whole clip.
+    pub i_max: f32,
 }
 
 /// E for a state with one rain colour for the clip, under `settings`' [`Objective`];
@@ -474,40 +490,86 @@ pub fn solve(
     settings: &SolveSettings,
     progress: &dyn Progress,
 ) -> Result<Solution, SolveError> {
+    solve_with(frames, settings, None, progress)
+}
+
+/// The solve of one part of a larger frame (a tile and its margin) that follows the solve
+/// of the whole ([`Follow`]): its own median, ν_i, α and S (the local steps), with C, D, the
+/// rounds and the prior's clip-wide statistics taken from `follow`. Where the part is the
+/// whole frame, the result equals [`solve`]'s.
+pub fn solve_part(
+    frames: &[Array3<f32>],
+    settings: &SolveSettings,
+    follow: Follow,
+    progress: &dyn Progress,
+) -> Result<Solution, SolveError> {
+    solve_with(frames, settings, Some(follow), progress)
+}
+
+fn solve_with(
+    frames: &[Array3<f32>],
+    settings: &SolveSettings,
+    follow: Option<Follow>,
+    progress: &dyn Progress,
+) -> Result<Solution, SolveError> {
     settings.validate()?;
     validate_frames(frames)?;
+    if let Some(f) = follow
+        && f.schedule.initial_colors.len() != frames.len()
+    {
+        return Err(SolveError::TooFewFrames {
+            count: frames.len().min(f.schedule.initial_colors.len()),
+        });
+    }
     progress.stage("solve", settings.max_iterations as u64);
 
     // Step 1: initialisation.
     let median = temporal_median(frames);
-    let i_max = frames
-        .par_iter()
-        .map(|f| f.iter().copied().fold(0.0f32, f32::max))
-        .reduce(|| 0.0, f32::max);
-    let c0 = initial_color(
-        frames,
-        &median,
-        settings.init_color_threshold,
-        settings.init_color_percentile,
-    )
-    .unwrap_or_else(|| {
-        progress.note(
-            "solve: no pixels clearly brighter than the median background; \
-             the initial rain colour is the clip's brightest value",
-        );
-        [i_max; 3]
-    });
+    let i_max = match follow {
+        Some(f) => f.i_max,
+        None => frames
+            .par_iter()
+            .map(|f| f.iter().copied().fold(0.0f32, f32::max))
+            .reduce(|| 0.0, f32::max),
+    };
+    let colors = match follow {
+        Some(f) => f.schedule.initial_colors.clone(),
+        None => {
+            let c0 = initial_color(
+                frames,
+                &median,
+                settings.init_color_threshold,
+                settings.init_color_percentile,
+            )
+            .unwrap_or_else(|| {
+                progress.note(
+                    "solve: no pixels clearly brighter than the median background; \
+                     the initial rain colour is the clip's brightest value",
+                );
+                [i_max; 3]
+            });
+            vec![c0; frames.len()]
+        }
+    };
+    let quiet = crate::progress::NoProgress;
     let chosen = noise::choose_prior(
         frames,
         &median,
-        c0,
+        colors[0],
         settings.sparsity,
         settings.sparsity_weight,
-        settings.noise,
-        progress,
+        follow.map_or(settings.noise, |f| f.schedule.noise_model),
+        follow.and_then(|f| f.schedule.noise_floors),
+        if follow.is_some() { &quiet } else { progress },
     );
     let nu = chosen.prior.mean();
-    let sparse = chosen.prior.is_active() && nu > 0.0;
+    let sparse = match follow {
+        Some(f) => f.schedule.sparse,
+        None => chosen.prior.is_active() && nu > 0.0,
+    };
+    let noise_model = chosen.model;
+    let noise_ratio = follow.map_or(chosen.ratio, |f| f.schedule.noise_ratio);
+    let noise_floors = chosen.floors;
     let with_prior = Objective {
         prior: chosen.prior,
         ..settings.objective()
@@ -523,9 +585,10 @@ pub fn solve(
         c_max: i_max.max(1.0),
         min_confidence: settings.direction_min_confidence,
         tolerance: settings.tolerance,
+        follow: follow.map(|f| f.schedule),
         progress,
     };
-    let colors = vec![c0; frames.len()];
+    let initial_colors = colors.clone();
     let alpha = initial_alpha_with(frames, &median, &colors, &run.with_prior);
     let mut state = phases::State::new(alpha, median.clone(), colors, &run);
 
@@ -534,7 +597,7 @@ pub fn solve(
         &run,
     );
     state.em_iterations = em.rounds;
-    if !settings.update_direction || em.rounds == 0 {
+    if follow.is_none() && (!settings.update_direction || em.rounds == 0) {
         state.estimate_directions(settings.direction_min_confidence);
     }
     let debias = sparse && settings.debias_iterations > 0;
@@ -555,12 +618,20 @@ pub fn solve(
              re-estimated and was kept from the previous step",
         );
     }
-    if state.reverted > 0 {
+    if state.reverted > 0 && follow.is_none() {
         progress.note(&format!(
             "solve: {} step(s) gained nothing beyond round-off and were undone",
             state.reverted
         ));
     }
+    let schedule = Schedule {
+        initial_colors,
+        noise_model,
+        noise_floors,
+        noise_ratio,
+        sparse,
+        phases: std::mem::take(&mut state.trace),
+    };
     Ok(Solution {
         color: color::clip_color(&state.colors, &state.alpha),
         background: state.background,
@@ -574,7 +645,8 @@ pub fn solve(
         converged: em.converged,
         median,
         sparsity_weight: nu,
-        noise_model: chosen.model,
-        noise_ratio: chosen.ratio,
+        noise_model,
+        noise_ratio,
+        schedule,
     })
 }

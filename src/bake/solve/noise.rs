@@ -69,6 +69,9 @@ pub struct NoiseEstimate {
     /// The clip's median spread below the median over its median bottom gap, the statistic
     /// [`NoiseModel::Auto`] decides on ([`DENSE_RAIN_RATIO`]); 1 when both are zero.
     pub dense_ratio: f64,
+    /// The clip-wide medians of σ_i (bottom gap, spread below the median) that floor every
+    /// pixel's noise: what a part of the frame takes from the whole (`--tile`).
+    pub floors: [f32; 2],
 }
 
 /// ν_i of the sparsity prior from the footage (module docs), row-major per pixel:
@@ -94,6 +97,21 @@ pub fn sparsity_weights(
     kappa: f64,
     noise: NoiseModel,
 ) -> NoiseEstimate {
+    sparsity_weights_with(frames, median, color, kappa, noise, None)
+}
+
+/// [`sparsity_weights`] with the clip-wide floors (and so the dense ratio) given rather than
+/// read from these frames: a tile of a larger frame uses the floors of the whole, or of a
+/// proxy of it, so that its ν matches the whole frame's (the floors are the only clip-wide
+/// statistic of the prior; with `noise` Auto they also decide the model).
+pub fn sparsity_weights_with(
+    frames: &[Array3<f32>],
+    median: &Array3<f32>,
+    color: [f32; 3],
+    kappa: f64,
+    noise: NoiseModel,
+    floors: Option<[f32; 2]>,
+) -> NoiseEstimate {
     let bg = samples3(median);
     let n = bg.len() / 3;
     if kappa <= 0.0 || frames.is_empty() {
@@ -104,6 +122,7 @@ pub fn sparsity_weights(
                 m => m,
             },
             dense_ratio: 1.0,
+            floors: [0.0; 2],
         };
     }
     let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
@@ -145,7 +164,7 @@ pub fn sparsity_weights(
         let mid = col.len() / 2;
         *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
     };
-    let (gap_floor, spread_floor) = (median_of(0), median_of(1));
+    let [gap_floor, spread_floor] = floors.unwrap_or_else(|| [median_of(0), median_of(1)]);
     let dense_ratio = if gap_floor > 0.0 {
         (spread_floor / gap_floor) as f64
     } else if spread_floor > 0.0 {
@@ -178,6 +197,7 @@ pub fn sparsity_weights(
         weights,
         model,
         dense_ratio,
+        floors: [gap_floor, spread_floor],
     }
 }
 
@@ -198,11 +218,15 @@ pub struct ChosenPrior {
     pub model: NoiseModel,
     /// [`NoiseEstimate::dense_ratio`]; None when ν was given or κ = 0.
     pub ratio: Option<f64>,
+    /// [`NoiseEstimate::floors`]; None when ν was given.
+    pub floors: Option<[f32; 2]>,
 }
 
 /// The solve's prior: ν = `weight` for every pixel when given, else ν_i from
 /// [`sparsity_weights`] with κ = `kappa` (S⁰ = `median`, C⁰ = `color`); notes the model
-/// chosen. Fixed before the first step, so E is one function through the EM phase.
+/// chosen. Fixed before the first step, so E is one function through the EM phase. With
+/// `floors` (a tile following the whole frame) the clip-wide floors are those given.
+#[allow(clippy::too_many_arguments)]
 pub fn choose_prior(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
@@ -210,6 +234,7 @@ pub fn choose_prior(
     kappa: f64,
     weight: Option<f64>,
     noise: NoiseModel,
+    floors: Option<[f32; 2]>,
     progress: &dyn Progress,
 ) -> ChosenPrior {
     if let Some(v) = weight {
@@ -217,9 +242,10 @@ pub fn choose_prior(
             prior: Prior::Uniform(v),
             model: noise,
             ratio: None,
+            floors: None,
         };
     }
-    let est = sparsity_weights(frames, median, color, kappa, noise);
+    let est = sparsity_weights_with(frames, median, color, kappa, noise, floors);
     if kappa > 0.0 {
         progress.note(&match est.model {
             NoiseModel::Static => format!(
@@ -238,5 +264,6 @@ pub fn choose_prior(
         prior: Prior::PerPixel(Arc::new(est.weights)),
         model: est.model,
         ratio: (kappa > 0.0).then_some(est.dense_ratio),
+        floors: Some(est.floors),
     }
 }

@@ -167,6 +167,11 @@ pub struct Run<'a> {
     pub min_confidence: f64,
     /// A round that lowers E by less than this fraction of E is a phase's last.
     pub tolerance: f64,
+    /// The clip-wide quantities to take instead of estimating them (a tile of a larger
+    /// frame following the whole: [`super::Follow`]): each C-step and direction step sets
+    /// C_k and D_k to the followed solve's values at the same phase and round, and a phase
+    /// runs the rounds the followed one ran.
+    pub follow: Option<&'a Schedule>,
     pub progress: &'a dyn Progress,
 }
 
@@ -207,6 +212,35 @@ pub struct State {
     pub reverted: u32,
     /// EM iterations run, which the later phases' records count from.
     pub em_iterations: u32,
+    /// C_k and D_k after every C-step and direction step, per phase and round: what a part
+    /// of the frame follows.
+    pub trace: Vec<PhaseTrace>,
+}
+
+/// The clip-wide quantities one phase of a solve used: per round, C_k after its C-step and
+/// D_k's angles after its direction step (empty where the phase has no such step).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PhaseTrace {
+    /// Rounds the phase ran.
+    pub rounds: u32,
+    pub colors: Vec<Vec<[f32; 3]>>,
+    pub angles: Vec<Vec<f64>>,
+}
+
+/// What a solve of the whole frame hands to the solves of its tiles ([`super::Follow`]):
+/// everything clip-wide that the α- and S-steps, which are local, cannot see from a tile.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Schedule {
+    /// C⁰ per frame.
+    pub initial_colors: Vec<[f32; 3]>,
+    /// The noise model the prior used (never Auto) and its clip-wide floors.
+    pub noise_model: super::NoiseModel,
+    pub noise_floors: Option<[f32; 2]>,
+    pub noise_ratio: Option<f64>,
+    /// Whether the prior was active (so debiasing ran).
+    pub sparse: bool,
+    /// The phases in the order they ran.
+    pub phases: Vec<PhaseTrace>,
 }
 
 impl State {
@@ -238,6 +272,7 @@ impl State {
             records: Vec::new(),
             reverted: 0,
             em_iterations: 0,
+            trace: Vec::new(),
         };
         s.e = s.evaluate(run, &run.with_prior);
         s.records.push(EnergyRecord::new(StepName::Init, 0, s.e));
@@ -277,10 +312,22 @@ impl State {
                 .push(EnergyRecord::new(name, iteration(0), self.e));
         }
         let mut out = PhaseRun::default();
-        for round in 1..=phase.rounds {
+        let index = self.trace.len();
+        self.trace.push(PhaseTrace::default());
+        let followed = run
+            .follow
+            .map(|f| f.phases.get(index).cloned().unwrap_or_default());
+        // A follower runs the rounds its leader ran, and stops early only where its own E
+        // stands still.
+        let rounds = match &followed {
+            Some(t) => phase.rounds.min(t.rounds),
+            None => phase.rounds,
+        };
+        for round in 1..=rounds {
             let e_start = self.e.total;
             for &(step, name) in &phase.steps {
-                self.take(step, run, objective, support.as_deref(), &mut out);
+                let lead = followed.as_ref().map(|t| (t, round as usize - 1));
+                self.take(step, run, objective, support.as_deref(), lead, &mut out);
                 self.records
                     .push(EnergyRecord::new(name, iteration(round), self.e));
             }
@@ -288,24 +335,47 @@ impl State {
                 run.progress.advance(1);
             }
             out.rounds = round;
-            if (e_start - self.e.total).abs() <= run.tolerance * e_start.abs().max(1e-30) {
+            let change = (e_start - self.e.total).abs();
+            let still = match followed {
+                Some(_) => change == 0.0,
+                None => change <= run.tolerance * e_start.abs().max(1e-30),
+            };
+            if still {
                 out.converged = true;
                 break;
             }
         }
+        self.trace[index].rounds = out.rounds;
         out
     }
 
-    /// One step, leaving `self.e` at E after it.
+    /// One step, leaving `self.e` at E after it. With `lead` (the followed phase's trace and
+    /// this round's index in it) the C- and direction steps take the leader's values.
     fn take(
         &mut self,
         step: Step,
         run: &Run,
         objective: &Objective,
         support: Option<&[Vec<bool>]>,
+        lead: Option<(&PhaseTrace, usize)>,
         out: &mut PhaseRun,
     ) {
+        let led_colors = lead.and_then(|(t, r)| t.colors.get(r));
+        let led_angles = lead.and_then(|(t, r)| t.angles.get(r));
         match step {
+            Step::Color if led_colors.is_some() => {
+                self.colors = led_colors.cloned().unwrap_or_default();
+                self.e = self.evaluate(run, objective);
+            }
+            Step::Direction if led_angles.is_some() => {
+                self.used_angles = led_angles.cloned().unwrap_or_default();
+                self.dirs = self
+                    .used_angles
+                    .iter()
+                    .map(|&a| direction_vector(a))
+                    .collect();
+                self.e = self.evaluate(run, objective);
+            }
             Step::Alpha => self.guarded(
                 run,
                 objective,
@@ -368,6 +438,13 @@ impl State {
                 self.e = self.evaluate(run, objective);
             }
         }
+        if let Some(t) = self.trace.last_mut() {
+            match step {
+                Step::Color => t.colors.push(self.colors.clone()),
+                Step::Direction => t.angles.push(self.used_angles.clone()),
+                _ => {}
+            }
+        }
     }
 
     /// Runs `step` on the part of the state it changes, and restores that part (counting
@@ -412,7 +489,18 @@ fn estimate_directions(
         .par_iter()
         .map_init(|| DirectionFinder::new(w, h), |f, a| f.estimate(a))
         .collect();
-    let clip = clip_direction(&est);
+    let (clip, used) = used_angles(&est, min_confidence);
+    (est, clip, used)
+}
+
+/// The clip's direction from the per-frame estimates, and the angle D_k of every frame: its
+/// own, unless its confidence is below `min_confidence`, where it takes the clip's (or
+/// vertical, when the clip's is no better).
+pub fn used_angles(
+    est: &[DirectionEstimate],
+    min_confidence: f64,
+) -> (DirectionEstimate, Vec<f64>) {
+    let clip = clip_direction(est);
     let clip_angle = if clip.confidence >= min_confidence {
         clip.angle_deg
     } else {
@@ -428,5 +516,5 @@ fn estimate_directions(
             }
         })
         .collect();
-    (est, clip, used)
+    (clip, used)
 }

@@ -28,6 +28,15 @@ pub(super) fn sanitize(alpha: &Array2<f32>) -> Array2<f32> {
 
 /// Per-pixel temporal median, subtracted and clamped at 0 (see the notes of `bake::strokes`, point 1).
 pub(super) fn remove_static(frames: &[Array2<f32>]) -> Vec<Array2<f32>> {
+    let median = static_alpha(frames);
+    frames
+        .par_iter()
+        .map(|f| without_static(f, &median))
+        .collect()
+}
+
+/// The per-pixel temporal median of `frames` (the clip's static α).
+pub(super) fn static_alpha(frames: &[Array2<f32>]) -> Array2<f32> {
     let dim = frames[0].dim();
     let k = frames.len();
     let mut median = Array2::<f32>::zeros(dim);
@@ -49,14 +58,14 @@ pub(super) fn remove_static(frames: &[Array2<f32>]) -> Vec<Array2<f32>> {
                 };
             }
         });
-    frames
-        .par_iter()
-        .map(|f| {
-            let mut d = f - &median;
-            d.mapv_inplace(|v| v.max(0.0));
-            d
-        })
-        .collect()
+    median
+}
+
+/// `frame − median`, clamped at 0.
+pub(super) fn without_static(frame: &Array2<f32>, median: &Array2<f32>) -> Array2<f32> {
+    let mut d = frame - median;
+    d.mapv_inplace(|v| v.max(0.0));
+    d
 }
 
 /// One frame after rotation, opening and blur: everything measurement and cutting need.

@@ -245,28 +245,63 @@ pub fn extract_strokes(
         .par_iter()
         .enumerate()
         .map(|(k, a)| {
-            let p = prepare(a, angles[k], settings);
-            let mut accepted: Vec<(usize, Candidate)> = (0..p.components.len())
-                .map(|l| (l, measure(&p, l, k, settings)))
-                .filter(|(_, c)| c.verdict == Verdict::Accepted)
-                .collect();
-            accepted.sort_by(|a, b| rank(&a.1, &b.1));
-            accepted.truncate(settings.count);
-            let cut_frame = accepted
-                .into_iter()
-                .map(|(l, c)| {
-                    let matte = cut(&p, l, &c, settings);
-                    (c, matte)
-                })
-                .collect();
+            let cut_frame = best_in_frame(a, angles[k], k, settings);
             progress.advance(1);
             cut_frame
         })
         .collect();
-    let mut all: Vec<(Candidate, Array2<f32>)> = per_frame.into_iter().flatten().collect();
+    best_overall(per_frame.into_iter().flatten().collect(), settings.count)
+}
+
+/// A frame's accepted components, best first, at most `settings.count`, each with its cut
+/// matte: [`extract_strokes`]'s work on one frame whose α is already sanitised (and, with
+/// `remove_static`, has the clip's static α removed: [`static_alpha`], [`without_static`]).
+/// Frames can so be taken one at a time (the tiled extraction reads them from disk) and
+/// their strokes pooled by [`best_overall`], with the same result.
+pub fn best_in_frame(
+    clean: &Array2<f32>,
+    angle_deg: f64,
+    frame: usize,
+    settings: &StrokeSettings,
+) -> Vec<(Candidate, Array2<f32>)> {
+    let p = prepare(clean, angle_deg, settings);
+    let mut accepted: Vec<(usize, Candidate)> = (0..p.components.len())
+        .map(|l| (l, measure(&p, l, frame, settings)))
+        .filter(|(_, c)| c.verdict == Verdict::Accepted)
+        .collect();
+    accepted.sort_by(|a, b| rank(&a.1, &b.1));
+    accepted.truncate(settings.count);
+    accepted
+        .into_iter()
+        .map(|(l, c)| {
+            let matte = cut(&p, l, &c, settings);
+            (c, matte)
+        })
+        .collect()
+}
+
+/// The `count` best of the frames' strokes ([`best_in_frame`]), ranked as
+/// [`extract_strokes`] ranks them.
+pub fn best_overall(mut all: Vec<(Candidate, Array2<f32>)>, count: usize) -> Vec<Stroke> {
     all.sort_by(|a, b| rank(&a.0, &b.0));
-    all.truncate(settings.count);
+    all.truncate(count);
     all.into_iter()
         .map(|(c, matte)| to_stroke(c, matte))
         .collect()
+}
+
+/// α as the stroke finder reads it: non-finite values 0, clamped to [0, 1].
+pub fn sanitized(alpha: &Array2<f32>) -> Array2<f32> {
+    sanitize(alpha)
+}
+
+/// The clip's static α, the per-pixel temporal median of sanitised α ([`sanitized`]), that
+/// `remove_static` subtracts from every frame ([`without_static`]).
+pub fn static_alpha(frames: &[Array2<f32>]) -> Array2<f32> {
+    frame::static_alpha(frames)
+}
+
+/// A sanitised frame less the clip's static α, clamped at 0.
+pub fn without_static(frame: &Array2<f32>, median: &Array2<f32>) -> Array2<f32> {
+    frame::without_static(frame, median)
 }
