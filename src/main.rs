@@ -47,7 +47,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     set(&mut s.optics.orders, a.orders);
     set(&mut s.optics.bands, a.bands);
     set(&mut s.optics.table_resolution, a.table_resolution);
-    s.optics.window = a.window.into();
+    s.optics.window = a.zonal_window.into();
     job.output = a.output;
     job.force = a.force;
     job.memory_budget = a.memory_budget;
@@ -56,6 +56,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.alpha = a.alpha;
     job.env = a.env;
     job.load.range = a.frames;
+    job.window = a.window;
     job.tiles.size = a.tile;
     job.tiles.overlap = a.tile_overlap;
     job.tiles.temp_dir = a.temp_dir;

@@ -16,6 +16,7 @@ pub mod solve;
 pub mod strokes;
 pub mod tiles;
 pub mod transfer;
+pub mod window;
 
 use crate::clip::Clip;
 use crate::light::envmap::{self, PlateEnvSettings};
@@ -149,7 +150,7 @@ pub enum EnvSource {
 
 /// Seconds spent in each stage. `load` and `write` are the command's own (reading the
 /// frames before, writing the outputs after); `extract` leaves them 0.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Timings {
     pub load: f64,
     pub write: f64,
@@ -195,12 +196,41 @@ pub struct Report {
     pub timings_s: Timings,
     /// Human-readable remarks (e.g. "no rain found").
     pub notes: Vec<String>,
+    /// The windows a long shot was solved as (`--window N`), each on its own; absent when
+    /// the clip was one problem.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub windows: Option<Vec<WindowReport>>,
     /// How the frame was cut into tiles (`--tile`); absent when it was solved whole.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tiling: Option<TilingReport>,
     /// Where the pack was written (set by the command that saved it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pack: Option<String>,
+}
+
+/// One window of a long shot (`--window N`): a static-background problem of its own.
+#[derive(Clone, Debug, Serialize)]
+pub struct WindowReport {
+    /// Its first frame (0-based, in the clip) and how many it has.
+    pub first_frame: usize,
+    pub frames: usize,
+    pub direction_deg: f64,
+    pub direction_confidence: f64,
+    pub rain_color: [f32; 3],
+    /// The camera's translation of each of its frames against its own middle frame.
+    pub camera_shift_px: Vec<align::Shift>,
+    pub aligned: bool,
+    pub noise_model: solve::NoiseModel,
+    pub energy: Vec<solve::EnergyRecord>,
+    pub iterations: u32,
+    pub converged: bool,
+    /// Strokes the window offered, and how many of them the pooled pack kept.
+    pub strokes_found: usize,
+    pub strokes_kept: usize,
+    pub timings_s: Timings,
+    pub notes: Vec<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tiling: Option<TilingReport>,
 }
 
 /// How a tiled extraction cut the frame (docs/math.md §17).
@@ -262,6 +292,25 @@ pub fn extract(
     progress: &dyn Progress,
 ) -> Result<Extraction, ExtractError> {
     let t0 = Instant::now();
+    let (baked, solution) = bake_clip(clip, settings, progress)?;
+    let (pack, background_linear, report) = finish(baked, settings, env, t0, progress)?;
+    Ok(Extraction {
+        pack,
+        solution,
+        background_linear,
+        report,
+    })
+}
+
+/// The bake of a loaded clip up to its strokes (align, solve, direction, strokes), and the
+/// solver's solution: what [`finish`] turns into a pack, and what a windowed extraction
+/// pools across windows.
+pub fn bake_clip(
+    clip: &Clip,
+    settings: &ExtractSettings,
+    progress: &dyn Progress,
+) -> Result<(Baked, solve::Solution), ExtractError> {
+    let t0 = Instant::now();
     let mut notes = Vec::new();
     solve::validate_frames(&clip.frames)?;
     progress.stage("align", 0);
@@ -295,7 +344,7 @@ pub fn extract(
     let cut = strokes::extract_strokes(&solution.alpha, &angles, &settings.strokes, progress);
     let t_strokes = t1.elapsed().as_secs_f64();
     let solved = Solved {
-        background: &solution.background,
+        background: solution.background.clone(),
         color: solution.color,
         direction: solution.direction,
         directions_deg: solution.directions.iter().map(|d| d.angle_deg).collect(),
@@ -315,15 +364,14 @@ pub fn extract(
         strokes: t_strokes,
         ..Timings::default()
     };
-    let (pack, background_linear, report) = finish(
-        &info, solved, cut, settings, env, notes, timings, t0, progress,
-    )?;
-    Ok(Extraction {
-        pack,
-        solution,
-        background_linear,
-        report,
-    })
+    let baked = Baked {
+        info,
+        solved,
+        cut,
+        notes,
+        timings,
+    };
+    Ok((baked, solution))
 }
 
 /// The note for a camera that drifted `drift` px against frame `reference` (0-based).
@@ -376,10 +424,21 @@ pub(crate) fn file_name(p: &std::path::Path) -> String {
         .into_owned()
 }
 
+/// A clip baked up to its strokes ([`bake_clip`], the tiled [`tiles::bake_source`]): what
+/// [`finish`] turns into a pack and a report.
+pub struct Baked {
+    pub info: ClipInfo,
+    pub solved: Solved,
+    /// The chosen strokes, best first.
+    pub cut: Vec<strokes::Stroke>,
+    pub notes: Vec<String>,
+    pub timings: Timings,
+}
+
 /// The solve's results that the pack and the report take, whole clip or tiled.
-pub(crate) struct Solved<'a> {
+pub struct Solved {
     /// S in the values the solver worked on.
-    pub background: &'a ndarray::Array3<f32>,
+    pub background: ndarray::Array3<f32>,
     pub color: [f32; 3],
     pub direction: direction::DirectionEstimate,
     pub directions_deg: Vec<f64>,
@@ -395,18 +454,21 @@ pub(crate) struct Solved<'a> {
 
 /// The stages after the strokes, shared by the whole and the tiled extraction: the light
 /// (from the clean plate or a panorama), the atlas, the manifest and the report.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn finish(
-    info: &ClipInfo,
-    solved: Solved,
-    cut: Vec<strokes::Stroke>,
+/// `t0` is when the work began, for the report's total.
+pub fn finish(
+    baked: Baked,
     settings: &ExtractSettings,
     env: &EnvSource,
-    mut notes: Vec<String>,
-    mut timings: Timings,
     t0: Instant,
     progress: &dyn Progress,
 ) -> Result<(Pack, ndarray::Array3<f32>, Report), ExtractError> {
+    let Baked {
+        info,
+        solved,
+        cut,
+        mut notes,
+        mut timings,
+    } = baked;
     if cut.is_empty() {
         let msg = "no rain strokes found: the clip's α is (nearly) empty; the pack has no strokes"
             .to_string();
@@ -529,6 +591,7 @@ pub(crate) fn finish(
         env_source,
         timings_s: timings,
         notes,
+        windows: None,
         tiling: None,
         pack: None,
     };

@@ -156,7 +156,16 @@ pub struct ExtractArgs {
     pub table_resolution: Option<u32>,
     /// Zonal window against SH ringing (off by default, as in the paper).
     #[arg(long, value_enum, default_value = "none")]
-    pub window: WindowArg,
+    pub zonal_window: WindowArg,
+    /// Solve a long shot as windows of N consecutive frames, each its own static-background
+    /// problem (own alignment, clean plate, colour and direction), so a scene that changes
+    /// slowly or a camera that pans stays within the model; the windows' strokes are pooled
+    /// into one pack (best by score, spread across the windows and the frame), the light
+    /// comes from the middle window's clean plate, and the report has a section per window.
+    /// Memory is then set by one window. A last window shorter than 4 frames joins the one
+    /// before it. Default: the clip is one problem.
+    #[arg(long, value_name = "N", value_parser = parse_window)]
+    pub window: Option<usize>,
     /// No progress bars.
     #[arg(short, long)]
     pub quiet: bool,
@@ -183,6 +192,21 @@ impl From<NoiseArg> for rainbake::bake::solve::NoiseModel {
             NoiseArg::Static => NoiseModel::Static,
             NoiseArg::SceneMotion => NoiseModel::SceneMotion,
         }
+    }
+}
+
+/// `--window N`: a number of frames (the SH zonal window is `--zonal-window`).
+fn parse_window(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= rainbake::clip::MIN_FRAMES => Ok(n),
+        Ok(n) => Err(format!(
+            "a window of {n} frame(s) cannot be solved: at least {} are needed",
+            rainbake::clip::MIN_FRAMES
+        )),
+        Err(_) if ["none", "hann", "lanczos"].contains(&s.trim()) => Err(format!(
+            "--window takes a number of frames; the SH zonal window is --zonal-window {s}"
+        )),
+        Err(_) => Err(format!("'{s}' is not a number of frames")),
     }
 }
 

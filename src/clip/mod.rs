@@ -10,12 +10,14 @@
 mod folder;
 mod source;
 mod video;
+mod window;
 
 pub use folder::{
     FRAME_EXTENSIONS, FolderSource, frame_number, list_frames, natural_cmp, select_range,
 };
 pub use source::{ClipError, FrameRange, FrameSource, LoadOptions, MAX_SAMPLE, MIN_FRAMES, hex};
 pub use video::{Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video};
+pub use window::{FrameWindow, windows};
 
 use crate::imageio::Encoding;
 use crate::progress::Progress;

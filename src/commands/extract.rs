@@ -11,7 +11,7 @@
 //! ```
 
 use super::{Failure, create_folder, tidy, write_output};
-use crate::bake::tiles::{TileOptions, TiledExtraction};
+use crate::bake::tiles::TileOptions;
 use crate::bake::{self, EnvSource, ExtractError, ExtractSettings, Report};
 use crate::budget::Bytes;
 use crate::clip::LoadOptions;
@@ -44,6 +44,9 @@ pub struct ExtractJob {
     pub load: LoadOptions,
     /// Whether and how to solve in tiles.
     pub tiles: TileOptions,
+    /// Solve a long clip as windows of this many frames, each on its own, and pool their
+    /// strokes (`--window N`); `None`: the clip is one problem.
+    pub window: Option<usize>,
     pub settings: ExtractSettings,
 }
 
@@ -61,6 +64,7 @@ impl ExtractJob {
             env: None,
             load: LoadOptions::default(),
             tiles: TileOptions::default(),
+            window: None,
             settings: ExtractSettings::default(),
         }
     }
@@ -133,75 +137,59 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         Some(p) => EnvSource::Panorama(p.clone()),
         None => EnvSource::Plate,
     };
-    let core = job.tiles.core_for(source.len(), width, height, settings);
+    let spans = match job.window {
+        Some(n) => crate::clip::windows(source.len(), n, crate::clip::MIN_FRAMES),
+        None => vec![(0, source.len())],
+    };
+    let longest = spans.iter().map(|w| w.1).max().unwrap_or(0);
+    let core = job.tiles.core_for(longest, width, height, settings);
     let estimate = match core {
-        Some(c) => bake::tiles::memory_estimate(
-            source.len(),
-            width,
-            height,
-            c,
-            job.tiles.margin(),
-            settings,
-        ),
-        None => bake::memory_estimate(source.len(), width, height, settings),
+        Some(c) => {
+            bake::tiles::memory_estimate(longest, width, height, c, job.tiles.margin(), settings)
+        }
+        None => bake::memory_estimate(longest, width, height, settings),
     };
     estimate
         .check(budget, "this extract")
         .map_err(Failure::Input)?;
-    let (out, alpha): (Extracted, Mattes) = match core {
-        Some(core) => {
-            let t = bake::tiles::extract(
-                source.as_ref(),
-                &job.load,
-                settings,
-                &env,
-                &job.tiles,
-                core,
-                progress,
-            )
-            .map_err(failure)?;
-            let TiledExtraction {
-                pack,
-                background_linear,
-                alpha,
-                paths,
-                report,
-            } = t;
-            (
-                Extracted {
-                    pack,
-                    background_linear,
-                    report,
-                },
-                Mattes::Spilled(alpha, paths),
-            )
+    if let Some(dir) = &job.alpha {
+        create_folder(dir)?;
+    }
+    let (baked, tiling, windows) = if spans.len() == 1 {
+        let (baked, tiling) = bake_part(source.as_ref(), job, core, t0, progress)?;
+        (baked, tiling, None)
+    } else {
+        let mut parts = Vec::with_capacity(spans.len());
+        for (i, &(first, len)) in spans.iter().enumerate() {
+            progress.note(&format!(
+                "window {} of {}: frames {first}–{}",
+                i + 1,
+                spans.len(),
+                first + len - 1
+            ));
+            let part = crate::clip::FrameWindow {
+                inner: source.as_ref(),
+                first,
+                len,
+            };
+            let (baked, tiling) = bake_part(&part, job, core, Instant::now(), progress)?;
+            parts.push(bake::window::WindowBake {
+                first_frame: first,
+                baked,
+                tiling,
+            });
         }
-        None => {
-            let clip = crate::clip::load_source(source.as_ref(), &job.load, progress)
-                .map_err(Failure::input)?;
-            let t_load = t0.elapsed().as_secs_f64();
-            let mut out = bake::extract(&clip, settings, &env, progress).map_err(failure)?;
-            out.report.timings_s.load = t_load;
-            (
-                Extracted {
-                    pack: out.pack,
-                    background_linear: out.background_linear,
-                    report: out.report,
-                },
-                Mattes::Whole(out.solution.alpha, clip.paths),
-            )
-        }
+        let (baked, reports) = bake::window::pool(parts, settings.strokes.count);
+        (baked, None, Some(reports))
     };
-    let Extracted {
-        pack,
-        background_linear,
-        mut report,
-    } = out;
+    let (mut pack, background_linear, mut report) =
+        bake::finish(baked, settings, &env, t0, progress).map_err(failure)?;
+    report.tiling = tiling;
+    report.windows = windows;
 
     let t1 = Instant::now();
     // Checked before the work began; `save` checks again, in case something else took the
     // path since.
-    let mut pack = pack;
     if job.force {
         pack.save_over(&pack_target)
     } else {
@@ -209,19 +197,6 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     }?;
     if let Some(path) = &job.background {
         crate::imageio::write_rgb_auto(path, &background_linear).map_err(Failure::other)?;
-    }
-    if let Some(dir) = &job.alpha {
-        create_folder(dir)?;
-        for k in 0..alpha.len() {
-            let src = alpha.path(k);
-            let stem = src
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| format!("{k:05}"));
-            let a = alpha.frame(k)?;
-            crate::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), &a)
-                .map_err(Failure::other)?;
-        }
     }
     report.timings_s.write = t1.elapsed().as_secs_f64();
     report.pack = Some(pack_path.display().to_string());
@@ -239,42 +214,59 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     })
 }
 
-/// The pack, clean plate and report of either kind of extraction.
-struct Extracted {
-    pack: crate::pack::Pack,
-    background_linear: ndarray::Array3<f32>,
-    report: Report,
+/// One part of the job (the clip, or one window of it) baked up to its strokes, whole or
+/// in tiles (`core`), its α written to `--alpha` as soon as it is known.
+fn bake_part(
+    source: &dyn crate::clip::FrameSource,
+    job: &ExtractJob,
+    core: Option<usize>,
+    t0: Instant,
+    progress: &dyn Progress,
+) -> Result<(bake::Baked, Option<bake::TilingReport>), Failure> {
+    let settings = &job.settings;
+    match core {
+        Some(core) => {
+            let t =
+                bake::tiles::bake_source(source, &job.load, settings, &job.tiles, core, progress)
+                    .map_err(failure)?;
+            if let Some(dir) = &job.alpha {
+                for (k, path) in t.paths.iter().enumerate() {
+                    let a = t.alpha.frame(k).map_err(Failure::other)?;
+                    write_matte(dir, path, k, &a)?;
+                }
+            }
+            Ok((t.baked, Some(t.tiling)))
+        }
+        None => {
+            let clip =
+                crate::clip::load_source(source, &job.load, progress).map_err(Failure::input)?;
+            let t_load = t0.elapsed().as_secs_f64();
+            let (mut baked, solution) =
+                bake::bake_clip(&clip, settings, progress).map_err(failure)?;
+            baked.timings.load = t_load;
+            if let Some(dir) = &job.alpha {
+                for (k, (a, path)) in solution.alpha.iter().zip(&clip.paths).enumerate() {
+                    write_matte(dir, path, k, a)?;
+                }
+            }
+            Ok((baked, None))
+        }
+    }
 }
 
-/// Every frame's α: in memory (a whole solve) or in the tiled solve's scratch file.
-enum Mattes {
-    Whole(Vec<ndarray::Array2<f32>>, Vec<PathBuf>),
-    Spilled(bake::tiles::spill::AlphaSpill, Vec<PathBuf>),
-}
-
-impl Mattes {
-    fn len(&self) -> usize {
-        match self {
-            Mattes::Whole(a, _) => a.len(),
-            Mattes::Spilled(a, _) => a.frames,
-        }
-    }
-
-    fn path(&self, k: usize) -> &Path {
-        match self {
-            Mattes::Whole(_, p) | Mattes::Spilled(_, p) => &p[k],
-        }
-    }
-
-    fn frame(&self, k: usize) -> Result<std::borrow::Cow<'_, ndarray::Array2<f32>>, Failure> {
-        match self {
-            Mattes::Whole(a, _) => Ok(std::borrow::Cow::Borrowed(&a[k])),
-            Mattes::Spilled(a, _) => a
-                .frame(k)
-                .map(std::borrow::Cow::Owned)
-                .map_err(Failure::other),
-        }
-    }
+/// Frame `k`'s α as `alpha_<stem of its file>.png` (16-bit) in `dir`.
+fn write_matte(
+    dir: &Path,
+    src: &Path,
+    k: usize,
+    alpha: &ndarray::Array2<f32>,
+) -> Result<(), Failure> {
+    let stem = src
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| format!("{k:05}"));
+    crate::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), alpha)
+        .map_err(Failure::other)
 }
 
 /// Bad footage or settings are the user's to fix (exit 2); scratch space that runs out or

@@ -24,8 +24,8 @@ pub mod spill;
 
 use crate::bake::direction::{DirectionEstimate, DirectionFinder};
 use crate::bake::{
-    ClipInfo, EnvSource, ExtractError, ExtractSettings, Report, Solved, TilingReport, Timings,
-    align, drift_note, file_name, finish, solve, strokes,
+    Baked, ClipInfo, EnvSource, ExtractError, ExtractSettings, Report, Solved, TilingReport,
+    Timings, align, drift_note, file_name, finish, solve, strokes,
 };
 use crate::clip::{ClipError, FrameSource, LoadOptions, check_sample_range};
 use crate::pack::Pack;
@@ -151,6 +151,28 @@ pub fn extract(
     core: usize,
     progress: &dyn Progress,
 ) -> Result<TiledExtraction, ExtractError> {
+    let t0 = Instant::now();
+    let b = bake_source(source, load, settings, tiling, core, progress)?;
+    let (pack, background_linear, mut report) = finish(b.baked, settings, env, t0, progress)?;
+    report.tiling = Some(b.tiling);
+    Ok(TiledExtraction {
+        pack,
+        background_linear,
+        alpha: b.alpha,
+        paths: b.paths,
+        report,
+    })
+}
+
+/// The tiled bake of `source` up to its strokes (module docs, stages 1–4).
+pub fn bake_source(
+    source: &dyn FrameSource,
+    load: &LoadOptions,
+    settings: &ExtractSettings,
+    tiling: &TileOptions,
+    core: usize,
+    progress: &dyn Progress,
+) -> Result<TiledBake, ExtractError> {
     let t0 = Instant::now();
     let (width, height) = source.size();
     let k = source.len();
@@ -280,7 +302,7 @@ pub fn extract(
         video: source.video(),
     };
     let solved = Solved {
-        background: &background,
+        background,
         color: lead.color,
         direction,
         directions_deg: estimates.iter().map(|d| d.angle_deg).collect(),
@@ -301,23 +323,34 @@ pub fn extract(
         strokes: t_strokes,
         ..Timings::default()
     };
-    let (pack, background_linear, mut report) = finish(
-        &info, solved, cut, settings, env, notes, timings, t0, progress,
-    )?;
-    report.tiling = Some(TilingReport {
+    let baked = Baked {
+        info,
+        solved,
+        cut,
+        notes,
+        timings,
+    };
+    let tiling = TilingReport {
         tiles: tiles.len(),
         core_px: core,
         margin_px: margin,
         proxy: patches.iter().map(|(r, _)| *r).collect(),
         scratch_bytes,
-    });
-    Ok(TiledExtraction {
-        pack,
-        background_linear,
+    };
+    Ok(TiledBake {
+        baked,
         alpha,
         paths,
-        report,
+        tiling,
     })
+}
+
+/// A source baked in tiles up to its strokes ([`bake_source`]).
+pub struct TiledBake {
+    pub baked: Baked,
+    pub alpha: AlphaSpill,
+    pub paths: Vec<PathBuf>,
+    pub tiling: TilingReport,
 }
 
 /// What the one pass over the footage leaves.
