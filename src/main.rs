@@ -31,22 +31,22 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     use commands::extract::{ExtractJob, run};
     let mut job = ExtractJob::new(a.clip);
     let s = &mut job.settings;
-    // Each option replaces its default only when given: the defaults are the library's.
+    // Every default is the library's (the grammar takes them from it).
     let solve = &mut s.solve;
-    set(&mut solve.max_iterations, a.iterations);
-    set(&mut solve.tolerance, a.tolerance);
-    set(&mut solve.lambda, a.lambda);
-    set(&mut solve.mu, a.mu);
+    solve.max_iterations = a.iterations;
+    solve.tolerance = a.tolerance;
+    solve.lambda = a.lambda;
+    solve.mu = a.mu;
     solve.sparsity = a.sparsity;
     solve.noise = a.noise.into();
     solve.alpha_solver = a.alpha_solver;
     s.align = !a.no_align;
-    set(&mut s.strokes.count, a.strokes);
+    s.strokes.count = a.strokes;
     s.hfov_deg = a.hfov;
-    set(&mut s.optics.ior, a.ior);
-    set(&mut s.optics.orders, a.orders);
-    set(&mut s.optics.bands, a.bands);
-    set(&mut s.optics.table_resolution, a.table_resolution);
+    s.optics.ior = a.ior.0;
+    s.optics.orders = a.orders;
+    s.optics.bands = a.bands;
+    s.optics.table_resolution = a.table_resolution;
     s.optics.window = a.window.into();
     job.output = a.output;
     job.force = a.force;
@@ -55,7 +55,14 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.background = a.background;
     job.alpha = a.alpha;
     job.env = a.env;
-    job.load.range = a.frames;
+    if let Some(span) = &a.frames {
+        let resolved = rainbake::clip::resolve_span(&job.clip, span)
+            .map_err(|e| Failure::Input(e.to_string()))?;
+        if let Some(n) = &resolved.note {
+            tell(&format!("note: {n}"));
+        }
+        job.load.range = Some(resolved.range);
+    }
     job.load.encoding = match a.encoding {
         EncodingArg::Linear => rainbake::imageio::Encoding::Linear,
         EncodingArg::Encoded => rainbake::imageio::Encoding::Encoded,
@@ -67,9 +74,9 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     let done = done?;
     let r = &done.report;
     say!(
-        "{}: {} frames {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
+        "{}: {} {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
         done.pack_path.display(),
-        r.frames,
+        rainbake::clip::frames_count(r.frames as u64),
         r.width,
         r.height,
         r.direction_deg,
@@ -85,13 +92,6 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         say!("note: {n}")?;
     }
     Ok(())
-}
-
-/// Replaces `slot` with the option's value when the option was given.
-fn set<T>(slot: &mut T, given: Option<T>) {
-    if let Some(v) = given {
-        *slot = v;
-    }
 }
 
 fn optics(a: OpticsArgs) -> Result<(), Failure> {
@@ -133,6 +133,10 @@ fn inspect(a: InspectArgs) -> Result<(), Failure> {
 
 fn render(a: RenderArgs) -> Result<(), Failure> {
     use rainbake::runtime::{Device, Format};
+    if a.device == "gpu" {
+        // SAFETY: the arguments are parsed and nothing has started another thread yet.
+        unsafe { rainbake::runtime::gpu::provide_runtime_dir() };
+    }
     let mut job = commands::render::RenderJob::new(a.pack, a.scene, a.out);
     job.frames = a.frames;
     job.device = if a.device == "cpu" {
@@ -165,9 +169,9 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
     bars.finish();
     let done = done?;
     say!(
-        "{}: {} frames ({}-{}) on {} in {:.2} s",
+        "{}: {} ({}-{}) on {} in {:.2} s",
         job.out.display(),
-        done.frames,
+        rainbake::clip::frames_count(done.frames),
         done.first,
         done.last,
         done.device,

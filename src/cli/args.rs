@@ -62,38 +62,43 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
     pub memory_budget: Option<rainbake::budget::Bytes>,
     /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
-    /// after every solver step, iterations, stroke count, seconds per stage.
+    /// after every solver step, iterations, stroke count, seconds per stage (default: not written).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
-    /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG).
+    /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG;
+    /// default: not written).
     #[arg(long, value_name = "FILE")]
     pub background: Option<PathBuf>,
-    /// Also write the rain matte α of every frame as 16-bit greyscale PNGs into DIR.
+    /// Also write the rain matte α of every frame as 16-bit greyscale PNGs into DIR (default:
+    /// not written).
     #[arg(long, value_name = "DIR")]
     pub alpha: Option<PathBuf>,
     /// Light the rain with this equirectangular panorama (.hdr, .exr, PNG/JPEG) instead of
-    /// the environment built from the clean plate.
+    /// the environment built from the clean plate (the default).
     #[arg(long, value_name = "PANORAMA")]
     pub env: Option<PathBuf>,
-    /// Use only frames A to B (inclusive): in a folder, the numbers in the file names when
-    /// every name has one, else 1-based positions; in a video, its frame numbers from 0.
+    /// Use only frames A to B (inclusive; default: every frame): in a folder, the numbers in
+    /// the file names when every name has one, else 1-based positions; in a video, its
+    /// frame numbers from 0, or a timecode range HH:MM:SS:FF-HH:MM:SS:FF (`;` before FF for
+    /// drop-frame) counted from the file's start timecode (from 00:00:00:00 at its first
+    /// frame when it records none).
     #[arg(long, value_name = "A-B")]
-    pub frames: Option<rainbake::clip::FrameRange>,
+    pub frames: Option<rainbake::clip::FrameSpan>,
     /// Solve on linear light (decode sRGB; default) or on the stored values as the paper did.
     #[arg(long, value_enum, default_value = "linear")]
     pub encoding: EncodingArg,
     /// Most EM iterations (each: α-step, direction, S-step, C-step).
-    #[arg(long, value_name = "N")]
-    pub iterations: Option<u32>,
+    #[arg(long, value_name = "N", default_value_t = solve_defaults().max_iterations)]
+    pub iterations: u32,
     /// Stop when the energy's relative decrease in an iteration falls below this.
-    #[arg(long, value_name = "TOL")]
-    pub tolerance: Option<f64>,
+    #[arg(long, value_name = "TOL", default_value_t = solve_defaults().tolerance)]
+    pub tolerance: f64,
     /// Weight λ of the background's smoothness (paper: 1/20).
-    #[arg(long)]
-    pub lambda: Option<f64>,
+    #[arg(long, default_value_t = solve_defaults().lambda)]
+    pub lambda: f64,
     /// Weight μ of α's smoothness along the rain (paper: 1/4).
-    #[arg(long)]
-    pub mu: Option<f64>,
+    #[arg(long, default_value_t = solve_defaults().mu)]
+    pub mu: f64,
     /// κ of the sparsity prior ν·Σα that keeps real footage's noise and moving scenery out of
     /// α: rain must beat κ robust standard deviations of the pixel's own temporal variation
     /// (0 = the paper's energy exactly).
@@ -120,23 +125,23 @@ pub struct ExtractArgs {
     #[arg(long)]
     pub no_align: bool,
     /// Number of strokes to keep in the atlas.
-    #[arg(long, value_name = "N")]
-    pub strokes: Option<usize>,
+    #[arg(long, value_name = "N", default_value_t = rainbake::bake::strokes::StrokeSettings::default().count)]
+    pub strokes: usize,
     /// Horizontal field of view of the camera, in degrees, for the plate environment.
     #[arg(long, value_name = "DEG", default_value_t = rainbake::bake::ExtractSettings::default().hfov_deg)]
     pub hfov: f64,
     /// Refractive index of the drops: one value, or three (R,G,B) for dispersion.
-    #[arg(long, value_name = "P[,P,P]", value_parser = parse_ior)]
-    pub ior: Option<[f64; 3]>,
+    #[arg(long, value_name = "P[,P,P]", default_value_t = Ior(optics_defaults().ior))]
+    pub ior: Ior,
     /// Scattering orders kept in the transfer function.
-    #[arg(long, value_name = "N")]
-    pub orders: Option<u32>,
+    #[arg(long, value_name = "N", default_value_t = optics_defaults().orders)]
+    pub orders: u32,
     /// SH bands (4 = 16 coefficients, the paper's choice).
-    #[arg(long, value_name = "L")]
-    pub bands: Option<u32>,
+    #[arg(long, value_name = "L", default_value_t = optics_defaults().bands)]
+    pub bands: u32,
     /// Cube-map face resolution of the transfer table (128 → 98,304 directions).
-    #[arg(long, value_name = "R")]
-    pub table_resolution: Option<u32>,
+    #[arg(long, value_name = "R", default_value_t = optics_defaults().table_resolution)]
+    pub table_resolution: u32,
     /// Zonal window against SH ringing (off by default, as in the paper).
     #[arg(long, value_enum, default_value = "none")]
     pub window: WindowArg,
@@ -193,7 +198,7 @@ pub struct InspectArgs {
     /// Print the summary as JSON (for pipelines).
     #[arg(long)]
     pub json: bool,
-    /// Draw every stroke enlarged in a labelled grid and write it as PNG.
+    /// Draw every stroke enlarged in a labelled grid and write it as PNG (default: none).
     #[arg(long, value_name = "FILE.png")]
     pub contact_sheet: Option<PathBuf>,
 }
@@ -216,7 +221,7 @@ pub struct OpticsArgs {
     #[arg(long)]
     pub json: bool,
     /// Draw D(θ), the drop's outgoing distribution, on a log scale (the paper's Figure 3),
-    /// as a PNG.
+    /// as a PNG (default: none).
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
 }
@@ -232,11 +237,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Render only frames A to B (inclusive, 0-based into the plate; default: all). A
-    /// still image or a colour plate serves any range.
+    /// still image or a colour plate serves any range; a video plate also takes a
+    /// timecode range HH:MM:SS:FF-HH:MM:SS:FF in its own timecode (as extract's --frames).
     /// Each frame is a pure function of the seed and its index, so ranges can be split
     /// across machines.
     #[arg(long, value_name = "A-B")]
-    pub frames: Option<rainbake::clip::FrameRange>,
+    pub frames: Option<rainbake::clip::FrameSpan>,
     /// Render on the GPU (wgpu; any Vulkan/Metal/DX12 adapter, or Mesa's lavapipe) or
     /// with the CPU twin.
     #[arg(long, value_name = "DEVICE", default_value = "gpu", value_parser = ["gpu", "cpu"])]
@@ -244,24 +250,25 @@ pub struct RenderArgs {
     /// png: 8-bit sRGB. exr: linear float R, G, B plus the rain's own α as `rain.A`.
     #[arg(long, value_name = "FORMAT", default_value = "png", value_parser = ["png", "exr"])]
     pub format: String,
-    /// Render over this plate instead of the scene's: a folder of frames, or one image (a
-    /// still plate, e.g. `extract --background`, under every frame of `--frames`; without
-    /// `--frames`, the scene's `plate.count` frames, default 1).
+    /// Render over this plate instead of the scene's (the default): a folder of frames, a
+    /// video, or one image (a still plate, e.g. `extract --background`, under every frame
+    /// of `--frames`; without `--frames`, the scene's `plate.count` frames, default 1).
     #[arg(long, value_name = "DIR|IMAGE")]
     pub plate: Option<PathBuf>,
     /// Also write the rain's own α of every frame as a 16-bit greyscale PNG
     /// (`alpha_00000.png`, value = α·65535) into DIR: the rain mask, for compositing or as
-    /// labels for training.
+    /// labels for training; default: not written).
     #[arg(long, value_name = "DIR")]
     pub alpha: Option<PathBuf>,
     /// Also write every rendered frame's particles, stroke quads and (with
     /// `[effects.splatter]`) splatter quads as JSON (debugging, and the input of
-    /// scripts/ref_composite.py).
+    /// scripts/ref_composite.py; default: not written).
     #[arg(long, value_name = "FILE.json")]
     pub dump_particles: Option<PathBuf>,
     /// Also encode the rendered frames as an H.264 preview (.mp4, .mov or .mkv): 8-bit
     /// sRGB as the PNG frames, 4:2:0 at CRF 18, at the scene's frame rate, through the
-    /// ffmpeg program (install the `ffmpeg` package). Written in place only once complete.
+    /// ffmpeg program (install the `ffmpeg` package). Written in place only once complete
+    /// (default: no preview).
     #[arg(long, value_name = "FILE.mp4")]
     pub preview: Option<PathBuf>,
     /// Print the passes that would run (in order, with the resources each allocates) and
@@ -275,6 +282,37 @@ pub struct RenderArgs {
     /// No progress bar.
     #[arg(short, long)]
     pub quiet: bool,
+}
+
+fn solve_defaults() -> rainbake::bake::solve::SolveSettings {
+    rainbake::bake::solve::SolveSettings::default()
+}
+
+fn optics_defaults() -> rainbake::light::OpticsSettings {
+    rainbake::light::OpticsSettings::default()
+}
+
+/// The drops' refractive index per channel (R, G, B), shown as one number when the three
+/// agree (the help's default).
+#[derive(Clone, Copy, Debug)]
+pub struct Ior(pub [f64; 3]);
+
+impl std::fmt::Display for Ior {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [r, g, b] = self.0;
+        if r == g && g == b {
+            write!(f, "{r}")
+        } else {
+            write!(f, "{r},{g},{b}")
+        }
+    }
+}
+
+impl std::str::FromStr for Ior {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Ior, String> {
+        parse_ior(s).map(Ior)
+    }
 }
 
 fn parse_budget(s: &str) -> Result<rainbake::budget::Bytes, String> {

@@ -14,8 +14,13 @@ mod video;
 pub use folder::{
     FRAME_EXTENSIONS, FolderSource, frame_number, list_frames, natural_cmp, select_range,
 };
-pub use source::{ClipError, FrameRange, FrameSource, LoadOptions, MAX_SAMPLE, MIN_FRAMES, hex};
-pub use video::{Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video};
+pub use source::{
+    ClipError, FrameRange, FrameSource, FrameSpan, LoadOptions, MAX_SAMPLE, MIN_FRAMES, Timecode,
+    TimecodeRate, frames_count, hex,
+};
+pub use video::{
+    ResolvedSpan, Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video, resolve_span,
+};
 
 use crate::imageio::Encoding;
 use crate::progress::Progress;

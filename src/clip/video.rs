@@ -8,9 +8,13 @@
 //! The colour transfer is the stream's own: BT.709 (and its 10/12-bit BT.2020 twins) is
 //! undone with the inverse of the BT.709 camera curve, sRGB (and an unstated transfer, as
 //! image files are read) with the sRGB curve; a linear stream is kept linear.
-//! Frame numbers count from 0, as ffmpeg numbers them; `--frames A-B` selects in them.
+//! Frame numbers count from 0, as ffmpeg numbers them; `--frames A-B` selects in them, and
+//! `--frames HH:MM:SS:FF-HH:MM:SS:FF` in the file's own timecode ([`resolve_span`]).
 
-use super::source::{ClipError, FrameSource, LoadOptions, hex};
+use super::source::{
+    ClipError, FrameRange, FrameSource, FrameSpan, LoadOptions, Timecode, TimecodeRate,
+    frames_count, hex,
+};
 use crate::imageio::{DecodeLimits, Encoding, ImageIoError};
 use crate::progress::Progress;
 use ndarray::Array3;
@@ -197,8 +201,8 @@ impl VideoSource {
                     dir: path.to_path_buf(),
                     range: r.to_string(),
                     message: format!(
-                        "the video has {} frames (numbered 0 to {})",
-                        info.frames,
+                        "the video has {} (numbered 0 to {})",
+                        frames_count(info.frames),
                         info.frames - 1
                     ),
                 });
@@ -363,8 +367,10 @@ impl Stream {
         video_error(
             &self.path,
             format!(
-                "ffmpeg decoded {got} of the {want} frames {}-{} (the file is damaged or truncated{why})",
-                self.first, self.last
+                "ffmpeg decoded {got} of {} ({}-{}; the file is damaged or truncated{why})",
+                frames_count(want),
+                self.first,
+                self.last
             ),
         )
     }
@@ -541,5 +547,109 @@ impl FrameSource for VideoSource {
         hasher.update(self.first.to_le_bytes());
         hasher.update(self.last.to_le_bytes());
         Ok(hex(&hasher.finalize()))
+    }
+}
+
+/// Frame numbers a span asks for, and a remark for the user (how a timecode was counted).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ResolvedSpan {
+    pub range: FrameRange,
+    pub note: Option<String>,
+}
+
+/// The frame numbers of `span` in the footage at `path`. Numbers pass through as they are
+/// (each source applies its own rule to them). A timecode range needs a frame rate, so only
+/// a video serves one: it is counted from the file's start timecode (the container's or
+/// the video stream's `timecode` tag, or a timecode track's) when the file has one, else
+/// from 00:00:00:00 at its first frame, and both ends must lie within the file.
+pub fn resolve_span(path: &Path, span: &FrameSpan) -> Result<ResolvedSpan, ClipError> {
+    let (first, last) = match *span {
+        FrameSpan::Numbers(range) => return Ok(ResolvedSpan { range, note: None }),
+        FrameSpan::Timecodes { first, last } => (first, last),
+    };
+    let bad = |message: String| ClipError::BadRange {
+        dir: path.to_path_buf(),
+        range: span.to_string(),
+        message,
+    };
+    // A missing video is VideoSource::open's error, as without a timecode.
+    if !is_video(path) || path.is_dir() {
+        return Err(bad(
+            "a timecode needs a frame rate, which a folder of frames (or an image) does not have: give frame numbers (--frames A-B)"
+                .into(),
+        ));
+    }
+    let info = VideoSource::open(path, &LoadOptions::default(), 1)?.info;
+    let start = start_timecode(path)?;
+    let drop_frame = first.drop_frame || last.drop_frame || start.is_some_and(|t| t.drop_frame);
+    let rate = TimecodeRate::new(info.fps, drop_frame).map_err(bad)?;
+    let origin = match start {
+        Some(t) => t
+            .frame_number(rate)
+            .map_err(|e| bad(format!("its start timecode {e}")))?,
+        None => 0,
+    };
+    let start_label = Timecode::from_frame_number(origin, rate);
+    let end_label = Timecode::from_frame_number(origin + info.frames - 1, rate);
+    let index = |t: Timecode| -> Result<u64, ClipError> {
+        let n = t.frame_number(rate).map_err(&bad)?;
+        if n < origin {
+            return Err(bad(format!(
+                "{t} is before the file's first frame, {start_label}"
+            )));
+        }
+        if n - origin >= info.frames {
+            return Err(bad(format!(
+                "{t} is past the file's last frame, {end_label} (frame {})",
+                info.frames - 1
+            )));
+        }
+        Ok(n - origin)
+    };
+    let range = FrameRange {
+        first: index(first)?,
+        last: index(last)?,
+    };
+    if range.first > range.last {
+        return Err(bad("the first timecode is after the last".into()));
+    }
+    let note = start.is_none().then(|| {
+        format!(
+            "{}: the file records no start timecode; --frames {span} counts from 00:00:00:00 at its first frame (frames {range})",
+            path.display()
+        )
+    });
+    Ok(ResolvedSpan { range, note })
+}
+
+/// The file's start timecode: the container's `timecode` tag, else the video stream's,
+/// else any other stream's (a QuickTime `tmcd` track); `None` when it records none.
+fn start_timecode(path: &Path) -> Result<Option<Timecode>, ClipError> {
+    let out = tool("ffprobe")
+        .args(["-v", "error", "-show_entries", "format_tags:stream_tags"])
+        .args(["-of", "json"])
+        .arg(path)
+        .output()
+        .map_err(|e| video_error(path, format!("ffprobe did not run: {e}")))?;
+    if !out.status.success() {
+        return Err(video_error(path, "ffprobe cannot read its timecode"));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| video_error(path, format!("ffprobe's answer is not JSON: {e}")))?;
+    // Matroska writes the tag as TIMECODE, QuickTime as timecode.
+    let tag = |tags: &serde_json::Value| {
+        tags.as_object()?
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case("timecode"))
+            .and_then(|(_, t)| t.as_str().map(String::from))
+    };
+    let streams = v["streams"].as_array().cloned().unwrap_or_default();
+    let found = tag(&v["format"]["tags"]).or_else(|| streams.iter().find_map(|s| tag(&s["tags"])));
+    match found {
+        None => Ok(None),
+        Some(t) => t
+            .parse::<Timecode>()
+            .map(Some)
+            .map_err(|e| video_error(path, format!("its timecode tag: {e}"))),
     }
 }

@@ -15,7 +15,7 @@
 
 use super::{Failure, create_folder, tidy, write_output};
 use crate::budget::Bytes;
-use crate::clip::FrameRange;
+use crate::clip::{FrameRange, FrameSpan};
 use crate::files::{OutputKind, check_output, check_overlap};
 use crate::pack::Pack;
 use crate::progress::Progress;
@@ -32,8 +32,9 @@ pub struct RenderJob {
     pub scene: PathBuf,
     /// The folder the frames go into (`frame_00000.png`, …), created if missing.
     pub out: PathBuf,
-    /// Frames A to B; `None`: every frame of the plate (a still: `plate.count`).
-    pub frames: Option<FrameRange>,
+    /// Frames A to B, or a timecode range of a video plate; `None`: every frame of the
+    /// plate (a still: `plate.count`).
+    pub frames: Option<FrameSpan>,
     pub device: Device,
     pub format: Format,
     /// Render over this plate (a folder of frames or one image) instead of the scene's.
@@ -148,7 +149,7 @@ pub fn prepare(job: &RenderJob) -> Result<Prepared, Failure> {
             ));
         }
     }
-    let (first, last) = match job.frames {
+    let (first, last) = match frames_asked(job, &scene, &mut notes)? {
         Some(r) => (r.first, r.last),
         None => (0, renderer.frame_count().saturating_sub(1)),
     };
@@ -165,7 +166,8 @@ pub fn prepare(job: &RenderJob) -> Result<Prepared, Failure> {
         && last >= n
     {
         return Err(Failure::Input(format!(
-            "--frames {first}-{last}: the plate has {n} frames (0 to {})",
+            "--frames {first}-{last}: the plate has {} (0 to {})",
+            crate::clip::frames_count(n),
             n.saturating_sub(1)
         )));
     }
@@ -178,6 +180,29 @@ pub fn prepare(job: &RenderJob) -> Result<Prepared, Failure> {
         log,
         notes,
     })
+}
+
+/// The frame numbers the job asks for: its numbers, or its timecodes counted in the video
+/// plate's own timecode (a note says when the plate records none).
+fn frames_asked(
+    job: &RenderJob,
+    scene: &Scene,
+    notes: &mut Vec<String>,
+) -> Result<Option<FrameRange>, Failure> {
+    let Some(span) = &job.frames else {
+        return Ok(None);
+    };
+    if let FrameSpan::Numbers(r) = span {
+        return Ok(Some(*r));
+    }
+    let Some(plate) = &scene.plate.frames else {
+        return Err(Failure::Input(format!(
+            "--frames {span}: a timecode needs a video plate, and this one is a colour: give frame numbers (--frames A-B)"
+        )));
+    };
+    let resolved = crate::clip::resolve_span(plate, span).map_err(Failure::input)?;
+    notes.extend(resolved.note);
+    Ok(Some(resolved.range))
 }
 
 impl Prepared {

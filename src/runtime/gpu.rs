@@ -85,6 +85,38 @@ pub struct Gpu {
     errors: Arc<Mutex<Vec<String>>>,
 }
 
+/// Gives the process a private runtime folder when it has none (`XDG_RUNTIME_DIR` unset or
+/// empty), before the Vulkan loader starts. Mesa's device-selection layer (an implicit
+/// layer of every Mesa driver, lavapipe included) asks the Wayland client library for a
+/// display while the loader enumerates devices, and without that variable the library
+/// prints "error: XDG_RUNTIME_DIR is invalid or not set in the environment." on stderr: a
+/// remark, not a failure, that reads like one of rainbake's errors. In an empty private
+/// folder (`$TMPDIR/rainbake-runtime-<uid>`, mode 0700 as the XDG base-directory
+/// specification asks) the lookup finds no display, as before, and says nothing. A folder
+/// of that name that is not ours alone is left alone, and so is the environment.
+///
+/// # Safety
+///
+/// It changes the environment, so no other thread may run (call it at the start of a
+/// program, as the `rainbake` binary does before a GPU render).
+pub unsafe fn provide_runtime_dir() {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|v| !v.is_empty()) {
+        return;
+    }
+    // SAFETY: getuid cannot fail and touches no memory.
+    let uid = unsafe { libc::getuid() };
+    let dir = std::env::temp_dir().join(format!("rainbake-runtime-{uid}"));
+    let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+    match std::fs::symlink_metadata(&dir) {
+        Ok(m) if m.is_dir() && m.uid() == uid && m.mode() & 0o777 == 0o700 => {
+            // SAFETY: the caller guarantees that no other thread runs.
+            unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) }
+        }
+        _ => {}
+    }
+}
+
 impl Gpu {
     /// Opens the first high-performance adapter (any backend, lavapipe included) with the
     /// adapter's own storage-buffer and texture-size limits.
