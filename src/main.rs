@@ -5,7 +5,9 @@
 mod cli;
 
 use clap::Parser;
-use cli::args::{Cli, Command, EncodingArg, ExtractArgs, InspectArgs, OpticsArgs, RenderArgs};
+use cli::args::{
+    Cli, Command, EncodingArg, ExtractArgs, InspectArgs, MergeArgs, OpticsArgs, RenderArgs,
+};
 use cli::output::{json, out, tell};
 use cli::progress::Bars;
 use rainbake::commands::{self, Failure};
@@ -17,6 +19,7 @@ fn main() -> ExitCode {
         Command::Inspect(a) => inspect(a),
         Command::Optics(a) => optics(a),
         Command::Render(a) => render(a),
+        Command::Merge(a) => merge(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -92,6 +95,33 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         say!("note: {n}")?;
     }
     Ok(())
+}
+
+fn merge(a: MergeArgs) -> Result<(), Failure> {
+    let job = commands::merge::MergeJob {
+        packs: a.packs,
+        output: a.output,
+        settings: rainbake::pack::merge::MergeSettings {
+            strokes: a.strokes,
+            min_spacing_px: a.min_spacing,
+        },
+        force: a.force,
+    };
+    let done = commands::merge::run(&job)?;
+    let kept: Vec<String> = job
+        .packs
+        .iter()
+        .zip(&done.kept)
+        .map(|(p, k)| format!("{k} from {}", p.display()))
+        .collect();
+    say!(
+        "{}: {} strokes ({}; {} duplicates dropped) in {:.2} s",
+        done.output.display(),
+        done.strokes,
+        kept.join(", "),
+        done.duplicates,
+        done.seconds
+    )
 }
 
 fn optics(a: OpticsArgs) -> Result<(), Failure> {

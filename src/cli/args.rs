@@ -37,6 +37,33 @@ pub enum Command {
     /// Render lit rain from a pack over plate frames, as a scene file describes (PNG or EXR
     /// per frame, on the GPU through wgpu or with the CPU twin).
     Render(RenderArgs),
+    /// Pool packs into one (the windows of a long clip, each extracted on its own):
+    /// strokes re-scored on one scale, duplicates removed, the best spread across the packs
+    /// and across the frame, the atlas rebuilt. The packs must share their light.
+    Merge(MergeArgs),
+}
+
+#[derive(clap::Args)]
+pub struct MergeArgs {
+    /// The packs to pool (at least one), in window order: a duplicate stroke is kept from
+    /// the first pack that holds it.
+    #[arg(required = true, value_name = "PACK")]
+    pub packs: Vec<PathBuf>,
+    /// The merged pack to write. As extract's -o: an existing pack there is replaced in one
+    /// atomic step once the new one loads back; anything else is refused unless --force.
+    #[arg(short, long, value_name = "PACK")]
+    pub output: PathBuf,
+    /// Strokes in the merged pack (default: as many as the largest input holds).
+    #[arg(long, value_name = "N")]
+    pub strokes: Option<usize>,
+    /// Least distance between two chosen strokes' centres, in source pixels, so that one
+    /// bright spot of a static shot does not fill the atlas from every window (0: none).
+    #[arg(long, value_name = "PX", default_value_t = rainbake::pack::merge::MergeSettings::default().min_spacing_px)]
+    pub min_spacing: f32,
+    /// Replace whatever is at the -o path, even a file or a folder that is not a pack
+    /// (never a device or FIFO, never an input).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(clap::Args)]

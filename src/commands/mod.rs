@@ -1,5 +1,5 @@
 //! What each `rainbake` command does, as library calls: [`extract`], [`render`],
-//! [`inspect`] and [`optics`]. The CLI (`src/main.rs`) only parses its arguments into these
+//! [`merge`], [`inspect`] and [`optics`]. The CLI (`src/main.rs`) only parses its arguments into these
 //! jobs, prints what they return and turns a [`Failure`] into an exit code; a pipeline can
 //! run the same jobs without the binary.
 //!
@@ -9,6 +9,7 @@
 
 pub mod extract;
 pub mod inspect;
+pub mod merge;
 pub mod optics;
 pub mod render;
 

@@ -10,6 +10,7 @@ pub mod codec;
 pub mod contact;
 pub mod inspect;
 pub mod manifest;
+pub mod merge;
 
 pub use atlas::Atlas;
 pub use codec::LightError;
