@@ -231,7 +231,10 @@ fn a_farm_render_is_the_single_process_render_even_when_a_worker_dies() {
 #[test]
 fn a_farm_extract_of_windows_merges_into_one_pack() {
     if !ray_available() {
-        eprintln!("SKIPPED: Ray is not importable from {}", common::python().display());
+        eprintln!(
+            "SKIPPED: Ray is not importable from {}",
+            common::python().display()
+        );
         return;
     }
     let dir = tempfile::tempdir().unwrap();
