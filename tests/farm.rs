@@ -40,9 +40,9 @@ fn text(o: &Output) -> String {
 /// The pid of a `rainbake render` that a Ray worker started (its parent), when one runs.
 fn busy_worker() -> Option<i32> {
     for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+        if e.file_name().to_string_lossy().parse::<i32>().is_err() {
             continue;
-        };
+        }
         let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
             continue;
         };
@@ -59,7 +59,6 @@ fn busy_worker() -> Option<i32> {
             .lines()
             .find_map(|l| l.strip_prefix("PPid:"))
             .and_then(|v| v.trim().parse::<i32>().ok())?;
-        let _ = pid;
         return Some(ppid);
     }
     None
