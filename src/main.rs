@@ -5,7 +5,9 @@
 mod cli;
 
 use clap::Parser;
-use cli::args::{Cli, Command, EncodingArg, ExtractArgs, InspectArgs, OpticsArgs, RenderArgs};
+use cli::args::{
+    Cli, Command, EncodingArg, ExtractArgs, InspectArgs, MergeArgs, OpticsArgs, RenderArgs,
+};
 use cli::output::{json, out, tell};
 use cli::progress::Bars;
 use rainbake::commands::{self, Failure};
@@ -17,6 +19,7 @@ fn main() -> ExitCode {
         Command::Inspect(a) => inspect(a),
         Command::Optics(a) => optics(a),
         Command::Render(a) => render(a),
+        Command::Merge(a) => merge(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -31,22 +34,22 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     use commands::extract::{ExtractJob, run};
     let mut job = ExtractJob::new(a.clip);
     let s = &mut job.settings;
-    // Each option replaces its default only when given: the defaults are the library's.
+    // Every default is the library's (the grammar takes them from it).
     let solve = &mut s.solve;
-    set(&mut solve.max_iterations, a.iterations);
-    set(&mut solve.tolerance, a.tolerance);
-    set(&mut solve.lambda, a.lambda);
-    set(&mut solve.mu, a.mu);
+    solve.max_iterations = a.iterations;
+    solve.tolerance = a.tolerance;
+    solve.lambda = a.lambda;
+    solve.mu = a.mu;
     solve.sparsity = a.sparsity;
     solve.noise = a.noise.into();
     solve.alpha_solver = a.alpha_solver;
     s.align = !a.no_align;
-    set(&mut s.strokes.count, a.strokes);
+    s.strokes.count = a.strokes;
     s.hfov_deg = a.hfov;
-    set(&mut s.optics.ior, a.ior);
-    set(&mut s.optics.orders, a.orders);
-    set(&mut s.optics.bands, a.bands);
-    set(&mut s.optics.table_resolution, a.table_resolution);
+    s.optics.ior = a.ior.0;
+    s.optics.orders = a.orders;
+    s.optics.bands = a.bands;
+    s.optics.table_resolution = a.table_resolution;
     s.optics.window = a.zonal_window.into();
     job.output = a.output;
     job.force = a.force;
@@ -55,7 +58,14 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.background = a.background;
     job.alpha = a.alpha;
     job.env = a.env;
-    job.load.range = a.frames;
+    if let Some(span) = &a.frames {
+        let resolved = rainbake::clip::resolve_span(&job.clip, span)
+            .map_err(|e| Failure::Input(e.to_string()))?;
+        if let Some(n) = &resolved.note {
+            tell(&format!("note: {n}"));
+        }
+        job.load.range = Some(resolved.range);
+    }
     job.window = a.window;
     job.tiles.size = a.tile;
     job.tiles.overlap = a.tile_overlap;
@@ -71,9 +81,9 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     let done = done?;
     let r = &done.report;
     say!(
-        "{}: {} frames {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
+        "{}: {} {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
         done.pack_path.display(),
-        r.frames,
+        rainbake::clip::frames_count(r.frames as u64),
         r.width,
         r.height,
         r.direction_deg,
@@ -91,11 +101,31 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Replaces `slot` with the option's value when the option was given.
-fn set<T>(slot: &mut T, given: Option<T>) {
-    if let Some(v) = given {
-        *slot = v;
-    }
+fn merge(a: MergeArgs) -> Result<(), Failure> {
+    let job = commands::merge::MergeJob {
+        packs: a.packs,
+        output: a.output,
+        settings: rainbake::pack::merge::MergeSettings {
+            strokes: a.strokes,
+            min_spacing_px: a.min_spacing,
+        },
+        force: a.force,
+    };
+    let done = commands::merge::run(&job)?;
+    let kept: Vec<String> = job
+        .packs
+        .iter()
+        .zip(&done.kept)
+        .map(|(p, k)| format!("{k} from {}", p.display()))
+        .collect();
+    say!(
+        "{}: {} strokes ({}; {} duplicates dropped) in {:.2} s",
+        done.output.display(),
+        done.strokes,
+        kept.join(", "),
+        done.duplicates,
+        done.seconds
+    )
 }
 
 fn optics(a: OpticsArgs) -> Result<(), Failure> {
@@ -137,6 +167,10 @@ fn inspect(a: InspectArgs) -> Result<(), Failure> {
 
 fn render(a: RenderArgs) -> Result<(), Failure> {
     use rainbake::runtime::{Device, Format};
+    if a.device == "gpu" {
+        // SAFETY: the arguments are parsed and nothing has started another thread yet.
+        unsafe { rainbake::runtime::gpu::provide_runtime_dir() };
+    }
     let mut job = commands::render::RenderJob::new(a.pack, a.scene, a.out);
     job.frames = a.frames;
     job.device = if a.device == "cpu" {
@@ -169,9 +203,9 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
     bars.finish();
     let done = done?;
     say!(
-        "{}: {} frames ({}-{}) on {} in {:.2} s",
+        "{}: {} ({}-{}) on {} in {:.2} s",
         job.out.display(),
-        done.frames,
+        rainbake::clip::frames_count(done.frames),
         done.first,
         done.last,
         done.device,

@@ -15,8 +15,13 @@ mod window;
 pub use folder::{
     FRAME_EXTENSIONS, FolderSource, frame_number, list_frames, natural_cmp, select_range,
 };
-pub use source::{ClipError, FrameRange, FrameSource, LoadOptions, MAX_SAMPLE, MIN_FRAMES, hex};
-pub use video::{Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video};
+pub use source::{
+    ClipError, FrameRange, FrameSource, FrameSpan, LoadOptions, MAX_SAMPLE, MIN_FRAMES, Timecode,
+    TimecodeRate, frames_count, hex,
+};
+pub use video::{
+    ResolvedSpan, Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video, resolve_span,
+};
 pub use window::{FrameWindow, windows};
 
 use crate::imageio::Encoding;
