@@ -165,8 +165,8 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "PX", default_value_t = rainbake::bake::tiles::plan::DEFAULT_OVERLAP)]
     pub tile_overlap: usize,
     /// Folder for a tiled extraction's scratch files (every frame's tiles and α, removed
-    /// when done; its free space is checked first). Default: the system's temporary folder
-    /// ($TMPDIR, else /tmp).
+    /// when done; its free space is checked first) (default: the system's temporary folder,
+    /// $TMPDIR, else /tmp).
     #[arg(long, value_name = "DIR")]
     pub temp_dir: Option<PathBuf>,
     /// Number of strokes to keep in the atlas.
@@ -196,7 +196,7 @@ pub struct ExtractArgs {
     /// into one pack (best by score, spread across the windows and the frame), the light
     /// comes from the middle window's clean plate, and the report has a section per window.
     /// Memory is then set by one window. A last window shorter than 4 frames joins the one
-    /// before it. Default: the clip is one problem.
+    /// before it (default: none, the clip is one problem).
     #[arg(long, value_name = "N", value_parser = parse_window)]
     pub window: Option<usize>,
     /// No progress bars.

@@ -90,7 +90,11 @@ impl PlateFrames {
         {
             return Err(RuntimeError::Frame {
                 index,
-                message: format!("the plate has {n} frames (0 to {})", n.saturating_sub(1)),
+                message: format!(
+                    "the plate has {} (0 to {})",
+                    crate::clip::frames_count(n as u64),
+                    n.saturating_sub(1)
+                ),
             });
         }
         let check = |img: Array3<f32>, path: &Path, what: &str| {
@@ -152,7 +156,10 @@ impl DepthFrames {
                     .get(index as usize)
                     .ok_or_else(|| RuntimeError::Frame {
                         index,
-                        message: format!("the depth folder has {} frames", files.len()),
+                        message: format!(
+                            "the depth folder has {}",
+                            crate::clip::frames_count(files.len() as u64)
+                        ),
                     })?;
                 load_depth(path, *scale, w, h).map(Some)
             }

@@ -232,8 +232,8 @@ pub fn extract_strokes(
     } else {
         if settings.remove_static && clean.len() > 1 {
             progress.note(&format!(
-                "static α not removed: needs three or more frames of one size ({} frames{})",
-                clean.len(),
+                "static α not removed: needs three or more frames of one size ({}{})",
+                crate::clip::frames_count(clean.len() as u64),
                 if same_size { "" } else { ", sizes differ" }
             ));
         }
