@@ -14,15 +14,16 @@ pub struct WindowBake {
     pub tiling: Option<TilingReport>,
 }
 
-/// Strokes below this fraction of the pool's best score are taken only after every better
-/// one, however the windows and the frame are spread: spreading never buys a poor stroke
-/// over a good one.
-pub const SPREAD_FLOOR: f32 = 0.25;
+/// Least distance between two kept strokes' centres, in source pixels: `rainbake merge`'s
+/// default, so a windowed extraction and a farm's extract-then-merge choose alike.
+pub fn min_spacing_px() -> f32 {
+    crate::pack::merge::MergeSettings::default().min_spacing_px
+}
 
-/// The frame is cut into this many regions per side for the spatial spread.
-pub const SPREAD_GRID: usize = 3;
-
-/// Pools the windows into one bake: the strokes ([`pick_spread`]), the clean plate and
+/// Pools the windows into one bake: the strokes (`rainbake merge`'s rules 2 and 4: scores
+/// on one scale by the windows' rain colours, then best first with at most ⌈N/windows⌉ from
+/// a window and none within [`min_spacing_px`] of another, the caps dropped in turn to fill
+/// free places: [`crate::pack::merge::choose_spread`]), the clean plate and
 /// energy of the middle window (the one the pack's light is built from), the clip's
 /// direction from the windows' directions (weighted by confidence, `clip_direction`), the
 /// rain colour as the windows' mean weighted by their frame counts; every per-frame list in
@@ -33,16 +34,36 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
     let (width, height) = windows
         .first()
         .map_or((0, 0), |w| (w.baked.info.width, w.baked.info.height));
-    // Every window's strokes, frames counted in the clip.
+    let total_frames: usize = windows.iter().map(|w| w.baked.info.frames.len()).sum();
+    let mut color = [0.0f32; 3];
+    for w in &windows {
+        let share = w.baked.info.frames.len() as f32 / total_frames.max(1) as f32;
+        for (c, v) in color.iter_mut().zip(w.baked.solved.color) {
+            *c += share * v;
+        }
+    }
+    // Every window's strokes, frames counted in the clip, scores on one scale, best first.
     let mut candidates: Vec<(usize, Stroke)> = Vec::new();
     for (i, w) in windows.iter().enumerate() {
+        let factor = crate::pack::merge::score_factor(w.baked.solved.color, color);
         for s in &w.baked.cut {
             let mut s = s.clone();
             s.source_frame += w.first_frame;
+            s.score = (f64::from(s.score) * factor) as f32;
             candidates.push((i, s));
         }
     }
-    let kept = pick_spread(&candidates, count, width, height);
+    candidates.sort_by(|a, b| {
+        b.1.score
+            .total_cmp(&a.1.score)
+            .then(a.0.cmp(&b.0))
+            .then(a.1.source_frame.cmp(&b.1.source_frame))
+    });
+    let items: Vec<(usize, [f32; 2])> = candidates
+        .iter()
+        .map(|(w, s)| (*w, s.source_position))
+        .collect();
+    let kept = crate::pack::merge::choose_spread(&items, n, count, min_spacing_px());
     let mut kept_per_window = vec![0usize; n];
     for &c in &kept {
         kept_per_window[candidates[c].0] += 1;
@@ -53,15 +74,6 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
             .total_cmp(&a.score)
             .then(a.source_frame.cmp(&b.source_frame))
     });
-
-    let total_frames: usize = windows.iter().map(|w| w.baked.info.frames.len()).sum();
-    let mut color = [0.0f32; 3];
-    for w in &windows {
-        let share = w.baked.info.frames.len() as f32 / total_frames.max(1) as f32;
-        for (c, v) in color.iter_mut().zip(w.baked.solved.color) {
-            *c += share * v;
-        }
-    }
     let per_window: Vec<DirectionEstimate> =
         windows.iter().map(|w| w.baked.solved.direction).collect();
     let mut reports = Vec::with_capacity(n);
@@ -178,116 +190,4 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         },
         reports,
     )
-}
-
-/// Picks up to `count` of `candidates` ((window, stroke) pairs) best first, spread across
-/// the windows and across a [`SPREAD_GRID`]² grid of the frame: the candidates are bucketed
-/// by (window, region), and rounds take each bucket's best remaining stroke, the best of
-/// them first, until `count` are taken. Strokes below [`SPREAD_FLOOR`] of the best score
-/// wait until every better one is taken. Returns indices into `candidates`.
-pub fn pick_spread(
-    candidates: &[(usize, Stroke)],
-    count: usize,
-    width: usize,
-    height: usize,
-) -> Vec<usize> {
-    let best = candidates
-        .iter()
-        .map(|(_, s)| s.score)
-        .fold(f32::NEG_INFINITY, f32::max);
-    let floor = SPREAD_FLOOR * best.max(0.0);
-    let region = |s: &Stroke| {
-        let gx = (s.source_position[0].max(0.0) as usize * SPREAD_GRID / width.max(1))
-            .min(SPREAD_GRID - 1);
-        let gy = (s.source_position[1].max(0.0) as usize * SPREAD_GRID / height.max(1))
-            .min(SPREAD_GRID - 1);
-        gy * SPREAD_GRID + gx
-    };
-    let mut order: Vec<usize> = (0..candidates.len()).collect();
-    order.sort_by(|&a, &b| {
-        candidates[b]
-            .1
-            .score
-            .total_cmp(&candidates[a].1.score)
-            .then(a.cmp(&b))
-    });
-    let (good, poor): (Vec<usize>, Vec<usize>) = order
-        .into_iter()
-        .partition(|&i| candidates[i].1.score >= floor);
-    let mut taken = Vec::with_capacity(count.min(candidates.len()));
-    // Round-robin over buckets, each bucket's list best first.
-    let mut buckets: std::collections::BTreeMap<(usize, usize), std::collections::VecDeque<usize>> =
-        Default::default();
-    for &i in &good {
-        let (w, s) = &candidates[i];
-        buckets.entry((*w, region(s))).or_default().push_back(i);
-    }
-    while taken.len() < count && buckets.values().any(|b| !b.is_empty()) {
-        let mut round: Vec<usize> = buckets.values_mut().filter_map(|b| b.pop_front()).collect();
-        round.sort_by(|&a, &b| {
-            candidates[b]
-                .1
-                .score
-                .total_cmp(&candidates[a].1.score)
-                .then(a.cmp(&b))
-        });
-        for i in round {
-            if taken.len() == count {
-                break;
-            }
-            taken.push(i);
-        }
-    }
-    taken.extend(poor.into_iter().take(count - taken.len().min(count)));
-    taken
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use ndarray::Array2;
-
-    fn stroke(score: f32, x: f32, y: f32) -> Stroke {
-        Stroke {
-            matte: Array2::zeros((2, 2)),
-            source_frame: 0,
-            source_position: [x, y],
-            length_px: 10.0,
-            width_px: 2.0,
-            peak_alpha: 0.5,
-            score,
-        }
-    }
-
-    #[test]
-    fn every_window_and_region_is_drawn_from_before_any_gives_a_second() {
-        // Window 0 holds the four best strokes, all top-left; window 1 one stroke, and a
-        // bottom-right stroke in window 0: three buckets.
-        let c = vec![
-            (0, stroke(10.0, 5.0, 5.0)),
-            (0, stroke(9.0, 6.0, 5.0)),
-            (0, stroke(8.0, 7.0, 5.0)),
-            (0, stroke(7.0, 8.0, 5.0)),
-            (1, stroke(4.0, 5.0, 5.0)),
-            (0, stroke(3.0, 95.0, 95.0)),
-        ];
-        let got = pick_spread(&c, 3, 100, 100);
-        assert_eq!(got, vec![0, 4, 5]);
-        // With room for all, every stroke is taken once.
-        let mut all = pick_spread(&c, 10, 100, 100);
-        all.sort();
-        assert_eq!(all, vec![0, 1, 2, 3, 4, 5]);
-    }
-
-    #[test]
-    fn a_poor_stroke_never_displaces_a_good_one() {
-        let c = vec![
-            (0, stroke(10.0, 5.0, 5.0)),
-            (0, stroke(9.0, 6.0, 5.0)),
-            (1, stroke(1.0, 95.0, 95.0)),
-        ];
-        // 1.0 < 0.25 × 10: window 1's stroke waits.
-        assert_eq!(pick_spread(&c, 2, 100, 100), vec![0, 1]);
-        assert_eq!(pick_spread(&c, 3, 100, 100), vec![0, 1, 2]);
-    }
 }

@@ -169,19 +169,13 @@ fn pool(
     offsets: &[u32],
     pooled_color: [f32; 3],
 ) -> (Vec<Candidate>, usize) {
-    let pooled = luminance(pooled_color.map(f64::from));
     let mut seen = std::collections::HashSet::new();
     let mut out = Vec::new();
     let mut duplicates = 0;
     for (window, (_, p)) in packs.iter().enumerate() {
         let offset = offsets[window];
         let m = &p.manifest;
-        let own = luminance(m.rain.color.map(f64::from));
-        let factor = if pooled > 0.0 && own > 0.0 {
-            own / pooled
-        } else {
-            1.0
-        };
+        let factor = score_factor(m.rain.color, pooled_color);
         for e in &m.strokes {
             let frame = m
                 .source
@@ -222,40 +216,68 @@ fn pool(
 
 /// Rule 4: the indices (into `pool`, which is in score order) of the strokes kept.
 fn choose(pool: &[Candidate], windows: usize, n: usize, spacing: f32) -> Vec<usize> {
+    let items: Vec<(usize, [f32; 2])> = pool
+        .iter()
+        .map(|c| (c.window, c.entry.source_position))
+        .collect();
+    choose_spread(&items, windows, n, spacing)
+}
+
+/// Rule 4 over candidates given as (window, centre in source pixels), best first: the
+/// indices of the `n` kept. Also `extract --window`'s choice, so one binary's windowed
+/// extraction and a farm's extract-then-merge pick alike.
+pub fn choose_spread(
+    items: &[(usize, [f32; 2])],
+    windows: usize,
+    n: usize,
+    spacing: f32,
+) -> Vec<usize> {
     let with_strokes = {
-        let mut w: Vec<usize> = pool.iter().map(|c| c.window).collect();
+        let mut w: Vec<usize> = items.iter().map(|c| c.0).collect();
         w.sort_unstable();
         w.dedup();
         w.len().max(1)
     };
     let cap = n.div_ceil(with_strokes);
-    let mut taken = vec![false; pool.len()];
-    let mut per_window = vec![0usize; windows];
+    let mut taken = vec![false; items.len()];
+    let mut per_window =
+        vec![0usize; windows.max(items.iter().map(|c| c.0 + 1).max().unwrap_or(0))];
     let mut chosen: Vec<usize> = Vec::new();
-    let near = |chosen: &[usize], c: &Candidate| {
+    let near = |chosen: &[usize], c: &(usize, [f32; 2])| {
         chosen.iter().any(|&j| {
-            let [x, y] = pool[j].entry.source_position;
-            let [cx, cy] = c.entry.source_position;
+            let [x, y] = items[j].1;
+            let [cx, cy] = c.1;
             (x - cx).hypot(y - cy) < spacing
         })
     };
     for (window_cap, spaced) in [(true, true), (false, true), (false, false)] {
-        for (i, c) in pool.iter().enumerate() {
+        for (i, c) in items.iter().enumerate() {
             if chosen.len() == n {
                 return chosen;
             }
-            if taken[i]
-                || (window_cap && per_window[c.window] >= cap)
-                || (spaced && near(&chosen, c))
-            {
+            if taken[i] || (window_cap && per_window[c.0] >= cap) || (spaced && near(&chosen, c)) {
                 continue;
             }
             taken[i] = true;
-            per_window[c.window] += 1;
+            per_window[c.0] += 1;
             chosen.push(i);
         }
     }
     chosen
+}
+
+/// Rule 2's factor for a window whose rain colour is `own`, against the pooled colour: the
+/// luminance ratio (1 where either is black).
+pub fn score_factor(own: [f32; 3], pooled: [f32; 3]) -> f64 {
+    let (own, pooled) = (
+        luminance(own.map(f64::from)),
+        luminance(pooled.map(f64::from)),
+    );
+    if pooled > 0.0 && own > 0.0 {
+        own / pooled
+    } else {
+        1.0
+    }
 }
 
 /// The packs' common source (frames and sizes, and the video they came from), and where

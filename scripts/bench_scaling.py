@@ -1,0 +1,108 @@
+"""Whole-extract time and peak memory against the footage's size (pixel-frames), for
+docs/performance.md: the 20 frames of data/sample-clip upscaled with OpenCV (INTER_CUBIC)
+to each size (repeated to the frame count where it exceeds 20), `rainbake extract` run once
+per size under `/usr/bin/time -v` (wall time, maximum resident set size), the report's
+per-stage seconds and tiling read back. Writes docs/performance-scaling.json and
+docs/performance-scaling.svg (time and memory against pixel-frames, log-log) and prints
+the Markdown table.
+
+Usage: python scripts/bench_scaling.py [RAINBAKE_BINARY] [SIZES]
+SIZES: comma-separated WxHxK (default 640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60).
+Needs /usr/bin/time (Debian: the `time` package) and several GB of free disk for the
+largest size's frames and scratch files.
+"""
+import json
+import math
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+
+root = Path(__file__).resolve().parent.parent
+binary = sys.argv[1] if len(sys.argv) > 1 else str(root / "target/release/rainbake")
+sizes = [tuple(int(v) for v in s.split("x")) for s in
+         (sys.argv[2] if len(sys.argv) > 2 else
+          "640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60").split(",")]
+src = sorted((root / "data/sample-clip").glob("*.png"))
+
+
+def run(w, h, k, tmp):
+    clip = Path(tmp) / f"clip{w}x{h}x{k}"
+    clip.mkdir()
+    frames = [cv2.resize(cv2.imread(str(p)), (w, h), interpolation=cv2.INTER_CUBIC) for p in src]
+    for i in range(k):
+        cv2.imwrite(str(clip / f"frame_{i + 1:04d}.png"), frames[i % len(frames)],
+                    [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    report = Path(tmp) / "r.json"
+    cmd = ["/usr/bin/time", "-v", binary, "extract", str(clip), "-o", str(Path(tmp) / "p.rainpack"),
+           "--report", str(report), "-q", "--temp-dir", tmp]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"{w}x{h}x{k}: {p.stderr}")
+    rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", p.stderr).group(1))
+    wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)", p.stderr).group(1)
+    secs = sum(float(x) * 60 ** i for i, x in enumerate(reversed(wall.split(":"))))
+    r = json.loads(report.read_text())
+    for f in clip.iterdir():
+        f.unlink()
+    clip.rmdir()
+    return {"width": w, "height": h, "frames": k, "pixel_frames": w * h * k,
+            "wall_s": round(secs, 2), "peak_rss_mb": round(rss_kb / 1024, 1),
+            "stages_s": {s: round(v, 2) for s, v in r["timings_s"].items()},
+            "tiles": (r.get("tiling") or {}).get("tiles", 0)}
+
+
+def svg(rows, path):
+    """Two log-log panels: wall seconds and peak MB against pixel-frames."""
+    W, H, m = 360, 260, 48
+    def panel(x0, key, label):
+        xs = [math.log10(r["pixel_frames"]) for r in rows]
+        ys = [math.log10(r[key]) for r in rows]
+        lo_x, hi_x = math.floor(min(xs)), math.ceil(max(xs))
+        lo_y, hi_y = math.floor(min(ys)), math.ceil(max(ys))
+        if hi_y == lo_y:
+            hi_y += 1
+        px = lambda v: x0 + m + (v - lo_x) / (hi_x - lo_x) * (W - 1.5 * m)
+        py = lambda v: H - m + (lo_y - v) / (hi_y - lo_y) * (H - 1.6 * m)
+        out = [f'<rect x="{x0 + m}" y="{0.6 * m}" width="{W - 1.5 * m}" height="{H - 1.6 * m}" fill="none" stroke="#888"/>']
+        for e in range(lo_x, hi_x + 1):
+            out.append(f'<text x="{px(e):.0f}" y="{H - m + 16}" font-size="11" text-anchor="middle">1e{e}</text>')
+        for e in range(lo_y, hi_y + 1):
+            out.append(f'<text x="{x0 + m - 4}" y="{py(e) + 4:.0f}" font-size="11" text-anchor="end">1e{e}</text>')
+        pts = " ".join(f"{px(a):.1f},{py(b):.1f}" for a, b in zip(xs, ys))
+        out.append(f'<polyline points="{pts}" fill="none" stroke="#1f5fa8" stroke-width="2"/>')
+        for a, b, r in zip(xs, ys, rows):
+            colour = "#c0392b" if r["tiles"] else "#1f5fa8"
+            out.append(f'<circle cx="{px(a):.1f}" cy="{py(b):.1f}" r="4" fill="{colour}"/>')
+        out.append(f'<text x="{x0 + W / 2 + m / 4}" y="{H - 8}" font-size="12" text-anchor="middle">pixel-frames</text>')
+        out.append(f'<text x="{x0 + W / 2 + m / 4}" y="{0.45 * m}" font-size="13" text-anchor="middle">{label}</text>')
+        return out
+    body = panel(0, "wall_s", "extract wall time (s)") + panel(W, "peak_rss_mb", "peak memory (MB)")
+    body.append(f'<text x="{W}" y="{H + 14}" font-size="11" text-anchor="middle">blue: solved whole; red: in tiles (--tile auto)</text>')
+    path.write_text(f'<svg xmlns="http://www.w3.org/2000/svg" width="{2 * W}" height="{H + 20}" '
+                    f'font-family="sans-serif">{"".join(body)}</svg>\n')
+
+
+rows = []
+with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
+    for w, h, k in sizes:
+        r = run(w, h, k, tmp)
+        print(json.dumps(r), flush=True)
+        rows.append(r)
+load = os.getloadavg()
+meta = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "load_average_after": [round(v, 2) for v in load], "binary": binary}
+(root / "docs/performance-scaling.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
+svg(rows, root / "docs/performance-scaling.svg")
+print("| footage | pixel-frames | tiles | wall (s) | µs per pixel-frame | peak RSS (MB) | bytes per pixel-frame |")
+print("|---|---:|---:|---:|---:|---:|---:|")
+for r in rows:
+    pf = r["pixel_frames"]
+    print(f'| {r["width"]}×{r["height"]} × {r["frames"]} | {pf / 1e6:.1f} M | {r["tiles"] or "whole"} | '
+          f'{r["wall_s"]:.1f} | {r["wall_s"] / pf * 1e6:.3f} | {r["peak_rss_mb"]:.0f} | '
+          f'{r["peak_rss_mb"] * 2**20 / pf:.1f} |')
