@@ -21,6 +21,7 @@ use super::samples::{samples2, samples3};
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::borrow::Cow;
 use std::sync::Arc;
 
 /// ν of the sparsity prior ν Σ α (docs/math.md §9) as E and the α-step read it. It is
@@ -200,40 +201,271 @@ pub fn energy_terms(
         colors.len(),
         directions.len()
     );
-    let (h, w, _) = background.dim();
-    let bg = samples3(background);
-    let per_frame: Vec<(f64, f64, f64, f64)> = (0..k)
-        .into_par_iter()
-        .map(|f| {
-            let img = samples3(&frames[f]);
-            let a = samples2(&alpha[f]);
-            let c = colors[f];
-            let mut data = 0.0f64;
-            let mut ridge = 0.0f64;
-            let mut sum = 0.0f64;
-            let sparse = objective.prior.is_active();
-            for i in 0..w * h {
-                let ai = a[i] as f64;
-                ridge += ai * ai;
-                if sparse {
-                    sum += objective.prior.at(i) as f64 * ai;
+    let inputs = EnergyInputs {
+        frames,
+        alpha,
+        background,
+        colors,
+        directions,
+        objective,
+    };
+    EnergyParts::new(&inputs).terms(objective)
+}
+
+/// What E is evaluated on: the state of the solve and the energy's definition.
+pub(super) struct EnergyInputs<'a> {
+    pub frames: &'a [Array3<f32>],
+    pub alpha: &'a [Array2<f32>],
+    pub background: &'a Array3<f32>,
+    pub colors: &'a [[f32; 3]],
+    pub directions: &'a [[f64; 2]],
+    pub objective: &'a Objective,
+}
+
+/// Which of E's sums a change of the state touches: each step of the solve changes only
+/// some (docs/math.md §1: the direction step only μ‖D·∇α‖², the S-step the data term and
+/// λ‖∇S‖², the C-step the data term), so the others are kept from the last evaluation,
+/// which gives E bit for bit as a full evaluation would.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) struct Changed {
+    /// The data term (α, S or C changed).
+    pub data: bool,
+    /// Σ (D_k·∇α_k)² (α or D changed).
+    pub smooth_alpha: bool,
+    /// Σ α² and Σ ν α (α or ν changed).
+    pub alpha_sums: bool,
+    /// Σ ‖∇S‖² (S changed).
+    pub smooth_background: bool,
+}
+
+impl Changed {
+    /// α changed: every term but the background's smoothness.
+    pub const ALPHA: Changed = Changed {
+        data: true,
+        smooth_alpha: true,
+        alpha_sums: true,
+        smooth_background: false,
+    };
+    /// D changed.
+    pub const DIRECTION: Changed = Changed {
+        data: false,
+        smooth_alpha: true,
+        alpha_sums: false,
+        smooth_background: false,
+    };
+    /// S changed.
+    pub const BACKGROUND: Changed = Changed {
+        data: true,
+        smooth_alpha: false,
+        alpha_sums: false,
+        smooth_background: true,
+    };
+    /// C changed.
+    pub const COLOR: Changed = Changed {
+        data: true,
+        smooth_alpha: false,
+        alpha_sums: false,
+        smooth_background: false,
+    };
+    /// ν changed (the energy's definition, at the start of a phase).
+    pub const PRIOR: Changed = Changed {
+        data: false,
+        smooth_alpha: false,
+        alpha_sums: true,
+        smooth_background: false,
+    };
+}
+
+/// E's sums, per frame where they are per frame, before the weights λ, μ, ε are applied.
+#[derive(Clone, Debug)]
+pub(super) struct EnergyParts {
+    data: Vec<f64>,
+    smooth_alpha: Vec<f64>,
+    ridge: Vec<f64>,
+    sparsity: Vec<f64>,
+    smooth_background: f64,
+}
+
+/// Frames whose sums one task forms side by side: each frame's sum keeps its own order
+/// (so its value), and the frames' independent additions overlap in the pipeline instead
+/// of waiting on one chain of f64 additions.
+const FRAME_GROUP: usize = 4;
+
+impl EnergyParts {
+    /// Every sum, for the state `inputs`.
+    pub fn new(inputs: &EnergyInputs) -> EnergyParts {
+        let k = inputs.frames.len();
+        let mut parts = EnergyParts {
+            data: vec![0.0; k],
+            smooth_alpha: vec![0.0; k],
+            ridge: vec![0.0; k],
+            sparsity: vec![0.0; k],
+            smooth_background: 0.0,
+        };
+        let all = Changed {
+            data: true,
+            smooth_alpha: true,
+            alpha_sums: true,
+            smooth_background: true,
+        };
+        parts.update(inputs, all);
+        parts
+    }
+
+    /// Recomputes the sums `changed` names from `inputs`; the others are kept.
+    pub fn update(&mut self, inputs: &EnergyInputs, changed: Changed) {
+        let (h, w, _) = inputs.background.dim();
+        let bg = samples3(inputs.background);
+        if changed.data || changed.alpha_sums {
+            let imgs: Vec<Cow<[f32]>> = inputs.frames.iter().map(samples3).collect();
+            let alphas: Vec<Cow<[f32]>> = inputs.alpha.iter().map(samples2).collect();
+            let prior = &inputs.objective.prior;
+            let groups: Vec<usize> = (0..inputs.frames.len()).step_by(FRAME_GROUP).collect();
+            let sums: Vec<FrameSums> = groups
+                .par_iter()
+                .flat_map_iter(|&f0| {
+                    let f1 = (f0 + FRAME_GROUP).min(imgs.len());
+                    let group = FrameGroup {
+                        imgs: &imgs[f0..f1],
+                        alphas: &alphas[f0..f1],
+                        colors: &inputs.colors[f0..f1],
+                        bg: &bg,
+                        prior,
+                    };
+                    group.sums(w * h, changed.data, changed.alpha_sums)
+                })
+                .collect();
+            for (f, s) in sums.into_iter().enumerate() {
+                if changed.data {
+                    self.data[f] = s.data;
                 }
-                for j in 0..3 {
-                    // docs/math.md §1, eq. 1, data term.
-                    let r = img[3 * i + j] as f64
-                        - (1.0 - ai) * bg[3 * i + j] as f64
-                        - ai * c[j] as f64;
-                    data += r * r;
+                if changed.alpha_sums {
+                    self.ridge[f] = s.ridge;
+                    self.sparsity[f] = s.sparsity;
                 }
             }
-            let smooth = DirectionalDifference::new(directions[f]).norm_sq(&a, w, h);
-            (data, smooth, ridge, sum)
-        })
-        .collect();
-    let data: f64 = per_frame.iter().map(|t| t.0).sum();
-    let smooth_alpha = objective.mu * per_frame.iter().map(|t| t.1).sum::<f64>();
-    let ridge = objective.epsilon * per_frame.iter().map(|t| t.2).sum::<f64>();
-    let sparsity = per_frame.iter().map(|t| t.3).sum::<f64>();
+        }
+        if changed.smooth_alpha {
+            self.smooth_alpha = inputs
+                .alpha
+                .par_iter()
+                .zip(inputs.directions.par_iter())
+                .map(|(a, &d)| DirectionalDifference::new(d).norm_sq(&samples2(a), w, h))
+                .collect();
+        }
+        if changed.smooth_background {
+            self.smooth_background = gradient_sq(&bg, w, h);
+        }
+    }
+
+    /// E's terms under `objective` (whose ν the sums were formed with).
+    pub fn terms(&self, objective: &Objective) -> EnergyTerms {
+        let data: f64 = self.data.iter().sum();
+        let smooth_alpha = objective.mu * self.smooth_alpha.iter().sum::<f64>();
+        let ridge = objective.epsilon * self.ridge.iter().sum::<f64>();
+        let sparsity = self.sparsity.iter().sum::<f64>();
+        let smooth_background = objective.lambda * self.smooth_background;
+        EnergyTerms {
+            data,
+            smooth_background,
+            smooth_alpha,
+            ridge,
+            sparsity,
+            total: data + smooth_background + smooth_alpha + ridge + sparsity,
+        }
+    }
+}
+
+/// One frame's data term, Σ α² and Σ ν α.
+#[derive(Clone, Copy, Debug, Default)]
+struct FrameSums {
+    data: f64,
+    ridge: f64,
+    sparsity: f64,
+}
+
+/// A few frames whose sums are formed in one pass ([`FRAME_GROUP`]).
+struct FrameGroup<'a> {
+    imgs: &'a [Cow<'a, [f32]>],
+    alphas: &'a [Cow<'a, [f32]>],
+    colors: &'a [[f32; 3]],
+    bg: &'a [f32],
+    prior: &'a Prior,
+}
+
+impl FrameGroup<'_> {
+    /// The group's sums over `n` pixels: the data term when `data`, Σ α² and Σ ν α when
+    /// `alpha_sums` (the others are left 0).
+    fn sums(&self, n: usize, data: bool, alpha_sums: bool) -> Vec<FrameSums> {
+        match self.imgs.len() {
+            4 => self.sums_n::<4>(n, data, alpha_sums).to_vec(),
+            3 => self.sums_n::<3>(n, data, alpha_sums).to_vec(),
+            2 => self.sums_n::<2>(n, data, alpha_sums).to_vec(),
+            1 => self.sums_n::<1>(n, data, alpha_sums).to_vec(),
+            g => unreachable!("a frame group of {g}"),
+        }
+    }
+
+    fn sums_n<const G: usize>(&self, n: usize, data: bool, alpha_sums: bool) -> [FrameSums; G] {
+        let img: [&[f32]; G] = std::array::from_fn(|g| &self.imgs[g][..3 * n]);
+        let a: [&[f32]; G] = std::array::from_fn(|g| &self.alphas[g][..n]);
+        let c: [[f64; 3]; G] = std::array::from_fn(|g| self.colors[g].map(f64::from));
+        let bg = &self.bg[..3 * n];
+        let mut out = [FrameSums::default(); G];
+        if data {
+            // docs/math.md §1, eq. 1, data term, summed pixel by pixel and channel by
+            // channel in f64 for each frame.
+            let mut acc = [0.0f64; G];
+            for i in 0..n {
+                let s = [bg[3 * i] as f64, bg[3 * i + 1] as f64, bg[3 * i + 2] as f64];
+                for g in 0..G {
+                    let ai = a[g][i] as f64;
+                    for j in 0..3 {
+                        let r = img[g][3 * i + j] as f64 - (1.0 - ai) * s[j] - ai * c[g][j];
+                        acc[g] += r * r;
+                    }
+                }
+            }
+            for g in 0..G {
+                out[g].data = acc[g];
+            }
+        }
+        if alpha_sums {
+            let mut ridge = [0.0f64; G];
+            for i in 0..n {
+                for g in 0..G {
+                    let ai = a[g][i] as f64;
+                    ridge[g] += ai * ai;
+                }
+            }
+            let sum = match self.prior {
+                Prior::PerPixel(m) => nu_sums(&a, n, |i| m[i]),
+                Prior::Uniform(v) if *v > 0.0 => nu_sums(&a, n, |_| *v as f32),
+                _ => [0.0; G],
+            };
+            for g in 0..G {
+                out[g].ridge = ridge[g];
+                out[g].sparsity = sum[g];
+            }
+        }
+        out
+    }
+}
+
+/// Σ ν_i α_i per frame of a group, in f64 (ν_i as the prior stores it, f32).
+fn nu_sums<const G: usize>(a: &[&[f32]; G], n: usize, nu: impl Fn(usize) -> f32) -> [f64; G] {
+    let mut sum = [0.0f64; G];
+    for i in 0..n {
+        let v = nu(i) as f64;
+        for g in 0..G {
+            sum[g] += v * a[g][i] as f64;
+        }
+    }
+    sum
+}
+
+/// Σ ‖∇S‖² over 4-neighbour pairs inside the image, each once (module docs).
+fn gradient_sq(bg: &[f32], w: usize, h: usize) -> f64 {
     let mut grad = 0.0f64;
     for y in 0..h {
         for x in 0..w {
@@ -251,13 +483,5 @@ pub fn energy_terms(
             }
         }
     }
-    let smooth_background = objective.lambda * grad;
-    EnergyTerms {
-        data,
-        smooth_background,
-        smooth_alpha,
-        ridge,
-        sparsity,
-        total: data + smooth_background + smooth_alpha + ridge + sparsity,
-    }
+    grad
 }

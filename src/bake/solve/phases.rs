@@ -28,7 +28,9 @@
 use super::alpha::alpha_step_with;
 use super::background::{BackgroundSystem, background_step_with, robust_background};
 use super::color::color_step;
-use super::energy::{EnergyRecord, EnergyTerms, Objective, StepName, energy_terms};
+use super::energy::{
+    Changed, EnergyInputs, EnergyParts, EnergyRecord, EnergyTerms, Objective, StepName,
+};
 use super::problem::AlphaSolver;
 use crate::bake::direction::{
     DirectionEstimate, DirectionFinder, clip_direction, direction_vector,
@@ -207,6 +209,10 @@ pub struct State {
     pub reverted: u32,
     /// EM iterations run, which the later phases' records count from.
     pub em_iterations: u32,
+    /// E's sums for the state as it is, so a step recomputes only the ones it changed.
+    parts: EnergyParts,
+    /// The energy whose ν `parts` was formed with.
+    parts_energy: Energy,
 }
 
 impl State {
@@ -219,8 +225,18 @@ impl State {
     ) -> State {
         let k = alpha.len();
         let used_angles = vec![0.0f64; k];
+        let dirs: Vec<[f64; 2]> = used_angles.iter().map(|&a| direction_vector(a)).collect();
         let mut s = State {
-            dirs: used_angles.iter().map(|&a| direction_vector(a)).collect(),
+            parts: EnergyParts::new(&EnergyInputs {
+                frames: run.frames,
+                alpha: &alpha,
+                background: &background,
+                colors: &colors,
+                directions: &dirs,
+                objective: &run.with_prior,
+            }),
+            parts_energy: Energy::WithPrior,
+            dirs,
             used_angles,
             alpha,
             background,
@@ -239,20 +255,24 @@ impl State {
             reverted: 0,
             em_iterations: 0,
         };
-        s.e = s.evaluate(run, &run.with_prior);
+        s.e = s.parts.terms(&run.with_prior);
         s.records.push(EnergyRecord::new(StepName::Init, 0, s.e));
         s
     }
 
-    fn evaluate(&self, run: &Run, objective: &Objective) -> EnergyTerms {
-        energy_terms(
-            run.frames,
-            &self.alpha,
-            &self.background,
-            &self.colors,
-            &self.dirs,
+    /// E under `objective` after a change of the state that touched the sums `changed`
+    /// names (the others are kept: the same E, bit for bit, as evaluating it whole).
+    fn evaluate(&mut self, run: &Run, objective: &Objective, changed: Changed) -> EnergyTerms {
+        let inputs = EnergyInputs {
+            frames: run.frames,
+            alpha: &self.alpha,
+            background: &self.background,
+            colors: &self.colors,
+            directions: &self.dirs,
             objective,
-        )
+        };
+        self.parts.update(&inputs, changed);
+        self.parts.terms(objective)
     }
 
     /// Runs one phase: its rounds of steps, each evaluated, undone if it raised E (unless
@@ -271,8 +291,14 @@ impl State {
             Numbering::AfterEm => em + round,
             Numbering::AtEm => em,
         };
+        if phase.opening.is_none() && phase.energy != self.parts_energy {
+            // The sums follow the new ν; E itself is recorded at the first step, as before.
+            self.evaluate(run, objective, Changed::PRIOR);
+        }
+        self.parts_energy = phase.energy;
         if let Some(name) = phase.opening {
-            self.e = self.evaluate(run, objective);
+            // Only ν differs between the phases' energies.
+            self.e = self.evaluate(run, objective, Changed::PRIOR);
             self.records
                 .push(EnergyRecord::new(name, iteration(0), self.e));
         }
@@ -309,6 +335,7 @@ impl State {
             Step::Alpha => self.guarded(
                 run,
                 objective,
+                Changed::ALPHA,
                 |s| &mut s.alpha,
                 |s| {
                     alpha_step_with(
@@ -326,6 +353,7 @@ impl State {
             Step::Background => self.guarded(
                 run,
                 objective,
+                Changed::BACKGROUND,
                 |s| &mut s.background,
                 |s| {
                     background_step_with(
@@ -340,6 +368,7 @@ impl State {
             Step::Color => self.guarded(
                 run,
                 objective,
+                Changed::COLOR,
                 |s| &mut s.colors,
                 |s| {
                     let all = color_step(
@@ -360,12 +389,12 @@ impl State {
                     .iter()
                     .map(|&a| direction_vector(a))
                     .collect();
-                self.e = self.evaluate(run, objective);
+                self.e = self.evaluate(run, objective, Changed::DIRECTION);
             }
             Step::RobustBackground => {
                 self.background =
                     robust_background(run.frames, &self.alpha, &self.colors, &self.background);
-                self.e = self.evaluate(run, objective);
+                self.e = self.evaluate(run, objective, Changed::BACKGROUND);
             }
         }
     }
@@ -377,14 +406,17 @@ impl State {
         &mut self,
         run: &Run,
         objective: &Objective,
+        changed: Changed,
         part: fn(&mut State) -> &mut T,
         step: impl FnOnce(&mut State),
     ) {
         let before = part(self).clone();
+        let parts_before = self.parts.clone();
         step(self);
-        let e_new = self.evaluate(run, objective);
+        let e_new = self.evaluate(run, objective, changed);
         if e_new.total > self.e.total {
             *part(self) = before;
+            self.parts = parts_before;
             self.reverted += 1;
         } else {
             self.e = e_new;
