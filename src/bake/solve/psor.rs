@@ -76,8 +76,8 @@ impl AlphaProblem {
         for (n, v) in sf.iter_mut().enumerate() {
             *v = (mu * st[n / 3][n % 3]) as f32;
         }
-        let centre_f = sf[4];
         let omega_f = omega as f32;
+        let simd = simd_enabled();
         let mut change = 0.0f64;
         let border = |alpha: &mut [f32], x: usize, y: usize| -> f64 {
             let i = y * w + x;
@@ -105,27 +105,16 @@ impl AlphaProblem {
                 let next = &after[..w];
                 let diag = &self.diag[y * w..(y + 1) * w];
                 let b = &self.b[y * w..(y + 1) * w];
-                let mut x = if cx == 1 { 1 } else { 2 };
-                let mut row_change = 0.0f32;
-                while x + 1 < w {
-                    // docs/math.md §1, α normal equations: interior rows of GᵀG are the
-                    // constant 3×3 stencil (f32 here: each update is a coordinate step, so
-                    // round-off only perturbs it, and the f64 energy check guards E).
-                    let off = sf[0] * prev[x - 1]
-                        + sf[1] * prev[x]
-                        + sf[2] * prev[x + 1]
-                        + sf[3] * cur[x - 1]
-                        + sf[5] * cur[x + 1]
-                        + sf[6] * next[x - 1]
-                        + sf[7] * next[x]
-                        + sf[8] * next[x + 1];
-                    let old = cur[x];
-                    let star = (b[x] - off) / (diag[x] + centre_f);
-                    let new = (old + omega_f * (star - old)).clamp(0.0, 1.0);
-                    cur[x] = new;
-                    row_change = row_change.max((new - old).abs());
-                    x += 2;
-                }
+                let row = InteriorRow {
+                    prev,
+                    cur,
+                    next,
+                    diag,
+                    b,
+                    sf,
+                    omega: omega_f,
+                };
+                let row_change = row.update(if cx == 1 { 1 } else { 2 }, simd);
                 change = change.max(row_change as f64);
             }
             if cx == 0 {
@@ -136,5 +125,189 @@ impl AlphaProblem {
             }
         }
         change
+    }
+}
+
+/// One interior row of a PSOR colour pass (`y` neither the first nor the last row): the
+/// pixels x = x0, x0 + 2, … with x + 1 < w, each updated from its 3×3 neighbourhood, none of
+/// which is of its own colour, so the updates are independent and may run side by side.
+struct InteriorRow<'a> {
+    prev: &'a [f32],
+    cur: &'a mut [f32],
+    next: &'a [f32],
+    diag: &'a [f32],
+    b: &'a [f32],
+    /// μ·stencil, row-major over the 3×3 neighbourhood.
+    sf: [f32; 9],
+    omega: f32,
+}
+
+/// Whether the AVX2 path of [`InteriorRow::update`] may run on this processor.
+fn simd_enabled() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+impl InteriorRow<'_> {
+    /// Updates the row from `x0` (with eight pixels at a time where `simd` allows) and
+    /// returns the largest change. Both paths do the same f32 operations in the same order
+    /// on each pixel, so they give the same bits (tested).
+    fn update(mut self, x0: usize, simd: bool) -> f32 {
+        let mut x = x0;
+        let mut change = 0.0f32;
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            // SAFETY: `simd` is only true where AVX2 was detected (simd_enabled).
+            let (next_x, c) = unsafe { self.update_avx2(x0) };
+            x = next_x;
+            change = c;
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = simd;
+        let w = self.cur.len();
+        let sf = self.sf;
+        let centre = sf[4];
+        while x + 1 < w {
+            // docs/math.md §1, α normal equations: interior rows of GᵀG are the constant
+            // 3×3 stencil (f32 here: each update is a coordinate step, so round-off only
+            // perturbs it, and the f64 energy check guards E).
+            let (p, c, n) = (self.prev, &self.cur, self.next);
+            let off = sf[0] * p[x - 1]
+                + sf[1] * p[x]
+                + sf[2] * p[x + 1]
+                + sf[3] * c[x - 1]
+                + sf[5] * c[x + 1]
+                + sf[6] * n[x - 1]
+                + sf[7] * n[x]
+                + sf[8] * n[x + 1];
+            let old = c[x];
+            let star = (self.b[x] - off) / (self.diag[x] + centre);
+            let new = (old + self.omega * (star - old)).clamp(0.0, 1.0);
+            self.cur[x] = new;
+            change = change.max((new - old).abs());
+            x += 2;
+        }
+        change
+    }
+
+    /// The AVX2 form of [`InteriorRow::update`]'s loop, eight pixels (sixteen columns) at a
+    /// time while the block's last read stays inside the row; returns where the scalar loop
+    /// takes over and the largest change so far.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn update_avx2(&mut self, x0: usize) -> (usize, f32) {
+        use std::arch::x86_64::*;
+        let w = self.cur.len();
+        // The pixels x, x + 2, …, x + 14 of a slice: two loads, then the even lanes.
+        #[inline(always)]
+        unsafe fn evens(s: &[f32], start: usize) -> __m256 {
+            let s = &s[start..start + 16];
+            // SAFETY: the slice above holds the sixteen floats read.
+            unsafe {
+                let a = _mm256_loadu_ps(s.as_ptr());
+                let b = _mm256_loadu_ps(s.as_ptr().add(8));
+                // Per 128-bit half: a0 a2 b0 b2 | a4 a6 b4 b6; then the 64-bit pairs reordered.
+                let t = _mm256_shuffle_ps::<0b10_00_10_00>(a, b);
+                _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(t)))
+            }
+        }
+        let sf = self.sf.map(|v| _mm256_set1_ps(v));
+        let centre = sf[4];
+        let omega = _mm256_set1_ps(self.omega);
+        let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+        let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let mut change = zero;
+        let mut x = x0;
+        let mut out = [0.0f32; 8];
+        // The block reads columns x − 1 ..= x + 16.
+        while x + 16 < w {
+            // SAFETY: every read is bounds-checked by `evens`; AVX2 is enabled here.
+            unsafe {
+                let (p, c, n) = (self.prev, &*self.cur, self.next);
+                // The same sum, term by term, as the scalar loop.
+                let mut off = _mm256_mul_ps(sf[0], evens(p, x - 1));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[1], evens(p, x)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[2], evens(p, x + 1)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[3], evens(c, x - 1)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[5], evens(c, x + 1)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[6], evens(n, x - 1)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[7], evens(n, x)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[8], evens(n, x + 1)));
+                let old = evens(c, x);
+                let star = _mm256_div_ps(
+                    _mm256_sub_ps(evens(self.b, x), off),
+                    _mm256_add_ps(evens(self.diag, x), centre),
+                );
+                let mut new = _mm256_add_ps(old, _mm256_mul_ps(omega, _mm256_sub_ps(star, old)));
+                // f32::clamp(0, 1): below 0 → 0, above 1 → 1, NaN kept.
+                new = _mm256_blendv_ps(new, zero, _mm256_cmp_ps::<_CMP_LT_OQ>(new, zero));
+                new = _mm256_blendv_ps(new, one, _mm256_cmp_ps::<_CMP_GT_OQ>(new, one));
+                // max(d, acc) returns acc where d is NaN, as f32::max ignores a NaN.
+                let d = _mm256_and_ps(_mm256_sub_ps(new, old), abs_mask);
+                change = _mm256_max_ps(d, change);
+                _mm256_storeu_ps(out.as_mut_ptr(), new);
+            }
+            for (l, &v) in out.iter().enumerate() {
+                self.cur[x + 2 * l] = v;
+            }
+            x += 16;
+        }
+        let mut lanes = [0.0f32; 8];
+        // SAFETY: an unaligned store into a local array of eight floats.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), change) };
+        (x, lanes.iter().fold(0.0f32, |m, &v| m.max(v)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 row update gives the scalar loop's bits (values, changes), on rows long
+    /// enough for several vector blocks and a scalar tail, from both colours' starts.
+    #[test]
+    fn simd_row_matches_scalar_bit_for_bit() {
+        if !simd_enabled() {
+            return;
+        }
+        let w = 77;
+        let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
+        let rows: Vec<Vec<f32>> = (0..3).map(|r| (0..w).map(|i| val(r, i)).collect()).collect();
+        let diag: Vec<f32> = (0..w).map(|i| 0.01 + val(5, i) * 0.3).collect();
+        let b: Vec<f32> = (0..w).map(|i| val(6, i) * 0.4 - 0.1).collect();
+        let op = super::super::operator::DirectionalDifference::new([-0.2, 0.98]);
+        let mut sf = [0.0f32; 9];
+        for (n, v) in sf.iter_mut().enumerate() {
+            *v = (0.25 * op.stencil[n / 3][n % 3]) as f32;
+        }
+        for x0 in [1, 2] {
+            let run = |simd: bool| {
+                let mut cur = rows[1].clone();
+                let change = InteriorRow {
+                    prev: &rows[0],
+                    cur: &mut cur,
+                    next: &rows[2],
+                    diag: &diag,
+                    b: &b,
+                    sf,
+                    omega: 1.5,
+                }
+                .update(x0, simd);
+                (cur, change)
+            };
+            let (want, c_want) = run(false);
+            let (got, c_got) = run(true);
+            assert_eq!(c_got.to_bits(), c_want.to_bits());
+            for (g, w) in got.iter().zip(&want) {
+                assert_eq!(g.to_bits(), w.to_bits());
+            }
+            assert!(c_want > 0.0);
+        }
     }
 }
