@@ -15,6 +15,7 @@
 //! Foroosh et al. 2002).
 //! Rain is sparse and changes from frame to frame, so it only lowers the peak a little.
 
+use crate::bake::direction::transpose;
 use ndarray::Array3;
 use rayon::prelude::*;
 use rustfft::num_complex::Complex32;
@@ -243,16 +244,8 @@ impl Fft2 {
         let (w, h) = (self.w, self.h);
         row.process(data);
         let mut t = vec![Complex32::new(0.0, 0.0); w * h];
-        for y in 0..h {
-            for x in 0..w {
-                t[x * h + y] = data[y * w + x];
-            }
-        }
+        transpose(data, &mut t, w, h, |v| v);
         col.process(&mut t);
-        for x in 0..w {
-            for y in 0..h {
-                data[y * w + x] = t[x * h + y];
-            }
-        }
+        transpose(&t, data, h, w, |v| v);
     }
 }

@@ -217,32 +217,23 @@ impl DirectionFinder {
         }
         self.fft_row
             .process_with_scratch(&mut self.rows, &mut self.scratch);
-        for y in 0..h {
-            for x in 0..w {
-                self.cols[x * h + y] = self.rows[y * w + x];
-            }
-        }
+        transpose(&self.rows, &mut self.cols, w, h, |v| v);
         self.fft_col
             .process_with_scratch(&mut self.cols, &mut self.scratch);
-        for x in 0..w {
-            for y in 0..h {
-                self.magnitude[y * w + x] = self.cols[x * h + y].norm();
-            }
-        }
+        transpose(&self.cols, &mut self.magnitude, h, w, |v| v.norm());
         true
     }
 
     /// |F| at fractional frequency indices (periodic, so negative frequencies wrap).
     fn sample(&self, kx: f64, ky: f64) -> f64 {
-        let (w, h) = (self.width as isize, self.height as isize);
-        let x0 = kx.floor();
-        let y0 = ky.floor();
+        let x0 = floor(kx);
+        let y0 = floor(ky);
         let fx = kx - x0;
         let fy = ky - y0;
-        let xi = (x0 as isize).rem_euclid(w) as usize;
-        let yi = (y0 as isize).rem_euclid(h) as usize;
-        let xj = (xi + 1) % self.width;
-        let yj = (yi + 1) % self.height;
+        let xi = wrap_index(x0, self.width);
+        let yi = wrap_index(y0, self.height);
+        let xj = if xi + 1 == self.width { 0 } else { xi + 1 };
+        let yj = if yi + 1 == self.height { 0 } else { yi + 1 };
         let m = |x: usize, y: usize| self.magnitude[y * self.width + x] as f64;
         (1.0 - fy) * ((1.0 - fx) * m(xi, yi) + fx * m(xj, yi))
             + fy * ((1.0 - fx) * m(xi, yj) + fx * m(xj, yj))
@@ -289,6 +280,46 @@ impl DirectionFinder {
 }
 
 /// Median of a non-empty vector (mean of the middle two for even lengths).
+/// `dst[x·h + y] = f(src[y·w + x])` for a row-major h × w `src`, in tiles that stay in
+/// cache (a plain double loop misses the cache on every element of the strided side).
+pub(crate) fn transpose<T: Copy, U>(src: &[T], dst: &mut [U], w: usize, h: usize, f: impl Fn(T) -> U) {
+    const TILE: usize = 32;
+    for y0 in (0..h).step_by(TILE) {
+        for x0 in (0..w).step_by(TILE) {
+            for y in y0..(y0 + TILE).min(h) {
+                for x in x0..(x0 + TILE).min(w) {
+                    dst[x * h + y] = f(src[y * w + x]);
+                }
+            }
+        }
+    }
+}
+
+/// ⌊v⌋, exactly as `f64::floor` for the finite frequencies sampled here, without the
+/// library call (the build targets plain x86-64, whose floor is not one instruction).
+#[inline]
+fn floor(v: f64) -> f64 {
+    if v.abs() < 4.5e15 {
+        let t = v as i64 as f64;
+        if t > v { t - 1.0 } else { t }
+    } else {
+        v.floor()
+    }
+}
+
+/// `v.rem_euclid(n)` for the integer-valued `v`: the sampled frequencies lie within one
+/// period of 0, so an addition or subtraction replaces the integer division.
+#[inline]
+fn wrap_index(v: f64, n: usize) -> usize {
+    let (v, ni) = (v as isize, n as isize);
+    let r = if v < 0 { v + ni } else if v >= ni { v - ni } else { v };
+    if (0..ni).contains(&r) {
+        r as usize
+    } else {
+        v.rem_euclid(ni) as usize
+    }
+}
+
 fn median_of(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
