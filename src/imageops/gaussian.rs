@@ -10,7 +10,9 @@
 use ndarray::{Array2, Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
+use super::bands::fused;
 use super::border::Border;
+use super::simd::dispatch;
 
 /// ⌈3σ⌉, the radius every Gaussian of the crate uses; 0 when σ ≤ 0 or is not finite.
 ///
@@ -89,11 +91,91 @@ impl Accumulator for f64 {
     }
 }
 
-/// `acc[i] += weight · src[i]` over a whole row (contiguous, so it vectorises).
-#[inline]
-fn add_row<T: Accumulator>(acc: &mut [T], weight: T, src: &[f32]) {
-    for (a, &x) in acc.iter_mut().zip(src) {
-        *a = a.add_product(weight, x);
+dispatch! {
+    /// `acc[i] += weight · src[i]` over a whole row (contiguous, so it vectorises).
+    fn add_row / add_row_baseline<T: Accumulator>(acc: &mut [T], weight: T, src: &[f32]) {
+        for (a, &x) in acc.iter_mut().zip(src) {
+            *a = a.add_product(weight, x);
+        }
+    }
+}
+
+dispatch! {
+    /// `dst[i] = acc[i]` rounded to f32.
+    fn store_row / store_row_baseline<T: Accumulator>(dst: &mut [f32], acc: &[T]) {
+        for (o, a) in dst.iter_mut().zip(acc.iter()) {
+            *o = a.to_f32();
+        }
+    }
+}
+
+/// One output row of the pass along y: the taps are whole rows, `row(p)` for the image's
+/// row p (None: a row outside that `border` reads as zero).
+fn vertical_row<'a, T: Accumulator>(
+    y: usize,
+    h: usize,
+    weights: &[T],
+    border: Border,
+    row: impl Fn(usize) -> &'a [f32],
+    zeros: &'a [f32],
+    acc: &mut [T],
+    dst: &mut [f32],
+) {
+    let r = (weights.len() / 2) as i64;
+    acc.fill(T::ZERO);
+    for (j, &k) in weights.iter().enumerate() {
+        let tap = match border.index(y as i64 + j as i64 - r, h) {
+            Some(p) => row(p),
+            None => zeros,
+        };
+        add_row(acc, k, tap);
+    }
+    store_row(dst, acc);
+}
+
+/// One output row of the pass along x of a row of `w` pixels × `c` channels: the row with
+/// its border taps laid out once in `padded`; tap j of every pixel is then the same slice
+/// shifted by j pixels.
+fn horizontal_row<T: Accumulator>(
+    row: &[f32],
+    c: usize,
+    weights: &[T],
+    border: Border,
+    padded: &mut [f32],
+    acc: &mut [T],
+    dst: &mut [f32],
+) {
+    let row_len = row.len();
+    let w = row_len / c;
+    let pad = weights.len() / 2;
+    padded[pad * c..pad * c + row_len].copy_from_slice(row);
+    let ends = (0..pad).chain(pad + w..w + 2 * pad);
+    for i in ends {
+        let px = &mut padded[i * c..(i + 1) * c];
+        match border.index(i as i64 - pad as i64, w) {
+            Some(p) => px.copy_from_slice(&row[p * c..(p + 1) * c]),
+            None => px.fill(0.0),
+        }
+    }
+    acc.fill(T::ZERO);
+    for (j, &k) in weights.iter().enumerate() {
+        add_row(acc, k, &padded[j * c..j * c + row_len]);
+    }
+    store_row(dst, acc);
+}
+
+/// The scratch rows of [`horizontal_row`] and [`vertical_row`].
+struct Scratch<T> {
+    acc: Vec<T>,
+    padded: Vec<f32>,
+}
+
+impl<T: Accumulator> Scratch<T> {
+    fn new(row_len: usize, pad: usize) -> Scratch<T> {
+        Scratch {
+            acc: vec![T::ZERO; row_len],
+            padded: vec![0.0f32; row_len + 2 * pad],
+        }
     }
 }
 
@@ -119,7 +201,6 @@ pub fn convolve_axis<T: Accumulator>(
 ) -> Array3<f32> {
     assert!(weights.len() % 2 == 1, "a kernel has an odd number of taps");
     let (h, w, c) = image.dim();
-    let r = (weights.len() / 2) as i64;
     let row_len = w * c;
     let src = image.as_standard_layout();
     let data = src.as_slice().expect("standard layout");
@@ -128,56 +209,63 @@ pub fn convolve_axis<T: Accumulator>(
         return Array3::from_shape_vec((h, w, c), out).expect("same shape");
     }
     let zeros = vec![0.0f32; row_len];
+    let pad = (weights.len() / 2) * c;
     let rows = out.par_chunks_mut(row_len).enumerate();
+    let init = || Scratch::<T>::new(row_len, pad);
+    let image_row = |p: usize| &data[p * row_len..(p + 1) * row_len];
     match axis.index() {
-        0 => rows.for_each_init(
-            || vec![T::ZERO; row_len],
-            |acc, (y, dst)| {
-                acc.fill(T::ZERO);
-                for (j, &k) in weights.iter().enumerate() {
-                    let tap = match border.index(y as i64 + j as i64 - r, h) {
-                        Some(p) => &data[p * row_len..(p + 1) * row_len],
-                        None => &zeros[..],
-                    };
-                    add_row(acc, k, tap);
-                }
-                for (o, a) in dst.iter_mut().zip(acc.iter()) {
-                    *o = a.to_f32();
-                }
-            },
-        ),
-        1 => rows.for_each_init(
-            || {
-                (
-                    vec![T::ZERO; row_len],
-                    vec![0.0f32; row_len + 2 * r as usize * c],
-                )
-            },
-            |(acc, padded), (y, dst)| {
-                // The row with its border taps laid out once; tap j of every pixel is then
-                // the same slice shifted by j pixels.
-                let row = &data[y * row_len..(y + 1) * row_len];
-                let pad = r as usize;
-                padded[pad * c..pad * c + row_len].copy_from_slice(row);
-                let ends = (0..pad).chain(pad + w..w + 2 * pad);
-                for i in ends {
-                    let px = &mut padded[i * c..(i + 1) * c];
-                    match border.index(i as i64 - r, w) {
-                        Some(p) => px.copy_from_slice(&row[p * c..(p + 1) * c]),
-                        None => px.fill(0.0),
-                    }
-                }
-                acc.fill(T::ZERO);
-                for (j, &k) in weights.iter().enumerate() {
-                    add_row(acc, k, &padded[j * c..j * c + row_len]);
-                }
-                for (o, a) in dst.iter_mut().zip(acc.iter()) {
-                    *o = a.to_f32();
-                }
-            },
-        ),
+        0 => rows.for_each_init(init, |s, (y, dst)| {
+            vertical_row(y, h, weights, border, image_row, &zeros, &mut s.acc, dst)
+        }),
+        1 => rows.for_each_init(init, |s, (y, dst)| {
+            let row = image_row(y);
+            horizontal_row(row, c, weights, border, &mut s.padded, &mut s.acc, dst)
+        }),
         _ => panic!("convolve_axis: axis {} of a 3-D image", axis.index()),
     }
+    Array3::from_shape_vec((h, w, c), out).expect("same shape")
+}
+
+/// [`convolve_axis`] along x and then along y with the same weights and border, as one
+/// pass over bands of rows (`bands.rs`: the x-pass rows a band needs stay in cache): the
+/// same result, bit for bit, as the two calls.
+///
+/// ```
+/// use ndarray::{Array3, Axis};
+/// use rainbake::imageops::{gaussian::{convolve_axis, convolve_xy}, Border};
+/// let img = Array3::from_shape_fn((5, 4, 2), |(y, x, c)| (y * 8 + x * 2 + c) as f32);
+/// let k = [0.25f32, 0.5, 0.25];
+/// let two = convolve_axis(convolve_axis(img.view(), &k, Axis(1), Border::Replicate).view(),
+///                         &k, Axis(0), Border::Replicate);
+/// assert_eq!(convolve_xy(img.view(), &k, Border::Replicate), two);
+/// ```
+pub fn convolve_xy<T: Accumulator>(
+    image: ArrayView3<f32>,
+    weights: &[T],
+    border: Border,
+) -> Array3<f32> {
+    assert!(weights.len() % 2 == 1, "a kernel has an odd number of taps");
+    let (h, w, c) = image.dim();
+    let row_len = w * c;
+    let src = image.as_standard_layout();
+    let data = src.as_slice().expect("standard layout");
+    let mut out = vec![0.0f32; h * row_len];
+    let zeros = vec![0.0f32; row_len];
+    let pad = (weights.len() / 2) * c;
+    fused(
+        h,
+        row_len,
+        weights.len() / 2,
+        &mut out,
+        || Scratch::<T>::new(row_len, pad),
+        |s, p, dst| {
+            let row = &data[p * row_len..(p + 1) * row_len];
+            horizontal_row(row, c, weights, border, &mut s.padded, &mut s.acc, dst)
+        },
+        |s, y, ring, dst| {
+            vertical_row(y, h, weights, border, |p| ring.row(p), &zeros, &mut s.acc, dst)
+        },
+    );
     Array3::from_shape_vec((h, w, c), out).expect("same shape")
 }
 

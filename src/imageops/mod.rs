@@ -13,7 +13,9 @@
 //! their callers; ARCHITECTURE.md ("Image operations") says why these are hand-written
 //! rather than imageproc's.
 
+mod bands;
 mod border;
+mod simd;
 pub mod gaussian;
 pub mod label;
 pub mod morphology;

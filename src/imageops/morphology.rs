@@ -5,7 +5,9 @@
 use ndarray::Array2;
 use rayon::prelude::*;
 
+use super::bands::fused;
 use super::border::Border;
+use super::simd::dispatch;
 
 /// The border rule of [`erode`] and [`dilate`]: pixels outside the image take no part in a
 /// window. For a minimum or maximum over a rectangle that is the same as
@@ -38,10 +40,24 @@ impl Extremum {
     #[inline]
     fn fold_into(self, acc: &mut [f32], src: &[f32]) {
         if self.take_max {
-            acc.iter_mut().zip(src).for_each(|(a, &b)| *a = a.max(b));
+            fold_max(acc, src);
         } else {
-            acc.iter_mut().zip(src).for_each(|(a, &b)| *a = a.min(b));
+            fold_min(acc, src);
         }
+    }
+}
+
+dispatch! {
+    /// `acc[i] = acc[i].min(src[i])` over a run of samples.
+    fn fold_min / fold_min_baseline(acc: &mut [f32], src: &[f32]) {
+        acc.iter_mut().zip(src).for_each(|(a, &b)| *a = a.min(b));
+    }
+}
+
+dispatch! {
+    /// `acc[i] = acc[i].max(src[i])` over a run of samples.
+    fn fold_max / fold_max_baseline(acc: &mut [f32], src: &[f32]) {
+        acc.iter_mut().zip(src).for_each(|(a, &b)| *a = a.max(b));
     }
 }
 
@@ -104,6 +120,23 @@ fn running_extremum(
     }
 }
 
+/// The direct vertical extremum of output row y of an image of `h` rows: the rows
+/// `row(y − r ..= y + r)` that lie inside, folded in order.
+fn vertical_extremum<'a>(
+    dst: &mut [f32],
+    y: usize,
+    h: usize,
+    r: usize,
+    e: Extremum,
+    row: impl Fn(usize) -> &'a [f32],
+) {
+    let (lo, hi) = (y.saturating_sub(r), (y + r).min(h - 1));
+    dst.copy_from_slice(row(lo));
+    for j in lo + 1..=hi {
+        e.fold_into(dst, row(j));
+    }
+}
+
 fn rank_filter(image: &Array2<f32>, radius_x: usize, radius_y: usize, e: Extremum) -> Array2<f32> {
     let (h, w) = image.dim();
     let src = image.as_standard_layout();
@@ -111,28 +144,42 @@ fn rank_filter(image: &Array2<f32>, radius_x: usize, radius_y: usize, e: Extremu
     if w == 0 || h == 0 || (radius_x == 0 && radius_y == 0) {
         return image.clone();
     }
-    let mut tmp = src.to_vec();
-    if radius_x > 0 {
+    let mut tmp = vec![0.0f32; w * h];
+    let horizontal = |dst: &mut [f32], scratch: &mut Vec<f32>, y: usize| {
+        running_extremum(&src[y * w..(y + 1) * w], 1, radius_x, e, dst, scratch)
+    };
+    if radius_y == 0 {
         tmp.par_chunks_mut(w)
-            .zip(src.par_chunks(w))
-            .for_each_init(Vec::new, |scratch, (dst, row)| {
-                running_extremum(row, 1, radius_x, e, dst, scratch)
-            });
-    }
-    if radius_y > 0 {
+            .enumerate()
+            .for_each_init(Vec::new, |scratch, (y, dst)| horizontal(dst, scratch, y));
+    } else if radius_y <= DIRECT_MAX_RADIUS && radius_x == 0 {
+        // Output rows are independent: each reads 2r + 1 rows of the image.
+        tmp.par_chunks_mut(w)
+            .enumerate()
+            .for_each(|(y, dst)| vertical_extremum(dst, y, h, radius_y, e, |p| &src[p * w..(p + 1) * w]));
+    } else if radius_y <= DIRECT_MAX_RADIUS {
+        // Both passes per band of rows, the horizontal rows kept in a ring (bands.rs).
+        fused(
+            h,
+            w,
+            radius_y,
+            &mut tmp,
+            Vec::new,
+            |scratch, p, dst| horizontal(dst, scratch, p),
+            |_, y, ring, dst| vertical_extremum(dst, y, h, radius_y, e, |p| ring.row(p)),
+        );
+    } else {
         // The vertical pass reads the horizontal one's output (or the image itself).
-        let horizontal = (radius_x > 0).then(|| tmp.clone());
-        let mid: &[f32] = horizontal.as_deref().unwrap_or(src);
-        if radius_y <= DIRECT_MAX_RADIUS {
-            // Output rows are independent: each reads 2r + 1 rows of `mid`.
-            tmp.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
-                let (lo, hi) = (y.saturating_sub(radius_y), (y + radius_y).min(h - 1));
-                dst.copy_from_slice(&mid[lo * w..(lo + 1) * w]);
-                for j in lo + 1..=hi {
-                    e.fold_into(dst, &mid[j * w..(j + 1) * w]);
-                }
-            });
-        } else {
+        let mut horizontal_rows = Vec::new();
+        if radius_x > 0 {
+            horizontal_rows = vec![0.0f32; w * h];
+            horizontal_rows
+                .par_chunks_mut(w)
+                .enumerate()
+                .for_each_init(Vec::new, |scratch, (y, dst)| horizontal(dst, scratch, y));
+        }
+        let mid: &[f32] = if radius_x > 0 { &horizontal_rows } else { src };
+        {
             // Whole rows are the items; strips of columns run in parallel.
             let strip = w.div_ceil(rayon::current_num_threads().max(1)).max(64);
             let strips: Vec<(usize, Vec<f32>)> = (0..w)
@@ -280,6 +327,25 @@ mod tests {
         for (rx, ry) in [(0, 6), (2, 7)] {
             assert_eq!(erode(&wide, rx, ry), brute(&wide, rx, ry, false));
             assert_eq!(dilate(&wide, rx, ry), brute(&wide, rx, ry, true));
+        }
+    }
+
+    #[test]
+    fn avx2_folds_match_the_baseline_bit_for_bit() {
+        let special = [0.0f32, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.5];
+        let a: Vec<f32> = (0..101).map(|i| special[i % 6] + (i % 5) as f32 * 0.0).collect();
+        let b: Vec<f32> = (0..101).map(|i| special[(i * 7 + 3) % 6]).collect();
+        for len in [1, 7, 8, 9, 33, 101] {
+            for (fast, base) in [
+                (fold_min as fn(&mut [f32], &[f32]), fold_min_baseline as fn(&mut [f32], &[f32])),
+                (fold_max, fold_max_baseline),
+            ] {
+                let (mut x, mut y) = (a[..len].to_vec(), a[..len].to_vec());
+                fast(&mut x, &b[..len]);
+                base(&mut y, &b[..len]);
+                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&x), bits(&y), "length {len}");
+            }
         }
     }
 

@@ -2,7 +2,7 @@
 //! the CPU twin of `shaders/blur.wgsl`. Radius ⌈3σ⌉ (at least 1), weights
 //! exp(−k²/2σ²) normalised to sum 1, borders replicated (OpenCV's BORDER_REPLICATE).
 
-use ndarray::{Array3, Axis};
+use ndarray::Array3;
 
 use crate::imageops::{Border, gaussian};
 
@@ -43,7 +43,7 @@ impl Blur {
         if h == 0 || w == 0 {
             return;
         }
-        let tmp = gaussian::convolve_axis(plate.view(), &self.weights, Axis(1), Border::Replicate);
-        *plate = gaussian::convolve_axis(tmp.view(), &self.weights, Axis(0), Border::Replicate);
+        // Along x then y, fused per band of rows (bit-identical to the two passes).
+        *plate = gaussian::convolve_xy(plate.view(), &self.weights, Border::Replicate);
     }
 }
