@@ -282,7 +282,13 @@ impl DirectionFinder {
 /// Median of a non-empty vector (mean of the middle two for even lengths).
 /// `dst[x·h + y] = f(src[y·w + x])` for a row-major h × w `src`, in tiles that stay in
 /// cache (a plain double loop misses the cache on every element of the strided side).
-pub(crate) fn transpose<T: Copy, U>(src: &[T], dst: &mut [U], w: usize, h: usize, f: impl Fn(T) -> U) {
+pub(crate) fn transpose<T: Copy, U>(
+    src: &[T],
+    dst: &mut [U],
+    w: usize,
+    h: usize,
+    f: impl Fn(T) -> U,
+) {
     const TILE: usize = 32;
     for y0 in (0..h).step_by(TILE) {
         for x0 in (0..w).step_by(TILE) {
@@ -312,7 +318,13 @@ fn floor(v: f64) -> f64 {
 #[inline]
 fn wrap_index(v: f64, n: usize) -> usize {
     let (v, ni) = (v as isize, n as isize);
-    let r = if v < 0 { v + ni } else if v >= ni { v - ni } else { v };
+    let r = if v < 0 {
+        v + ni
+    } else if v >= ni {
+        v - ni
+    } else {
+        v
+    };
     if (0..ni).contains(&r) {
         r as usize
     } else {

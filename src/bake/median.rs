@@ -47,10 +47,19 @@ pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
         .for_each_init(
             || Vec::with_capacity(k),
             |buf, (y, mut row)| {
+                // Each frame's row as a slice where it is contiguous (indexing through
+                // the 3-D views costs more than the median of a few samples).
+                let rows: Option<Vec<&[f32]>> = views
+                    .iter()
+                    .map(|v| v.clone().index_axis_move(Axis(0), y).to_slice())
+                    .collect();
                 for x in 0..w {
                     for ch in 0..c {
                         buf.clear();
-                        buf.extend(views.iter().map(|v| v[[y, x, ch]]));
+                        match &rows {
+                            Some(rows) => buf.extend(rows.iter().map(|r| r[x * c + ch])),
+                            None => buf.extend(views.iter().map(|v| v[[y, x, ch]])),
+                        }
                         row[[x, ch]] = median_in_place(buf);
                     }
                 }

@@ -40,8 +40,9 @@ pub(super) fn fused<S>(
     if h == 0 || row_len == 0 {
         return;
     }
-    // Two bands per thread: some balance, and each band recomputes only 2r rows.
-    let bands = (2 * rayon::current_num_threads()).clamp(1, h);
+    // Four bands per thread: balance when other work shares the cores, while each band
+    // recomputes only 2r rows.
+    let bands = (4 * rayon::current_num_threads()).clamp(1, h);
     let band = h.div_ceil(bands);
     out.par_chunks_mut(band * row_len)
         .enumerate()

@@ -92,25 +92,41 @@ impl Accumulator for f64 {
 }
 
 dispatch! {
-    /// `acc[i] += weight · src[i]` over a whole row (contiguous, so it vectorises).
-    fn add_row / add_row_baseline<T: Accumulator>(acc: &mut [T], weight: T, src: &[f32]) {
-        for (a, &x) in acc.iter_mut().zip(src) {
-            *a = a.add_product(weight, x);
+    /// `dst[i] = Σ_j weights[j] · taps[j][i]`, summed in `T` from j = 0 up and rounded to
+    /// f32 once; eight samples at a time, their sums kept in registers across the taps.
+    fn weighted_sum / weighted_sum_baseline<T: Accumulator>(
+        dst: &mut [f32],
+        taps: &[&[f32]],
+        weights: &[T]
+    ) {
+        const LANES: usize = 8;
+        let n = dst.len();
+        let full = n - n % LANES;
+        for (b, out) in dst[..full].chunks_exact_mut(LANES).enumerate() {
+            let i = b * LANES;
+            let mut acc = [T::ZERO; LANES];
+            for (tap, &k) in taps.iter().zip(weights) {
+                let src = &tap[i..i + LANES];
+                for l in 0..LANES {
+                    acc[l] = acc[l].add_product(k, src[l]);
+                }
+            }
+            for l in 0..LANES {
+                out[l] = acc[l].to_f32();
+            }
         }
-    }
-}
-
-dispatch! {
-    /// `dst[i] = acc[i]` rounded to f32.
-    fn store_row / store_row_baseline<T: Accumulator>(dst: &mut [f32], acc: &[T]) {
-        for (o, a) in dst.iter_mut().zip(acc.iter()) {
-            *o = a.to_f32();
+        for i in full..n {
+            let mut acc = T::ZERO;
+            for (tap, &k) in taps.iter().zip(weights) {
+                acc = acc.add_product(k, tap[i]);
+            }
+            dst[i] = acc.to_f32();
         }
     }
 }
 
 /// One output row of the pass along y: the taps are whole rows, `row(p)` for the image's
-/// row p (None: a row outside that `border` reads as zero).
+/// row p (a row outside that `border` reads as zero).
 fn vertical_row<'a, T: Accumulator>(
     y: usize,
     h: usize,
@@ -118,19 +134,16 @@ fn vertical_row<'a, T: Accumulator>(
     border: Border,
     row: impl Fn(usize) -> &'a [f32],
     zeros: &'a [f32],
-    acc: &mut [T],
     dst: &mut [f32],
 ) {
     let r = (weights.len() / 2) as i64;
-    acc.fill(T::ZERO);
-    for (j, &k) in weights.iter().enumerate() {
-        let tap = match border.index(y as i64 + j as i64 - r, h) {
+    let taps: Vec<&[f32]> = (0..weights.len() as i64)
+        .map(|j| match border.index(y as i64 + j - r, h) {
             Some(p) => row(p),
             None => zeros,
-        };
-        add_row(acc, k, tap);
-    }
-    store_row(dst, acc);
+        })
+        .collect();
+    weighted_sum(dst, &taps, weights);
 }
 
 /// One output row of the pass along x of a row of `w` pixels × `c` channels: the row with
@@ -142,7 +155,6 @@ fn horizontal_row<T: Accumulator>(
     weights: &[T],
     border: Border,
     padded: &mut [f32],
-    acc: &mut [T],
     dst: &mut [f32],
 ) {
     let row_len = row.len();
@@ -157,26 +169,11 @@ fn horizontal_row<T: Accumulator>(
             None => px.fill(0.0),
         }
     }
-    acc.fill(T::ZERO);
-    for (j, &k) in weights.iter().enumerate() {
-        add_row(acc, k, &padded[j * c..j * c + row_len]);
-    }
-    store_row(dst, acc);
-}
-
-/// The scratch rows of [`horizontal_row`] and [`vertical_row`].
-struct Scratch<T> {
-    acc: Vec<T>,
-    padded: Vec<f32>,
-}
-
-impl<T: Accumulator> Scratch<T> {
-    fn new(row_len: usize, pad: usize) -> Scratch<T> {
-        Scratch {
-            acc: vec![T::ZERO; row_len],
-            padded: vec![0.0f32; row_len + 2 * pad],
-        }
-    }
+    let padded = &*padded;
+    let taps: Vec<&[f32]> = (0..weights.len())
+        .map(|j| &padded[j * c..j * c + row_len])
+        .collect();
+    weighted_sum(dst, &taps, weights);
 }
 
 /// Correlates an image `(height, width, channels)` with `weights` (odd length 2r + 1,
@@ -211,16 +208,13 @@ pub fn convolve_axis<T: Accumulator>(
     let zeros = vec![0.0f32; row_len];
     let pad = (weights.len() / 2) * c;
     let rows = out.par_chunks_mut(row_len).enumerate();
-    let init = || Scratch::<T>::new(row_len, pad);
     let image_row = |p: usize| &data[p * row_len..(p + 1) * row_len];
     match axis.index() {
-        0 => rows.for_each_init(init, |s, (y, dst)| {
-            vertical_row(y, h, weights, border, image_row, &zeros, &mut s.acc, dst)
-        }),
-        1 => rows.for_each_init(init, |s, (y, dst)| {
-            let row = image_row(y);
-            horizontal_row(row, c, weights, border, &mut s.padded, &mut s.acc, dst)
-        }),
+        0 => rows.for_each(|(y, dst)| vertical_row(y, h, weights, border, image_row, &zeros, dst)),
+        1 => rows.for_each_init(
+            || vec![0.0f32; row_len + 2 * pad],
+            |padded, (y, dst)| horizontal_row(image_row(y), c, weights, border, padded, dst),
+        ),
         _ => panic!("convolve_axis: axis {} of a 3-D image", axis.index()),
     }
     Array3::from_shape_vec((h, w, c), out).expect("same shape")
@@ -257,14 +251,12 @@ pub fn convolve_xy<T: Accumulator>(
         row_len,
         weights.len() / 2,
         &mut out,
-        || Scratch::<T>::new(row_len, pad),
-        |s, p, dst| {
+        || vec![0.0f32; row_len + 2 * pad],
+        |padded, p, dst| {
             let row = &data[p * row_len..(p + 1) * row_len];
-            horizontal_row(row, c, weights, border, &mut s.padded, &mut s.acc, dst)
+            horizontal_row(row, c, weights, border, padded, dst)
         },
-        |s, y, ring, dst| {
-            vertical_row(y, h, weights, border, |p| ring.row(p), &zeros, &mut s.acc, dst)
-        },
+        |_, y, ring, dst| vertical_row(y, h, weights, border, |p| ring.row(p), &zeros, dst),
     );
     Array3::from_shape_vec((h, w, c), out).expect("same shape")
 }

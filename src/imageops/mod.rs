@@ -15,10 +15,10 @@
 
 mod bands;
 mod border;
-mod simd;
 pub mod gaussian;
 pub mod label;
 pub mod morphology;
 pub mod rotation;
+mod simd;
 
 pub use border::Border;

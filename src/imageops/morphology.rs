@@ -154,9 +154,9 @@ fn rank_filter(image: &Array2<f32>, radius_x: usize, radius_y: usize, e: Extremu
             .for_each_init(Vec::new, |scratch, (y, dst)| horizontal(dst, scratch, y));
     } else if radius_y <= DIRECT_MAX_RADIUS && radius_x == 0 {
         // Output rows are independent: each reads 2r + 1 rows of the image.
-        tmp.par_chunks_mut(w)
-            .enumerate()
-            .for_each(|(y, dst)| vertical_extremum(dst, y, h, radius_y, e, |p| &src[p * w..(p + 1) * w]));
+        tmp.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
+            vertical_extremum(dst, y, h, radius_y, e, |p| &src[p * w..(p + 1) * w])
+        });
     } else if radius_y <= DIRECT_MAX_RADIUS {
         // Both passes per band of rows, the horizontal rows kept in a ring (bands.rs).
         fused(
@@ -332,12 +332,24 @@ mod tests {
 
     #[test]
     fn avx2_folds_match_the_baseline_bit_for_bit() {
-        let special = [0.0f32, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.5];
-        let a: Vec<f32> = (0..101).map(|i| special[i % 6] + (i % 5) as f32 * 0.0).collect();
+        let special = [
+            0.0f32,
+            -0.0,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            0.5,
+        ];
+        let a: Vec<f32> = (0..101)
+            .map(|i| special[i % 6] + (i % 5) as f32 * 0.0)
+            .collect();
         let b: Vec<f32> = (0..101).map(|i| special[(i * 7 + 3) % 6]).collect();
         for len in [1, 7, 8, 9, 33, 101] {
             for (fast, base) in [
-                (fold_min as fn(&mut [f32], &[f32]), fold_min_baseline as fn(&mut [f32], &[f32])),
+                (
+                    fold_min as fn(&mut [f32], &[f32]),
+                    fold_min_baseline as fn(&mut [f32], &[f32]),
+                ),
                 (fold_max, fold_max_baseline),
             ] {
                 let (mut x, mut y) = (a[..len].to_vec(), a[..len].to_vec());

@@ -1,10 +1,11 @@
 //! Rotation about the image centre onto an expanded canvas, and the bilinear sample it
 //! interpolates with.
 
-use ndarray::{Array2, Axis};
+use ndarray::Array2;
 use rayon::prelude::*;
 
 use super::border::Border;
+use super::simd::dispatch;
 
 /// The border rule of [`rotate`] and [`bilinear`]: a tap outside the image reads 0.
 pub const BORDER: Border = Border::Zero;
@@ -163,29 +164,43 @@ pub fn rotate(image: &Array2<f32>, angle_deg: f64) -> Array2<f32> {
     }
     let src = image.as_standard_layout();
     let data = src.as_slice().expect("standard layout");
-    out.axis_iter_mut(Axis(0))
-        .into_par_iter()
+    let ow = rot.rotated_dim.1;
+    out.as_slice_mut()
+        .expect("a new array")
+        .par_chunks_mut(ow)
         .enumerate()
-        .for_each(|(yo, mut row)| {
-            for (xo, v) in row.iter_mut().enumerate() {
-                let (sx, sy) = rot.to_original(xo as f64, yo as f64);
-                if sx <= -1.0 || sy <= -1.0 || sx >= w as f64 || sy >= h as f64 {
-                    continue;
-                }
-                let (xf, yf) = (sx.floor(), sy.floor());
-                let (xi, yi) = (xf as i64, yf as i64);
-                // A cell wholly inside reads its taps straight from the row-major samples;
-                // only cells over the border go through the border rule.
-                *v = if xi >= 0 && yi >= 0 && xi + 1 < w as i64 && yi + 1 < h as i64 {
-                    let i = yi as usize * w + xi as usize;
-                    let cell = [data[i], data[i + 1], data[i + w], data[i + w + 1]];
-                    blend(cell.map(f64::from), sx - xf, sy - yf) as f32
-                } else {
-                    bilinear(image, sx, sy) as f32
-                };
-            }
-        });
+        .for_each(|(yo, row)| rotate_row(&rot, image, data, yo, row));
     out
+}
+
+dispatch! {
+    /// Output row `yo` of [`rotate`] (`data`: the image's row-major samples).
+    fn rotate_row / rotate_row_baseline(
+        rot: &Rotation,
+        image: &Array2<f32>,
+        data: &[f32],
+        yo: usize,
+        row: &mut [f32]
+    ) {
+        let (h, w) = image.dim();
+        for (xo, v) in row.iter_mut().enumerate() {
+            let (sx, sy) = rot.to_original(xo as f64, yo as f64);
+            if sx <= -1.0 || sy <= -1.0 || sx >= w as f64 || sy >= h as f64 {
+                continue;
+            }
+            let (xf, yf) = (sx.floor(), sy.floor());
+            let (xi, yi) = (xf as i64, yf as i64);
+            // A cell wholly inside reads its taps straight from the row-major samples;
+            // only cells over the border go through the border rule.
+            *v = if xi >= 0 && yi >= 0 && xi + 1 < w as i64 && yi + 1 < h as i64 {
+                let i = yi as usize * w + xi as usize;
+                let cell = [data[i], data[i + 1], data[i + w], data[i + w + 1]];
+                blend(cell.map(f64::from), sx - xf, sy - yf) as f32
+            } else {
+                bilinear(image, sx, sy) as f32
+            };
+        }
+    }
 }
 
 #[cfg(test)]
@@ -216,6 +231,23 @@ mod tests {
         for (x, y) in [(0.0, 0.0), (46.0, 0.0), (0.0, 30.0), (46.0, 30.0)] {
             let (u, v) = rot.to_rotated(x, y);
             assert!(u > -0.5 && v > -0.5 && u < ow as f64 - 0.5 && v < oh as f64 - 0.5);
+        }
+    }
+
+    #[test]
+    fn avx2_rows_match_the_baseline_bit_for_bit() {
+        let a = Array2::from_shape_fn((37, 53), |(y, x)| {
+            ((y * 53 + x) * 7919 % 1000) as f32 / 999.0
+        });
+        let rot = Rotation::new(37, 53, 12.0);
+        let data = a.as_slice().unwrap();
+        let ow = rot.rotated_dim.1;
+        for yo in 0..rot.rotated_dim.0 {
+            let (mut fast, mut base) = (vec![0.0f32; ow], vec![0.0f32; ow]);
+            rotate_row(&rot, &a, data, yo, &mut fast);
+            rotate_row_baseline(&rot, &a, data, yo, &mut base);
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&base), "row {yo}");
         }
     }
 

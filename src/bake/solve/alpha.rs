@@ -8,6 +8,7 @@ use super::psor::Psor;
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Which [`AlphaSolver`] the α-step uses (`rainbake extract --alpha-solver psor|lbfgs`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -87,17 +88,25 @@ pub fn alpha_step_with(
     solver: &dyn AlphaSolver,
     support: Option<&[Vec<bool>]>,
 ) -> AlphaStats {
+    // One rain colour for the clip (the default) gives every frame the same diagonal.
+    let shared = colors.iter().all(|c| *c == colors[0]).then(|| {
+        Arc::new(AlphaProblem::diagonal(
+            background,
+            colors[0],
+            objective.epsilon,
+        ))
+    });
     let stats: Vec<(u32, f64)> = alpha
         .par_iter_mut()
         .enumerate()
         .map(|(k, a)| {
-            let mut p = AlphaProblem::with_objective(
-                &frames[k],
-                background,
-                colors[k],
-                directions[k],
-                objective,
-            );
+            let (frame, c, d) = (&frames[k], colors[k], directions[k]);
+            let mut p = match &shared {
+                Some(diag) => {
+                    AlphaProblem::with_diagonal(frame, background, c, d, objective, diag.clone())
+                }
+                None => AlphaProblem::with_objective(frame, background, c, d, objective),
+            };
             if let Some(sup) = support {
                 p.restrict_to(&sup[k]);
             }

@@ -5,6 +5,7 @@ use super::energy::Objective;
 use super::operator::DirectionalDifference;
 use super::samples::samples3;
 use ndarray::Array3;
+use std::sync::Arc;
 
 /// One frame's α-step problem (docs/math.md §1, step 2): minimise
 /// `q(α) = Σ_i ((a_i + ε) α_i² − 2 b_i α_i) + μ ‖Gα‖²` over `0 ≤ α ≤ 1`, which is that
@@ -13,7 +14,7 @@ pub struct AlphaProblem {
     pub width: usize,
     pub height: usize,
     /// a_i + ε.
-    pub(super) diag: Vec<f32>,
+    pub(super) diag: Arc<Vec<f32>>,
     pub(super) b: Vec<f32>,
     pub(super) mu: f64,
     pub(super) op: DirectionalDifference,
@@ -31,23 +32,48 @@ impl AlphaProblem {
         direction: [f64; 2],
         objective: &Objective,
     ) -> AlphaProblem {
+        let diag = Arc::new(AlphaProblem::diagonal(background, color, objective.epsilon));
+        AlphaProblem::with_diagonal(frame, background, color, direction, objective, diag)
+    }
+
+    /// a_i + ε for every pixel: it depends on S and C only, so frames that share C share it.
+    pub(super) fn diagonal(background: &Array3<f32>, color: [f32; 3], epsilon: f64) -> Vec<f32> {
+        let bg = samples3(background);
+        let eps = epsilon as f32;
+        bg.chunks_exact(3)
+            .map(|s| {
+                let mut ai = 0.0f32;
+                for j in 0..3 {
+                    let cs = color[j] - s[j];
+                    ai += cs * cs;
+                }
+                ai + eps
+            })
+            .collect()
+    }
+
+    /// [`AlphaProblem::with_objective`] with its diagonal given (from
+    /// [`AlphaProblem::diagonal`] of the same S, C and ε).
+    pub(super) fn with_diagonal(
+        frame: &Array3<f32>,
+        background: &Array3<f32>,
+        color: [f32; 3],
+        direction: [f64; 2],
+        objective: &Objective,
+        diag: Arc<Vec<f32>>,
+    ) -> AlphaProblem {
         let (h, w, _) = frame.dim();
         let img = samples3(frame);
         let bg = samples3(background);
-        let eps = objective.epsilon as f32;
-        let mut diag = vec![0.0f32; w * h];
         let mut b = vec![0.0f32; w * h];
-        for i in 0..w * h {
-            let (mut ai, mut bi) = (0.0f32, 0.0f32);
+        for (i, bi_out) in b.iter_mut().enumerate() {
+            let mut bi = 0.0f32;
             for j in 0..3 {
                 let s = bg[3 * i + j];
-                let cs = color[j] - s;
-                ai += cs * cs;
-                bi += cs * (img[3 * i + j] - s);
+                bi += (color[j] - s) * (img[3 * i + j] - s);
             }
-            diag[i] = ai + eps;
             // The sparsity prior ν_i α_i is linear in α: it shifts b by ν_i/2.
-            b[i] = bi - 0.5 * objective.prior.at(i);
+            *bi_out = bi - 0.5 * objective.prior.at(i);
         }
         AlphaProblem {
             width: w,
@@ -81,7 +107,7 @@ impl AlphaProblem {
     /// q(α) in f64.
     pub fn cost(&self, alpha: &[f32]) -> f64 {
         let mut acc = 0.0;
-        for ((&a, &d), &b) in alpha.iter().zip(&self.diag).zip(&self.b) {
+        for ((&a, &d), &b) in alpha.iter().zip(self.diag.iter()).zip(&self.b) {
             let a = a as f64;
             acc += d as f64 * a * a - 2.0 * b as f64 * a;
         }

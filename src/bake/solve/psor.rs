@@ -278,7 +278,9 @@ mod tests {
         }
         let w = 77;
         let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
-        let rows: Vec<Vec<f32>> = (0..3).map(|r| (0..w).map(|i| val(r, i)).collect()).collect();
+        let rows: Vec<Vec<f32>> = (0..3)
+            .map(|r| (0..w).map(|i| val(r, i)).collect())
+            .collect();
         let diag: Vec<f32> = (0..w).map(|i| 0.01 + val(5, i) * 0.3).collect();
         let b: Vec<f32> = (0..w).map(|i| val(6, i) * 0.4 - 0.1).collect();
         let op = super::super::operator::DirectionalDifference::new([-0.2, 0.98]);
