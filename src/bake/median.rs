@@ -51,7 +51,7 @@ pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
                 // the 3-D views costs more than the median of a few samples).
                 let rows: Option<Vec<&[f32]>> = views
                     .iter()
-                    .map(|v| v.clone().index_axis_move(Axis(0), y).to_slice())
+                    .map(|v| (*v).index_axis_move(Axis(0), y).to_slice())
                     .collect();
                 for x in 0..w {
                     for ch in 0..c {

@@ -406,6 +406,8 @@ impl FrameGroup<'_> {
         }
     }
 
+    // Pixel i indexes every frame of the group in lockstep, which is the point.
+    #[allow(clippy::needless_range_loop)]
     fn sums_n<const G: usize>(&self, n: usize, data: bool, alpha_sums: bool) -> [FrameSums; G] {
         let img: [&[f32]; G] = std::array::from_fn(|g| &self.imgs[g][..3 * n]);
         let a: [&[f32]; G] = std::array::from_fn(|g| &self.alphas[g][..n]);
@@ -453,6 +455,7 @@ impl FrameGroup<'_> {
 }
 
 /// Σ ν_i α_i per frame of a group, in f64 (ν_i as the prior stores it, f32).
+#[allow(clippy::needless_range_loop)]
 fn nu_sums<const G: usize>(a: &[&[f32]; G], n: usize, nu: impl Fn(usize) -> f32) -> [f64; G] {
     let mut sum = [0.0f64; G];
     for i in 0..n {
