@@ -10,7 +10,9 @@
 use ndarray::{Array2, Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
+use super::bands::fused;
 use super::border::Border;
+use super::simd::dispatch;
 
 /// ⌈3σ⌉, the radius every Gaussian of the crate uses; 0 when σ ≤ 0 or is not finite.
 ///
@@ -89,12 +91,89 @@ impl Accumulator for f64 {
     }
 }
 
-/// `acc[i] += weight · src[i]` over a whole row (contiguous, so it vectorises).
-#[inline]
-fn add_row<T: Accumulator>(acc: &mut [T], weight: T, src: &[f32]) {
-    for (a, &x) in acc.iter_mut().zip(src) {
-        *a = a.add_product(weight, x);
+dispatch! {
+    /// `dst[i] = Σ_j weights[j] · taps[j][i]`, summed in `T` from j = 0 up and rounded to
+    /// f32 once; eight samples at a time, their sums kept in registers across the taps.
+    fn weighted_sum / weighted_sum_baseline<T: Accumulator>(
+        dst: &mut [f32],
+        taps: &[&[f32]],
+        weights: &[T]
+    ) {
+        const LANES: usize = 8;
+        let n = dst.len();
+        let full = n - n % LANES;
+        for (b, out) in dst[..full].chunks_exact_mut(LANES).enumerate() {
+            let i = b * LANES;
+            let mut acc = [T::ZERO; LANES];
+            for (tap, &k) in taps.iter().zip(weights) {
+                let src = &tap[i..i + LANES];
+                for l in 0..LANES {
+                    acc[l] = acc[l].add_product(k, src[l]);
+                }
+            }
+            for l in 0..LANES {
+                out[l] = acc[l].to_f32();
+            }
+        }
+        for i in full..n {
+            let mut acc = T::ZERO;
+            for (tap, &k) in taps.iter().zip(weights) {
+                acc = acc.add_product(k, tap[i]);
+            }
+            dst[i] = acc.to_f32();
+        }
     }
+}
+
+/// One output row of the pass along y: the taps are whole rows, `row(p)` for the image's
+/// row p (a row outside that `border` reads as zero).
+fn vertical_row<'a, T: Accumulator>(
+    y: usize,
+    h: usize,
+    weights: &[T],
+    border: Border,
+    row: impl Fn(usize) -> &'a [f32],
+    zeros: &'a [f32],
+    dst: &mut [f32],
+) {
+    let r = (weights.len() / 2) as i64;
+    let taps: Vec<&[f32]> = (0..weights.len() as i64)
+        .map(|j| match border.index(y as i64 + j - r, h) {
+            Some(p) => row(p),
+            None => zeros,
+        })
+        .collect();
+    weighted_sum(dst, &taps, weights);
+}
+
+/// One output row of the pass along x of a row of `w` pixels × `c` channels: the row with
+/// its border taps laid out once in `padded`; tap j of every pixel is then the same slice
+/// shifted by j pixels.
+fn horizontal_row<T: Accumulator>(
+    row: &[f32],
+    c: usize,
+    weights: &[T],
+    border: Border,
+    padded: &mut [f32],
+    dst: &mut [f32],
+) {
+    let row_len = row.len();
+    let w = row_len / c;
+    let pad = weights.len() / 2;
+    padded[pad * c..pad * c + row_len].copy_from_slice(row);
+    let ends = (0..pad).chain(pad + w..w + 2 * pad);
+    for i in ends {
+        let px = &mut padded[i * c..(i + 1) * c];
+        match border.index(i as i64 - pad as i64, w) {
+            Some(p) => px.copy_from_slice(&row[p * c..(p + 1) * c]),
+            None => px.fill(0.0),
+        }
+    }
+    let padded = &*padded;
+    let taps: Vec<&[f32]> = (0..weights.len())
+        .map(|j| &padded[j * c..j * c + row_len])
+        .collect();
+    weighted_sum(dst, &taps, weights);
 }
 
 /// Correlates an image `(height, width, channels)` with `weights` (odd length 2r + 1,
@@ -119,7 +198,6 @@ pub fn convolve_axis<T: Accumulator>(
 ) -> Array3<f32> {
     assert!(weights.len() % 2 == 1, "a kernel has an odd number of taps");
     let (h, w, c) = image.dim();
-    let r = (weights.len() / 2) as i64;
     let row_len = w * c;
     let src = image.as_standard_layout();
     let data = src.as_slice().expect("standard layout");
@@ -128,56 +206,58 @@ pub fn convolve_axis<T: Accumulator>(
         return Array3::from_shape_vec((h, w, c), out).expect("same shape");
     }
     let zeros = vec![0.0f32; row_len];
+    let pad = (weights.len() / 2) * c;
     let rows = out.par_chunks_mut(row_len).enumerate();
+    let image_row = |p: usize| &data[p * row_len..(p + 1) * row_len];
     match axis.index() {
-        0 => rows.for_each_init(
-            || vec![T::ZERO; row_len],
-            |acc, (y, dst)| {
-                acc.fill(T::ZERO);
-                for (j, &k) in weights.iter().enumerate() {
-                    let tap = match border.index(y as i64 + j as i64 - r, h) {
-                        Some(p) => &data[p * row_len..(p + 1) * row_len],
-                        None => &zeros[..],
-                    };
-                    add_row(acc, k, tap);
-                }
-                for (o, a) in dst.iter_mut().zip(acc.iter()) {
-                    *o = a.to_f32();
-                }
-            },
-        ),
+        0 => rows.for_each(|(y, dst)| vertical_row(y, h, weights, border, image_row, &zeros, dst)),
         1 => rows.for_each_init(
-            || {
-                (
-                    vec![T::ZERO; row_len],
-                    vec![0.0f32; row_len + 2 * r as usize * c],
-                )
-            },
-            |(acc, padded), (y, dst)| {
-                // The row with its border taps laid out once; tap j of every pixel is then
-                // the same slice shifted by j pixels.
-                let row = &data[y * row_len..(y + 1) * row_len];
-                let pad = r as usize;
-                padded[pad * c..pad * c + row_len].copy_from_slice(row);
-                let ends = (0..pad).chain(pad + w..w + 2 * pad);
-                for i in ends {
-                    let px = &mut padded[i * c..(i + 1) * c];
-                    match border.index(i as i64 - r, w) {
-                        Some(p) => px.copy_from_slice(&row[p * c..(p + 1) * c]),
-                        None => px.fill(0.0),
-                    }
-                }
-                acc.fill(T::ZERO);
-                for (j, &k) in weights.iter().enumerate() {
-                    add_row(acc, k, &padded[j * c..j * c + row_len]);
-                }
-                for (o, a) in dst.iter_mut().zip(acc.iter()) {
-                    *o = a.to_f32();
-                }
-            },
+            || vec![0.0f32; row_len + 2 * pad],
+            |padded, (y, dst)| horizontal_row(image_row(y), c, weights, border, padded, dst),
         ),
         _ => panic!("convolve_axis: axis {} of a 3-D image", axis.index()),
     }
+    Array3::from_shape_vec((h, w, c), out).expect("same shape")
+}
+
+/// [`convolve_axis`] along x and then along y with the same weights and border, as one
+/// pass over bands of rows (`bands.rs`: the x-pass rows a band needs stay in cache): the
+/// same result, bit for bit, as the two calls.
+///
+/// ```
+/// use ndarray::{Array3, Axis};
+/// use rainbake::imageops::{gaussian::{convolve_axis, convolve_xy}, Border};
+/// let img = Array3::from_shape_fn((5, 4, 2), |(y, x, c)| (y * 8 + x * 2 + c) as f32);
+/// let k = [0.25f32, 0.5, 0.25];
+/// let two = convolve_axis(convolve_axis(img.view(), &k, Axis(1), Border::Replicate).view(),
+///                         &k, Axis(0), Border::Replicate);
+/// assert_eq!(convolve_xy(img.view(), &k, Border::Replicate), two);
+/// ```
+pub fn convolve_xy<T: Accumulator>(
+    image: ArrayView3<f32>,
+    weights: &[T],
+    border: Border,
+) -> Array3<f32> {
+    assert!(weights.len() % 2 == 1, "a kernel has an odd number of taps");
+    let (h, w, c) = image.dim();
+    let row_len = w * c;
+    let src = image.as_standard_layout();
+    let data = src.as_slice().expect("standard layout");
+    let mut out = vec![0.0f32; h * row_len];
+    let zeros = vec![0.0f32; row_len];
+    let pad = (weights.len() / 2) * c;
+    fused(
+        h,
+        row_len,
+        weights.len() / 2,
+        &mut out,
+        || vec![0.0f32; row_len + 2 * pad],
+        |padded, p, dst| {
+            let row = &data[p * row_len..(p + 1) * row_len];
+            horizontal_row(row, c, weights, border, padded, dst)
+        },
+        |_, y, ring, dst| vertical_row(y, h, weights, border, |p| ring.row(p), &zeros, dst),
+    );
     Array3::from_shape_vec((h, w, c), out).expect("same shape")
 }
 

@@ -13,10 +13,12 @@
 //! their callers; ARCHITECTURE.md ("Image operations") says why these are hand-written
 //! rather than imageproc's.
 
+mod bands;
 mod border;
 pub mod gaussian;
 pub mod label;
 pub mod morphology;
 pub mod rotation;
+mod simd;
 
 pub use border::Border;

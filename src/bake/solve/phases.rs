@@ -28,7 +28,9 @@
 use super::alpha::alpha_step_with;
 use super::background::{BackgroundSystem, background_step_with, robust_background};
 use super::color::color_step;
-use super::energy::{EnergyRecord, EnergyTerms, Objective, StepName, energy_terms};
+use super::energy::{
+    Changed, EnergyInputs, EnergyParts, EnergyRecord, EnergyTerms, Objective, StepName,
+};
 use super::problem::AlphaSolver;
 use crate::bake::direction::{
     DirectionEstimate, DirectionFinder, clip_direction, direction_vector,
@@ -215,6 +217,10 @@ pub struct State {
     /// C_k and D_k after every C-step and direction step, per phase and round: what a part
     /// of the frame follows.
     pub trace: Vec<PhaseTrace>,
+    /// E's sums for the state as it is, so a step recomputes only the ones it changed.
+    parts: EnergyParts,
+    /// The energy whose ν `parts` was formed with.
+    parts_energy: Energy,
 }
 
 /// The clip-wide quantities one phase of a solve used: per round, C_k after its C-step and
@@ -253,8 +259,18 @@ impl State {
     ) -> State {
         let k = alpha.len();
         let used_angles = vec![0.0f64; k];
+        let dirs: Vec<[f64; 2]> = used_angles.iter().map(|&a| direction_vector(a)).collect();
         let mut s = State {
-            dirs: used_angles.iter().map(|&a| direction_vector(a)).collect(),
+            parts: EnergyParts::new(&EnergyInputs {
+                frames: run.frames,
+                alpha: &alpha,
+                background: &background,
+                colors: &colors,
+                directions: &dirs,
+                objective: &run.with_prior,
+            }),
+            parts_energy: Energy::WithPrior,
+            dirs,
             used_angles,
             alpha,
             background,
@@ -274,20 +290,24 @@ impl State {
             em_iterations: 0,
             trace: Vec::new(),
         };
-        s.e = s.evaluate(run, &run.with_prior);
+        s.e = s.parts.terms(&run.with_prior);
         s.records.push(EnergyRecord::new(StepName::Init, 0, s.e));
         s
     }
 
-    fn evaluate(&self, run: &Run, objective: &Objective) -> EnergyTerms {
-        energy_terms(
-            run.frames,
-            &self.alpha,
-            &self.background,
-            &self.colors,
-            &self.dirs,
+    /// E under `objective` after a change of the state that touched the sums `changed`
+    /// names (the others are kept: the same E, bit for bit, as evaluating it whole).
+    fn evaluate(&mut self, run: &Run, objective: &Objective, changed: Changed) -> EnergyTerms {
+        let inputs = EnergyInputs {
+            frames: run.frames,
+            alpha: &self.alpha,
+            background: &self.background,
+            colors: &self.colors,
+            directions: &self.dirs,
             objective,
-        )
+        };
+        self.parts.update(&inputs, changed);
+        self.parts.terms(objective)
     }
 
     /// Runs one phase: its rounds of steps, each evaluated, undone if it raised E (unless
@@ -306,8 +326,14 @@ impl State {
             Numbering::AfterEm => em + round,
             Numbering::AtEm => em,
         };
+        if phase.opening.is_none() && phase.energy != self.parts_energy {
+            // The sums follow the new ν; E itself is recorded at the first step, as before.
+            self.evaluate(run, objective, Changed::PRIOR);
+        }
+        self.parts_energy = phase.energy;
         if let Some(name) = phase.opening {
-            self.e = self.evaluate(run, objective);
+            // Only ν differs between the phases' energies.
+            self.e = self.evaluate(run, objective, Changed::PRIOR);
             self.records
                 .push(EnergyRecord::new(name, iteration(0), self.e));
         }
@@ -365,7 +391,7 @@ impl State {
         match step {
             Step::Color if led_colors.is_some() => {
                 self.colors = led_colors.cloned().unwrap_or_default();
-                self.e = self.evaluate(run, objective);
+                self.e = self.evaluate(run, objective, Changed::COLOR);
             }
             Step::Direction if led_angles.is_some() => {
                 self.used_angles = led_angles.cloned().unwrap_or_default();
@@ -374,11 +400,12 @@ impl State {
                     .iter()
                     .map(|&a| direction_vector(a))
                     .collect();
-                self.e = self.evaluate(run, objective);
+                self.e = self.evaluate(run, objective, Changed::DIRECTION);
             }
             Step::Alpha => self.guarded(
                 run,
                 objective,
+                Changed::ALPHA,
                 |s| &mut s.alpha,
                 |s| {
                     alpha_step_with(
@@ -396,6 +423,7 @@ impl State {
             Step::Background => self.guarded(
                 run,
                 objective,
+                Changed::BACKGROUND,
                 |s| &mut s.background,
                 |s| {
                     background_step_with(
@@ -410,6 +438,7 @@ impl State {
             Step::Color => self.guarded(
                 run,
                 objective,
+                Changed::COLOR,
                 |s| &mut s.colors,
                 |s| {
                     let all = color_step(
@@ -430,12 +459,12 @@ impl State {
                     .iter()
                     .map(|&a| direction_vector(a))
                     .collect();
-                self.e = self.evaluate(run, objective);
+                self.e = self.evaluate(run, objective, Changed::DIRECTION);
             }
             Step::RobustBackground => {
                 self.background =
                     robust_background(run.frames, &self.alpha, &self.colors, &self.background);
-                self.e = self.evaluate(run, objective);
+                self.e = self.evaluate(run, objective, Changed::BACKGROUND);
             }
         }
         if let Some(t) = self.trace.last_mut() {
@@ -454,14 +483,17 @@ impl State {
         &mut self,
         run: &Run,
         objective: &Objective,
+        changed: Changed,
         part: fn(&mut State) -> &mut T,
         step: impl FnOnce(&mut State),
     ) {
         let before = part(self).clone();
+        let parts_before = self.parts.clone();
         step(self);
-        let e_new = self.evaluate(run, objective);
+        let e_new = self.evaluate(run, objective, changed);
         if e_new.total > self.e.total {
             *part(self) = before;
+            self.parts = parts_before;
             self.reverted += 1;
         } else {
             self.e = e_new;
