@@ -2,11 +2,13 @@
 docs/performance.md: the 20 frames of data/sample-clip upscaled with OpenCV (INTER_CUBIC)
 to each size (repeated to the frame count where it exceeds 20), `rainbake extract` run once
 per size under `/usr/bin/time -v` (wall time, maximum resident set size), the report's
-per-stage seconds and tiling read back. Writes docs/performance-scaling.json and
-docs/performance-scaling.svg (time and memory against pixel-frames, log-log) and prints
-the Markdown table.
+per-stage seconds and tiling read back. Writes docs/performance-scaling.json,
+docs/performance-scaling.svg (time and memory against pixel-frames, log-log) and its
+section of docs/performance.md (between the scaling markers, which
+scripts/bench_vs_libs.py keeps when it rewrites the rest).
 
 Usage: python scripts/bench_scaling.py [RAINBAKE_BINARY] [SIZES]
+       python scripts/bench_scaling.py --write-only   (the plot and section again from the JSON)
 SIZES: comma-separated WxHxK (default 640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60).
 Needs /usr/bin/time (Debian: the `time` package) and several GB of free disk for the
 largest size's frames and scratch files.
@@ -24,11 +26,19 @@ from pathlib import Path
 import cv2
 
 root = Path(__file__).resolve().parent.parent
-binary = sys.argv[1] if len(sys.argv) > 1 else str(root / "target/release/rainbake")
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+binary = args[0] if args else str(root / "target/release/rainbake")
 sizes = [tuple(int(v) for v in s.split("x")) for s in
-         (sys.argv[2] if len(sys.argv) > 2 else
+         (args[1] if len(args) > 1 else
           "640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60").split(",")]
 src = sorted((root / "data/sample-clip").glob("*.png"))
+
+
+def machine():
+    for line in open("/proc/cpuinfo"):
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.machine()
 
 
 def run(w, h, k, tmp):
@@ -88,21 +98,52 @@ def svg(rows, path):
                     f'font-family="sans-serif">{"".join(body)}</svg>\n')
 
 
-rows = []
-with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
-    for w, h, k in sizes:
-        r = run(w, h, k, tmp)
-        print(json.dumps(r), flush=True)
-        rows.append(r)
-load = os.getloadavg()
-meta = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-        "load_average_after": [round(v, 2) for v in load], "binary": binary}
-(root / "docs/performance-scaling.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
+if "--write-only" in sys.argv:
+    saved = json.loads((root / "docs/performance-scaling.json").read_text())
+    meta, rows = saved["meta"], saved["rows"]
+else:
+    rows = []
+    with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
+        for w, h, k in sizes:
+            r = run(w, h, k, tmp)
+            print(json.dumps(r), flush=True)
+            rows.append(r)
+    load = os.getloadavg()
+    meta = {"machine": f"{machine()}, {os.cpu_count()} cores",
+            "load_average_after": [round(v, 2) for v in load], "binary": binary}
+    (root / "docs/performance-scaling.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
 svg(rows, root / "docs/performance-scaling.svg")
-print("| footage | pixel-frames | tiles | wall (s) | µs per pixel-frame | peak RSS (MB) | bytes per pixel-frame |")
-print("|---|---:|---:|---:|---:|---:|---:|")
+table = ["| footage | pixel-frames | solved | wall (s) | µs per pixel-frame | peak RSS (MB) | bytes per pixel-frame |",
+         "|---|---:|---|---:|---:|---:|---:|"]
 for r in rows:
     pf = r["pixel_frames"]
-    print(f'| {r["width"]}×{r["height"]} × {r["frames"]} | {pf / 1e6:.1f} M | {r["tiles"] or "whole"} | '
-          f'{r["wall_s"]:.1f} | {r["wall_s"] / pf * 1e6:.3f} | {r["peak_rss_mb"]:.0f} | '
-          f'{r["peak_rss_mb"] * 2**20 / pf:.1f} |')
+    table.append(f'| {r["width"]}×{r["height"]} × {r["frames"]} | {pf / 1e6:.1f} M | '
+                 f'{str(r["tiles"]) + " tiles" if r["tiles"] else "whole"} | '
+                 f'{r["wall_s"]:.1f} | {r["wall_s"] / pf * 1e6:.3f} | {r["peak_rss_mb"]:.0f} | '
+                 f'{r["peak_rss_mb"] * 2**20 / pf:.1f} |')
+print("\n".join(table))
+BEGIN = "<!-- scaling: written by scripts/bench_scaling.py -->"
+END = "<!-- scaling: end -->"
+section = "\n".join([
+    BEGIN,
+    "## The whole extract against the footage's size",
+    "",
+    "Regenerate with `python scripts/bench_scaling.py` (idle machine, several GB of free disk; about ten minutes).",
+    "Each size is the 20 frames of data/sample-clip upscaled with OpenCV (INTER_CUBIC), repeated where the clip is longer, "
+    "extracted once with the default settings under `/usr/bin/time -v`: wall time and peak resident memory. "
+    "`--tile auto` solves a clip whole while that needs at most 2 GiB, and in tiles beyond (docs/math.md §17).",
+    "",
+    f"- **Machine:** {meta['machine']}; load average after the run {meta['load_average_after']}.",
+    "",
+    "![time and peak memory against pixel-frames](performance-scaling.svg)",
+    "",
+    *table,
+    END,
+])
+perf = root / "docs/performance.md"
+text = perf.read_text() if perf.exists() else ""
+if BEGIN in text and END in text:
+    text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
+else:
+    text = text.rstrip("\n") + "\n\n" + section + "\n"
+perf.write_text(text)

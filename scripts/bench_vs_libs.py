@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+SCALING_BEGIN = "<!-- scaling: written by scripts/bench_scaling.py -->"
+SCALING_END = "<!-- scaling: end -->"
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -414,7 +416,14 @@ def main():
     lines += ["", "Bit-identical to rainbake's result (as benches/kernels.rs checks it):", ""]
     lines += [f"- {line}" for line in identical]
     lines.append("")
-    Path(args.out).write_text("\n".join(lines))
+    # The whole-extract scaling section (scripts/bench_scaling.py) is kept as it is.
+    out = Path(args.out)
+    kept = ""
+    if out.exists():
+        old = out.read_text()
+        if SCALING_BEGIN in old and SCALING_END in old:
+            kept = old[old.index(SCALING_BEGIN):old.index(SCALING_END) + len(SCALING_END)] + "\n"
+    out.write_text("\n".join(lines) + ("\n" + kept if kept else ""))
     print(f"wrote {args.out}")
 
 
