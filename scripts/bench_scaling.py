@@ -3,7 +3,7 @@ docs/performance.md: the 20 frames of data/sample-clip upscaled with OpenCV (INT
 to each size (repeated to the frame count where it exceeds 20), `rainbake extract` run once
 per size under `/usr/bin/time -v` (wall time, maximum resident set size), the report's
 per-stage seconds and tiling read back. Writes docs/performance-scaling.json,
-docs/performance-scaling.svg (time and memory against pixel-frames, log-log) and its
+docs/performance-scaling.png (time and memory against pixel-frames, log-log) and its
 section of docs/performance.md (between the scaling markers, which
 scripts/bench_vs_libs.py keeps when it rewrites the rest).
 
@@ -67,36 +67,40 @@ def run(w, h, k, tmp):
             "tiles": (r.get("tiling") or {}).get("tiles", 0)}
 
 
-def svg(rows, path):
-    """Two log-log panels: wall seconds and peak MB against pixel-frames."""
-    W, H, m = 360, 260, 48
+def plot(rows, path):
+    """Two log-log panels, drawn with OpenCV: wall seconds and peak MB against pixel-frames
+    (blue: solved whole; red: in tiles)."""
+    import numpy as np
+    W, H, m = 480, 340, 64
+    img = np.full((H + 30, 2 * W, 3), 255, np.uint8)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+
     def panel(x0, key, label):
         xs = [math.log10(r["pixel_frames"]) for r in rows]
         ys = [math.log10(r[key]) for r in rows]
         lo_x, hi_x = math.floor(min(xs)), math.ceil(max(xs))
         lo_y, hi_y = math.floor(min(ys)), math.ceil(max(ys))
-        if hi_y == lo_y:
-            hi_y += 1
-        px = lambda v: x0 + m + (v - lo_x) / (hi_x - lo_x) * (W - 1.5 * m)
-        py = lambda v: H - m + (lo_y - v) / (hi_y - lo_y) * (H - 1.6 * m)
-        out = [f'<rect x="{x0 + m}" y="{0.6 * m}" width="{W - 1.5 * m}" height="{H - 1.6 * m}" fill="none" stroke="#888"/>']
+        hi_y += hi_y == lo_y
+        px = lambda v: int(x0 + m + (v - lo_x) / (hi_x - lo_x) * (W - 1.4 * m))
+        py = lambda v: int(H - m + (lo_y - v) / (hi_y - lo_y) * (H - 1.7 * m))
+        cv2.rectangle(img, (px(lo_x), py(hi_y)), (px(hi_x), py(lo_y)), (150, 150, 150), 1)
         for e in range(lo_x, hi_x + 1):
-            out.append(f'<text x="{px(e):.0f}" y="{H - m + 16}" font-size="11" text-anchor="middle">1e{e}</text>')
+            cv2.putText(img, f"1e{e}", (px(e) - 14, H - m + 20), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
         for e in range(lo_y, hi_y + 1):
-            out.append(f'<text x="{x0 + m - 4}" y="{py(e) + 4:.0f}" font-size="11" text-anchor="end">1e{e}</text>')
-        pts = " ".join(f"{px(a):.1f},{py(b):.1f}" for a, b in zip(xs, ys))
-        out.append(f'<polyline points="{pts}" fill="none" stroke="#1f5fa8" stroke-width="2"/>')
-        for a, b, r in zip(xs, ys, rows):
-            colour = "#c0392b" if r["tiles"] else "#1f5fa8"
-            out.append(f'<circle cx="{px(a):.1f}" cy="{py(b):.1f}" r="4" fill="{colour}"/>')
-        out.append(f'<text x="{x0 + W / 2 + m / 4}" y="{H - 8}" font-size="12" text-anchor="middle">pixel-frames</text>')
-        out.append(f'<text x="{x0 + W / 2 + m / 4}" y="{0.45 * m}" font-size="13" text-anchor="middle">{label}</text>')
-        return out
-    body = panel(0, "wall_s", "extract wall time (s)") + panel(W, "peak_rss_mb", "peak memory (MB)")
-    body.append(f'<text x="{W}" y="{H + 14}" font-size="11" text-anchor="middle">blue: solved whole; red: in tiles (--tile auto)</text>')
-    path.write_text(f'<svg xmlns="http://www.w3.org/2000/svg" width="{2 * W}" height="{H + 20}" '
-                    f'font-family="sans-serif">{"".join(body)}</svg>\n')
+            cv2.putText(img, f"1e{e}", (x0 + m - 44, py(e) + 5), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        pts = [(px(a), py(b)) for a, b in zip(xs, ys)]
+        for p, q in zip(pts, pts[1:]):
+            cv2.line(img, p, q, (168, 95, 31), 2, cv2.LINE_AA)
+        for p, r in zip(pts, rows):
+            cv2.circle(img, p, 5, (43, 57, 192) if r["tiles"] else (168, 95, 31), -1, cv2.LINE_AA)
+        cv2.putText(img, "pixel-frames", (x0 + W // 2 - 40, H - m + 42), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, label, (x0 + m, 30), font, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
 
+    panel(0, "wall_s", "extract wall time (s)")
+    panel(W, "peak_rss_mb", "peak memory (MB)")
+    cv2.putText(img, "blue: solved whole    red: in tiles (--tile auto)", (W - 200, H + 18), font, 0.5,
+                (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
 
 if "--write-only" in sys.argv:
     saved = json.loads((root / "docs/performance-scaling.json").read_text())
@@ -112,7 +116,7 @@ else:
     meta = {"machine": f"{machine()}, {os.cpu_count()} cores",
             "load_average_after": [round(v, 2) for v in load], "binary": binary}
     (root / "docs/performance-scaling.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
-svg(rows, root / "docs/performance-scaling.svg")
+plot(rows, root / "docs/performance-scaling.png")
 table = ["| footage | pixel-frames | solved | wall (s) | µs per pixel-frame | peak RSS (MB) | bytes per pixel-frame |",
          "|---|---:|---|---:|---:|---:|---:|"]
 for r in rows:
@@ -135,7 +139,7 @@ section = "\n".join([
     "",
     f"- **Machine:** {meta['machine']}; load average after the run {meta['load_average_after']}.",
     "",
-    "![time and peak memory against pixel-frames](performance-scaling.svg)",
+    "![time and peak memory against pixel-frames](performance-scaling.png)",
     "",
     *table,
     END,
