@@ -92,7 +92,7 @@ impl PlateFrames {
                 index,
                 message: format!(
                     "the plate has {} (0 to {})",
-                    crate::clip::frames_count(n as u64),
+                    crate::clip::frames_count(n),
                     n.saturating_sub(1)
                 ),
             });

@@ -240,7 +240,7 @@ pub struct Schedule {
     /// C⁰ per frame.
     pub initial_colors: Vec<[f32; 3]>,
     /// The noise model the prior used (never Auto) and its clip-wide floors.
-    pub noise_model: super::NoiseModel,
+    pub noise_model: super::noise::NoiseModel,
     pub noise_floors: Option<[f32; 2]>,
     pub noise_ratio: Option<f64>,
     /// Whether the prior was active (so debiasing ran).
