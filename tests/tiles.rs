@@ -8,6 +8,7 @@ mod common;
 use common::{angle_diff, extract_with_outputs, psnr, rainbake, repo};
 use ndarray::{Array2, Array3};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
+use std::path::Path;
 
 /// 64 px cores on the 320×240 clips: 5 × 4 tiles, seams at x = 64, 128, 192, 256 and y = 64,
 /// 128, 192; the proxy is then 4 patches of 113 × 113 (two thirds of the frame).
@@ -251,4 +252,51 @@ fn absurd_tile_options_are_refused_before_any_work() {
     assert!(err.contains("a-file"), "{err}");
     assert!(!pack.exists());
     assert_eq!(std::fs::read(&file).unwrap(), b"x");
+}
+
+/// A video is read once, frame after frame (a stream: no frame decoded twice), and tiles
+/// as the folder it was made from does: a lossless FFV1 encode of the sample clip gives
+/// the same α and background, bit for bit.
+#[test]
+fn a_video_tiles_as_the_folder_it_was_made_from() {
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("shot.mkv");
+    let pattern = repo().join("data/sample-clip/frame_%04d.png");
+    let out = std::process::Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-framerate",
+            "24",
+            "-start_number",
+            "1",
+            "-i",
+        ])
+        .arg(&pattern)
+        .args(["-c:v", "ffv1", "-pix_fmt", "bgr0"])
+        .arg(&video)
+        .output()
+        .expect("the ffmpeg program (scripts/test.sh installs it: apt install ffmpeg)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let core = CORE.to_string();
+    let run = |clip: &Path, name: &str| {
+        let dir = tmp.path().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        extract_with_outputs(
+            clip,
+            &dir.join("p.rainpack"),
+            &dir,
+            &["--tile".as_ref(), core.as_ref()],
+        )
+    };
+    let from_video = run(&video, "video");
+    let from_folder = run(&repo().join("data/sample-clip"), "folder");
+    assert_eq!(from_video.report["tiling"]["tiles"], 20);
+    assert_eq!(from_video.alpha, from_folder.alpha);
+    assert_eq!(from_video.background, from_folder.background);
 }
