@@ -234,6 +234,17 @@ fn absurd_tile_options_are_refused_before_any_work() {
         assert!(err.contains("tile"), "--tile {bad}: {err}");
         assert!(!pack.exists());
     }
+    let (code, _, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "--tile=64".as_ref(),
+        "--tile-overlap=100000".as_ref(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--tile-overlap"), "{err}");
+    assert!(!pack.exists());
     // A scratch folder that cannot be made (a file is in the way) is named.
     let file = tmp.path().join("a-file");
     std::fs::write(&file, b"x").unwrap();

@@ -102,6 +102,13 @@ pub fn default_pack_path(clip: &Path) -> PathBuf {
 pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Failure> {
     let settings = &job.settings;
     bake::check_settings(settings).map_err(Failure::Input)?;
+    if job.tiles.overlap > bake::tiles::plan::MAX_OVERLAP {
+        return Err(Failure::Input(format!(
+            "--tile-overlap {} is out of range: at most {} pixels",
+            job.tiles.overlap,
+            bake::tiles::plan::MAX_OVERLAP
+        )));
+    }
     let pack_path = job.pack_path();
     // Every output is checked before any work, so a refusal costs nothing; the pack's
     // target is locked for the whole run, so a second extract to it stops here.

@@ -65,6 +65,8 @@ pub const MAX_CORE: usize = 16384;
 /// a pixel to its neighbours one pixel away along D, the S-step's smoothness term spreads
 /// through the rain-covered pixels it fills in; 32 px is far beyond both on rain footage.
 pub const DEFAULT_OVERLAP: usize = 32;
+/// The widest overlap accepted: beyond it a tile's margins dwarf its core.
+pub const MAX_OVERLAP: usize = 1024;
 /// Extra margin read around each tile for the camera-drift alignment, which samples a frame
 /// up to the drift away: drift beyond it eats into the overlap (and a note says so).
 pub const ALIGN_RESERVE: usize = 16;
