@@ -179,7 +179,12 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
                 first,
                 len,
             };
-            let (baked, tiling) = bake_part(&part, job, core, Instant::now(), progress)?;
+            let (mut baked, tiling) = bake_part(&part, job, core, Instant::now(), progress)?;
+            // Only the middle window's clean plate is used (the pack's light, --background):
+            // the others are let go at once, so a long shot holds one plate, not one a window.
+            if i != spans.len() / 2 {
+                baked.solved.background = ndarray::Array3::zeros((0, 0, 3));
+            }
             parts.push(bake::window::WindowBake {
                 first_frame: first,
                 baked,
