@@ -57,6 +57,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.report = a.report;
     job.background = a.background;
     job.alpha = a.alpha;
+    job.derained = a.derained;
     job.env = a.env;
     if let Some(span) = &a.frames {
         let resolved = rainbake::clip::resolve_span(&job.clip, span)

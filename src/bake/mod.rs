@@ -10,6 +10,7 @@
 //! 5. [`crate::pack`] — the asset pack an artist receives.
 
 pub mod align;
+pub mod derain;
 pub mod direction;
 pub mod median;
 pub mod solve;

@@ -100,6 +100,12 @@ pub struct ExtractArgs {
     /// not written).
     #[arg(long, value_name = "DIR")]
     pub alpha: Option<PathBuf>,
+    /// Also write every frame with its rain removed, (I − αC)/(1 − α), as 16-bit sRGB PNGs
+    /// into DIR: the clean plate of a scene that moves. Where α > 0.9 too little of the
+    /// scene shows through, and the pixel takes the clean plate (docs/math.md §18; default:
+    /// not written).
+    #[arg(long, value_name = "DIR")]
+    pub derained: Option<PathBuf>,
     /// Light the rain with this equirectangular panorama (.hdr, .exr, PNG/JPEG) instead of
     /// the environment built from the clean plate (the default).
     #[arg(long, value_name = "PANORAMA")]

@@ -38,6 +38,8 @@ pub struct ExtractJob {
     pub background: Option<PathBuf>,
     /// Also write every frame's α as a 16-bit PNG into this folder.
     pub alpha: Option<PathBuf>,
+    /// Also write every frame with its rain removed (docs/math.md §18) into this folder.
+    pub derained: Option<PathBuf>,
     /// Light with this panorama instead of the clean plate.
     pub env: Option<PathBuf>,
     /// Which frames, decoded how.
@@ -61,6 +63,7 @@ impl ExtractJob {
             report: None,
             background: None,
             alpha: None,
+            derained: None,
             env: None,
             load: LoadOptions::default(),
             tiles: TileOptions::default(),
@@ -120,13 +123,14 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         super::check_extension(p, &["png", "exr"], "--background")?;
         check_output(p, OutputKind::File, false)?;
     }
-    if let Some(p) = &job.alpha {
+    for p in job.alpha.iter().chain(&job.derained) {
         check_output(p, OutputKind::Folder, false)?;
     }
     let mut outputs = vec![("pack", pack_path.as_path())];
     outputs.extend(job.report.as_deref().map(|p| ("report", p)));
     outputs.extend(job.background.as_deref().map(|p| ("background", p)));
     outputs.extend(job.alpha.as_deref().map(|p| ("α folder", p)));
+    outputs.extend(job.derained.as_deref().map(|p| ("derained folder", p)));
     let mut inputs = vec![("clip", job.clip.as_path())];
     inputs.extend(job.env.as_deref().map(|p| ("panorama", p)));
     check_overlap(&outputs, &inputs)?;
@@ -159,7 +163,7 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     estimate
         .check(budget, "this extract")
         .map_err(Failure::Input)?;
-    if let Some(dir) = &job.alpha {
+    for dir in job.alpha.iter().chain(&job.derained) {
         create_folder(dir)?;
     }
     let (baked, tiling, windows) = if spans.len() == 1 {
@@ -247,6 +251,21 @@ fn bake_part(
                     write_matte(dir, path, k, &a)?;
                 }
             }
+            if let Some(dir) = &job.derained {
+                let solved = &t.baked.solved;
+                for (k, path) in t.paths.iter().enumerate() {
+                    let img = source
+                        .read(k, job.load.encoding, job.load.limits)
+                        .map_err(Failure::input)?;
+                    let img = if solved.aligned {
+                        aligned(&img, solved.camera_shift_px[k])
+                    } else {
+                        img
+                    };
+                    let a = t.alpha.frame(k).map_err(Failure::other)?;
+                    write_derained(dir, path, k, &img, &a, solved, job.load.encoding)?;
+                }
+            }
             Ok((t.baked, Some(t.tiling)))
         }
         None => {
@@ -261,9 +280,52 @@ fn bake_part(
                     write_matte(dir, path, k, a)?;
                 }
             }
+            if let Some(dir) = &job.derained {
+                let solved = &baked.solved;
+                for (k, (a, path)) in solution.alpha.iter().zip(&clip.paths).enumerate() {
+                    let img = if solved.aligned {
+                        aligned(&clip.frames[k], solved.camera_shift_px[k])
+                    } else {
+                        clip.frames[k].clone()
+                    };
+                    write_derained(dir, path, k, &img, a, solved, job.load.encoding)?;
+                }
+            }
             Ok((baked, None))
         }
     }
+}
+
+/// A frame moved onto the reference frame's grid, as the solve saw it.
+fn aligned(img: &ndarray::Array3<f32>, shift: bake::align::Shift) -> ndarray::Array3<f32> {
+    if shift.px == [0.0, 0.0] {
+        img.clone()
+    } else {
+        bake::align::translate(img, shift.px)
+    }
+}
+
+/// Frame `k` with its rain removed (docs/math.md §18) as `derained_<stem>.png` (16-bit
+/// sRGB) in `dir`, decoded to linear first when the solver worked on stored values.
+fn write_derained(
+    dir: &Path,
+    src: &Path,
+    k: usize,
+    frame: &ndarray::Array3<f32>,
+    alpha: &ndarray::Array2<f32>,
+    solved: &bake::Solved,
+    encoding: crate::imageio::Encoding,
+) -> Result<(), Failure> {
+    let mut out = bake::derain::derain(frame, alpha, &solved.background, solved.color);
+    if encoding == crate::imageio::Encoding::Encoded {
+        out.mapv_inplace(crate::imageio::srgb_to_linear);
+    }
+    let stem = src
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| format!("{k:05}"));
+    crate::imageio::write_rgb_auto(&dir.join(format!("derained_{stem}.png")), &out)
+        .map_err(Failure::other)
 }
 
 /// Frame `k`'s α as `alpha_<stem of its file>.png` (16-bit) in `dir`.
