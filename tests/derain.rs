@@ -1,7 +1,8 @@
 //! `extract --derained DIR` (docs/math.md §18): every frame with its rain removed, scored
 //! per frame against the sample clips' true background (data/truth/, drawn independently of
 //! rainbake; the scenes are static, so each clean frame is that background), with the rainy
-//! frames as the baseline. Whole and tiled (`--tile 64`) extractions alike.
+//! frames as the baseline. Whole and tiled (`--tile 64`) extractions alike; and a scene that
+//! moves, made here from the light clip's truth.
 
 mod common;
 
@@ -62,4 +63,84 @@ fn derained_heavy_rain_frames_come_close_to_the_true_background() {
 fn derained_light_rain_frames_come_close_to_the_true_background() {
     check("sample-clip-light", &[], 15.0);
     check("sample-clip-light", &["--tile", "64"], 15.0);
+}
+
+/// A scene that moves: the light clip's true background with a dark "car" (48 × 32 px)
+/// driving 10 px a frame across it, and the light clip's true rain drawn over every frame by
+/// §1's model, I_k = (1 − α_k) S_k + α_k C (linear EXR, no quantisation). No single static
+/// background explains the clip, so the clean plate S is wrong where the car is or was;
+/// each derained frame must still come closer to its own clean frame S_k than the rainy
+/// frame does.
+#[test]
+fn derained_frames_of_a_moving_scene_beat_the_rainy_ones_frame_by_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clip = tmp.path().join("moving");
+    std::fs::create_dir_all(&clip).unwrap();
+    let truth_dir = repo().join("data/truth/sample-clip-light");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(truth_dir.join("truth.json")).unwrap()).unwrap();
+    let c: Vec<f32> = json["rain_color"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect();
+    let bg = read(&truth_dir.join("background.png"));
+    let (h, w, _) = bg.dim();
+    let mut clean = Vec::new();
+    for k in 0..20usize {
+        let mut s = bg.clone();
+        let x0 = 10 * k;
+        for y in 150..182 {
+            for x in x0..(x0 + 48).min(w) {
+                for j in 0..3 {
+                    s[[y, x, j]] = 0.05;
+                }
+            }
+        }
+        let a = imageio::read_gray(
+            &truth_dir.join(format!("alpha_{:04}.png", k + 1)),
+            DecodeLimits::default(),
+        )
+        .unwrap();
+        let frame = ndarray::Array3::from_shape_fn((h, w, 3), |(y, x, j)| {
+            (1.0 - a[[y, x]]) * s[[y, x, j]] + a[[y, x]] * c[j]
+        });
+        imageio::write_rgb_auto(&clip.join(format!("frame_{:04}.exr", k + 1)), &frame).unwrap();
+        clean.push((s, frame));
+    }
+    let out = tmp.path().join("derained");
+    let pack = tmp.path().join("p.rainpack");
+    let (code, _, err) = rainbake(&[
+        "extract".as_ref(),
+        clip.as_os_str(),
+        "-o".as_ref(),
+        pack.as_os_str(),
+        "--derained".as_ref(),
+        out.as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let mut gains = Vec::new();
+    for (k, (s, rainy)) in clean.iter().enumerate() {
+        let d = read(&out.join(format!("derained_frame_{:04}.png", k + 1)));
+        let (before, after) = (psnr(rainy, s), psnr(&d, s));
+        println!(
+            "frame {}: rainy {before:.2} dB, derained {after:.2} dB",
+            k + 1
+        );
+        gains.push(after - before);
+    }
+    let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+    let worst = gains.iter().copied().fold(f64::INFINITY, f64::min);
+    println!(
+        "moving scene: PSNR gain over the rainy frames: mean {mean:.2} dB, worst {worst:.2} dB"
+    );
+    assert!(
+        worst > 0.0,
+        "a derained frame is further from its clean frame than the rainy one"
+    );
+    // Measured: mean 10.2 dB, worst +1.2 dB, where the car's edges leak into α (moving
+    // objects are not yet told from rain).
+    assert!(mean >= 8.0, "mean gain {mean:.2} dB");
 }
