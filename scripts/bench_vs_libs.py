@@ -188,45 +188,43 @@ def library_calls(stack, image):
 # each kernel where the measured ratio to OpenCV is above 1.
 WHY = {
     "erode": (
-        "rainbake's pass along x folds shifted slices of each padded row and its pass along "
-        "y folds whole rows (the direct 2r+1-tap extremum for r ≤ 4, van Herk above), which "
-        "LLVM vectorises, with no allocation per lane; the gap left is OpenCV's hand-written "
-        "SIMD (8 floats per AVX2 instruction, several rows per loop) and, for a rectangle "
-        "wider than one pixel, one more copy of the image between rainbake's two passes. "
-        "Closing it: explicit SIMD (`std::arch` "
-        "or a portable-SIMD crate) over several rows at once, and the passes fused per "
-        "band of rows so the intermediate stays in cache."
+        "rainbake runs both passes per band of rows (`imageops/bands.rs`: the rows the "
+        "vertical pass needs kept in a ring, no intermediate image), each row loop built "
+        "also for AVX2 and chosen at runtime (`imageops/simd.rs`), the direct 2r+1-tap "
+        "extremum for r ≤ 4 and van Herk above. What is left against OpenCV for a 7×7 "
+        "square is the vertical pass reloading its 2r+1 rows for every output row where "
+        "OpenCV keeps running extrema in registers across several rows. Closing it: the "
+        "vertical taps kept in registers over a block of output rows, as the blur now does."
     ),
     "dilate": (
         "One code path with erosion (maximum instead of minimum), so the same reasons and "
         "the same cure."
     ),
     "vblur": (
-        "rainbake sums whole rows (`acc_row += k_j · row[reflect(y + j)]`, the border row "
-        "chosen once per tap) but in f64, widening every f32 sample: half the lanes per SIMD "
-        "instruction of OpenCV's f32 sums. The extractor's "
-        "results are defined by the f64 sums (an f32 sum would change its mattes in the last "
-        "bits), so the cure is explicit SIMD rather than f32."
+        "rainbake sums each output row's taps in registers, eight samples at a time "
+        "(AVX2-dispatched, the same order per sample as the scalar loop), in f64 as the "
+        "extractor's results are defined: half the lanes per instruction of OpenCV's f32 "
+        "sums. An f32 sum would change the mattes in the last bits, so what is left is the "
+        "lane width."
     ),
     "plateblur": (
-        "The same row-wise pass as the vertical blur, in f32 as the shader sums, along x "
-        "then y with the intermediate plate written out in between; OpenCV runs both "
-        "passes over bands of rows that stay in cache, with hand-written SIMD. Closing the "
-        "gap: fuse the two passes per band of rows."
+        "The two passes run fused per band of rows (`gaussian::convolve_xy` over "
+        "`imageops/bands.rs`), in f32 as the shader sums; OpenCV also interleaves the three "
+        "channels in one pass with hand-written SIMD, where rainbake walks the RGB samples "
+        "of a row as one strided line. Closing the gap: channel-interleaved AVX2 loads for "
+        "the horizontal pass."
     ),
     "fft2": (
-        "The row and column passes are rustfft's (SIMD, planned once), so the gap is outside "
-        "the butterflies; this run does not profile the split, but the candidates are the "
-        "two naive transposes between the passes (each reads or writes with a stride of a "
-        "whole row, a cache miss per element at 640×480) and running both batches of 1-D "
-        "transforms on one core. Closing the gap: a blocked (tiled) transpose, or column "
-        "transforms straight on strided data, and the row and column batches split across "
-        "threads with rayon; for real input (α always is), a real-to-complex transform "
-        "would halve the work again."
+        "The row and column passes are rustfft's (SIMD, planned once), and the transposes "
+        "around the column pass go in cache-sized tiles; what is left is running both "
+        "batches of 1-D transforms on one core and transforming complex input where α is "
+        "real. Closing the gap: the row and column batches split across threads with rayon, "
+        "and a real-to-complex transform, which would halve the work."
     ),
     "rotate": (
         "rainbake maps every output pixel back with the full f64 affine transform and "
-        "interpolates in f64 (a cell wholly inside reads its taps without the border rule); "
+        "interpolates in f64 (a cell wholly inside reads its taps without the border rule; "
+        "the row loop is AVX2-dispatched); "
         "OpenCV steps the source coordinates incrementally in fixed point and interpolates "
         "with SIMD. Stepping the coordinates would round differently from the per-pixel "
         "transform and change the extractor's output, so what is left is SIMD over the "
@@ -312,7 +310,7 @@ def main():
         "erode": "`imageops::morphology::erode`",
         "dilate": "`imageops::morphology::dilate`",
         "vblur": "`bake::strokes::vertical_blur` (`imageops::gaussian::vertical_blur`, f64 sums, border reflect-101)",
-        "plateblur": "`runtime::passes::blur::Blur::apply` (`imageops::gaussian::convolve_axis`, f32 sums, border replicate)",
+        "plateblur": "`runtime::passes::blur::Blur::apply` (`imageops::gaussian::convolve_xy`, the two passes fused per band of rows, f32 sums, border replicate)",
         "label": "`imageops::label::label_components`",
         "fft2": "rustfft rows + transpose + columns, as in `bake::align` / `bake::direction`",
         "rotate": "`imageops::rotation::rotate`",
