@@ -13,11 +13,14 @@ fn read(p: &std::path::Path) -> ndarray::Array3<f32> {
     imageio::read_rgb(p, Encoding::Linear, DecodeLimits::default()).unwrap()
 }
 
-fn check(name: &str, extra: &[&str], min_gain_db: f64) {
-    let tmp = tempfile::tempdir().unwrap();
-    let clip = repo().join("data").join(name);
-    let out = tmp.path().join("derained");
-    let pack = tmp.path().join("p.rainpack");
+/// Runs `extract CLIP --derained` (and `extra`) into `dir`; the derained folder.
+fn extract_derained(
+    clip: &std::path::Path,
+    dir: &std::path::Path,
+    extra: &[&str],
+) -> std::path::PathBuf {
+    let out = dir.join("derained");
+    let pack = dir.join("p.rainpack");
     let mut args: Vec<&std::ffi::OsStr> = vec![
         "extract".as_ref(),
         clip.as_os_str(),
@@ -30,6 +33,18 @@ fn check(name: &str, extra: &[&str], min_gain_db: f64) {
     args.extend(extra.iter().map(|s| std::ffi::OsStr::new(*s)));
     let (code, _, err) = rainbake(&args);
     assert_eq!(code, 0, "{err}");
+    out
+}
+
+fn mean_and_worst(gains: &[f64]) -> (f64, f64) {
+    let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+    (mean, gains.iter().copied().fold(f64::INFINITY, f64::min))
+}
+
+fn check(name: &str, extra: &[&str], min_gain_db: f64) {
+    let tmp = tempfile::tempdir().unwrap();
+    let clip = repo().join("data").join(name);
+    let out = extract_derained(&clip, tmp.path(), extra);
     let truth = read(&repo().join("data/truth").join(name).join("background.png"));
     let mut gains = Vec::new();
     for k in 1..=20 {
@@ -42,8 +57,7 @@ fn check(name: &str, extra: &[&str], min_gain_db: f64) {
         );
         gains.push(after - before);
     }
-    let mean = gains.iter().sum::<f64>() / gains.len() as f64;
-    let worst = gains.iter().copied().fold(f64::INFINITY, f64::min);
+    let (mean, worst) = mean_and_worst(&gains);
     println!(
         "{name} {extra:?}: PSNR gain over the rainy frames: mean {mean:.2} dB, worst {worst:.2} dB"
     );
@@ -109,18 +123,7 @@ fn derained_frames_of_a_moving_scene_beat_the_rainy_ones_frame_by_frame() {
         imageio::write_rgb_auto(&clip.join(format!("frame_{:04}.exr", k + 1)), &frame).unwrap();
         clean.push((s, frame));
     }
-    let out = tmp.path().join("derained");
-    let pack = tmp.path().join("p.rainpack");
-    let (code, _, err) = rainbake(&[
-        "extract".as_ref(),
-        clip.as_os_str(),
-        "-o".as_ref(),
-        pack.as_os_str(),
-        "--derained".as_ref(),
-        out.as_os_str(),
-        "-q".as_ref(),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    let out = extract_derained(&clip, tmp.path(), &[]);
     let mut gains = Vec::new();
     for (k, (s, rainy)) in clean.iter().enumerate() {
         let d = read(&out.join(format!("derained_frame_{:04}.png", k + 1)));
@@ -131,8 +134,7 @@ fn derained_frames_of_a_moving_scene_beat_the_rainy_ones_frame_by_frame() {
         );
         gains.push(after - before);
     }
-    let mean = gains.iter().sum::<f64>() / gains.len() as f64;
-    let worst = gains.iter().copied().fold(f64::INFINITY, f64::min);
+    let (mean, worst) = mean_and_worst(&gains);
     println!(
         "moving scene: PSNR gain over the rainy frames: mean {mean:.2} dB, worst {worst:.2} dB"
     );

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{ExtractOutputs, angle_diff, extract_with_outputs, psnr, rainbake, repo};
+use common::{ExtractOutputs, alpha_rmse, angle_diff, extract_with_outputs, psnr, rainbake, repo};
 use ndarray::{Array2, Array3};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
 use std::ffi::OsStr;
@@ -97,17 +97,6 @@ fn pointwise_alpha(frame: &Array3<f32>, s: &Array3<f32>, c: [f32; 3]) -> Array2<
             0.0
         }
     })
-}
-
-fn alpha_rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
-    let (mut s, mut n) = (0.0f64, 0usize);
-    for (x, y) in a.iter().zip(b) {
-        for (p, q) in x.iter().zip(y.iter()) {
-            s += ((p - q) as f64).powi(2);
-            n += 1;
-        }
-    }
-    (s / n as f64).sqrt()
 }
 
 fn score(name: &str) -> (Truth, ExtractOutputs, f64, f64, f64, f64) {

@@ -19,7 +19,7 @@ use std::process::Command;
 // ---------------------------------------------------------------------------------------
 // Helpers
 
-use common::{angle_diff, psnr, python};
+use common::{alpha_rmse, angle_diff, psnr, python};
 
 fn run_python(script: &str, args: &[&str]) -> String {
     let out = Command::new(python())
@@ -654,18 +654,6 @@ fn synthetic(w: usize, h: usize, k: usize, angle: f64, streaks: usize, seed: u64
         alpha,
         c,
     }
-}
-
-fn alpha_rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
-    let mut acc = 0.0;
-    let mut n = 0usize;
-    for (x, y) in a.iter().zip(b) {
-        for (p, q) in x.iter().zip(y.iter()) {
-            acc += ((p - q) as f64).powi(2);
-            n += 1;
-        }
-    }
-    (acc / n as f64).sqrt()
 }
 
 #[test]

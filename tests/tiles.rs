@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{angle_diff, extract_with_outputs, psnr, rainbake, repo};
+use common::{alpha_rmse, angle_diff, extract_with_outputs, psnr, rainbake, repo};
 use ndarray::{Array2, Array3};
 use rainbake::imageio::{self, DecodeLimits, Encoding};
 use std::path::Path;
@@ -34,17 +34,6 @@ fn truth(name: &str) -> (Array3<f32>, Vec<Array2<f32>>, f64) {
         })
         .collect();
     (bg, alpha, json["direction_deg"].as_f64().unwrap())
-}
-
-fn alpha_rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
-    let (mut s, mut n) = (0.0f64, 0usize);
-    for (x, y) in a.iter().zip(b) {
-        for (p, q) in x.iter().zip(y.iter()) {
-            s += ((p - q) as f64).powi(2);
-            n += 1;
-        }
-    }
-    (s / n as f64).sqrt()
 }
 
 struct Pair {

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{extract_with_outputs, psnr, rainbake, repo};
+use common::{alpha_rmse, extract_with_outputs, psnr, rainbake, repo};
 use ndarray::Array2;
 use rainbake::imageio::{self, DecodeLimits, Encoding};
 use std::path::Path;
@@ -43,17 +43,6 @@ fn truth_alpha() -> Vec<Array2<f32>> {
         .collect()
 }
 
-fn rmse(a: &[Array2<f32>], b: &[Array2<f32>]) -> f64 {
-    let (mut s, mut n) = (0.0f64, 0usize);
-    for (x, y) in a.iter().zip(b) {
-        for (p, q) in x.iter().zip(y.iter()) {
-            s += ((p - q) as f64).powi(2);
-            n += 1;
-        }
-    }
-    (s / n as f64).sqrt()
-}
-
 #[test]
 fn a_cut_is_solved_window_by_window_and_pooled_into_one_pack() {
     let tmp = tempfile::tempdir().unwrap();
@@ -87,7 +76,10 @@ fn a_cut_is_solved_window_by_window_and_pooled_into_one_pack() {
 
     // One static background cannot explain the cut; two windows can.
     let truth = truth_alpha();
-    let (rw, rs) = (rmse(&windowed.alpha, &truth), rmse(&whole.alpha, &truth));
+    let (rw, rs) = (
+        alpha_rmse(&windowed.alpha, &truth),
+        alpha_rmse(&whole.alpha, &truth),
+    );
     println!("α RMSE against the truth: windows {rw:.4}, one problem {rs:.4}");
     assert!(rw < 0.5 * rs, "windows {rw:.4} vs one problem {rs:.4}");
 

@@ -40,6 +40,15 @@ pub struct Shift {
     pub peak: f64,
 }
 
+/// The largest drift of any frame along either axis, in pixels: what [`MIN_SHIFT_PX`]
+/// is compared with.
+pub fn max_drift(shifts: &[Shift]) -> f64 {
+    shifts
+        .iter()
+        .map(|s| s.px[0].abs().max(s.px[1].abs()))
+        .fold(0.0f64, f64::max)
+}
+
 /// The translation of every frame against frame `reference`, by phase correlation of the
 /// frames' luminance (module docs).
 pub fn estimate_shifts(frames: &[Array3<f32>], reference: usize) -> Vec<Shift> {

@@ -317,10 +317,7 @@ pub fn bake_clip(
     progress.stage("align", 0);
     let reference = clip.frames.len() / 2;
     let shifts = align::estimate_shifts(&clip.frames, reference);
-    let drift = shifts
-        .iter()
-        .map(|s| s.px[0].abs().max(s.px[1].abs()))
-        .fold(0.0f64, f64::max);
+    let drift = align::max_drift(&shifts);
     let moved = drift >= align::MIN_SHIFT_PX;
     let aligned_frames;
     let frames: &[ndarray::Array3<f32>] = if moved && settings.align {

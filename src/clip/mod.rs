@@ -138,15 +138,7 @@ pub fn load_source(
     progress.stage("decode", source.len() as u64);
     let images = source.read_all(options.encoding, options.limits, progress)?;
     for (k, img) in images.iter().enumerate() {
-        let path = source.frame_path(k);
-        check_sample_range(&path, img)?;
-        if img.dim() != (height, width, 3) {
-            return Err(ClipError::SizeMismatch {
-                path,
-                expected: (width, height),
-                got: (img.dim().1, img.dim().0),
-            });
-        }
+        check_frame(&source.frame_path(k), img, width, height)?;
     }
     Ok(Clip {
         frames: images,
@@ -157,6 +149,25 @@ pub fn load_source(
         encoding: options.encoding,
         video: source.video(),
     })
+}
+
+/// Refuses a decoded frame that is not `(height, width, 3)` or has a sample beyond
+/// ±[`MAX_SAMPLE`], naming the file.
+pub fn check_frame(
+    path: &Path,
+    img: &Array3<f32>,
+    width: usize,
+    height: usize,
+) -> Result<(), ClipError> {
+    check_sample_range(path, img)?;
+    if img.dim() != (height, width, 3) {
+        return Err(ClipError::SizeMismatch {
+            path: path.to_path_buf(),
+            expected: (width, height),
+            got: (img.dim().1, img.dim().0),
+        });
+    }
+    Ok(())
 }
 
 /// Refuses a frame with a sample beyond ±[`MAX_SAMPLE`] (not footage; its square would

@@ -320,12 +320,16 @@ fn write_derained(
     if encoding == crate::imageio::Encoding::Encoded {
         out.mapv_inplace(crate::imageio::srgb_to_linear);
     }
-    let stem = src
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| format!("{k:05}"));
+    let stem = frame_stem(src, k);
     crate::imageio::write_rgb_auto(&dir.join(format!("derained_{stem}.png")), &out)
         .map_err(Failure::other)
+}
+
+/// The name a per-frame output takes from its frame: the file's stem, else the number.
+fn frame_stem(src: &Path, k: usize) -> String {
+    src.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| format!("{k:05}"))
 }
 
 /// Frame `k`'s α as `alpha_<stem of its file>.png` (16-bit) in `dir`.
@@ -335,10 +339,7 @@ fn write_matte(
     k: usize,
     alpha: &ndarray::Array2<f32>,
 ) -> Result<(), Failure> {
-    let stem = src
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| format!("{k:05}"));
+    let stem = frame_stem(src, k);
     crate::imageio::write_png_gray16(&dir.join(format!("alpha_{stem}.png")), alpha)
         .map_err(Failure::other)
 }

@@ -258,6 +258,18 @@ pub fn psnr(a: &ndarray::Array3<f32>, b: &ndarray::Array3<f32>) -> f64 {
     10.0 * (1.0 / mse.max(1e-30)).log10()
 }
 
+/// The RMSE of two sequences of α mattes over every pixel of every frame, summed in f64.
+pub fn alpha_rmse(a: &[ndarray::Array2<f32>], b: &[ndarray::Array2<f32>]) -> f64 {
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for (x, y) in a.iter().zip(b) {
+        for (p, q) in x.iter().zip(y.iter()) {
+            s += ((p - q) as f64).powi(2);
+            n += 1;
+        }
+    }
+    (s / n as f64).sqrt()
+}
+
 /// The distance in degrees between two rain directions, which are lines (θ ≡ θ + 180°).
 pub fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(180.0);

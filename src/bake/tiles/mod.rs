@@ -27,7 +27,7 @@ use crate::bake::{
     Baked, ClipInfo, EnvSource, ExtractError, ExtractSettings, Report, Solved, TilingReport,
     Timings, align, drift_note, file_name, finish, solve, strokes,
 };
-use crate::clip::{ClipError, FrameSource, LoadOptions, check_sample_range};
+use crate::clip::{ClipError, FrameSource, LoadOptions};
 use crate::pack::Pack;
 use crate::progress::{NoProgress, Progress};
 use ndarray::{Array2, Array3, s};
@@ -199,10 +199,7 @@ pub fn bake_source(
     let reference = k / 2;
     let shifts = align::estimate_shifts(&read.centre, reference);
     drop(read.centre);
-    let drift = shifts
-        .iter()
-        .map(|s| s.px[0].abs().max(s.px[1].abs()))
-        .fold(0.0f64, f64::max);
+    let drift = align::max_drift(&shifts);
     let aligned = drift >= align::MIN_SHIFT_PX && settings.align;
     if drift >= align::MIN_SHIFT_PX {
         let msg = drift_note(drift, reference, settings.align);
@@ -433,14 +430,7 @@ fn check_frame(
     width: usize,
     height: usize,
 ) -> Result<(), ClipError> {
-    if img.dim() != (height, width, 3) {
-        return Err(ClipError::SizeMismatch {
-            path: path.to_path_buf(),
-            expected: (width, height),
-            got: (img.dim().1, img.dim().0),
-        });
-    }
-    check_sample_range(path, img)?;
+    crate::clip::check_frame(path, img, width, height)?;
     // The solver's own check (finite values) runs on each tile; a NaN is refused here with
     // the file's name instead.
     if let Some(((y, x, c), v)) = img.indexed_iter().find(|(_, v)| !v.is_finite()) {
