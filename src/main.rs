@@ -43,6 +43,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     solve.sparsity = a.sparsity;
     solve.noise = a.noise.into();
     solve.alpha_solver = a.alpha_solver;
+    solve.motion = !a.no_motion;
     s.align = !a.no_align;
     s.strokes.count = a.strokes;
     s.hfov_deg = a.hfov;
@@ -58,6 +59,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.background = a.background;
     job.alpha = a.alpha;
     job.derained = a.derained;
+    job.motion_mask = a.motion_mask;
     job.env = a.env;
     if let Some(span) = &a.frames {
         let resolved = rainbake::clip::resolve_span(&job.clip, span)

@@ -43,6 +43,9 @@
 //! | `runtime_zero_strokes` | a pack with no strokes; a scene with count 0 | the plate back bit for bit, α = 0 |
 //! | `runtime_particles_on_the_near_plane` | drops at, across and just behind the near plane | culled (None); every quad of a near-heavy scene finite and bounded |
 //! | `runtime_particle_count_over_the_limit` | a scene asking for 10⁷ drops | a scene error naming `rain.count` |
+//! | `motion_car_parked_for_half_the_clip` | a dark car in the first half of the frames only (the median is neither) | finite; E never rises; the car marked in every frame; α on it within 2× the static pixels' RMSE |
+//! | `motion_flashing_light` | a patch flashing bright and dark frame by frame | finite; marked in every frame; α on it within a quarter of the static model's error there and 3× the static pixels' RMSE |
+//! | `motion_everything_moves` | a new random scene in every frame | finite, α ∈ [0, 1]; E never rises; most pixels marked; no stroke from a marked pixel |
 
 mod common;
 
@@ -159,6 +162,71 @@ fn rainy_clip(w: usize, h: usize, k: usize, seed: u64) -> (Vec<Array3<f32>>, Arr
         })
         .collect();
     (frames, s)
+}
+
+/// Rain like [`rainy_clip`]'s but a seventh as many streaks (ordinary rain: about a fifth of
+/// the pixels wet, where [`rainy_clip`]'s streaks overlap into sheets), over a background in
+/// which `paint(k, y, x)` (Some = that colour) draws what moves in frame k; the frames and
+/// their true α.
+fn rainy_scene(
+    w: usize,
+    h: usize,
+    k: usize,
+    seed: u64,
+    paint: impl Fn(usize, usize, usize) -> Option<[f32; 3]>,
+) -> (Vec<Array3<f32>>, Vec<Array2<f32>>) {
+    let mut rng = Rng(seed);
+    let s = background(w, h);
+    let mut frames = Vec::new();
+    let mut alphas = Vec::new();
+    for f in 0..k {
+        let a = streaks(w, h, 10.0, (w * h) / 420 + 2, &mut rng);
+        frames.push(Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+            let al = a[[y, x]];
+            let b = paint(f, y, x).map_or(s[[y, x, c]], |p| p[c]);
+            ((1.0 - al) * b + al * RAIN[c] + 0.002 * rng.normal() as f32).clamp(0.0, 1.0)
+        }));
+        alphas.push(a);
+    }
+    (frames, alphas)
+}
+
+/// α's RMSE against `truth` inside `region(y, x)` and outside it, over every frame.
+fn rmse_in_out(
+    alpha: &[Array2<f32>],
+    truth: &[Array2<f32>],
+    region: impl Fn(usize, usize, usize) -> bool,
+) -> (f64, f64) {
+    let (mut e, mut n) = ([0.0f64; 2], [0usize; 2]);
+    for (k, (a, t)) in alpha.iter().zip(truth).enumerate() {
+        for ((y, x), &v) in a.indexed_iter() {
+            let i = region(k, y, x) as usize;
+            e[i] += ((v - t[[y, x]]) as f64).powi(2);
+            n[i] += 1;
+        }
+    }
+    ((e[1] / n[1] as f64).sqrt(), (e[0] / n[0] as f64).sqrt())
+}
+
+/// E never rises over the solve's steps, except where a step redefines it: a direction
+/// step changes D_k in the α term (docs/math.md §1, step 3), "debias" drops the prior and
+/// the robust background is the L1 minimiser (§9).
+fn energy_never_rises(sol: &Solution) {
+    use rainbake::bake::solve::StepName;
+    for pair in sol.energy.windows(2) {
+        if matches!(
+            pair[1].step,
+            StepName::Direction | StepName::Debias | StepName::RobustBackground
+        ) {
+            continue;
+        }
+        let (a, b) = (pair[0].total, pair[1].total);
+        assert!(
+            b <= a * (1.0 + 1e-9) + 1e-12,
+            "E rose from {a} to {b} at {}",
+            pair[1].step
+        );
+    }
 }
 
 fn write_png8(path: &Path, img: &Array3<f32>) {
@@ -1199,4 +1267,167 @@ fn runtime_particle_count_over_the_limit() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("rain.count") && e.contains("many.toml"), "{e}");
+}
+
+/// docs/math.md §19. A dark car stands in the first half of the frames and is gone in the
+/// second, so the temporal median there is the road where any of the car's frames is wet
+/// (a wet car is brighter than the road) and between car and road elsewhere. The car must
+/// be marked in every frame it is in, the clean plate must be the road (its static
+/// samples' median), and α over the car is solved against the car's own surface.
+#[test]
+fn motion_car_parked_for_half_the_clip() {
+    let car = |k: usize, y: usize, x: usize| {
+        (k < 5 && (30..46).contains(&y) && (20..52).contains(&x)).then_some([0.05, 0.05, 0.06])
+    };
+    let (frames, truth) = rainy_scene(96, 72, 10, 61, car);
+    let sol = solve(&frames, &SolveSettings::default(), &NoProgress).unwrap();
+    solution_ok(&sol);
+    energy_never_rises(&sol);
+    let motion = sol.motion.as_ref().expect("motion on by default");
+    println!(
+        "τ {:.4}, L {} px, share {:.3}",
+        motion.scale.threshold,
+        motion.scale.size_px,
+        motion.share()
+    );
+    for (k, m) in motion.masks.iter().enumerate().take(5) {
+        let marked = (30..46)
+            .flat_map(|y| (20..52).map(move |x| (y, x)))
+            .filter(|&p| m[p])
+            .count();
+        assert!(
+            marked >= 16 * 32 * 95 / 100,
+            "frame {k}: {marked} car pixels marked"
+        );
+    }
+    let road = background(96, 72);
+    let mut off = 0.0f64;
+    for y in 30..46 {
+        for x in 20..52 {
+            for c in 0..3 {
+                off += (sol.background[[y, x, c]] - road[[y, x, c]]).abs() as f64;
+            }
+        }
+    }
+    let off = off / (16.0 * 32.0 * 3.0);
+    assert!(
+        off < 0.02,
+        "the plate under the car is {off:.3} from the road on average"
+    );
+    let spot =
+        |k: usize, y: usize, x: usize| k < 5 && (30..46).contains(&y) && (20..52).contains(&x);
+    let (inside, outside) = rmse_in_out(&sol.alpha, &truth, spot);
+    assert!(
+        inside <= 2.0 * outside,
+        "α RMSE on the car {inside:.4}, elsewhere {outside:.4}"
+    );
+}
+
+/// docs/math.md §19. A patch that flashes bright orange and dark on alternate frames (unlike
+/// the rain's colour in both states, so rain over it can be seen): it differs from the
+/// median in every frame, is wide, and is there in the frames around; marked in every
+/// frame, and not rain.
+#[test]
+fn motion_flashing_light() {
+    let light = |k: usize, y: usize, x: usize| {
+        ((20..36).contains(&y) && (60..80).contains(&x)).then_some(if k.is_multiple_of(2) {
+            [0.95, 0.5, 0.1]
+        } else {
+            [0.12, 0.1, 0.08]
+        })
+    };
+    let (frames, truth) = rainy_scene(96, 72, 10, 62, light);
+    let sol = solve(&frames, &SolveSettings::default(), &NoProgress).unwrap();
+    solution_ok(&sol);
+    energy_never_rises(&sol);
+    let motion = sol.motion.as_ref().expect("motion on by default");
+    println!(
+        "τ {:.4}, L {} px, share {:.3}",
+        motion.scale.threshold,
+        motion.scale.size_px,
+        motion.share()
+    );
+    for (k, m) in motion.masks.iter().enumerate() {
+        let marked = (20..36)
+            .flat_map(|y| (60..80).map(move |x| (y, x)))
+            .filter(|&p| m[p])
+            .count();
+        assert!(
+            marked >= 16 * 20 * 95 / 100,
+            "frame {k}: {marked} pixels of the light marked"
+        );
+    }
+    let spot = |_: usize, y: usize, x: usize| (20..36).contains(&y) && (60..80).contains(&x);
+    let (inside, outside) = rmse_in_out(&sol.alpha, &truth, spot);
+    // Against the paper's static model on the same clip (`motion` off), which takes the
+    // flashes for rain.
+    let paper = SolveSettings {
+        motion: false,
+        ..SolveSettings::default()
+    };
+    let static_sol = solve(&frames, &paper, &NoProgress).unwrap();
+    let (inside_static, _) = rmse_in_out(&static_sol.alpha, &truth, spot);
+    println!(
+        "α RMSE on the light {inside:.4} ({inside_static:.4} without), elsewhere {outside:.4}"
+    );
+    assert!(
+        inside <= 0.25 * inside_static && inside <= 3.0 * outside,
+        "α RMSE on the light {inside:.4}, {inside_static:.4} without the detector, elsewhere {outside:.4}"
+    );
+}
+
+/// docs/math.md §19. Nothing is static: every frame is a new random scene of blobs (a
+/// coarse random grid, bilinearly interpolated), with rain over it. The solve must stay
+/// finite and in range, mark most of the frame, and no stroke may come from what it marked.
+#[test]
+fn motion_everything_moves() {
+    let (w, h, k) = (96usize, 72usize, 8usize);
+    let mut rng = Rng(63);
+    let grids: Vec<Vec<f32>> = (0..k)
+        .map(|_| {
+            (0..7 * 9 * 3)
+                .map(|_| rng.range(0.05, 0.7) as f32)
+                .collect()
+        })
+        .collect();
+    let scene_at = |f: usize, y: usize, x: usize| {
+        let (gx, gy) = (x as f32 / w as f32 * 8.0, y as f32 / h as f32 * 6.0);
+        let (x0, y0) = (gx.floor() as usize, gy.floor() as usize);
+        let (fx, fy) = (gx - x0 as f32, gy - y0 as f32);
+        let g = &grids[f];
+        let at = |yy: usize, xx: usize, c: usize| g[(yy * 9 + xx) * 3 + c];
+        let mut out = [0.0f32; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = (1.0 - fy) * ((1.0 - fx) * at(y0, x0, c) + fx * at(y0, x0 + 1, c))
+                + fy * ((1.0 - fx) * at(y0 + 1, x0, c) + fx * at(y0 + 1, x0 + 1, c));
+        }
+        Some(out)
+    };
+    let (frames, _) = rainy_scene(w, h, k, 64, scene_at);
+    let sol = solve(&frames, &SolveSettings::default(), &NoProgress).unwrap();
+    solution_ok(&sol);
+    energy_never_rises(&sol);
+    let motion = sol.motion.as_ref().expect("motion on by default");
+    println!(
+        "τ {:.4}, L {} px, share {:.3}",
+        motion.scale.threshold,
+        motion.scale.size_px,
+        motion.share()
+    );
+    assert!(
+        motion.share() > 0.5,
+        "only {:.2} of the pixel-frames marked",
+        motion.share()
+    );
+    let clear = motion.clear_of(&sol.alpha);
+    let angles = sol.used_angles_deg.clone();
+    let cut = strokes::extract_strokes(&clear, &angles, &StrokeSettings::default(), &NoProgress);
+    for s in &cut {
+        let [x, y] = s.source_position;
+        let m = &motion.masks[s.source_frame];
+        assert!(
+            !m[[y as usize, x as usize]],
+            "a stroke at ({x}, {y}) on a marked pixel"
+        );
+    }
 }

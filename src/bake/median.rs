@@ -69,7 +69,7 @@ pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
 }
 
 /// Median of a non-empty buffer (reordered in place); even length → mean of the middle two.
-fn median_in_place(buf: &mut [f32]) -> f32 {
+pub fn median_in_place(buf: &mut [f32]) -> f32 {
     let n = buf.len();
     let mid = n / 2;
     let (lower, upper_mid, _) = buf.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));

@@ -13,6 +13,7 @@ pub mod align;
 pub mod derain;
 pub mod direction;
 pub mod median;
+pub mod motion;
 pub mod solve;
 pub mod strokes;
 pub mod tiles;
@@ -191,6 +192,9 @@ pub struct Report {
     pub energy: Vec<solve::EnergyRecord>,
     pub iterations: u32,
     pub converged: bool,
+    /// The pixels moving objects covered (docs/math.md §19); absent when `--motion off`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motion: Option<motion::MotionReport>,
     pub strokes: usize,
     pub encoding: crate::imageio::Encoding,
     pub env_source: String,
@@ -339,7 +343,14 @@ pub fn bake_clip(
 
     let t1 = Instant::now();
     let angles = solution.used_angles_deg.clone();
-    let cut = strokes::extract_strokes(&solution.alpha, &angles, &settings.strokes, progress);
+    // Strokes never come from a moving object (docs/math.md §19).
+    let clear = solution
+        .motion
+        .as_ref()
+        .filter(|m| m.any())
+        .map(|m| m.clear_of(&solution.alpha));
+    let alpha = clear.as_ref().unwrap_or(&solution.alpha);
+    let cut = strokes::extract_strokes(alpha, &angles, &settings.strokes, progress);
     let t_strokes = t1.elapsed().as_secs_f64();
     let solved = Solved {
         background: solution.background.clone(),
@@ -354,7 +365,20 @@ pub fn bake_clip(
         energy: solution.energy.clone(),
         iterations: solution.iterations,
         converged: solution.converged,
+        motion: solution.motion.as_ref().map(motion::Motion::report),
     };
+    if let Some(m) = &solved.motion
+        && m.share > 0.0
+    {
+        let msg = format!(
+            "moving objects cover {:.1}% of the pixel-frames (docs/math.md §19): they were \
+             kept out of the static background and the strokes, and their α solved against \
+             their own surface",
+            100.0 * m.share
+        );
+        progress.note(&msg);
+        notes.push(msg);
+    }
     let info = ClipInfo::of(clip);
     let timings = Timings {
         align: t_align,
@@ -448,6 +472,8 @@ pub struct Solved {
     pub energy: Vec<solve::EnergyRecord>,
     pub iterations: u32,
     pub converged: bool,
+    /// The moving pixels' account (docs/math.md §19), when the detector ran.
+    pub motion: Option<motion::MotionReport>,
 }
 
 /// The stages after the strokes, shared by the whole and the tiled extraction: the light
@@ -584,6 +610,7 @@ pub fn finish(
         energy: solved.energy,
         iterations: solved.iterations,
         converged: solved.converged,
+        motion: solved.motion,
         strokes: cut.len(),
         encoding: info.encoding,
         env_source,

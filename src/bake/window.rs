@@ -80,6 +80,7 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
     let mut info: Option<ClipInfo> = None;
     let (mut directions_deg, mut shifts, mut notes) = (Vec::new(), Vec::new(), Vec::new());
     let mut timings = Timings::default();
+    let (mut motion_shares, mut motion_scale) = (Vec::new(), None);
     let (mut iterations, mut converged, mut aligned) = (0, true, false);
     let mut middle_solved: Option<Solved> = None;
     let mut reference_frame = 0;
@@ -113,6 +114,10 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         converged &= solved.converged;
         aligned |= solved.aligned;
         directions_deg.extend_from_slice(&solved.directions_deg);
+        if let Some(m) = &solved.motion {
+            motion_shares.extend_from_slice(&m.frame_shares);
+            motion_scale.get_or_insert((m.threshold, m.size_px));
+        }
         shifts.extend_from_slice(&solved.camera_shift_px);
         reports.push(WindowReport {
             first_frame,
@@ -162,6 +167,14 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         energy: Vec::new(),
         iterations: 0,
         converged: false,
+        motion: None,
+    });
+    // Every window's moving pixels, frame by frame; τ and L are the first window's.
+    let motion = motion_scale.map(|(threshold, size_px)| crate::bake::motion::MotionReport {
+        share: motion_shares.iter().sum::<f64>() / motion_shares.len().max(1) as f64,
+        frame_shares: motion_shares,
+        threshold,
+        size_px,
     });
     let solved = Solved {
         color,
@@ -172,6 +185,7 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         reference_frame,
         iterations,
         converged,
+        motion,
         ..base
     };
     notes.push(format!(

@@ -106,6 +106,11 @@ pub struct ExtractArgs {
     /// not written).
     #[arg(long, value_name = "DIR")]
     pub derained: Option<PathBuf>,
+    /// Also write where moving objects are in every frame (255 moving, 0 static) as 8-bit
+    /// greyscale PNGs into DIR; the report's `motion` gives their share (docs/math.md §19;
+    /// default: not written).
+    #[arg(long, value_name = "DIR")]
+    pub motion_mask: Option<PathBuf>,
     /// Light the rain with this equirectangular panorama (.hdr, .exr, PNG/JPEG) instead of
     /// the environment built from the clean plate (the default).
     #[arg(long, value_name = "PANORAMA")]
@@ -157,6 +162,12 @@ pub struct ExtractArgs {
     /// onto the middle one; the report gives the shift of every frame).
     #[arg(long)]
     pub no_align: bool,
+    /// Solve every pixel as static scene, as the paper does (by default moving objects —
+    /// cars, people, flashing lights: wide blobs that persist over frames, unlike rain's thin
+    /// one-frame streaks — are found, kept out of the clean plate and the strokes, and the
+    /// rain over them is solved against their own surface; docs/math.md §19).
+    #[arg(long)]
+    pub no_motion: bool,
     /// Solve the frame in tiles of N × N pixels (with a margin solved and dropped around
     /// each), so that peak memory is set by one tile rather than the frame; the clip-wide
     /// quantities (rain colour, direction, the prior's noise floors) come from a solve of a

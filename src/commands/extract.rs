@@ -40,6 +40,9 @@ pub struct ExtractJob {
     pub alpha: Option<PathBuf>,
     /// Also write every frame with its rain removed (docs/math.md §18) into this folder.
     pub derained: Option<PathBuf>,
+    /// Also write every frame's moving-object mask (docs/math.md §19) as an 8-bit PNG into
+    /// this folder.
+    pub motion_mask: Option<PathBuf>,
     /// Light with this panorama instead of the clean plate.
     pub env: Option<PathBuf>,
     /// Which frames, decoded how.
@@ -64,6 +67,7 @@ impl ExtractJob {
             background: None,
             alpha: None,
             derained: None,
+            motion_mask: None,
             env: None,
             load: LoadOptions::default(),
             tiles: TileOptions::default(),
@@ -123,7 +127,12 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         super::check_extension(p, &["png", "exr"], "--background")?;
         check_output(p, OutputKind::File, false)?;
     }
-    for p in job.alpha.iter().chain(&job.derained) {
+    for p in job
+        .alpha
+        .iter()
+        .chain(&job.derained)
+        .chain(&job.motion_mask)
+    {
         check_output(p, OutputKind::Folder, false)?;
     }
     let mut outputs = vec![("pack", pack_path.as_path())];
@@ -131,6 +140,11 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     outputs.extend(job.background.as_deref().map(|p| ("background", p)));
     outputs.extend(job.alpha.as_deref().map(|p| ("α folder", p)));
     outputs.extend(job.derained.as_deref().map(|p| ("derained folder", p)));
+    outputs.extend(
+        job.motion_mask
+            .as_deref()
+            .map(|p| ("motion-mask folder", p)),
+    );
     let mut inputs = vec![("clip", job.clip.as_path())];
     inputs.extend(job.env.as_deref().map(|p| ("panorama", p)));
     check_overlap(&outputs, &inputs)?;
@@ -163,7 +177,12 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     estimate
         .check(budget, "this extract")
         .map_err(Failure::Input)?;
-    for dir in job.alpha.iter().chain(&job.derained) {
+    for dir in job
+        .alpha
+        .iter()
+        .chain(&job.derained)
+        .chain(&job.motion_mask)
+    {
         create_folder(dir)?;
     }
     let (baked, tiling, windows) = if spans.len() == 1 {
@@ -266,6 +285,24 @@ fn bake_part(
                     write_derained(dir, path, k, &img, &a, solved, job.load.encoding)?;
                 }
             }
+            if let Some(dir) = &job.motion_mask {
+                for (k, path) in t.paths.iter().enumerate() {
+                    let mask = match &t.motion {
+                        Some(spill) => {
+                            Some(spill.frame(k).map_err(Failure::other)?.mapv(|v| v > 0.5))
+                        }
+                        None => None,
+                    };
+                    write_motion(
+                        dir,
+                        path,
+                        k,
+                        mask.as_ref(),
+                        source.size().0,
+                        source.size().1,
+                    )?;
+                }
+            }
             Ok((t.baked, Some(t.tiling)))
         }
         None => {
@@ -289,6 +326,12 @@ fn bake_part(
                         clip.frames[k].clone()
                     };
                     write_derained(dir, path, k, &img, a, solved, job.load.encoding)?;
+                }
+            }
+            if let Some(dir) = &job.motion_mask {
+                for (k, path) in clip.paths.iter().enumerate() {
+                    let mask = solution.motion.as_ref().map(|m| &m.masks[k]);
+                    write_motion(dir, path, k, mask, clip.width, clip.height)?;
                 }
             }
             Ok((baked, None))
@@ -322,6 +365,25 @@ fn write_derained(
     }
     let stem = frame_stem(src, k);
     crate::imageio::write_rgb_auto(&dir.join(format!("derained_{stem}.png")), &out)
+        .map_err(Failure::other)
+}
+
+/// Frame `k`'s moving-object mask as `motion_<stem>.png` (8-bit, 255 moving) in `dir`; all
+/// 0 when the detector did not run or found nothing.
+fn write_motion(
+    dir: &Path,
+    src: &Path,
+    k: usize,
+    mask: Option<&ndarray::Array2<bool>>,
+    width: usize,
+    height: usize,
+) -> Result<(), Failure> {
+    let gray = match mask {
+        Some(m) => m.mapv(|v| if v { 1.0f32 } else { 0.0 }),
+        None => ndarray::Array2::zeros((height, width)),
+    };
+    let stem = frame_stem(src, k);
+    crate::imageio::write_png_gray8(&dir.join(format!("motion_{stem}.png")), &gray)
         .map_err(Failure::other)
 }
 

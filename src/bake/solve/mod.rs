@@ -63,6 +63,7 @@ pub use stats::{inverse_normal_cdf, weighted_median};
 
 use crate::bake::direction::{DirectionEstimate, MIN_CONFIDENCE};
 use crate::bake::median::temporal_median;
+use crate::bake::motion::{self, Motion};
 use crate::progress::Progress;
 use ndarray::{Array2, Array3};
 use phases::Phase;
@@ -150,6 +151,10 @@ pub struct SolveSettings {
     /// per-pixel weighted median of the de-rained samples, the minimiser of the data term's
     /// L1 form, followed by one α-step against it.
     pub robust_background: bool,
+    /// Tell moving objects from rain (docs/math.md §19; [`crate::bake::motion`]): pixels a
+    /// moving object covers are taken out of the static solve and their α is solved against
+    /// the object's own surface. Off, every pixel is solved as static (the paper's model).
+    pub motion: bool,
 }
 
 /// The one default, which the CLI's `rainbake extract` also starts from (its flags only
@@ -178,6 +183,7 @@ impl Default for SolveSettings {
             debias_iterations: 2,
             noise: NoiseModel::Auto,
             robust_background: true,
+            motion: true,
         }
     }
 }
@@ -314,6 +320,8 @@ pub struct Solution {
     /// The clip-wide quantities this solve used, step by step: what the solve of a tile
     /// of this frame follows ([`solve_part`]).
     pub schedule: Schedule,
+    /// The moving pixels of every frame (docs/math.md §19), when `motion` was on.
+    pub motion: Option<Motion>,
 }
 
 /// What the solve of one part of a frame (a tile with its margin) takes from the solve of
@@ -525,6 +533,24 @@ fn solve_with(
 
     // Step 1: initialisation.
     let median = temporal_median(frames);
+    // Moving objects (docs/math.md §19): found against S⁰, then the static solve runs on
+    // frames whose moving pixels hold their static samples' median.
+    let found = settings.motion.then(|| {
+        let scale = follow
+            .and_then(|f| f.schedule.motion)
+            .unwrap_or_else(|| motion::scale(frames, &median));
+        motion::detect(frames, &median, scale)
+    });
+    let moving = found.as_ref().is_some_and(Motion::any);
+    let still;
+    let (originals, frames, median) = if moving {
+        let m = found.as_ref().expect("found");
+        still = motion::static_frames(frames, m, &median);
+        let median = temporal_median(&still);
+        (frames, &still[..], median)
+    } else {
+        (frames, frames, median)
+    };
     let i_max = match follow {
         Some(f) => f.i_max,
         None => frames
@@ -611,6 +637,10 @@ fn solve_with(
     for phase in &later {
         state.run(phase, &run);
     }
+    if moving {
+        let m = found.as_ref().expect("found");
+        moving_alpha(originals, m, &mut state, &run, debias);
+    }
 
     if em.color_kept {
         progress.note(
@@ -631,6 +661,7 @@ fn solve_with(
         noise_ratio,
         sparse,
         phases: std::mem::take(&mut state.trace),
+        motion: found.as_ref().map(|m| m.scale),
     };
     Ok(Solution {
         color: color::clip_color(&state.colors, &state.alpha),
@@ -648,5 +679,83 @@ fn solve_with(
         noise_model,
         noise_ratio,
         schedule,
+        motion: found,
     })
+}
+
+/// α under the moving pixels (docs/math.md §19): each frame with motion solved again on
+/// its own pixels, against S where the scene is static and, under a moving object, the
+/// object's own surface where that explains the pixel better
+/// ([`motion::local_background`], across the frame's D_k); first with
+/// the solve's prior, then (when the solve was debiased) without it on the support that
+/// found. Only the moving pixels take the new α; the static solve's α stands elsewhere.
+fn moving_alpha(
+    frames: &[ndarray::Array3<f32>],
+    motion: &Motion,
+    state: &mut phases::State,
+    run: &phases::Run,
+    debias: bool,
+) {
+    let r = motion.scale.size_px / 2 + 1;
+    let background = &state.background;
+    let updated: Vec<Option<Array2<f32>>> = (0..frames.len())
+        .into_par_iter()
+        .map(|k| {
+            let mask = &motion.masks[k];
+            if !mask.iter().any(|&v| v) {
+                return None;
+            }
+            let local = motion::local_background(
+                &frames[k],
+                mask,
+                background,
+                state.colors[k],
+                state.used_angles[k],
+                r,
+                motion.scale.threshold,
+            );
+            let one = std::slice::from_ref(&frames[k]);
+            let (c, d) = ([state.colors[k]], [state.dirs[k]]);
+            let mut a = [state.alpha[k].clone()];
+            alpha_step_with(
+                one,
+                &local,
+                &c,
+                &d,
+                &mut a,
+                &run.with_prior,
+                run.solver,
+                None,
+            );
+            if debias {
+                let support = [a[0].iter().map(|&v| v > 0.0).collect::<Vec<bool>>()];
+                alpha_step_with(
+                    one,
+                    &local,
+                    &c,
+                    &d,
+                    &mut a,
+                    &run.plain,
+                    run.solver,
+                    Some(&support),
+                );
+            }
+            let [a] = a;
+            let mut out = state.alpha[k].clone();
+            ndarray::Zip::from(&mut out)
+                .and(mask)
+                .and(&a)
+                .for_each(|o, &m, &v| {
+                    if m {
+                        *o = v;
+                    }
+                });
+            Some(out)
+        })
+        .collect();
+    for (k, a) in updated.into_iter().enumerate() {
+        if let Some(a) = a {
+            state.alpha[k] = a;
+        }
+    }
 }

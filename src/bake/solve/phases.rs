@@ -247,6 +247,8 @@ pub struct Schedule {
     pub sparse: bool,
     /// The phases in the order they ran.
     pub phases: Vec<PhaseTrace>,
+    /// The moving-object detector's scale (docs/math.md §19), when it ran.
+    pub motion: Option<crate::bake::motion::MotionScale>,
 }
 
 impl State {

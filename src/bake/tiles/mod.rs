@@ -184,7 +184,7 @@ pub fn bake_source(
     let side = core + 2 * margin;
     let centre = plan::central(width, height, side);
     let patches = plan::proxy_patches(width, height, plan::proxy_side(side));
-    let scratch_bytes = spill::bytes_needed(&tiles, k, width, height);
+    let scratch_bytes = spill::bytes_needed(&tiles, k, width, height, settings.solve.motion);
     let scratch = Arc::new(Scratch::new(&tiling.scratch_root(), scratch_bytes)?);
 
     // 1. One pass over the footage.
@@ -232,7 +232,20 @@ pub fn bake_source(
 
     // 3. Each tile, on its own.
     progress.stage("tiles", tiles.len() as u64);
-    let alpha = AlphaSpill::new(scratch.clone(), width, height, k)?;
+    let alpha = AlphaSpill::new(scratch.clone(), "alpha", width, height, k)?;
+    // The moving-object masks (docs/math.md §19), 0/1, filled as the tiles find them.
+    let motion = match settings.solve.motion {
+        true => Some(AlphaSpill::new(
+            scratch.clone(),
+            "motion",
+            width,
+            height,
+            k,
+        )?),
+        false => None,
+    };
+    let mut moving_px = vec![0usize; k];
+    let mut motion_scale = None;
     let remove_static = settings.strokes.remove_static && k >= 3;
     let mut background = Array3::<f32>::zeros((height, width, 3));
     let mut static_alpha = Array2::<f32>::zeros((height, width));
@@ -254,6 +267,14 @@ pub fn bake_source(
             ]));
         for (f, a) in part.alpha.iter().enumerate() {
             alpha.put(f, r, c, a)?;
+        }
+        if let (Some(spill), Some(m)) = (&motion, &part.motion) {
+            motion_scale = Some(m.scale);
+            for (f, mask) in m.masks.iter().enumerate() {
+                let core_mask = mask.slice(core_of(c.y - r.y, c.x - r.x));
+                moving_px[f] += core_mask.iter().filter(|&&v| v).count();
+                spill.put(f, r, c, &mask.mapv(|v| if v { 1.0 } else { 0.0 }))?;
+            }
         }
         if remove_static {
             let clean: Vec<Array2<f32>> = part.alpha.par_iter().map(strokes::sanitized).collect();
@@ -280,10 +301,26 @@ pub fn bake_source(
         )
         .collect::<Result<_, spill::SpillError>>()?;
     let (direction, used) = solve::used_angles(&estimates, settings.solve.direction_min_confidence);
+    let motion_report = motion_scale.map(|scale| {
+        let px = (width * height) as f64;
+        let frame_shares: Vec<f64> = moving_px.iter().map(|&n| n as f64 / px).collect();
+        crate::bake::motion::MotionReport {
+            share: frame_shares.iter().sum::<f64>() / k as f64,
+            frame_shares,
+            threshold: scale.threshold,
+            size_px: scale.size_px,
+        }
+    });
+    let clear_of = motion
+        .as_ref()
+        .zip(motion_report.as_ref())
+        .filter(|(_, r)| r.share > 0.0)
+        .map(|(spill, r)| (spill, r.size_px));
     let cut = pick_strokes(
         &alpha,
         &used,
         remove_static.then_some(&static_alpha),
+        clear_of,
         settings,
         progress,
     )?;
@@ -312,6 +349,7 @@ pub fn bake_source(
         energy: lead.energy.clone(),
         iterations: lead.iterations,
         converged: lead.converged,
+        motion: motion_report,
     };
     let timings = Timings {
         load: t_load,
@@ -337,6 +375,7 @@ pub fn bake_source(
     Ok(TiledBake {
         baked,
         alpha,
+        motion,
         paths,
         tiling,
     })
@@ -346,6 +385,8 @@ pub fn bake_source(
 pub struct TiledBake {
     pub baked: Baked,
     pub alpha: AlphaSpill,
+    /// Every frame's moving-object mask (1 moving), when the detector ran.
+    pub motion: Option<AlphaSpill>,
     pub paths: Vec<PathBuf>,
     pub tiling: TilingReport,
 }
@@ -451,6 +492,7 @@ fn pick_strokes(
     alpha: &AlphaSpill,
     angles: &[f64],
     static_alpha: Option<&Array2<f32>>,
+    clear_of: Option<(&AlphaSpill, usize)>,
     settings: &ExtractSettings,
     progress: &dyn Progress,
 ) -> Result<Vec<strokes::Stroke>, ExtractError> {
@@ -466,7 +508,12 @@ fn pick_strokes(
     let per_frame: Vec<Vec<_>> = (0..alpha.frames)
         .into_par_iter()
         .map(|f| {
-            let a = strokes::sanitized(&alpha.frame(f)?);
+            let mut a = strokes::sanitized(&alpha.frame(f)?);
+            // No stroke from a moving object (docs/math.md §19), as in the whole bake.
+            if let Some((spill, radius)) = clear_of {
+                let mask = spill.frame(f)?.mapv(|v| v > 0.5);
+                crate::bake::motion::clear(&mut a, &mask, radius);
+            }
             let clean = match static_alpha {
                 Some(m) => strokes::without_static(&a, m),
                 None => a,

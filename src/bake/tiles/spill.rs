@@ -87,10 +87,18 @@ fn io_at(path: &Path) -> impl Fn(io::Error) -> SpillError + '_ {
     }
 }
 
-/// Scratch bytes of a clip's tiles: every region of every frame, RGB f32, and α.
-pub fn bytes_needed(tiles: &[Tile], frames: usize, width: usize, height: usize) -> u64 {
+/// Scratch bytes of a clip's tiles: every region of every frame, RGB f32, α, and the
+/// moving-object masks when `motion` (docs/math.md §19).
+pub fn bytes_needed(
+    tiles: &[Tile],
+    frames: usize,
+    width: usize,
+    height: usize,
+    motion: bool,
+) -> u64 {
     let regions: u64 = tiles.iter().map(|t| t.region.area() as u64).sum();
-    (regions * 12 + (width * height) as u64 * 4) * frames as u64
+    let planes = if motion { 2 } else { 1 };
+    (regions * 12 + (width * height) as u64 * 4 * planes) * frames as u64
 }
 
 /// Every tile's file, written frame after frame.
@@ -168,7 +176,8 @@ pub fn read_tile(path: &Path, region: Rect, frames: usize) -> Result<Vec<Array3<
     Ok(out)
 }
 
-/// Every frame's α over the whole frame, filled tile by tile, read frame by frame.
+/// Every frame's α (or another plane of one f32 a pixel: the motion masks) over the whole
+/// frame, filled tile by tile, read frame by frame.
 pub struct AlphaSpill {
     path: PathBuf,
     file: File,
@@ -180,13 +189,15 @@ pub struct AlphaSpill {
 }
 
 impl AlphaSpill {
+    /// A plane named `name` (its scratch file is `name.f32`).
     pub fn new(
         scratch: std::sync::Arc<Scratch>,
+        name: &str,
         width: usize,
         height: usize,
         frames: usize,
     ) -> Result<AlphaSpill, SpillError> {
-        let path = scratch.file("alpha.f32");
+        let path = scratch.file(&format!("{name}.f32"));
         let file = File::options()
             .read(true)
             .write(true)
@@ -265,7 +276,7 @@ mod tests {
             writer.push(f).unwrap();
         }
         let paths = writer.finish().unwrap();
-        let alpha = AlphaSpill::new(scratch.clone(), w, h, k).unwrap();
+        let alpha = AlphaSpill::new(scratch.clone(), "alpha", w, h, k).unwrap();
         for (t, p) in tiles.iter().zip(&paths) {
             let got = read_tile(p, t.region, k).unwrap();
             assert!(!p.exists());

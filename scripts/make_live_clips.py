@@ -1,0 +1,130 @@
+#!/usr/bin/env python3
+"""Rain drawn over live footage (moving cars) with its ground truth: the development set
+for extraction on scenes that move (docs/math.md §19, docs/live-footage.md).
+
+    python scripts/make_live_clips.py CLEAN_DIR OUT_DIR
+
+CLEAN_DIR is a folder of consecutive frames of a fixed camera without rain, with things
+that move (8-bit sRGB PNGs, e.g. 120 frames of a traffic camera). For each clip below,
+OUT_DIR/<clip>/ gets the rainy frames and OUT_DIR/truth/<clip>/ the truth:
+alpha_NNNN.png (16-bit, α = value/65535), moving_NNNN.png (8-bit, 255 where the clean
+frame differs from the clean footage's temporal median: a moving object), clean_NNNN.png
+(the clean frame itself) and truth.json.
+
+The rain is made by scripts/make_sample_data.py's generator (OpenCV streaks, fixed seeds),
+at this footage's size, and composited in linear light by docs/math.md §1's model,
+I = (1 − α) B_k + α C, over each clean frame B_k; nothing of rainbake is used.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import make_sample_data as msd  # noqa: E402
+
+# A pixel moves when its clean frame differs from the clean median by more than this many
+# 8-bit code values in some channel (the footage's noise and compression stay below it).
+MOVING_CODES = 12
+
+# (name, first frame index into CLEAN_DIR's sorted frames, frame count, rain)
+CLIPS = [
+    (
+        "live-light",
+        24,
+        20,
+        replace(msd.LIGHT, name="live-light", seed=7101, fresh_streaks=60, length=(30.0, 110.0)),
+    ),
+    (
+        "live-heavy",
+        40,
+        20,
+        replace(
+            msd.HEAVY,
+            name="live-heavy",
+            seed=7102,
+            persistent_drops=400,
+            fresh_streaks=260,
+            length=(45.0, 110.0),
+        ),
+    ),
+    (
+        "live-short",
+        28,
+        10,
+        replace(msd.LIGHT, name="live-short", seed=7103, fresh_streaks=120, length=(30.0, 90.0)),
+    ),
+]
+
+
+def read_srgb8(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise SystemExit(f"{path}: not an image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def main() -> None:
+    if len(sys.argv) != 3:
+        raise SystemExit(__doc__)
+    clean_dir, out = Path(sys.argv[1]), Path(sys.argv[2])
+    names = sorted(p for p in clean_dir.iterdir() if p.suffix.lower() == ".png")
+    if len(names) < 8:
+        raise SystemExit(f"{clean_dir}: fewer than 8 PNG frames")
+    stack8 = np.stack([read_srgb8(p) for p in names])
+    median8 = np.median(stack8.astype(np.float64), axis=0)
+    h, w = stack8.shape[1:3]
+    msd.WIDTH, msd.HEIGHT = w, h
+    summary = []
+    for name, first, count, rain in CLIPS:
+        if first + count > len(names):
+            raise SystemExit(f"{clean_dir}: {name} needs frames {first}..{first + count - 1}")
+        p = replace(rain, frames=count)
+        alphas = msd.make_alphas(p)
+        C = np.round(np.array(p.rain_color) * 65535.0) / 65535.0
+        clip_dir, truth_dir = out / name, out / "truth" / name
+        msd.clear_dir(clip_dir, "*.png")
+        msd.clear_dir(truth_dir, "*")
+        moving_share = []
+        for k, a in enumerate(alphas):
+            b8 = stack8[first + k]
+            lin = msd.srgb_to_linear(b8 / 255.0)
+            rainy = (1.0 - a[..., None]) * lin + a[..., None] * C
+            frame8 = np.clip(np.round(msd.linear_to_srgb(rainy) * 255.0), 0, 255).astype(np.uint8)
+            diff = np.abs(b8.astype(np.float64) - median8).max(axis=-1)
+            moving = (diff > MOVING_CODES).astype(np.uint8)
+            moving = cv2.morphologyEx(moving, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+            moving_share.append(float(moving.mean()))
+            n = k + 1
+            msd.write_png(clip_dir / f"frame_{n:04d}.png", frame8)
+            msd.write_png(truth_dir / f"alpha_{n:04d}.png", np.round(a * 65535.0).astype(np.uint16))
+            msd.write_png(truth_dir / f"moving_{n:04d}.png", moving * 255)
+            msd.write_png(truth_dir / f"clean_{n:04d}.png", b8)
+        cover = float(np.mean([(a > msd.COVER_EPS).mean() for a in alphas]))
+        truth = {
+            "clean_frames": [names[first + k].name for k in range(count)],
+            "rain_color": [float(c) for c in C],
+            "direction_deg": p.direction_deg,
+            "frames": count,
+            "width": w,
+            "height": h,
+            "alpha_coverage_mean": round(cover, 4),
+            "moving_share_mean": round(float(np.mean(moving_share)), 4),
+            "moving_rule": f"max channel |clean - median of all clean frames| > {MOVING_CODES} "
+            "8-bit codes, opened by 3x3",
+            "seed": p.seed,
+        }
+        msd.write_json(truth_dir / "truth.json", truth)
+        summary.append(f"{name}: {count} frames, rain on {cover:.1%} of pixels, "
+                       f"moving {np.mean(moving_share):.1%}")
+    print("\n".join(summary))
+
+
+if __name__ == "__main__":
+    main()
