@@ -110,8 +110,11 @@ def score(clip: Path, truth: Path, motion: bool, work: Path) -> dict:
     rmse_s = (err_static / max(n_static, 1)) ** 0.5
     rmse_m = (err_moving / max(n_moving, 1)) ** 0.5
     report = json.loads((out / "report.json").read_text())
+    truth_json = json.loads((truth / "truth.json").read_text())
     return {
         "clip": clip.name,
+        "rain_coverage": truth_json.get("alpha_coverage_mean"),
+        "moving_share": truth_json.get("moving_share_mean"),
         "detector": "on" if motion else "off (--no-motion)",
         "frames": len(frames),
         "alpha_rmse_static": rmse_s,
@@ -138,6 +141,11 @@ def main() -> None:
                 rows.append(r)
                 print(json.dumps(r))
     if write:
+        import os
+        import platform
+        model = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo")
+                      if l.startswith("model name")), platform.processor())
+        load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
         lines = [
             "# Extraction on live footage: moving objects are not rain",
             "",
@@ -149,7 +157,16 @@ def main() -> None:
             "static model). \"Moving\" pixels are the truth's: where the clean frame differs "
             "from the clean footage's temporal median by more than 12 8-bit codes. A stroke "
             "is \"from a moving object\" when its source position lies within 4 px of a "
-            "moving pixel of its frame.",
+            "moving pixel of its frame. The derained gain is each `--derained` frame's PSNR "
+            "against its clean frame minus the rainy frame's (linear light).",
+            "",
+            f"Machine: {model}, {os.cpu_count()} cores; load average after the run {load} "
+            "(seconds are wall time of one `extract`, with other work running).",
+            "",
+            "| clip | frames | rain on (mean) | moving (mean) |",
+            "|---|---:|---:|---:|",
+            *[f"| {r['clip']} | {r['frames']} | {100 * (r['rain_coverage'] or 0):.1f}% | "
+              f"{100 * (r['moving_share'] or 0):.1f}% |" for r in rows if r["detector"] == "on"],
             "",
             "| clip | detector | α RMSE static | α RMSE moving | ratio | moving marked | "
             "static marked | strokes (from moving) | derained gain mean / worst (dB) | seconds |",

@@ -15,6 +15,8 @@
 //! 3. its opened component is covered, on at least [`MIN_OVERLAP`] of its area, by the
 //!    opened changes of one of the frames within [`PERSIST_FRAMES`] of k (grown by L/2 for
 //!    the object's motion): a chance cluster of dense rain does not persist;
+//! 4. and fewer than [`RAIN_LIKE`] of its pixels are explained as rain by §1's model over
+//!    S⁰ with the rain colour C⁰: a sheet of overlapping streaks is;
 //!
 //! and the mask is the kept components grown by a margin of L/2 + 1 px for the object's
 //! soft or blurred edges. What the solve does with the mask is in `solve/mod.rs`.
@@ -34,9 +36,14 @@ pub const MIN_THRESHOLD: f32 = 0.01;
 pub const SIZES: [usize; 7] = [5, 7, 9, 11, 13, 15, 17];
 /// The changed area is "flat" past size s when opening by s + 2 keeps this share of it.
 pub const FLAT: f64 = 0.8;
+/// A component most of whose pixels (this share) §1's model explains as rain over S⁰ is
+/// rain, not an object ([`detect`]).
+pub const RAIN_LIKE: f64 = 0.9;
+/// ... allowing α down to −this (heavy rain biases S⁰ up along the rain colour's line).
+pub const RAIN_BELOW: f32 = 0.25;
 /// Under a moving object, a pixel neither background candidate explains to within this
 /// many τ is not rain ([`local_background`]).
-pub const UNEXPLAINED: f32 = 5.0;
+pub const UNEXPLAINED: f32 = 3.0;
 /// At most this many frames (evenly spread) measure the granulometry.
 pub const GRANULOMETRY_FRAMES: usize = 6;
 /// A component persists when the opened changes of one of the frames this near it ...
@@ -258,7 +265,12 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
 }
 
 /// The moving pixels of every frame at `scale` (the module's steps 1–3 and the margin).
-pub fn detect(frames: &[Array3<f32>], median: &Array3<f32>, scale: MotionScale) -> Motion {
+pub fn detect(
+    frames: &[Array3<f32>],
+    median: &Array3<f32>,
+    color: [f32; 3],
+    scale: MotionScale,
+) -> Motion {
     let l = scale.size_px;
     let opened: Vec<Array2<f32>> = frames
         .par_iter()
@@ -296,8 +308,26 @@ pub fn detect(frames: &[Array3<f32>], median: &Array3<f32>, scale: MotionScale) 
                     *b = (*b).max(*o);
                 }
             }
+            // ... and is not rain: a sheet of overlapping streaks changes every pixel along
+            // the rain colour's line through S⁰ (§1's model; a little below S⁰ too, where
+            // heavy rain has biased the median), an object does not.
+            let mut rainlike = vec![0usize; count as usize + 1];
+            Zip::indexed(&labels).for_each(|(y, x), &c| {
+                if c > 0 {
+                    let f = &frames[i];
+                    let pixel = [f[[y, x, 0]], f[[y, x, 1]], f[[y, x, 2]]];
+                    let s0 = [median[[y, x, 0]], median[[y, x, 1]], median[[y, x, 2]]];
+                    if explain_from(pixel, s0, color, RAIN_BELOW).0 <= scale.threshold {
+                        rainlike[c as usize] += 1;
+                    }
+                }
+            });
             let keep: Vec<bool> = (0..=count as usize)
-                .map(|c| c > 0 && best[c] as f64 >= MIN_OVERLAP * area[c] as f64)
+                .map(|c| {
+                    c > 0
+                        && best[c] as f64 >= MIN_OVERLAP * area[c] as f64
+                        && (rainlike[c] as f64) < RAIN_LIKE * area[c] as f64
+                })
                 .collect();
             let kept = labels.mapv(|c| if keep[c as usize] { 1.0 } else { 0.0 });
             let margin = l / 2 + 1;
@@ -367,8 +397,8 @@ pub fn static_frames(
 /// Each pixel takes the candidate B by which §1's model, I = (1 − α) B + α C with α in
 /// [0, 1], explains it better, or, where both explain it to within `tolerance`, the one
 /// that needs less rain: so the scene beside an object, inside the mask's margin, keeps S.
-/// Where neither explains it to within [`UNEXPLAINED`] × `tolerance`, no rain can make
-/// that colour there, and the pixel is its own background (α 0). Elsewhere the result is S.
+/// Where neither explains it to within [`UNEXPLAINED`] × `tolerance`, no rain can make that
+/// colour there, and the pixel is its own background (α 0). Elsewhere the result is S.
 #[allow(clippy::too_many_arguments)]
 pub fn local_background(
     frame: &Array3<f32>,
@@ -443,13 +473,18 @@ pub fn local_background(
 /// How well I = (1 − α) B + α C, α in [0, 1], explains `pixel`: the largest channel's
 /// residual at the best α, and that α.
 fn explain(pixel: [f32; 3], b: [f32; 3], c: [f32; 3]) -> (f32, f32) {
+    explain_from(pixel, b, c, 0.0)
+}
+
+/// [`explain`] with α allowed down to −`below`.
+fn explain_from(pixel: [f32; 3], b: [f32; 3], c: [f32; 3], below: f32) -> (f32, f32) {
     let (mut num, mut den) = (0.0f32, 0.0f32);
     for ch in 0..3 {
         num += (pixel[ch] - b[ch]) * (c[ch] - b[ch]);
         den += (c[ch] - b[ch]) * (c[ch] - b[ch]);
     }
     let a = if den > 0.0 {
-        (num / den).clamp(0.0, 1.0)
+        (num / den).clamp(-below, 1.0)
     } else {
         0.0
     };
@@ -512,7 +547,7 @@ mod tests {
         let (frames, _) = clip(false);
         let median = crate::bake::median::temporal_median(&frames);
         let s = scale(&frames, &median);
-        let m = detect(&frames, &median, s);
+        let m = detect(&frames, &median, [0.6; 3], s);
         assert!(
             !m.any(),
             "one-frame streaks 1 px wide were marked as moving"
@@ -524,7 +559,7 @@ mod tests {
         let (frames, truth) = clip(true);
         let median = crate::bake::median::temporal_median(&frames);
         let s = scale(&frames, &median);
-        let m = detect(&frames, &median, s);
+        let m = detect(&frames, &median, [0.6; 3], s);
         for (k, (mask, t)) in m.masks.iter().zip(&truth).enumerate() {
             let covered = Zip::from(mask)
                 .and(t)

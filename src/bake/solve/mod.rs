@@ -533,13 +533,31 @@ fn solve_with(
 
     // Step 1: initialisation.
     let median = temporal_median(frames);
+    let i_max = match follow {
+        Some(f) => f.i_max,
+        None => frames
+            .par_iter()
+            .map(|f| f.iter().copied().fold(0.0f32, f32::max))
+            .reduce(|| 0.0, f32::max),
+    };
     // Moving objects (docs/math.md §19): found against S⁰, then the static solve runs on
     // frames whose moving pixels hold their static samples' median.
     let found = settings.motion.then(|| {
         let scale = follow
             .and_then(|f| f.schedule.motion)
             .unwrap_or_else(|| motion::scale(frames, &median));
-        motion::detect(frames, &median, scale)
+        // The rain colour that tells a sheet of rain from an object: C⁰ of these frames.
+        let c0 = match follow {
+            Some(f) => f.schedule.initial_colors[0],
+            None => initial_color(
+                frames,
+                &median,
+                settings.init_color_threshold,
+                settings.init_color_percentile,
+            )
+            .unwrap_or([i_max; 3]),
+        };
+        motion::detect(frames, &median, c0, scale)
     });
     let moving = found.as_ref().is_some_and(Motion::any);
     let still;
@@ -550,13 +568,6 @@ fn solve_with(
         (frames, &still[..], median)
     } else {
         (frames, frames, median)
-    };
-    let i_max = match follow {
-        Some(f) => f.i_max,
-        None => frames
-            .par_iter()
-            .map(|f| f.iter().copied().fold(0.0f32, f32::max))
-            .reduce(|| 0.0, f32::max),
     };
     let colors = match follow {
         Some(f) => f.schedule.initial_colors.clone(),
