@@ -142,7 +142,28 @@ fn derained_frames_of_a_moving_scene_beat_the_rainy_ones_frame_by_frame() {
         worst > 0.0,
         "a derained frame is further from its clean frame than the rainy one"
     );
-    // Measured: mean 10.2 dB, worst +1.2 dB, where the car's edges leak into α (moving
-    // objects are not yet told from rain).
-    assert!(mean >= 8.0, "mean gain {mean:.2} dB");
+    let (mean_static, _) = {
+        let off = tmp.path().join("off");
+        std::fs::create_dir_all(&off).unwrap();
+        let out = extract_derained(&clip, &off, &["--no-motion"]);
+        let gains: Vec<f64> = clean
+            .iter()
+            .enumerate()
+            .map(|(k, (s, rainy))| {
+                let d = read(&out.join(format!("derained_frame_{:04}.png", k + 1)));
+                psnr(&d, s) - psnr(rainy, s)
+            })
+            .collect();
+        mean_and_worst(&gains)
+    };
+    println!("--no-motion: mean gain {mean_static:.2} dB");
+    assert!(
+        mean > mean_static + 6.0,
+        "{mean:.2} dB with the detector, {mean_static:.2} without"
+    );
+    // Measured: mean 23.8 dB, worst +13.1 dB with the moving-object detector (docs/math.md
+    // §19); with `--no-motion` (the paper's static model) mean 10.2 dB, worst +1.2 dB,
+    // where the car's edges leak into α.
+    assert!(mean >= 18.0, "mean gain {mean:.2} dB");
+    assert!(worst >= 8.0, "worst gain {worst:.2} dB");
 }
