@@ -210,11 +210,16 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
     // the static pixels' noise while they are at least a quarter of the pixel-frames), and
     // from the frames' space, neighbouring pixels' steps (too high on texture; 0, and so
     // not used, where compression has flattened the footage).
+    let (h, w, _) = median.dim();
     let mut sample: Vec<f32> = frames
         .par_iter()
         .flat_map_iter(|f| {
-            let d = difference(f, median);
-            d.iter().step_by(7).copied().collect::<Vec<_>>()
+            (0..h * w).step_by(7).map(move |i| {
+                let (y, x) = (i / w, i % w);
+                (0..3)
+                    .map(|c| (f[[y, x, c]] - median[[y, x, c]]).abs())
+                    .fold(0.0f32, f32::max)
+            })
         })
         .collect();
     let mut steps: Vec<f32> = frames
@@ -243,21 +248,32 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
     // L: the granulometry of the changed pixels over a few frames, counted in pieces (rain
     // makes many small pieces, objects few large ones, so the count falls steeply until s
     // passes the widest streak, and is flat after, however large the objects are).
+    // Sizes in turn, stopping once the count is flat; each frame's erosion by s + 2 is its
+    // erosion by s eroded by a 3 × 3 square.
     let n = frames.len().clamp(1, GRANULOMETRY_FRAMES);
-    let picked: Vec<usize> = (0..n).map(|i| i * frames.len() / n).collect();
-    let pieces: Vec<f64> = SIZES
-        .par_iter()
-        .map(|&s| {
-            picked
-                .iter()
-                .map(|&k| corners(&open(&changed(&frames[k], median, threshold), s)) as f64)
-                .sum()
+    let mut eroded: Vec<Array2<f32>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let c = changed(&frames[i * frames.len() / n], median, threshold);
+            erode(&c, SIZES[0] / 2, SIZES[0] / 2)
         })
         .collect();
+    let mut pieces = Vec::with_capacity(SIZES.len());
     let mut size_px = *SIZES.last().expect("sizes");
-    for i in 0..SIZES.len() - 1 {
-        if pieces[i] == 0.0 || pieces[i + 1] >= FLAT * pieces[i] {
-            size_px = SIZES[i];
+    for (i, &s) in SIZES.iter().enumerate() {
+        if i > 0 {
+            let step = (s - SIZES[i - 1]) / 2;
+            eroded
+                .par_iter_mut()
+                .for_each(|e| *e = erode(e, step, step));
+        }
+        let count: f64 = eroded
+            .par_iter()
+            .map(|e| corners(&dilate(e, s / 2, s / 2)) as f64)
+            .sum();
+        pieces.push(count);
+        if i > 0 && (pieces[i - 1] == 0.0 || count >= FLAT * pieces[i - 1]) {
+            size_px = SIZES[i - 1];
             break;
         }
     }
@@ -277,6 +293,18 @@ pub fn detect(
         .map(|f| open(&changed(f, median, scale.threshold), l))
         .collect();
     let k = frames.len();
+    if opened.iter().all(|o| o.iter().all(|&v| v == 0.0)) {
+        let (h, w, _) = median.dim();
+        return Motion {
+            masks: vec![Array2::from_elem((h, w), false); k],
+            scale,
+        };
+    }
+    // Each frame's wide pixels grown by L/2, for its neighbours' persistence test.
+    let grown: Vec<Option<Array2<f32>>> = opened
+        .par_iter()
+        .map(|o| o.iter().any(|&v| v > 0.0).then(|| dilate(o, l / 2, l / 2)))
+        .collect();
     let masks = (0..k)
         .into_par_iter()
         .map(|i| {
@@ -293,13 +321,12 @@ pub fn detect(
             let mut best = vec![0usize; count as usize + 1];
             let lo = i.saturating_sub(PERSIST_FRAMES);
             let hi = (i + PERSIST_FRAMES).min(k - 1);
-            for (j, o) in opened.iter().enumerate().take(hi + 1).skip(lo) {
-                if j == i {
+            for (j, near) in grown.iter().enumerate().take(hi + 1).skip(lo) {
+                let Some(near) = near.as_ref().filter(|_| j != i) else {
                     continue;
-                }
-                let near = dilate(o, l / 2, l / 2);
+                };
                 let mut overlap = vec![0usize; count as usize + 1];
-                Zip::from(&labels).and(&near).for_each(|&c, &n| {
+                Zip::from(&labels).and(near).for_each(|&c, &n| {
                     if n > 0.5 {
                         overlap[c as usize] += 1;
                     }

@@ -540,24 +540,35 @@ fn solve_with(
             .map(|f| f.iter().copied().fold(0.0f32, f32::max))
             .reduce(|| 0.0, f32::max),
     };
-    // Moving objects (docs/math.md §19): found against S⁰, then the static solve runs on
-    // frames whose moving pixels hold their static samples' median.
+    // C⁰ (docs/math.md §1, step 1) of these frames and this median.
+    let initial = |frames: &[Array3<f32>], median: &Array3<f32>| -> Vec<[f32; 3]> {
+        if let Some(f) = follow {
+            return f.schedule.initial_colors.clone();
+        }
+        let c0 = initial_color(
+            frames,
+            median,
+            settings.init_color_threshold,
+            settings.init_color_percentile,
+        )
+        .unwrap_or_else(|| {
+            progress.note(
+                "solve: no pixels clearly brighter than the median background; \
+                 the initial rain colour is the clip's brightest value",
+            );
+            [i_max; 3]
+        });
+        vec![c0; frames.len()]
+    };
+    let mut colors = initial(frames, &median);
+    // Moving objects (docs/math.md §19), found against S⁰ (C⁰ tells a sheet of rain from an
+    // object); then the static solve runs on frames whose moving pixels hold their static
+    // samples' median, from that median and its C⁰.
     let found = settings.motion.then(|| {
         let scale = follow
             .and_then(|f| f.schedule.motion)
             .unwrap_or_else(|| motion::scale(frames, &median));
-        // The rain colour that tells a sheet of rain from an object: C⁰ of these frames.
-        let c0 = match follow {
-            Some(f) => f.schedule.initial_colors[0],
-            None => initial_color(
-                frames,
-                &median,
-                settings.init_color_threshold,
-                settings.init_color_percentile,
-            )
-            .unwrap_or([i_max; 3]),
-        };
-        motion::detect(frames, &median, c0, scale)
+        motion::detect(frames, &median, colors[0], scale)
     });
     let moving = found.as_ref().is_some_and(Motion::any);
     let still;
@@ -565,28 +576,10 @@ fn solve_with(
         let m = found.as_ref().expect("found");
         still = motion::static_frames(frames, m, &median);
         let median = temporal_median(&still);
+        colors = initial(&still, &median);
         (frames, &still[..], median)
     } else {
         (frames, frames, median)
-    };
-    let colors = match follow {
-        Some(f) => f.schedule.initial_colors.clone(),
-        None => {
-            let c0 = initial_color(
-                frames,
-                &median,
-                settings.init_color_threshold,
-                settings.init_color_percentile,
-            )
-            .unwrap_or_else(|| {
-                progress.note(
-                    "solve: no pixels clearly brighter than the median background; \
-                     the initial rain colour is the clip's brightest value",
-                );
-                [i_max; 3]
-            });
-            vec![c0; frames.len()]
-        }
     };
     let quiet = crate::progress::NoProgress;
     let chosen = noise::choose_prior(
