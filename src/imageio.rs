@@ -207,10 +207,12 @@ pub fn read_rgb(
     limits: DecodeLimits,
 ) -> Result<Array3<f32>, ImageIoError> {
     let (img, format) = decode_limited(path, limits)?;
-    let rgb = img.to_rgb32f();
-    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-    let mut data = rgb.into_raw();
     let decode = encoding == Encoding::Linear && !is_linear_format(format);
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if let Some(data) = integer_samples(&img, decode) {
+        return Ok(Array3::from_shape_vec((h, w, 3), data).expect("shape from decoder"));
+    }
+    let mut data = img.to_rgb32f().into_raw();
     let mut bad = 0usize;
     for v in data.iter_mut() {
         if !v.is_finite() {
@@ -226,6 +228,61 @@ pub fn read_rgb(
         });
     }
     Ok(Array3::from_shape_vec((h, w, 3), data).expect("shape from decoder"))
+}
+
+/// An 8- or 16-bit image's RGB samples as [`read_rgb`] defines them, through a table of
+/// every code value (None for float images). The table holds exactly what `to_rgb32f` and
+/// [`srgb_to_linear`] give for each code, so the result is the same bits as converting
+/// sample by sample, without a `powf` per sample.
+fn integer_samples(img: &image::DynamicImage, decode: bool) -> Option<Vec<f32>> {
+    use image::DynamicImage as D;
+    match img {
+        D::ImageRgb8(_) | D::ImageRgba8(_) | D::ImageLuma8(_) | D::ImageLumaA8(_) => {
+            let lut = code_table(decode, false);
+            Some(
+                img.to_rgb8()
+                    .as_raw()
+                    .iter()
+                    .map(|&v| lut[v as usize])
+                    .collect(),
+            )
+        }
+        D::ImageRgb16(_) | D::ImageRgba16(_) | D::ImageLuma16(_) | D::ImageLumaA16(_) => {
+            let lut = code_table(decode, true);
+            Some(
+                img.to_rgb16()
+                    .as_raw()
+                    .iter()
+                    .map(|&v| lut[v as usize])
+                    .collect(),
+            )
+        }
+        _ => None,
+    }
+}
+
+/// The f32 sample of every 8-bit (or 16-bit, `wide`) code, decoded to linear light when
+/// `decode`: built once per process from a ramp image through the same conversions.
+fn code_table(decode: bool, wide: bool) -> &'static [f32] {
+    use std::sync::OnceLock;
+    static TABLES: [OnceLock<Vec<f32>>; 4] = [const { OnceLock::new() }; 4];
+    TABLES[usize::from(decode) + 2 * usize::from(wide)].get_or_init(|| {
+        let ramp = if wide {
+            image::DynamicImage::ImageRgb16(image::ImageBuffer::from_fn(65536, 1, |x, _| {
+                image::Rgb([x as u16; 3])
+            }))
+        } else {
+            image::DynamicImage::ImageRgb8(image::ImageBuffer::from_fn(256, 1, |x, _| {
+                image::Rgb([x as u8; 3])
+            }))
+        };
+        ramp.to_rgb32f()
+            .as_raw()
+            .iter()
+            .step_by(3)
+            .map(|&v| if decode { srgb_to_linear(v) } else { v })
+            .collect()
+    })
 }
 
 /// Reads a single-channel image (luma of whatever is stored) as f32 `(h, w)`, values
@@ -343,5 +400,36 @@ pub fn write_rgb_auto(path: &Path, rgb: &Array3<f32>) -> Result<(), ImageIoError
         write_exr_rgb(path, rgb)
     } else {
         write_png_srgb16(path, rgb)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The code tables give, for every 8- and 16-bit code, the bits of the sample-by-sample
+    /// conversion (`to_rgb32f`, then the sRGB curve) they replace.
+    #[test]
+    fn code_tables_match_per_sample_conversion() {
+        for wide in [false, true] {
+            let n: u32 = if wide { 65536 } else { 256 };
+            for decode in [false, true] {
+                let table = code_table(decode, wide);
+                assert_eq!(table.len(), n as usize);
+                for code in 0..n {
+                    let v = if wide {
+                        code as f32 / 65535.0
+                    } else {
+                        code as f32 / 255.0
+                    };
+                    let want = if decode { srgb_to_linear(v) } else { v };
+                    assert_eq!(
+                        table[code as usize].to_bits(),
+                        want.to_bits(),
+                        "code {code}"
+                    );
+                }
+            }
+        }
     }
 }

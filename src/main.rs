@@ -14,6 +14,7 @@ use rainbake::commands::{self, Failure};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    keep_heap();
     let result = match Cli::parse().command {
         Command::Extract(a) => extract(a),
         Command::Inspect(a) => inspect(a),
@@ -213,4 +214,18 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
         done.seconds
     )?;
     Ok(())
+}
+
+/// The solve allocates and frees frame-sized buffers at every step; glibc's defaults give
+/// those of more than a few MB back to the kernel on free (mmap, trimming), and every reuse
+/// then faults its pages in again (a tenth of an extract's time was page faults). Served
+/// from the heap and kept there, a freed buffer is reused as it is. Buffers above 64 MiB
+/// still go to mmap, and the heap returns its top to the kernel beyond 512 MiB free.
+fn keep_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
 }

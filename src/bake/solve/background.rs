@@ -3,7 +3,7 @@
 //! background (docs/math.md §9), S as the minimiser of the data term's L1 form.
 
 use super::samples::{samples2, samples3};
-use super::stats::weighted_median;
+use super::stats::{pack_vote, weighted_median_packed};
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -51,14 +51,16 @@ pub fn background_step_with(
         .enumerate()
         .for_each(|(y, (wrow, rrow))| {
             for (k, img) in imgs.iter().enumerate() {
-                let c = colors[k];
-                for x in 0..w {
-                    let i = y * w + x;
-                    let a = alphas[k][i] as f64;
+                let c = colors[k].map(f64::from);
+                let arow = &alphas[k][y * w..(y + 1) * w];
+                let irow = img[3 * y * w..3 * (y + 1) * w].as_chunks::<3>().0;
+                for (((wx, rx), &a), px) in wrow.iter_mut().zip(rrow.iter_mut()).zip(arow).zip(irow)
+                {
+                    let a = a as f64;
                     let om = 1.0 - a;
-                    wrow[x] += om * om;
+                    *wx += om * om;
                     for j in 0..3 {
-                        rrow[x][j] += om * (img[3 * i + j] as f64 - a * c[j] as f64);
+                        rx[j] += om * (px[j] as f64 - a * c[j]);
                     }
                 }
             }
@@ -163,19 +165,22 @@ fn screened_poisson_cg(
             break;
         }
         let step = rz / pap;
+        // The updates of x and r, z = M⁻¹r, and the sums r·r and r·z in one pass: each sum
+        // keeps the order (and the -0.0 start) of `dot`, so its value; the two chains of
+        // additions run side by side. z and r·z are only used when the loop goes on.
+        let (mut rr, mut rz_new) = (-0.0f64, -0.0f64);
         for i in 0..n {
             x[i] += step * p[i];
             r[i] -= step * ap[i];
+            z[i] = r[i] * inv_diag[i];
+            rr += r[i] * r[i];
+            rz_new += r[i] * z[i];
         }
         it += 1;
-        rnorm = dot(&r, &r).sqrt();
+        rnorm = rr.sqrt();
         if rnorm <= tol * bnorm {
             break;
         }
-        for i in 0..n {
-            z[i] = r[i] * inv_diag[i];
-        }
-        let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
         for i in 0..n {
@@ -208,19 +213,27 @@ pub fn robust_background(
     let mut out = vec![0.0f32; w * h * 3];
     out.par_chunks_mut(3 * 256).enumerate().for_each_init(
         || Vec::with_capacity(frames.len()),
-        |votes: &mut Vec<(f32, f32)>, (c, chunk)| {
+        |votes: &mut Vec<u64>, (c, chunk)| {
             for (o, px) in chunk.chunks_mut(3).enumerate() {
                 let i = c * 256 + o;
                 for j in 0..3 {
+                    // weighted_median's votes, packed for an integer sort (the same
+                    // median: stats::weighted_median_packed), their weights summed in
+                    // the same order.
                     votes.clear();
+                    let mut total = 0.0f64;
+                    let mut equal = true;
                     for (k, img) in imgs.iter().enumerate() {
                         let a = alphas[k][i];
                         if a < ROBUST_ALPHA_MAX {
                             let derained = (img[3 * i + j] - a * colors[k][j]) / (1.0 - a);
-                            votes.push((derained, 1.0 - a));
+                            let wt = 1.0 - a;
+                            total += wt as f64;
+                            equal &= wt == 1.0;
+                            votes.push(pack_vote(derained, wt));
                         }
                     }
-                    px[j] = weighted_median(votes).unwrap_or(fb[3 * i + j]);
+                    px[j] = weighted_median_packed(votes, total, equal).unwrap_or(fb[3 * i + j]);
                 }
             }
         },

@@ -289,7 +289,7 @@ pub(super) struct EnergyParts {
 /// Frames whose sums one task forms side by side: each frame's sum keeps its own order
 /// (so its value), and the frames' independent additions overlap in the pipeline instead
 /// of waiting on one chain of f64 additions.
-const FRAME_GROUP: usize = 4;
+const FRAME_GROUP: usize = 5;
 
 impl EnergyParts {
     /// Every sum, for the state `inputs`.
@@ -398,6 +398,7 @@ impl FrameGroup<'_> {
     /// `alpha_sums` (the others are left 0).
     fn sums(&self, n: usize, data: bool, alpha_sums: bool) -> Vec<FrameSums> {
         match self.imgs.len() {
+            5 => self.sums_n::<5>(n, data, alpha_sums).to_vec(),
             4 => self.sums_n::<4>(n, data, alpha_sums).to_vec(),
             3 => self.sums_n::<3>(n, data, alpha_sums).to_vec(),
             2 => self.sums_n::<2>(n, data, alpha_sums).to_vec(),
@@ -417,16 +418,34 @@ impl FrameGroup<'_> {
         if data {
             // docs/math.md §1, eq. 1, data term, summed pixel by pixel and channel by
             // channel in f64 for each frame.
+            // The squared residuals of a block of pixels are formed first, frame by frame
+            // (four pixels at a time with AVX2), then added to each frame's sum in pixel
+            // and channel order: the same products and the same chain of additions per
+            // frame as summing them one by one, with the frames' chains side by side.
+            const BLOCK: usize = 256;
+            let simd = residual_simd();
             let mut acc = [0.0f64; G];
-            for i in 0..n {
-                let s = [bg[3 * i] as f64, bg[3 * i + 1] as f64, bg[3 * i + 2] as f64];
-                for g in 0..G {
-                    let ai = a[g][i] as f64;
-                    for j in 0..3 {
-                        let r = img[g][3 * i + j] as f64 - (1.0 - ai) * s[j] - ai * c[g][j];
-                        acc[g] += r * r;
+            let mut sq = vec![0.0f64; G * 3 * BLOCK];
+            let mut i0 = 0;
+            while i0 < n {
+                let m = BLOCK.min(n - i0);
+                for (g, out) in sq.chunks_exact_mut(3 * BLOCK).enumerate() {
+                    squared_residuals(
+                        &img[g][3 * i0..3 * (i0 + m)],
+                        &a[g][i0..i0 + m],
+                        &bg[3 * i0..3 * (i0 + m)],
+                        c[g],
+                        &mut out[..3 * m],
+                        simd,
+                    );
+                }
+                let rows: [&[f64]; G] = std::array::from_fn(|g| &sq[g * 3 * BLOCK..][..3 * m]);
+                for q in 0..3 * m {
+                    for g in 0..G {
+                        acc[g] += rows[g][q];
                     }
                 }
+                i0 += m;
             }
             for g in 0..G {
                 out[g].data = acc[g];
@@ -452,6 +471,86 @@ impl FrameGroup<'_> {
         }
         out
     }
+}
+
+/// Whether [`squared_residuals`] may take its AVX2 path on this processor.
+fn residual_simd() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out[3p + j] = r²` with `r = I_j − (1 − α_p) S_j − α_p C_j` in f64 for the pixels p of
+/// one frame's block (docs/math.md §1, eq. 1, data term), `simd` where AVX2 was detected:
+/// both paths do the same f64 operations on each sample, so they give the same bits.
+fn squared_residuals(img: &[f32], a: &[f32], bg: &[f32], c: [f64; 3], out: &mut [f64], simd: bool) {
+    let m = a.len();
+    let mut p = 0;
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: `simd` is only true where AVX2 was detected (residual_simd).
+        p = unsafe { squared_residuals_avx2(img, a, bg, c, out) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = simd;
+    for p in p..m {
+        let ai = a[p] as f64;
+        for j in 0..3 {
+            let s = bg[3 * p + j] as f64;
+            let r = img[3 * p + j] as f64 - (1.0 - ai) * s - ai * c[j];
+            out[3 * p + j] = r * r;
+        }
+    }
+}
+
+/// The AVX2 form of [`squared_residuals`]' loop, four pixels (twelve samples, three
+/// vectors) at a time; returns the pixels done.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn squared_residuals_avx2(
+    img: &[f32],
+    a: &[f32],
+    bg: &[f32],
+    c: [f64; 3],
+    out: &mut [f64],
+) -> usize {
+    use std::arch::x86_64::*;
+    let m = a.len();
+    assert!(img.len() >= 3 * m && bg.len() >= 3 * m && out.len() >= 3 * m);
+    // Samples 4v..4v + 4 of four pixels: their channels and their pixels' α.
+    let cv = [
+        _mm256_setr_pd(c[0], c[1], c[2], c[0]),
+        _mm256_setr_pd(c[1], c[2], c[0], c[1]),
+        _mm256_setr_pd(c[2], c[0], c[1], c[2]),
+    ];
+    let one = _mm256_set1_pd(1.0);
+    let mut p = 0;
+    while p + 4 <= m {
+        // SAFETY: pixels p..p + 4 are inside all four slices (asserted above).
+        unsafe {
+            let av = _mm256_cvtps_pd(_mm_loadu_ps(a.as_ptr().add(p)));
+            let al = [
+                _mm256_permute4x64_pd::<0b01_00_00_00>(av),
+                _mm256_permute4x64_pd::<0b10_10_01_01>(av),
+                _mm256_permute4x64_pd::<0b11_11_11_10>(av),
+            ];
+            for v in 0..3 {
+                let q = 3 * p + 4 * v;
+                let iv = _mm256_cvtps_pd(_mm_loadu_ps(img.as_ptr().add(q)));
+                let sv = _mm256_cvtps_pd(_mm_loadu_ps(bg.as_ptr().add(q)));
+                let keep = _mm256_mul_pd(_mm256_sub_pd(one, al[v]), sv);
+                let r = _mm256_sub_pd(_mm256_sub_pd(iv, keep), _mm256_mul_pd(al[v], cv[v]));
+                _mm256_storeu_pd(out.as_mut_ptr().add(q), _mm256_mul_pd(r, r));
+            }
+        }
+        p += 4;
+    }
+    p
 }
 
 /// Σ ν_i α_i per frame of a group, in f64 (ν_i as the prior stores it, f32).
@@ -487,4 +586,36 @@ fn gradient_sq(bg: &[f32], w: usize, h: usize) -> f64 {
         }
     }
     grad
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 squared residuals are the scalar loop's bits, over blocks with a scalar
+    /// tail (n not a multiple of four).
+    #[test]
+    fn simd_residuals_match_scalar_bit_for_bit() {
+        if !residual_simd() {
+            return;
+        }
+        let n = 23;
+        let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
+        let img: Vec<f32> = (0..3 * n).map(|i| val(1, i)).collect();
+        let bg: Vec<f32> = (0..3 * n).map(|i| val(2, i)).collect();
+        let a: Vec<f32> = (0..n).map(|i| val(3, i)).collect();
+        let c = [0.81f32, 0.87, 0.93].map(f64::from);
+        let mut want = vec![0.0f64; 3 * n];
+        let mut got = vec![0.0f64; 3 * n];
+        squared_residuals(&img, &a, &bg, c, &mut want, false);
+        squared_residuals(&img, &a, &bg, c, &mut got, true);
+        for (g, w) in got.iter().zip(&want) {
+            assert_eq!(g.to_bits(), w.to_bits());
+        }
+        // And the scalar loop is the data term's formula.
+        let i = 5;
+        let r =
+            img[3 * i + 1] as f64 - (1.0 - a[i] as f64) * bg[3 * i + 1] as f64 - a[i] as f64 * c[1];
+        assert_eq!(want[3 * i + 1], r * r);
+    }
 }

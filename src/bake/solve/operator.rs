@@ -86,20 +86,55 @@ impl DirectionalDifference {
             off[n] = ty * w as isize + tx;
             wt[n] = c as f32;
         }
+        // Each row's sum is one chain of f64 additions; ROWS rows' chains run side by side
+        // (each in its own order, so its value is unchanged) and are added to the total in
+        // row order. The squares themselves are formed first, a row at a time, in a loop
+        // free of the chain (so it vectorises).
+        const ROWS: usize = 4;
+        let len = x1 - x0;
+        if len == 0 || y1 <= y0 {
+            return 0.0;
+        }
+        let mut sq = vec![0.0f64; ROWS * len];
         let mut acc = 0.0f64;
-        for y in y0..y1 {
-            let base = (y * w) as isize;
-            let row = |o: isize| {
-                let start = (base + o + x0 as isize) as usize;
-                &alpha[start..start + (x1 - x0)]
-            };
-            let (r0, r1, r2, r3) = (row(off[0]), row(off[1]), row(off[2]), row(off[3]));
-            let mut racc = 0.0f64;
-            for (((&p0, &p1), &p2), &p3) in r0.iter().zip(r1).zip(r2).zip(r3) {
-                let g = wt[0] * p0 + wt[1] * p1 + wt[2] * p2 + wt[3] * p3;
-                racc += (g * g) as f64;
+        let mut y = y0;
+        while y < y1 {
+            let rows = ROWS.min(y1 - y);
+            for (r, out) in sq.chunks_exact_mut(len).take(rows).enumerate() {
+                let base = ((y + r) * w) as isize;
+                let row = |o: isize| {
+                    let start = (base + o + x0 as isize) as usize;
+                    &alpha[start..start + len]
+                };
+                let (r0, r1, r2, r3) = (row(off[0]), row(off[1]), row(off[2]), row(off[3]));
+                for ((((o, &p0), &p1), &p2), &p3) in out.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3)
+                {
+                    let g = wt[0] * p0 + wt[1] * p1 + wt[2] * p2 + wt[3] * p3;
+                    *o = (g * g) as f64;
+                }
             }
-            acc += racc;
+            let mut racc = [0.0f64; ROWS];
+            if rows == ROWS {
+                let (s0, rest) = sq.split_at(len);
+                let (s1, rest) = rest.split_at(len);
+                let (s2, s3) = rest.split_at(len);
+                for x in 0..len {
+                    racc[0] += s0[x];
+                    racc[1] += s1[x];
+                    racc[2] += s2[x];
+                    racc[3] += s3[x];
+                }
+            } else {
+                for (r, a) in racc.iter_mut().enumerate().take(rows) {
+                    for &v in &sq[r * len..(r + 1) * len] {
+                        *a += v;
+                    }
+                }
+            }
+            for a in racc.iter().take(rows) {
+                acc += a;
+            }
+            y += rows;
         }
         acc
     }

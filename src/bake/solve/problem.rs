@@ -1,7 +1,7 @@
 //! One frame's α-step problem (docs/math.md §1, step 2), and the seam its solvers plug into
 //! ([`AlphaSolver`]: projected SOR in `psor.rs`, argmin's L-BFGS in `lbfgs.rs`).
 
-use super::energy::Objective;
+use super::energy::{Objective, Prior};
 use super::operator::DirectionalDifference;
 use super::samples::samples3;
 use ndarray::Array3;
@@ -65,16 +65,33 @@ impl AlphaProblem {
         let (h, w, _) = frame.dim();
         let img = samples3(frame);
         let bg = samples3(background);
-        let mut b = vec![0.0f32; w * h];
-        for (i, bi_out) in b.iter_mut().enumerate() {
+        let n = w * h;
+        // b_i before the prior, pixel by pixel over the interleaved samples.
+        let dot = |im: &[f32; 3], s: &[f32; 3]| {
             let mut bi = 0.0f32;
             for j in 0..3 {
-                let s = bg[3 * i + j];
-                bi += (color[j] - s) * (img[3 * i + j] - s);
+                bi += (color[j] - s[j]) * (im[j] - s[j]);
             }
-            // The sparsity prior ν_i α_i is linear in α: it shifts b by ν_i/2.
-            *bi_out = bi - 0.5 * objective.prior.at(i);
-        }
+            bi
+        };
+        let pixels = img[..3 * n]
+            .as_chunks::<3>()
+            .0
+            .iter()
+            .zip(bg[..3 * n].as_chunks::<3>().0);
+        // The sparsity prior ν_i α_i is linear in α: it shifts b by ν_i/2. One loop per
+        // kind of prior, so the per-pixel loop has no branch on it (the same operations as
+        // `bi - 0.5 * prior.at(i)` for each).
+        let b: Vec<f32> = match &objective.prior {
+            Prior::PerPixel(m) => pixels
+                .zip(&m[..n])
+                .map(|((im, s), &nu)| dot(im, s) - 0.5 * nu)
+                .collect(),
+            p => {
+                let nu = p.at(0);
+                pixels.map(|(im, s)| dot(im, s) - 0.5 * nu).collect()
+            }
+        };
         AlphaProblem {
             width: w,
             height: h,

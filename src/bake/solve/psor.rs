@@ -36,6 +36,10 @@ impl AlphaProblem {
     /// (reversed on odd sweeps, a symmetric ordering), which removes the pixel-to-pixel
     /// dependency chain of lexicographic Gauss–Seidel. Every update is still an exact (or
     /// over-relaxed, ω < 2) coordinate minimisation projected onto [0, 1], so q never rises.
+    ///
+    /// The four colour passes run as one wavefront down the frame ([`Self::sweep`]), which
+    /// updates every pixel from exactly the values the passes one after another would
+    /// give it, in one pass over the memory instead of four.
     pub fn solve_psor(
         &self,
         alpha: &mut [f32],
@@ -43,19 +47,10 @@ impl AlphaProblem {
         tolerance: f64,
         omega: f64,
     ) -> (u32, f64) {
-        const ORDER: [(usize, usize); 4] = [(0, 0), (1, 0), (0, 1), (1, 1)];
         let mut last = 0.0f64;
         let mut done = 0;
         for sweep in 0..max_sweeps {
-            let mut change = 0.0f64;
-            for n in 0..4 {
-                let (cx, cy) = if sweep % 2 == 0 {
-                    ORDER[n]
-                } else {
-                    ORDER[3 - n]
-                };
-                change = change.max(self.sweep_colour(alpha, cx, cy, omega));
-            }
+            let change = self.sweep(alpha, sweep % 2 == 1, omega);
             done = sweep + 1;
             last = change;
             if change <= tolerance {
@@ -65,19 +60,65 @@ impl AlphaProblem {
         (done, last)
     }
 
-    /// One projected over-relaxed update of every pixel of colour (cx, cy).
-    fn sweep_colour(&self, alpha: &mut [f32], cx: usize, cy: usize, omega: f64) -> f64 {
+    /// One sweep: the colours (0, 0), (1, 0), (0, 1), (1, 1) in turn, or in reverse when
+    /// `reversed`; returns the largest change.
+    ///
+    /// A row's pixels depend only on the rows above and below, so the passes of the row
+    /// parity that goes first (even rows, or odd ones when reversed: both of their
+    /// colours, in the sweep's order) and of the other parity interleave: a row of the
+    /// second parity is updated as soon as the first-parity rows on either side of it are,
+    /// and before the first-parity row below those (which reads it as the separate passes
+    /// would: not yet updated in this sweep).
+    fn sweep(&self, alpha: &mut [f32], reversed: bool, omega: f64) -> f64 {
+        let h = self.height;
+        let (first, xs) = if reversed { (1, [1, 0]) } else { (0, [0, 1]) };
+        let consts = self.row_constants(omega);
+        let mut change = 0.0f64;
+        let mut row = |alpha: &mut [f32], y: usize| {
+            for cx in xs {
+                change = change.max(self.sweep_row(alpha, cx, y, omega, &consts));
+            }
+        };
+        for q in (first..h).step_by(2) {
+            row(alpha, q);
+            if q >= 1 {
+                row(alpha, q - 1);
+            }
+        }
+        // The last row of the second parity, when no first-parity row follows it.
+        if h >= 1 && (h - 1) % 2 != first {
+            row(alpha, h - 1);
+        }
+        change
+    }
+
+    /// μ·stencil in f32 for the interior kernel (row-major over the 3×3 neighbourhood),
+    /// ω in f32, and whether the AVX2 kernel may run.
+    fn row_constants(&self, omega: f64) -> RowConstants {
+        let st = self.op.stencil;
+        let mut sf = [0.0f32; 9];
+        for (n, v) in sf.iter_mut().enumerate() {
+            *v = (self.mu * st[n / 3][n % 3]) as f32;
+        }
+        RowConstants {
+            sf,
+            omega: omega as f32,
+            simd: simd_enabled(),
+        }
+    }
+
+    /// One projected over-relaxed update of the pixels of row y with x ≡ cx (mod 2).
+    fn sweep_row(
+        &self,
+        alpha: &mut [f32],
+        cx: usize,
+        y: usize,
+        omega: f64,
+        k: &RowConstants,
+    ) -> f64 {
         let (w, h) = (self.width, self.height);
         let (wi, hi) = (w as isize, h as isize);
         let mu = self.mu;
-        let st = self.op.stencil;
-        // μ·stencil in f32 for the interior kernel, row-major over the 3×3 neighbourhood.
-        let mut sf = [0.0f32; 9];
-        for (n, v) in sf.iter_mut().enumerate() {
-            *v = (mu * st[n / 3][n % 3]) as f32;
-        }
-        let omega_f = omega as f32;
-        let simd = simd_enabled();
         let mut change = 0.0f64;
         let border = |alpha: &mut [f32], x: usize, y: usize| -> f64 {
             let i = y * w + x;
@@ -91,41 +132,46 @@ impl AlphaProblem {
             alpha[i] = (old + omega * (star - old)).clamp(0.0, 1.0) as f32;
             (alpha[i] as f64 - old).abs()
         };
-        for y in (cy..h).step_by(2) {
-            if y == 0 || y + 1 >= h || w < 3 {
-                for x in (cx..w).step_by(2) {
-                    change = change.max(border(alpha, x, y));
-                }
-                continue;
+        if y == 0 || y + 1 >= h || w < 3 {
+            for x in (cx..w).step_by(2) {
+                change = change.max(border(alpha, x, y));
             }
-            {
-                let (before, rest) = alpha.split_at_mut(y * w);
-                let (cur, after) = rest.split_at_mut(w);
-                let prev = &before[(y - 1) * w..];
-                let next = &after[..w];
-                let diag = &self.diag[y * w..(y + 1) * w];
-                let b = &self.b[y * w..(y + 1) * w];
-                let row = InteriorRow {
-                    prev,
-                    cur,
-                    next,
-                    diag,
-                    b,
-                    sf,
-                    omega: omega_f,
-                };
-                let row_change = row.update(if cx == 1 { 1 } else { 2 }, simd);
-                change = change.max(row_change as f64);
-            }
-            if cx == 0 {
-                change = change.max(border(alpha, 0, y));
-            }
-            if (w - 1) % 2 == cx {
-                change = change.max(border(alpha, w - 1, y));
-            }
+            return change;
+        }
+        {
+            let (before, rest) = alpha.split_at_mut(y * w);
+            let (cur, after) = rest.split_at_mut(w);
+            let prev = &before[(y - 1) * w..];
+            let next = &after[..w];
+            let diag = &self.diag[y * w..(y + 1) * w];
+            let b = &self.b[y * w..(y + 1) * w];
+            let row = InteriorRow {
+                prev,
+                cur,
+                next,
+                diag,
+                b,
+                sf: k.sf,
+                omega: k.omega,
+            };
+            let row_change = row.update(if cx == 1 { 1 } else { 2 }, k.simd);
+            change = change.max(row_change as f64);
+        }
+        if cx == 0 {
+            change = change.max(border(alpha, 0, y));
+        }
+        if (w - 1) % 2 == cx {
+            change = change.max(border(alpha, w - 1, y));
         }
         change
     }
+}
+
+/// What every row of a sweep shares ([`AlphaProblem::row_constants`]).
+struct RowConstants {
+    sf: [f32; 9],
+    omega: f32,
+    simd: bool,
 }
 
 /// One interior row of a PSOR colour pass (`y` neither the first nor the last row): the
@@ -268,6 +314,45 @@ impl InteriorRow<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The wavefront sweep gives the bits of the four colour passes run one after another
+    /// (the order the sweep stands for), on odd and even sizes, forwards and reversed.
+    #[test]
+    fn wavefront_matches_colour_passes() {
+        let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
+        for (w, h) in [(37, 29), (40, 30), (5, 2), (3, 1), (1, 4), (64, 3)] {
+            let n = w * h;
+            let p = AlphaProblem {
+                width: w,
+                height: h,
+                diag: std::sync::Arc::new((0..n).map(|i| 0.01 + val(5, i) * 0.3).collect()),
+                b: (0..n).map(|i| val(6, i) * 0.4 - 0.1).collect(),
+                mu: 0.25,
+                op: super::super::operator::DirectionalDifference::new([-0.2, 0.98]),
+                held: None,
+            };
+            let start: Vec<f32> = (0..n).map(|i| val(7, i)).collect();
+            let omega = 1.5;
+            let k = p.row_constants(omega);
+            for reversed in [false, true] {
+                let mut want = start.clone();
+                let order = [(0, 0), (1, 0), (0, 1), (1, 1)];
+                let mut c_want = 0.0f64;
+                for m in 0..4 {
+                    let (cx, cy) = if reversed { order[3 - m] } else { order[m] };
+                    for y in (cy..h).step_by(2) {
+                        c_want = c_want.max(p.sweep_row(&mut want, cx, y, omega, &k));
+                    }
+                }
+                let mut got = start.clone();
+                let c_got = p.sweep(&mut got, reversed, omega);
+                assert_eq!(c_got.to_bits(), c_want.to_bits(), "{w}×{h}");
+                for (g, x) in got.iter().zip(&want) {
+                    assert_eq!(g.to_bits(), x.to_bits(), "{w}×{h}");
+                }
+            }
+        }
+    }
 
     /// The AVX2 row update gives the scalar loop's bits (values, changes), on rows long
     /// enough for several vector blocks and a scalar tail, from both colours' starts.

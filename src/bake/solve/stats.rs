@@ -76,3 +76,112 @@ pub fn weighted_median(votes: &mut [(f32, f32)]) -> Option<f32> {
     }
     votes.last().map(|v| v.0)
 }
+
+/// A vote of [`weighted_median`] packed for sorting: the value's total order
+/// (`f32::total_cmp`) in the high 32 bits, the weight's bits in the low ones, so that
+/// sorting the integers sorts the votes by value.
+#[inline]
+pub(super) fn pack_vote(value: f32, weight: f32) -> u64 {
+    ((order_key(value) as u64) << 32) | weight.to_bits() as u64
+}
+
+/// `f32::total_cmp`'s order as an unsigned integer (its own inverse up to the sign flip:
+/// see [`from_order_key`]).
+#[inline]
+fn order_key(v: f32) -> u32 {
+    let b = v.to_bits();
+    (b ^ ((((b as i32) >> 31) as u32) >> 1)) ^ 0x8000_0000
+}
+
+#[inline]
+fn from_order_key(k: u32) -> f32 {
+    let t = k ^ 0x8000_0000;
+    f32::from_bits(t ^ ((((t as i32) >> 31) as u32) >> 1))
+}
+
+/// [`weighted_median`] of votes packed by [`pack_vote`], with `total` their weights' sum in
+/// f64: the same value, since every order of the votes by value gives it (ties in value
+/// return that value whichever of them crosses half the weight, and the f64 running sums of
+/// up to a few thousand f32 weights are exact). When `equal` (every weight 1) it is the
+/// plain median, found by selection instead of a sort.
+pub(super) fn weighted_median_packed(votes: &mut [u64], total: f64, equal: bool) -> Option<f32> {
+    if total.is_nan() || total <= 0.0 {
+        return None;
+    }
+    let value = |v: u64| from_order_key((v >> 32) as u32);
+    let weight = |v: u64| f32::from_bits(v as u32);
+    if equal {
+        // Weights 1: the running sum reaches half at the middle vote, exactly at the lower
+        // middle one when the count is even (a tie: the midpoint of the middle two).
+        let n = votes.len();
+        let mid = n / 2;
+        let (lower, upper, _) = votes.select_nth_unstable(mid);
+        let upper = value(*upper);
+        if n % 2 == 1 {
+            return Some(upper);
+        }
+        let below = lower.iter().copied().max().map(value)?;
+        return Some(0.5 * (below + upper));
+    }
+    votes.sort_unstable();
+    let half = 0.5 * total;
+    let mut acc = 0.0f64;
+    for (n, &v) in votes.iter().enumerate() {
+        acc += weight(v) as f64;
+        if acc >= half {
+            let tie = acc - half <= 1e-9 * total;
+            return Some(match votes[n + 1..].iter().find(|&&p| weight(p) > 0.0) {
+                Some(&next) if tie => 0.5 * (value(v) + value(next)),
+                _ => value(v),
+            });
+        }
+    }
+    votes.last().map(|&v| value(v))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The packed form gives weighted_median's bits: random votes with repeated values,
+    /// equal and unequal weights, odd and even counts, negative values.
+    #[test]
+    fn packed_median_matches_weighted_median() {
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        for case in 0..2000 {
+            let n = 1 + (next() % 24) as usize;
+            let equal = case % 3 == 0;
+            let votes: Vec<(f32, f32)> = (0..n)
+                .map(|_| {
+                    let v = (next() % 9) as f32 * 0.25 - 0.5;
+                    let w = if equal {
+                        1.0
+                    } else {
+                        0.1 + (next() % 90) as f32 / 100.0
+                    };
+                    (v, w)
+                })
+                .collect();
+            let want = weighted_median(&mut votes.clone());
+            let mut packed: Vec<u64> = votes.iter().map(|&(v, w)| pack_vote(v, w)).collect();
+            let total: f64 = votes.iter().map(|v| v.1 as f64).sum();
+            let got = weighted_median_packed(&mut packed, total, equal);
+            assert_eq!(
+                got.map(f32::to_bits),
+                want.map(f32::to_bits),
+                "case {case}: {votes:?}"
+            );
+        }
+        assert_eq!(
+            from_order_key(order_key(-0.0)).to_bits(),
+            (-0.0f32).to_bits()
+        );
+        assert!(order_key(-1.0) < order_key(-0.0) && order_key(-0.0) < order_key(0.0));
+    }
+}
