@@ -2,6 +2,7 @@
 //! step 1). Rain is sparse in time at any one pixel, so the median of a pixel's K samples
 //! is the background wherever rain covers fewer than half of the frames.
 
+use crate::bake::sorting::{LANES, Network, from_order_key, order_key};
 use ndarray::{Array3, ArrayView3, Axis};
 use rayon::prelude::*;
 
@@ -41,6 +42,7 @@ pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
     let k = frames.len();
     let views: Vec<ArrayView3<f32>> = frames.iter().map(|f| f.view()).collect();
     let mut out = Array3::<f32>::zeros((h, w, c));
+    let net = Network::new(k);
     out.axis_iter_mut(Axis(0))
         .into_par_iter()
         .enumerate()
@@ -53,7 +55,34 @@ pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
                     .iter()
                     .map(|v| (*v).index_axis_move(Axis(0), y).to_slice())
                     .collect();
-                for x in 0..w {
+                let mut x0 = 0;
+                if let (Some(net), Some(rows), Some(out)) = (&net, &rows, row.as_slice_mut()) {
+                    // Eight samples of the row at a time, sorted side by side (the same
+                    // values as the selection below: bake::sorting).
+                    let len = w * c;
+                    let mut keys = vec![[0u32; LANES]; k];
+                    let mut q = 0;
+                    while q + LANES <= len {
+                        for (key, r) in keys.iter_mut().zip(rows) {
+                            for l in 0..LANES {
+                                key[l] = order_key(r[q + l]);
+                            }
+                        }
+                        net.sort(&mut keys);
+                        for l in 0..LANES {
+                            let upper = from_order_key(keys[k / 2][l]);
+                            out[q + l] = if k % 2 == 1 {
+                                upper
+                            } else {
+                                (from_order_key(keys[k / 2 - 1][l]) + upper) / 2.0
+                            };
+                        }
+                        q += LANES;
+                    }
+                    x0 = q / c;
+                    // The samples of pixel x0 before q are done; redo that pixel whole.
+                }
+                for x in x0..w {
                     for ch in 0..c {
                         buf.clear();
                         match &rows {

@@ -14,6 +14,7 @@ pub mod derain;
 pub mod direction;
 pub mod median;
 pub mod solve;
+pub mod sorting;
 pub mod strokes;
 pub mod tiles;
 pub mod transfer;

@@ -74,3 +74,75 @@ pub(super) fn fused<S>(
             }
         });
 }
+
+/// [`fused`] with the output written over the image it reads (`data`, `h` rows of
+/// `row_len` samples): `first(state, row, dst)` makes a first-pass row from the image row
+/// `row`. A band overwrites only its own rows, each after its last read (output row y is
+/// written once the first pass has read rows up to y + r, and never reads below them
+/// again); the r rows beyond each end of a band, which the next band overwrites, are copied
+/// before any band starts. Same rows in the same order as [`fused`], so the same bits.
+pub(super) fn fused_in_place<S>(
+    h: usize,
+    row_len: usize,
+    r: usize,
+    data: &mut [f32],
+    init: impl Fn() -> S + Sync,
+    first: impl Fn(&mut S, &[f32], &mut [f32]) + Sync,
+    second: impl Fn(&mut S, usize, &Ring, &mut [f32]) + Sync,
+) {
+    if h == 0 || row_len == 0 {
+        return;
+    }
+    let bands = (4 * rayon::current_num_threads()).clamp(1, h);
+    let band = h.div_ceil(bands);
+    // Per band: the first row above it that it reads, those rows, and the rows below it.
+    let halos: Vec<(usize, Vec<f32>, Vec<f32>)> = (0..h.div_ceil(band))
+        .map(|b| {
+            let y0 = b * band;
+            let y1 = (y0 + band).min(h);
+            let t0 = y0.saturating_sub(r);
+            let b1 = (y1 + r).min(h);
+            (
+                t0,
+                data[t0 * row_len..y0 * row_len].to_vec(),
+                data[y1 * row_len..b1 * row_len].to_vec(),
+            )
+        })
+        .collect();
+    data.par_chunks_mut(band * row_len)
+        .zip(halos.par_iter())
+        .enumerate()
+        .for_each(|(b, (mine, (t0, top, bottom)))| {
+            let mut state = init();
+            let slots = 2 * r + 1;
+            let mut ring = Ring {
+                rows: vec![0.0; slots * row_len],
+                row_len,
+                slots,
+            };
+            let y0 = b * band;
+            let y1 = y0 + mine.len() / row_len;
+            let mut next = y0.saturating_sub(r);
+            for y in y0..y1 {
+                let want = (y + r + 1).min(h);
+                while next < want {
+                    let s = next % slots;
+                    let src = if next < y0 {
+                        &top[(next - t0) * row_len..][..row_len]
+                    } else if next >= y1 {
+                        &bottom[(next - y1) * row_len..][..row_len]
+                    } else {
+                        &mine[(next - y0) * row_len..][..row_len]
+                    };
+                    first(
+                        &mut state,
+                        src,
+                        &mut ring.rows[s * row_len..(s + 1) * row_len],
+                    );
+                    next += 1;
+                }
+                let o = (y - y0) * row_len;
+                second(&mut state, y, &ring, &mut mine[o..o + row_len]);
+            }
+        });
+}

@@ -93,17 +93,34 @@ impl Accumulator for f64 {
 
 dispatch! {
     /// `dst[i] = Σ_j weights[j] · taps[j][i]`, summed in `T` from j = 0 up and rounded to
-    /// f32 once; eight samples at a time, their sums kept in registers across the taps.
+    /// f32 once; thirty-two samples at a time (then eight), their sums kept in registers across the taps.
     fn weighted_sum / weighted_sum_baseline<T: Accumulator>(
         dst: &mut [f32],
         taps: &[&[f32]],
         weights: &[T]
     ) {
         const LANES: usize = 8;
+        // Four vectors of sums at a time: each sum is a chain of additions across the
+        // taps, so one vector alone would wait on the adder's latency at every tap.
+        const BLOCK: usize = 4 * LANES;
         let n = dst.len();
+        let blocks = n - n % BLOCK;
+        for (b, out) in dst[..blocks].chunks_exact_mut(BLOCK).enumerate() {
+            let i = b * BLOCK;
+            let mut acc = [T::ZERO; BLOCK];
+            for (tap, &k) in taps.iter().zip(weights) {
+                let src = &tap[i..i + BLOCK];
+                for l in 0..BLOCK {
+                    acc[l] = acc[l].add_product(k, src[l]);
+                }
+            }
+            for l in 0..BLOCK {
+                out[l] = acc[l].to_f32();
+            }
+        }
         let full = n - n % LANES;
-        for (b, out) in dst[..full].chunks_exact_mut(LANES).enumerate() {
-            let i = b * LANES;
+        for (b, out) in dst[blocks..full].chunks_exact_mut(LANES).enumerate() {
+            let i = blocks + b * LANES;
             let mut acc = [T::ZERO; LANES];
             for (tap, &k) in taps.iter().zip(weights) {
                 let src = &tap[i..i + LANES];
@@ -261,6 +278,33 @@ pub fn convolve_xy<T: Accumulator>(
     Array3::from_shape_vec((h, w, c), out).expect("same shape")
 }
 
+/// [`convolve_xy`] written over `image` itself (`bands.rs`: each band's rows replaced
+/// once read), without an output image: the same result, bit for bit.
+pub fn convolve_xy_in_place<T: Accumulator>(
+    image: &mut Array3<f32>,
+    weights: &[T],
+    border: Border,
+) {
+    assert!(weights.len() % 2 == 1, "a kernel has an odd number of taps");
+    let (h, w, c) = image.dim();
+    let row_len = w * c;
+    if image.as_slice().is_none() {
+        *image = image.as_standard_layout().to_owned();
+    }
+    let data = image.as_slice_mut().expect("standard layout");
+    let zeros = vec![0.0f32; row_len];
+    let pad = (weights.len() / 2) * c;
+    super::bands::fused_in_place(
+        h,
+        row_len,
+        weights.len() / 2,
+        data,
+        || vec![0.0f32; row_len + 2 * pad],
+        |padded, row, dst| horizontal_row(row, c, weights, border, padded, dst),
+        |_, y, ring, dst| vertical_row(y, h, weights, border, |p| ring.row(p), &zeros, dst),
+    );
+}
+
 /// Gaussian blur of a 2-D image along y only: σ in pixels, radius [`radius`] = ⌈3σ⌉,
 /// weights [`kernel`] summed in f64, taps outside read by `border`. σ ≤ 0 or not finite
 /// returns a copy.
@@ -371,6 +415,27 @@ mod tests {
         let x32 = convolve_axis(img, &k32, Axis(0), Border::Replicate);
         for (p, q) in x64.iter().zip(x32.iter()) {
             assert!((p - q).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn in_place_matches_two_passes_bit_for_bit() {
+        let k: Vec<f32> = kernel(1.5, 5).iter().map(|&w| w as f32).collect();
+        for (h, w) in [(37, 23), (3, 4), (1, 9), (64, 1)] {
+            let img = Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                ((y * 131 + x * 17 + c * 7) % 29) as f32 / 7.0
+            });
+            for border in [Border::Replicate, Border::Reflect101, Border::Zero] {
+                let two = convolve_axis(
+                    convolve_axis(img.view(), &k, Axis(1), border).view(),
+                    &k,
+                    Axis(0),
+                    border,
+                );
+                let mut got = img.clone();
+                convolve_xy_in_place(&mut got, &k, border);
+                assert_eq!(got, two, "{h}×{w} {border:?}");
+            }
         }
     }
 

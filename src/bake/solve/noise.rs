@@ -19,6 +19,7 @@
 use super::energy::Prior;
 use super::samples::samples3;
 use super::stats::inverse_normal_cdf;
+use crate::bake::sorting::{LANES, Network, from_order_key, order_key};
 use crate::progress::Progress;
 use ndarray::Array3;
 use rayon::prelude::*;
@@ -130,32 +131,68 @@ pub fn sparsity_weights_with(
     let gap_scale = expected_normal_gap(imgs.len(), gap_rank) as f32;
     // Both estimates per pixel: [bottom gap, spread below the median].
     let mut both = vec![[0.0f32; 2]; n];
+    // Pixel i's samples projected on C − S, less the median's projection.
+    let sample = |img: &[f32], i: usize, centre: f32| {
+        (0..3)
+            .map(|j| (color[j] - bg[3 * i + j]) * img[3 * i + j])
+            .sum::<f32>()
+            - centre
+    };
+    let centre_of = |i: usize| -> f32 {
+        (0..3)
+            .map(|j| (color[j] - bg[3 * i + j]) * bg[3 * i + j])
+            .sum()
+    };
+    // Both estimates from one pixel's samples, sorted ascending.
+    let estimates = |sorted: &[f32]| {
+        let gap = (sorted[gap_rank] - sorted[0]) / gap_scale;
+        // The samples below the median are sorted[..below], ascending; the median of
+        // their distances to it is the one at rank below/2 counted from the top.
+        let below = sorted.partition_point(|&b| b < 0.0);
+        let spread = if below == 0 {
+            0.0
+        } else {
+            -1.4826 * sorted[below - 1 - below / 2]
+        };
+        [gap, spread]
+    };
+    let net = Network::new(imgs.len());
     both.par_chunks_mut(1024).enumerate().for_each_init(
-        || Vec::with_capacity(imgs.len()),
-        |buf: &mut Vec<f32>, (c, chunk)| {
-            for (o, v) in chunk.iter_mut().enumerate() {
+        || {
+            (
+                Vec::with_capacity(imgs.len()),
+                vec![[0u32; LANES]; imgs.len()],
+            )
+        },
+        |(buf, keys): &mut (Vec<f32>, Vec<[u32; LANES]>), (c, chunk)| {
+            let mut o0 = 0;
+            if let Some(net) = &net {
+                // Eight pixels at a time, their samples sorted side by side (the same
+                // sorted values as sort_unstable_by(total_cmp): bake::sorting).
+                while o0 + LANES <= chunk.len() {
+                    let i0 = c * 1024 + o0;
+                    let centres: [f32; LANES] = std::array::from_fn(|l| centre_of(i0 + l));
+                    for (key, img) in keys.iter_mut().zip(&imgs) {
+                        for l in 0..LANES {
+                            key[l] = order_key(sample(img, i0 + l, centres[l]));
+                        }
+                    }
+                    net.sort(keys);
+                    for l in 0..LANES {
+                        buf.clear();
+                        buf.extend(keys.iter().map(|key| from_order_key(key[l])));
+                        chunk[o0 + l] = estimates(buf);
+                    }
+                    o0 += LANES;
+                }
+            }
+            for (o, v) in chunk.iter_mut().enumerate().skip(o0) {
                 let i = c * 1024 + o;
-                let centre: f32 = (0..3)
-                    .map(|j| (color[j] - bg[3 * i + j]) * bg[3 * i + j])
-                    .sum();
+                let centre = centre_of(i);
                 buf.clear();
-                buf.extend(imgs.iter().map(|img| {
-                    (0..3)
-                        .map(|j| (color[j] - bg[3 * i + j]) * img[3 * i + j])
-                        .sum::<f32>()
-                        - centre
-                }));
+                buf.extend(imgs.iter().map(|img| sample(img, i, centre)));
                 buf.sort_unstable_by(|p, q| p.total_cmp(q));
-                let gap = (buf[gap_rank] - buf[0]) / gap_scale;
-                // The samples below the median are buf[..below], ascending; the median of
-                // their distances to it is the one at rank below/2 counted from the top.
-                let below = buf.partition_point(|&b| b < 0.0);
-                let spread = if below == 0 {
-                    0.0
-                } else {
-                    -1.4826 * buf[below - 1 - below / 2]
-                };
-                *v = [gap, spread];
+                *v = estimates(buf);
             }
         },
     );

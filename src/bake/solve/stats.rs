@@ -1,5 +1,7 @@
 //! General statistics the solver needs: the normal quantile function and a weighted median.
 
+use crate::bake::sorting::{from_order_key, order_key};
+
 /// Φ⁻¹(p) for 0 < p < 1, Acklam's rational approximation (relative error below 1.2e-9).
 pub fn inverse_normal_cdf(p: f64) -> f64 {
     const A: [f64; 6] = [
@@ -83,20 +85,6 @@ pub fn weighted_median(votes: &mut [(f32, f32)]) -> Option<f32> {
 #[inline]
 pub(super) fn pack_vote(value: f32, weight: f32) -> u64 {
     ((order_key(value) as u64) << 32) | weight.to_bits() as u64
-}
-
-/// `f32::total_cmp`'s order as an unsigned integer (its own inverse up to the sign flip:
-/// see [`from_order_key`]).
-#[inline]
-fn order_key(v: f32) -> u32 {
-    let b = v.to_bits();
-    (b ^ ((((b as i32) >> 31) as u32) >> 1)) ^ 0x8000_0000
-}
-
-#[inline]
-fn from_order_key(k: u32) -> f32 {
-    let t = k ^ 0x8000_0000;
-    f32::from_bits(t ^ ((((t as i32) >> 31) as u32) >> 1))
 }
 
 /// [`weighted_median`] of votes packed by [`pack_vote`], with `total` their weights' sum in

@@ -43,7 +43,8 @@ impl Blur {
         if h == 0 || w == 0 {
             return;
         }
-        // Along x then y, fused per band of rows (bit-identical to the two passes).
-        *plate = gaussian::convolve_xy(plate.view(), &self.weights, Border::Replicate);
+        // Along x then y, fused per band of rows and written over the plate (bit-identical
+        // to the two passes).
+        gaussian::convolve_xy_in_place(plate, &self.weights, Border::Replicate);
     }
 }
