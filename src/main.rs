@@ -217,17 +217,18 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
 }
 
 /// The solve allocates and frees frame-sized buffers at every step; glibc's defaults give
-/// those of more than a few MB back to the kernel on free (mmap, trimming), and every reuse
-/// then faults its pages in again (a tenth of an extract's time was page faults). Served
-/// from the heap and kept there, a freed buffer is reused as it is: buffers up to 64 MiB
-/// come from the heap, and it returns its top to the kernel beyond 64 MiB free. The cost is
-/// the free memory held at the peak (measured: peak RSS +14% for a whole extract at 640×480
-/// and 1920×1080, docs/performance.md).
+/// those of more than a few MB back to the kernel on free (mmap, trimming, and the worker
+/// threads' own arenas, whose heaps of at most 64 MiB hold few such buffers), and every
+/// reuse then faults its pages in again (a tenth of an extract's time was page faults).
+/// One arena, buffers up to 64 MiB from its heap, and the heap's top returned to the kernel
+/// only beyond 256 MiB free: a freed buffer is reused as it is (docs/performance.md has the
+/// page faults and peak memory this changes).
 fn keep_heap() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
     unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 1);
         libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 64 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
     }
 }
