@@ -201,18 +201,20 @@ WHY = {
         "the same cure."
     ),
     "vblur": (
-        "rainbake sums each output row's taps in registers, eight samples at a time "
-        "(AVX2-dispatched, the same order per sample as the scalar loop), in f64 as the "
-        "extractor's results are defined: half the lanes per instruction of OpenCV's f32 "
-        "sums. An f32 sum would change the mattes in the last bits, so what is left is the "
-        "lane width."
+        "rainbake sums each output row's taps in registers, thirty-two samples at a time "
+        "(four vectors of sums, so the adder's latency is not paid per tap; AVX2-dispatched, "
+        "the same order per sample as the scalar loop), in f64 as the extractor's results "
+        "are defined: half the lanes per instruction of OpenCV's f32 sums. An f32 sum would "
+        "change the mattes in the last bits, so what is left is the lane width."
     ),
     "plateblur": (
-        "The two passes run fused per band of rows (`gaussian::convolve_xy` over "
-        "`imageops/bands.rs`), in f32 as the shader sums; OpenCV also interleaves the three "
-        "channels in one pass with hand-written SIMD, where rainbake walks the RGB samples "
-        "of a row as one strided line. Closing the gap: channel-interleaved AVX2 loads for "
-        "the horizontal pass."
+        "The two passes run fused per band of rows and written over the plate itself "
+        "(`gaussian::convolve_xy_in_place` over `imageops/bands.rs`: no output image to "
+        "allocate), in f32 as the shader sums, the horizontal pass over the interleaved "
+        "RGB row as one flat line with taps three floats apart, four vectors of sums kept "
+        "in registers across the taps. What is left is the copy the benchmark makes of "
+        "the plate before each call (the pass blurs in place) and OpenCV's hand-written "
+        "SIMD kernels."
     ),
     "fft2": (
         "The row and column passes are rustfft's (SIMD, planned once), and the transposes "
@@ -310,7 +312,7 @@ def main():
         "erode": "`imageops::morphology::erode`",
         "dilate": "`imageops::morphology::dilate`",
         "vblur": "`bake::strokes::vertical_blur` (`imageops::gaussian::vertical_blur`, f64 sums, border reflect-101)",
-        "plateblur": "`runtime::passes::blur::Blur::apply` (`imageops::gaussian::convolve_xy`, the two passes fused per band of rows, f32 sums, border replicate)",
+        "plateblur": "`runtime::passes::blur::Blur::apply` (`imageops::gaussian::convolve_xy_in_place`, the two passes fused per band of rows over the plate itself, f32 sums, border replicate)",
         "label": "`imageops::label::label_components`",
         "fft2": "rustfft rows + transpose + columns, as in `bake::align` / `bake::direction`",
         "rotate": "`imageops::rotation::rotate`",
