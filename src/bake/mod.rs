@@ -15,6 +15,7 @@ pub mod direction;
 pub mod median;
 pub mod motion;
 pub mod solve;
+pub mod sorting;
 pub mod strokes;
 pub mod tiles;
 pub mod transfer;
