@@ -51,12 +51,69 @@ pub const PERSIST_FRAMES: usize = 2;
 /// ... cover at least this share of its area.
 pub const MIN_OVERLAP: f64 = 0.5;
 
-/// The clip-wide scale of the detector: τ and the opening's side L. A tile of a large frame
-/// takes them from the solve it follows (docs/math.md §17).
+/// The clip-wide scale of the detector: τ (on the frames it worked on, see [`find`]) and the
+/// opening's side L in the footage's pixels. A tile of a large frame takes them from the
+/// solve it follows (docs/math.md §17).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MotionScale {
     pub threshold: f32,
     pub size_px: usize,
+}
+
+/// Frames with both sides at least this are searched at half size ([`find`]).
+pub const HALVE_MIN: usize = 96;
+
+/// The moving pixels of every frame (docs/math.md §19), at `fixed` scale or at the clip's
+/// own ([`scale`]). Frames of [`HALVE_MIN`] px or more on both sides are searched as 2 × 2
+/// means, a quarter of the work: objects stay wide, streaks stay thin, and the noise σ
+/// halves with τ. The masks are then brought back to full size, each half-size pixel
+/// marking its four.
+pub fn find(
+    frames: &[Array3<f32>],
+    median: &Array3<f32>,
+    color: [f32; 3],
+    fixed: Option<MotionScale>,
+) -> Motion {
+    let (h, w, _) = median.dim();
+    if h < HALVE_MIN || w < HALVE_MIN {
+        let s = fixed.unwrap_or_else(|| scale(frames, median));
+        return detect(frames, median, color, s);
+    }
+    let small: Vec<Array3<f32>> = frames.par_iter().map(halve).collect();
+    let small_median = halve(median);
+    let s = match fixed {
+        Some(s) => MotionScale {
+            threshold: s.threshold,
+            size_px: (s.size_px / 2).max(1),
+        },
+        None => scale(&small, &small_median),
+    };
+    let found = detect(&small, &small_median, color, s);
+    let masks = found
+        .masks
+        .par_iter()
+        .map(|m| Array2::from_shape_fn((h, w), |(y, x)| m[[y / 2, x / 2]]))
+        .collect();
+    Motion {
+        masks,
+        scale: MotionScale {
+            threshold: s.threshold,
+            size_px: 2 * s.size_px,
+        },
+    }
+}
+
+/// 2 × 2 means (the last row or column alone where a side is odd).
+fn halve(img: &Array3<f32>) -> Array3<f32> {
+    let (h, w, c) = img.dim();
+    let (hs, ws) = (h.div_ceil(2), w.div_ceil(2));
+    Array3::from_shape_fn((hs, ws, c), |(y, x, ch)| {
+        let (y1, x1) = ((2 * y + 1).min(h - 1), (2 * x + 1).min(w - 1));
+        0.25 * (img[[2 * y, 2 * x, ch]]
+            + img[[2 * y, x1, ch]]
+            + img[[y1, 2 * x, ch]]
+            + img[[y1, x1, ch]])
+    })
 }
 
 /// The moving pixels of every frame.

@@ -565,10 +565,12 @@ fn solve_with(
     // object); then the static solve runs on frames whose moving pixels hold their static
     // samples' median, from that median and its C⁰.
     let found = settings.motion.then(|| {
-        let scale = follow
-            .and_then(|f| f.schedule.motion)
-            .unwrap_or_else(|| motion::scale(frames, &median));
-        motion::detect(frames, &median, colors[0], scale)
+        motion::find(
+            frames,
+            &median,
+            colors[0],
+            follow.and_then(|f| f.schedule.motion),
+        )
     });
     let moving = found.as_ref().is_some_and(Motion::any);
     let still;
