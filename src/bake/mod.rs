@@ -368,6 +368,15 @@ pub fn bake_clip(
         converged: solution.converged,
         motion: solution.motion.as_ref().map(motion::Motion::report),
     };
+    if let Some(m) = solved.motion.as_ref().filter(|m| m.too_dense) {
+        let msg = format!(
+            "the rain is too dense to tell moving objects from it (its sheets survive every \
+             opening up to {} px; docs/math.md §19): every pixel was solved as static",
+            m.size_px
+        );
+        progress.note(&msg);
+        notes.push(msg);
+    }
     if let Some(m) = &solved.motion
         && m.share > 0.0
     {

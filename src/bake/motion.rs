@@ -58,6 +58,10 @@ pub const MIN_OVERLAP: f64 = 0.5;
 pub struct MotionScale {
     pub threshold: f32,
     pub size_px: usize,
+    /// The granulometry never went flat: the rain is so dense that its sheets survive every
+    /// opening, and objects cannot be told from it. Nothing is then marked.
+    #[serde(default)]
+    pub too_dense: bool,
 }
 
 /// Frames with both sides at least this are searched at half size ([`find`]).
@@ -83,8 +87,8 @@ pub fn find(
     let small_median = halve(median);
     let s = match fixed {
         Some(s) => MotionScale {
-            threshold: s.threshold,
             size_px: (s.size_px / 2).max(1),
+            ..s
         },
         None => scale(&small, &small_median),
     };
@@ -97,8 +101,8 @@ pub fn find(
     Motion {
         masks,
         scale: MotionScale {
-            threshold: s.threshold,
             size_px: 2 * s.size_px,
+            ..s
         },
     }
 }
@@ -159,6 +163,8 @@ pub struct MotionReport {
     /// τ (in the values the solver worked on) and the opening's side L, px.
     pub threshold: f32,
     pub size_px: usize,
+    /// The rain was too dense to tell objects from it, and nothing was marked.
+    pub too_dense: bool,
 }
 
 impl Motion {
@@ -168,6 +174,7 @@ impl Motion {
             frame_shares: self.frame_shares(),
             threshold: self.scale.threshold,
             size_px: self.scale.size_px,
+            too_dense: self.scale.too_dense,
         }
     }
 
@@ -317,6 +324,7 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
         .collect();
     let mut pieces = Vec::with_capacity(SIZES.len());
     let mut size_px = *SIZES.last().expect("sizes");
+    let mut too_dense = true;
     for (i, &s) in SIZES.iter().enumerate() {
         if i > 0 {
             let step = (s - SIZES[i - 1]) / 2;
@@ -331,10 +339,15 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
         pieces.push(count);
         if i > 0 && (pieces[i - 1] == 0.0 || count >= FLAT * pieces[i - 1]) {
             size_px = SIZES[i - 1];
+            too_dense = false;
             break;
         }
     }
-    MotionScale { threshold, size_px }
+    MotionScale {
+        threshold,
+        size_px,
+        too_dense,
+    }
 }
 
 /// The moving pixels of every frame at `scale` (the module's steps 1–3 and the margin).
@@ -345,6 +358,13 @@ pub fn detect(
     scale: MotionScale,
 ) -> Motion {
     let l = scale.size_px;
+    if scale.too_dense {
+        let (h, w, _) = median.dim();
+        return Motion {
+            masks: vec![Array2::from_elem((h, w), false); frames.len()],
+            scale,
+        };
+    }
     let opened: Vec<Array2<f32>> = frames
         .par_iter()
         .map(|f| open(&changed(f, median, scale.threshold), l))

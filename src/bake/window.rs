@@ -116,7 +116,7 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         directions_deg.extend_from_slice(&solved.directions_deg);
         if let Some(m) = &solved.motion {
             motion_shares.extend_from_slice(&m.frame_shares);
-            motion_scale.get_or_insert((m.threshold, m.size_px));
+            motion_scale.get_or_insert((m.threshold, m.size_px, m.too_dense));
         }
         shifts.extend_from_slice(&solved.camera_shift_px);
         reports.push(WindowReport {
@@ -170,12 +170,16 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         motion: None,
     });
     // Every window's moving pixels, frame by frame; τ and L are the first window's.
-    let motion = motion_scale.map(|(threshold, size_px)| crate::bake::motion::MotionReport {
-        share: motion_shares.iter().sum::<f64>() / motion_shares.len().max(1) as f64,
-        frame_shares: motion_shares,
-        threshold,
-        size_px,
-    });
+    let motion =
+        motion_scale.map(
+            |(threshold, size_px, too_dense)| crate::bake::motion::MotionReport {
+                share: motion_shares.iter().sum::<f64>() / motion_shares.len().max(1) as f64,
+                frame_shares: motion_shares,
+                threshold,
+                size_px,
+                too_dense,
+            },
+        );
     let solved = Solved {
         color,
         direction: clip_direction(&per_window),

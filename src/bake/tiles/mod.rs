@@ -309,6 +309,7 @@ pub fn bake_source(
             frame_shares,
             threshold: scale.threshold,
             size_px: scale.size_px,
+            too_dense: scale.too_dense,
         }
     });
     let clear_of = motion
