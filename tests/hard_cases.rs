@@ -208,6 +208,11 @@ fn rmse_in_out(
     ((e[1] / n[1] as f64).sqrt(), (e[0] / n[0] as f64).sqrt())
 }
 
+/// The pixels of `m` marked inside rows `ys`, columns `xs`.
+fn marked_in(m: &Array2<bool>, ys: std::ops::Range<usize>, xs: std::ops::Range<usize>) -> usize {
+    m.slice(ndarray::s![ys, xs]).iter().filter(|&&v| v).count()
+}
+
 /// E never rises over the solve's steps, except where a step redefines it: a direction
 /// step changes D_k in the α term (docs/math.md §1, step 3), "debias" drops the prior and
 /// the robust background is the L1 minimiser (§9).
@@ -1291,10 +1296,7 @@ fn motion_car_parked_for_half_the_clip() {
         motion.share()
     );
     for (k, m) in motion.masks.iter().enumerate().take(5) {
-        let marked = (30..46)
-            .flat_map(|y| (20..52).map(move |x| (y, x)))
-            .filter(|&p| m[p])
-            .count();
+        let marked = marked_in(m, 30..46, 20..52);
         assert!(
             marked >= 16 * 32 * 95 / 100,
             "frame {k}: {marked} car pixels marked"
@@ -1348,10 +1350,7 @@ fn motion_flashing_light() {
         motion.share()
     );
     for (k, m) in motion.masks.iter().enumerate() {
-        let marked = (20..36)
-            .flat_map(|y| (60..80).map(move |x| (y, x)))
-            .filter(|&p| m[p])
-            .count();
+        let marked = marked_in(m, 20..36, 60..80);
         assert!(
             marked >= 16 * 20 * 95 / 100,
             "frame {k}: {marked} pixels of the light marked"

@@ -449,7 +449,7 @@ pub fn static_frames(
     motion: &Motion,
     median: &Array3<f32>,
 ) -> Vec<Array3<f32>> {
-    let (h, w, _) = median.dim();
+    let w = median.dim().1;
     let mut fill = median.clone();
     fill.axis_iter_mut(ndarray::Axis(0))
         .into_par_iter()
@@ -475,7 +475,6 @@ pub fn static_frames(
                 }
             }
         });
-    let _ = h;
     frames
         .par_iter()
         .zip(&motion.masks)
