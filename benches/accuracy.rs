@@ -601,7 +601,10 @@ fn knob_em(t: &Truth, out: &Path, json: &mut Value) -> Section {
         .iter()
         .min_by(|a, b| a.rmse.total_cmp(&b.rmse))
         .expect("points");
-    let last = by_iter.last().expect("points");
+    let best_bg = by_iter
+        .iter()
+        .max_by(|a, b| a.psnr.total_cmp(&b.psnr))
+        .expect("points");
     let dp = &by_iter[di];
     let mut rows = solve_rows(&by_iter);
     rows.extend(solve_rows(&by_tol));
@@ -615,9 +618,10 @@ fn knob_em(t: &Truth, out: &Path, json: &mut Value) -> Section {
         rows,
         plots: vec!["accuracy/em.png".into()],
         why: format!(
-            "The default cap of {} iterations (tolerance {:e}) {} (α RMSE {:.4}, background {:.2} dB, in {:.2} s; the lowest α RMSE of the sweep is {:.4} at {}, with the background at {:.2} dB), while iterating to {} lowers E further to {:.5} but takes α to {:.4} and costs {:.2} s: on this energy a lower E past a few iterations is not a better α.",
+            "The default cap of {} iterations (tolerance {:e}) ran {} here and {} (α RMSE {:.4}, background {:.2} dB, in {:.2} s; the lowest α RMSE of the sweep is {:.4} at {}, background {:.2} dB; the best background is {:.2} dB at {}). Under the prior the C-step is held after {} iterations (docs/math.md §9), so later iterations go on improving S without α drifting in scale against C, and the tolerance ends the loop once E settles.",
             d.max_iterations,
             d.tolerance,
+            dp.iterations,
             if best.label == dp.label {
                 "is where α comes closest to the truth".to_string()
             } else {
@@ -632,10 +636,9 @@ fn knob_em(t: &Truth, out: &Path, json: &mut Value) -> Section {
             best.rmse,
             best.label,
             best.psnr,
-            last.label,
-            last.energy,
-            last.rmse,
-            last.seconds
+            best_bg.psnr,
+            best_bg.label,
+            d.color_iterations
         ),
     }
 }
@@ -1752,16 +1755,18 @@ fn section_md(s: &Section) -> String {
 
 /// `doc` with the sections numbered as in `new` ("## N. …" up to the next "## ")
 /// replaced, or added in number order; the rest kept as it was.
+/// The number of a "## N. Title" heading line.
+fn section_number(line: &str) -> Option<usize> {
+    line.strip_prefix("## ")?
+        .split('.')
+        .next()?
+        .trim()
+        .parse()
+        .ok()
+}
+
 fn merge_sections(doc: &str, new: &[(usize, String)]) -> String {
-    let number = |chunk: &str| -> Option<usize> {
-        chunk
-            .strip_prefix("## ")?
-            .split('.')
-            .next()?
-            .trim()
-            .parse()
-            .ok()
-    };
+    let number = section_number;
     let mut head = String::new();
     let mut chunks: Vec<(usize, String)> = Vec::new();
     for line in doc.split_inclusive('\n') {
@@ -1921,6 +1926,19 @@ fn main() {
     );
     for (_, s) in &sections {
         md += &section_md(s);
+    }
+    // Sections this bench does not write (§8, the defaults against a sweep on a corpus, from
+    // scripts/sweep_defaults.py) are kept as they were.
+    if let Ok(old) = std::fs::read_to_string(docs.join("accuracy.md")) {
+        let mut keep = false;
+        for line in old.split_inclusive('\n') {
+            if let Some(k) = section_number(line) {
+                keep = !sections.iter().any(|(n, _)| *n == k);
+            }
+            if keep {
+                md.push_str(line);
+            }
+        }
     }
     std::fs::write(docs.join("accuracy.md"), md).expect("docs/accuracy.md");
     eprintln!("wrote docs/accuracy.md and docs/accuracy/*.png in {elapsed:.0} s");

@@ -41,7 +41,10 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     solve.tolerance = a.tolerance;
     solve.lambda = a.lambda;
     solve.mu = a.mu;
-    solve.sparsity = a.sparsity;
+    if let Some(kappa) = a.sparsity {
+        solve.sparsity = kappa;
+        solve.sparsity_adapts = false;
+    }
     solve.noise = a.noise.into();
     solve.alpha_solver = a.alpha_solver;
     solve.motion = !a.no_motion;

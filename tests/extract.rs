@@ -162,9 +162,11 @@ fn heavy_rain_beats_the_temporal_median_by_six_db() {
                 .all(|e| e["total"].is_f64() && e["data"].is_f64())
     );
     // The solver's rain colour against the colour the rain was drawn with. Only the rain's
-    // contribution α·(C − S) is observable, and the sparsity prior's shrinkage leaves α and
-    // C trading scale along a shallow valley, so the hue (the unit colour vector) is held
-    // tight and the magnitude to 15%.
+    // contribution α·(C − S) is observable, and the sparsity prior's shrinkage would leave α
+    // and C trading scale along a shallow valley; under the prior the C-step is held after
+    // the first iterations and C re-estimated without it (docs/math.md §9), so both the hue
+    // and the magnitude are held to 3% (with the C-step in every iteration, 8 iterations
+    // left the magnitude 7% too bright).
     let c: Vec<f64> = (0..3)
         .map(|j| r["rain_color"][j].as_f64().unwrap())
         .collect();
@@ -178,7 +180,7 @@ fn heavy_rain_beats_the_temporal_median_by_six_db() {
         );
     }
     assert!(
-        (nc / nt - 1.0).abs() < 0.15,
+        (nc / nt - 1.0).abs() < 0.03,
         "rain colour {c:?} vs {truth:?}"
     );
     assert!(r["strokes"].as_u64().unwrap() > 0);

@@ -1033,6 +1033,128 @@ fn auto_noise_model_takes_static_under_dense_rain() {
 }
 
 #[test]
+fn adapted_kappa_follows_the_noise_model_and_the_ratio() {
+    use rainbake::bake::solve::{NoiseModel, adapted_kappa};
+    // docs/math.md §9, by hand: scene motion takes half; the static reading keeps κ up to
+    // ρ = 2, then κ (2/ρ)² (ρ = 4: a quarter), never below an eighth.
+    assert_eq!(adapted_kappa(4.0, NoiseModel::SceneMotion, 1.2), 2.0);
+    assert_eq!(adapted_kappa(4.0, NoiseModel::Static, 1.5), 4.0);
+    assert_eq!(adapted_kappa(4.0, NoiseModel::Static, 2.0), 4.0);
+    assert!((adapted_kappa(4.0, NoiseModel::Static, 4.0) - 1.0).abs() < 1e-12);
+    assert!((adapted_kappa(8.0, NoiseModel::Static, 2.5) - 8.0 * 0.64).abs() < 1e-12);
+    assert_eq!(adapted_kappa(4.0, NoiseModel::Static, 100.0), 0.5);
+    assert_eq!(adapted_kappa(4.0, NoiseModel::Static, f64::INFINITY), 0.5);
+    assert_eq!(adapted_kappa(0.0, NoiseModel::Static, 9.0), 0.0);
+}
+
+#[test]
+fn auto_noise_model_takes_static_on_a_short_clip() {
+    use rainbake::bake::solve::{NoiseModel, SCENE_MOTION_MIN_FRAMES, sparsity_weights};
+    // Noise alone reads as scene motion on 20 frames (the test above); on fewer than 16
+    // the samples below the median are too few to tell noise from rain.
+    let (frames, _) = noise_clip(false);
+    let short = frames[..SCENE_MOTION_MIN_FRAMES - 1].to_vec();
+    let median = temporal_median(&short);
+    let est = sparsity_weights(&short, &median, [0.9; 3], 4.0, NoiseModel::Auto);
+    assert_eq!(est.model, NoiseModel::Static);
+    let full = sparsity_weights(
+        &frames,
+        &temporal_median(&frames),
+        [0.9; 3],
+        4.0,
+        NoiseModel::Auto,
+    );
+    assert_eq!(full.model, NoiseModel::SceneMotion);
+}
+
+/// A flat grey clip (code 102 of 255) with normal noise of `sigma_codes` 8-bit codes,
+/// rounded to whole codes as 8-bit footage stores it; 20 frames.
+fn quantised_clip(sigma_codes: f64, seed: u64) -> (Vec<Array3<f32>>, Array3<f32>) {
+    let mut rng = Rng(seed);
+    let frames: Vec<Array3<f32>> = (0..20)
+        .map(|_| {
+            // One draw per pixel for all three channels (a grey sensor), so that the
+            // channels' sum ties exactly when the code does.
+            let grey =
+                Array2::from_shape_fn((32, 40), |_| (102.0 + sigma_codes * rng.normal()).round());
+            Array3::from_shape_fn((32, 40, 3), |(y, x, _)| (grey[[y, x]] / 255.0) as f32)
+        })
+        .collect();
+    let median = temporal_median(&frames);
+    (frames, median)
+}
+
+/// The share of pixels whose two samples `a` and `b` places up the sorted channel sums are
+/// equal (the static reading's bottom gap is then 0: b is affine in the sum on a flat clip).
+fn tied_share(frames: &[Array3<f32>], rank: usize) -> f64 {
+    let (h, w, _) = frames[0].dim();
+    let mut tied = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let mut v: Vec<f32> = frames
+                .iter()
+                .map(|f| f[[y, x, 0]] + f[[y, x, 1]] + f[[y, x, 2]])
+                .collect();
+            v.sort_by(f32::total_cmp);
+            tied += usize::from(v[rank] == v[0]);
+        }
+    }
+    tied as f64 / (h * w) as f64
+}
+
+#[test]
+fn quantised_footage_keeps_a_static_noise_floor() {
+    use rainbake::bake::solve::{NoiseModel, sparsity_weights};
+    // σ = 0.25 codes: a sample leaves code 102 with probability 2Φ(−2) = 4.6%, so the
+    // lowest and third-lowest of 20 samples (the gap at r = 20/8) tie at most pixels, and
+    // the median gap is 0. The floor must not be: a 0 floor gave ν = 0, the paper's energy,
+    // on 8-bit footage whatever κ asked.
+    let (frames, median) = quantised_clip(0.25, 5);
+    let tied = tied_share(&frames, 2);
+    assert!(
+        tied > 0.5 && tied < 0.75,
+        "premise: {tied} of the pixels tie"
+    );
+    let est = sparsity_weights(&frames, &median, [0.9; 3], 4.0, NoiseModel::Static);
+    // b = Σ_j (C − S) I_j moves by 3 (0.9 − 0.4)/255 per code of the grey value: the floor
+    // is above 0 and below one code's evidence (the noise is a quarter code).
+    let code = 1.5 / 255.0;
+    assert!(
+        est.floors[0] > 0.0 && (est.floors[0] as f64) < code,
+        "floor {} (one code {code})",
+        est.floors[0]
+    );
+    let mut w = est.weights.clone();
+    w.sort_by(f32::total_cmp);
+    assert!(w[w.len() / 2] > 0.0, "median ν {}", w[w.len() / 2]);
+}
+
+#[test]
+fn quantised_noise_alone_still_reads_as_scene_motion() {
+    use rainbake::bake::solve::{DENSE_RAIN_RATIO, NoiseModel, sparsity_weights};
+    // σ = 0.6 codes: the darkest samples tie at about 80% of the pixels, so the clip-wide
+    // gap floor is 0 and the spread over it infinite, which read as dense rain (static)
+    // although there is no rain at all. Read over the pixels whose gap is above 0, both
+    // estimates see the same noise and Auto takes scene motion.
+    let (frames, median) = quantised_clip(0.6, 9);
+    let tied = tied_share(&frames, 2);
+    assert!(tied > 0.5, "premise: {tied} of the pixels tie");
+    let est = sparsity_weights(&frames, &median, [0.9; 3], 4.0, NoiseModel::Auto);
+    assert_eq!(
+        est.model,
+        NoiseModel::SceneMotion,
+        "ratio {}",
+        est.dense_ratio
+    );
+    // The clip-wide ratio itself still says "dense": only the decision reads around it.
+    assert!(
+        est.dense_ratio >= DENSE_RAIN_RATIO as f64,
+        "ratio {}",
+        est.dense_ratio
+    );
+}
+
+#[test]
 fn expected_normal_gap_matches_scipy_order_statistics() {
     use rainbake::bake::solve::{expected_normal_gap, inverse_normal_cdf};
     // Exact expected order statistics of k normal samples by quadrature in SciPy (an

@@ -190,6 +190,10 @@ pub struct Report {
     /// 1 for noise alone, ≥ 2 ([`solve::DENSE_RAIN_RATIO`]) where dense rain reaches below the
     /// median. None when the prior was off.
     pub noise_ratio: Option<f64>,
+    /// The κ of the sparsity prior the solve used: `--sparsity`, or the default adapted to
+    /// the clip (docs/math.md §9). Absent when the prior was off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sparsity: Option<f64>,
     pub energy: Vec<solve::EnergyRecord>,
     pub iterations: u32,
     pub converged: bool,
@@ -363,6 +367,7 @@ pub fn bake_clip(
         reference_frame: reference,
         noise_model: solution.noise_model,
         noise_ratio: solution.noise_ratio,
+        sparsity: solution.sparsity_kappa.filter(|&k| k > 0.0),
         energy: solution.energy.clone(),
         iterations: solution.iterations,
         converged: solution.converged,
@@ -479,6 +484,7 @@ pub struct Solved {
     pub reference_frame: usize,
     pub noise_model: solve::NoiseModel,
     pub noise_ratio: Option<f64>,
+    pub sparsity: Option<f64>,
     pub energy: Vec<solve::EnergyRecord>,
     pub iterations: u32,
     pub converged: bool,
@@ -617,6 +623,7 @@ pub fn finish(
         reference_frame: solved.reference_frame,
         noise_model: solved.noise_model,
         noise_ratio: solved.noise_ratio,
+        sparsity: solved.sparsity,
         energy: solved.energy,
         iterations: solved.iterations,
         converged: solved.converged,

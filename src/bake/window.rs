@@ -164,6 +164,7 @@ pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>
         reference_frame: 0,
         noise_model: Default::default(),
         noise_ratio: None,
+        sparsity: None,
         energy: Vec::new(),
         iterations: 0,
         converged: false,

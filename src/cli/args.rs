@@ -139,15 +139,18 @@ pub struct ExtractArgs {
     pub mu: f64,
     /// κ of the sparsity prior ν·Σα that keeps real footage's noise and moving scenery out of
     /// α: rain must beat κ robust standard deviations of the pixel's own temporal variation
-    /// (0 = the paper's energy exactly).
-    #[arg(long, value_name = "KAPPA", default_value_t = rainbake::bake::solve::SolveSettings::default().sparsity)]
-    pub sparsity: f64,
+    /// (0 = the paper's energy exactly). By default chosen per clip — 4 where the rain is near
+    /// the noise's level, less for denser rain read by the static model, down to 0.5 (the
+    /// report's `sparsity` gives the κ used; docs/math.md §9, docs/accuracy.md §8).
+    #[arg(long, value_name = "KAPPA")]
+    pub sparsity: Option<f64>,
     /// How the sparsity prior reads each pixel's noise. `scene-motion`: from its spread below
     /// the temporal median, which takes in what real footage does besides rain (leaves in
     /// wind, compression, the sub-pixel residue of alignment), so α does not take it for
     /// rain. `static`: from its darkest samples, which even dense rain cannot reach. `auto`
-    /// takes scene-motion unless the rain is so dense that it reaches below the median at
-    /// most pixels (the report's `noise_ratio` ≥ 2), then static.
+    /// takes scene-motion on clips of 16 frames or more unless the rain is so dense that it
+    /// reaches below the median at most pixels (the report's `noise_ratio` ≥ 2), else static
+    /// (with fewer frames the few samples below the median read rain as noise).
     #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
     pub noise: NoiseArg,
     /// How the α-step's box-constrained quadratic is solved. `psor` (default): projected

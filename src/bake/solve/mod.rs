@@ -53,7 +53,8 @@ pub use color::{color_step, initial_color};
 pub use energy::{EnergyRecord, EnergyTerms, Objective, Prior, StepName, energy_terms};
 pub use lbfgs::{LBFGS_MEMORY, Lbfgs, solve_alpha_lbfgs};
 pub use noise::{
-    DENSE_RAIN_RATIO, NoiseEstimate, NoiseModel, STATIC_NOISE_SPREAD, expected_normal_gap,
+    DENSE_RAIN_RATIO, MIN_KAPPA_FRACTION, NoiseEstimate, NoiseModel, SCENE_MOTION_KAPPA_FRACTION,
+    SCENE_MOTION_MIN_FRAMES, STATIC_NOISE_SPREAD, adapted_kappa, expected_normal_gap,
     sparsity_weights,
 };
 pub use operator::DirectionalDifference;
@@ -135,6 +136,11 @@ pub struct SolveSettings {
     /// and on real footage (NTURain a1, with [`NoiseModel::SceneMotion`]) κ = 4 is the
     /// smallest value whose background is no worse than the temporal median.
     pub sparsity: f64,
+    /// Adapt κ to the clip ([`noise::adapted_kappa`]): `sparsity` is then κ for rain at
+    /// the noise's level, and denser rain under the static reading gets less (down to an
+    /// eighth). The CLI sets this when `--sparsity` is not given; false uses `sparsity`
+    /// exactly.
+    pub sparsity_adapts: bool,
     /// ν itself, for every pixel, when the caller fixes it; None (the default) lets
     /// [`solve`] choose ν_i per pixel from `sparsity` and `noise`. The functions below that
     /// take settings ([`energy`], [`alpha_step`], [`AlphaProblem::new`]) read ν from here
@@ -145,6 +151,14 @@ pub struct SolveSettings {
     /// ν = 0 on the support the sparse solve found, then S and C. 0 skips the phase; it
     /// never runs when the solve had no sparsity prior.
     pub debias_iterations: u32,
+    /// Under the sparsity prior, the C-step runs in the first this many EM iterations only,
+    /// and C is held after them (docs/math.md §9, "The colour under the prior"): the prior
+    /// shrinks every α by ν/2a, the C-step answers with a brighter C, and E keeps falling
+    /// along that valley while α drifts from the truth (heavy sample clip, 8 iterations:
+    /// C 6–9% too bright, α RMSE 0.026 against 0.005 with C held after 2). The debiasing
+    /// phase (ν = 0, where the C-step has no such bias) then re-estimates C. Without the
+    /// prior (κ = 0) the C-step runs in every iteration.
+    pub color_iterations: u32,
     /// How the sparsity prior reads each pixel's noise ([`NoiseModel`]).
     pub noise: NoiseModel,
     /// Finish with the robust background (docs/math.md §9; `phases.rs`): S becomes the
@@ -164,7 +178,7 @@ impl Default for SolveSettings {
         SolveSettings {
             lambda: 1.0 / 20.0,
             mu: 1.0 / 4.0,
-            max_iterations: 4,
+            max_iterations: 8,
             tolerance: 1e-3,
             epsilon: 1e-6,
             alpha_sweeps: 5,
@@ -179,8 +193,10 @@ impl Default for SolveSettings {
             per_frame_color: false,
             update_direction: true,
             sparsity: 4.0,
+            sparsity_adapts: true,
             sparsity_weight: None,
-            debias_iterations: 2,
+            debias_iterations: 12,
+            color_iterations: 2,
             noise: NoiseModel::Auto,
             robust_background: true,
             motion: true,
@@ -317,6 +333,9 @@ pub struct Solution {
     pub noise_model: NoiseModel,
     /// [`NoiseEstimate::dense_ratio`]; None when ν was given, not estimated.
     pub noise_ratio: Option<f64>,
+    /// The κ the prior was made with ([`NoiseEstimate::kappa`]: `sparsity`, adapted to the
+    /// clip unless it was given); None when ν was given.
+    pub sparsity_kappa: Option<f64>,
     /// The clip-wide quantities this solve used, step by step: what the solve of a tile
     /// of this frame follows ([`solve_part`]).
     pub schedule: Schedule,
@@ -592,6 +611,7 @@ fn solve_with(
         settings.sparsity_weight,
         follow.map_or(settings.noise, |f| f.schedule.noise_model),
         follow.and_then(|f| f.schedule.noise_floors),
+        settings.sparsity_adapts,
         if follow.is_some() { &quiet } else { progress },
     );
     let nu = chosen.prior.mean();
@@ -602,6 +622,7 @@ fn solve_with(
     let noise_model = chosen.model;
     let noise_ratio = follow.map_or(chosen.ratio, |f| f.schedule.noise_ratio);
     let noise_floors = chosen.floors;
+    let chosen_kappa = chosen.kappa;
     let with_prior = Objective {
         prior: chosen.prior,
         ..settings.objective()
@@ -625,7 +646,15 @@ fn solve_with(
     let mut state = phases::State::new(alpha, median.clone(), colors, &run);
 
     let em = state.run(
-        &Phase::em(settings.max_iterations, settings.update_direction),
+        &Phase::em(
+            settings.max_iterations,
+            settings.update_direction,
+            if sparse {
+                settings.color_iterations
+            } else {
+                u32::MAX
+            },
+        ),
         &run,
     );
     state.em_iterations = em.rounds;
@@ -684,6 +713,7 @@ fn solve_with(
         sparsity_weight: nu,
         noise_model,
         noise_ratio,
+        sparsity_kappa: chosen_kappa,
         schedule,
         motion: found,
     })

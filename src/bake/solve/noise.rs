@@ -40,6 +40,31 @@ pub const STATIC_NOISE_SPREAD: f32 = 3.0;
 /// SceneMotion under dense rain leaves the rain in it.
 pub const DENSE_RAIN_RATIO: f32 = 2.0;
 
+/// [`NoiseModel::Auto`] takes [`NoiseModel::SceneMotion`] only on clips of at least this
+/// many frames. Its spread below the median is read from the samples below it: half the
+/// clip. With fewer, a pixel that rain covers in one or two frames has its median raised and
+/// its few samples below it read that rain as noise, and ν swallows the rain: on a 4-frame
+/// clip of a traffic camera with light rain the background fell to 29.9 dB against 46.9 dB
+/// with the static reading, on a 10-frame one to 22.4 against 39.3 (docs/accuracy.md §8).
+pub const SCENE_MOTION_MIN_FRAMES: usize = 16;
+
+/// With the κ it was not given (`SolveSettings::sparsity_adapts`), a solve under the
+/// static reading scales κ by (ratio / [`DENSE_RAIN_RATIO`])⁻², down to this fraction of
+/// it: the denser the rain, the less of it is near the noise, and the more a large κ costs
+/// (it erases faint rain into S). On the corpus of docs/accuracy.md §8 the best κ fell from
+/// 4 at a ratio near 1.8, through 1–2 at 3.1–3.9, to the smallest tried (0.5) in rain that
+/// covers half the frame or more (ratios of 4.4 and above).
+pub const MIN_KAPPA_FRACTION: f64 = 1.0 / 8.0;
+
+/// With the κ it was not given, a solve under [`NoiseModel::SceneMotion`] takes this
+/// fraction of it. That reading's σ_i is the spread below the median, which already takes in
+/// what the scene does besides rain (the static reading's bottom gap does not), so fewer of
+/// them clear it: on the four clips of docs/accuracy.md §8 where scene-motion is chosen,
+/// κ = 2 gave a lower α error than κ = 4 on every one (a traffic camera with light rain,
+/// 30 frames: 0.0134 against 0.0172) and a background within 0.3 dB (NTURain a1: 45.3
+/// against 45.0 dB).
+pub const SCENE_MOTION_KAPPA_FRACTION: f64 = 0.5;
+
 /// How [`sparsity_weights`] reads a pixel's noise from its samples (module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -73,6 +98,25 @@ pub struct NoiseEstimate {
     /// The clip-wide medians of σ_i (bottom gap, spread below the median) that floor every
     /// pixel's noise: what a part of the frame takes from the whole (`--tile`).
     pub floors: [f32; 2],
+    /// The κ the weights were made with: the one given, or its adapted value
+    /// ([`adapted_kappa`]).
+    pub kappa: f64,
+}
+
+/// κ for a clip whose noise was read `model` with dense ratio `ratio`, from the κ given
+/// for noise-level rain under the static reading:
+/// * [`NoiseModel::SceneMotion`] takes [`SCENE_MOTION_KAPPA_FRACTION`] of it;
+/// * the static reading takes it up to [`DENSE_RAIN_RATIO`], then scaled by
+///   (ratio / DENSE_RAIN_RATIO)⁻², never below [`MIN_KAPPA_FRACTION`] of it.
+pub fn adapted_kappa(kappa: f64, model: NoiseModel, ratio: f64) -> f64 {
+    if model == NoiseModel::SceneMotion {
+        return kappa * SCENE_MOTION_KAPPA_FRACTION;
+    }
+    if !(ratio > DENSE_RAIN_RATIO as f64) {
+        return kappa;
+    }
+    let scale = (DENSE_RAIN_RATIO as f64 / ratio).powi(2);
+    kappa * scale.clamp(MIN_KAPPA_FRACTION, 1.0)
 }
 
 /// ν_i of the sparsity prior from the footage (module docs), row-major per pixel:
@@ -98,13 +142,14 @@ pub fn sparsity_weights(
     kappa: f64,
     noise: NoiseModel,
 ) -> NoiseEstimate {
-    sparsity_weights_with(frames, median, color, kappa, noise, None)
+    sparsity_weights_with(frames, median, color, kappa, noise, None, false)
 }
 
 /// [`sparsity_weights`] with the clip-wide floors (and so the dense ratio) given rather than
 /// read from these frames: a tile of a larger frame uses the floors of the whole, or of a
 /// proxy of it, so that its ν matches the whole frame's (the floors are the only clip-wide
-/// statistic of the prior; with `noise` Auto they also decide the model).
+/// statistic of the prior; with `noise` Auto they also decide the model). With `adapt`, κ
+/// is [`adapted_kappa`]'s for the model and ratio found.
 pub fn sparsity_weights_with(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
@@ -112,6 +157,7 @@ pub fn sparsity_weights_with(
     kappa: f64,
     noise: NoiseModel,
     floors: Option<[f32; 2]>,
+    adapt: bool,
 ) -> NoiseEstimate {
     let bg = samples3(median);
     let n = bg.len() / 3;
@@ -124,6 +170,7 @@ pub fn sparsity_weights_with(
             },
             dense_ratio: 1.0,
             floors: [0.0; 2],
+            kappa: kappa.max(0.0),
         };
     }
     let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
@@ -196,12 +243,8 @@ pub fn sparsity_weights_with(
             }
         },
     );
-    let median_of = |k: usize| {
-        let mut col: Vec<f32> = both.iter().map(|v| v[k]).collect();
-        let mid = col.len() / 2;
-        *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
-    };
-    let [gap_floor, spread_floor] = floors.unwrap_or_else(|| [median_of(0), median_of(1)]);
+    let [gap_floor, spread_floor] =
+        floors.unwrap_or_else(|| [clip_floor(&both, 0), clip_floor(&both, 1)]);
     let dense_ratio = if gap_floor > 0.0 {
         (spread_floor / gap_floor) as f64
     } else if spread_floor > 0.0 {
@@ -210,9 +253,20 @@ pub fn sparsity_weights_with(
         1.0
     };
     let model = match noise {
-        NoiseModel::Auto if dense_ratio >= DENSE_RAIN_RATIO as f64 => NoiseModel::Static,
+        NoiseModel::Auto
+            if imgs.len() < SCENE_MOTION_MIN_FRAMES
+                || resolved_ratio(&both, gap_floor, spread_floor, dense_ratio)
+                    >= DENSE_RAIN_RATIO as f64 =>
+        {
+            NoiseModel::Static
+        }
         NoiseModel::Auto => NoiseModel::SceneMotion,
         m => m,
+    };
+    let kappa = if adapt {
+        adapted_kappa(kappa, model, dense_ratio)
+    } else {
+        kappa
     };
     let (k, floor) = match model {
         NoiseModel::Static => (0, gap_floor),
@@ -235,7 +289,60 @@ pub fn sparsity_weights_with(
         model,
         dense_ratio,
         floors: [gap_floor, spread_floor],
+        kappa,
     }
+}
+
+/// The dense ratio [`NoiseModel::Auto`] decides on. Where quantisation ties the darkest
+/// samples at most pixels ([`clip_floor`] fell back from a zero median), the clip-wide
+/// ratio compares the spread with a gap that quantisation has shrunk, so it reads noise
+/// as dense rain (a traffic camera's 8-bit clip with light rain: 111); it is then read
+/// over the pixels whose gap the quantisation left (gap > 0) only, where both estimates
+/// see the same noise.
+fn resolved_ratio(both: &[[f32; 2]], gap_floor: f32, spread_floor: f32, ratio: f64) -> f64 {
+    let tied = both.iter().filter(|v| v[0] <= 0.0).count();
+    if tied * 2 < both.len() || gap_floor <= 0.0 && spread_floor <= 0.0 {
+        return ratio;
+    }
+    let resolved: Vec<[f32; 2]> = both.iter().copied().filter(|v| v[0] > 0.0).collect();
+    if resolved.is_empty() {
+        return ratio;
+    }
+    let median = |k: usize| {
+        let mut col: Vec<f32> = resolved.iter().map(|v| v[k]).collect();
+        let mid = col.len() / 2;
+        *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
+    };
+    let (gap, spread) = (median(0), median(1));
+    if gap > 0.0 {
+        (spread / gap) as f64
+    } else {
+        ratio
+    }
+}
+
+/// The clip-wide σ of estimate `k` (0: bottom gap, 1: spread below the median): the median
+/// over pixels, robust to the pixels rain raises. Footage quantised to 8 bits (or compressed
+/// flat) ties its darkest samples at most pixels of a smooth region, so the median of the
+/// bottom gap can be exactly 0 although the footage is noisy — and ν would vanish with it
+/// (a traffic camera's clip: every κ gave the paper's energy). There the floor is the mean
+/// of the lower three quarters of the estimates instead: each estimate is scaled to σ in
+/// expectation ([`expected_normal_gap`]), quantisation moves that expectation little, and
+/// the quarter left out keeps rain-raised pixels from inflating it.
+fn clip_floor(both: &[[f32; 2]], k: usize) -> f32 {
+    let mut col: Vec<f32> = both.iter().map(|v| v[k]).collect();
+    if col.is_empty() {
+        return 0.0;
+    }
+    let mid = col.len() / 2;
+    let median = *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1;
+    if median > 0.0 {
+        return median;
+    }
+    let q3 = (col.len() * 3 / 4).max(1);
+    col.select_nth_unstable_by(q3 - 1, |p, q| p.total_cmp(q));
+    let lower = &col[..q3];
+    (lower.iter().map(|&v| v as f64).sum::<f64>() / lower.len() as f64) as f32
 }
 
 /// E[X₍ᵣ₊₁₎ − X₍₁₎] for `k` standard normal samples (order statistics counted from 1), by
@@ -257,6 +364,8 @@ pub struct ChosenPrior {
     pub ratio: Option<f64>,
     /// [`NoiseEstimate::floors`]; None when ν was given.
     pub floors: Option<[f32; 2]>,
+    /// The κ the prior was made with ([`NoiseEstimate::kappa`]); None when ν was given.
+    pub kappa: Option<f64>,
 }
 
 /// The solve's prior: ν = `weight` for every pixel when given, else ν_i from
@@ -272,6 +381,7 @@ pub fn choose_prior(
     weight: Option<f64>,
     noise: NoiseModel,
     floors: Option<[f32; 2]>,
+    adapt: bool,
     progress: &dyn Progress,
 ) -> ChosenPrior {
     if let Some(v) = weight {
@@ -280,20 +390,24 @@ pub fn choose_prior(
             model: noise,
             ratio: None,
             floors: None,
+            kappa: None,
         };
     }
-    let est = sparsity_weights_with(frames, median, color, kappa, noise, floors);
+    let est = sparsity_weights_with(frames, median, color, kappa, noise, floors, adapt);
     if kappa > 0.0 {
         progress.note(&match est.model {
             NoiseModel::Static => format!(
-                "solve: dense rain (spread below the median {:.1}× the bottom gap): \
-                 noise read from each pixel's darkest samples (--noise static)",
-                est.dense_ratio
+                "solve: noise read from each pixel's darkest samples (--noise static; \
+                 spread below the median {:.1}× the bottom gap, {} frame{}), κ = {:.2}",
+                est.dense_ratio,
+                frames.len(),
+                if frames.len() == 1 { "" } else { "s" },
+                est.kappa
             ),
             _ => format!(
                 "solve: noise read from each pixel's spread below the median \
-                 (--noise scene-motion; spread {:.2}× the bottom gap)",
-                est.dense_ratio
+                 (--noise scene-motion; spread {:.2}× the bottom gap), κ = {:.2}",
+                est.dense_ratio, est.kappa
             ),
         });
     }
@@ -302,5 +416,6 @@ pub fn choose_prior(
         model: est.model,
         ratio: (kappa > 0.0).then_some(est.dense_ratio),
         floors: Some(est.floors),
+        kappa: Some(est.kappa),
     }
 }

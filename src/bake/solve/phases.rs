@@ -91,11 +91,15 @@ pub struct Phase {
     pub numbering: Numbering,
     /// Advance the progress bar once per round.
     pub reports_progress: bool,
+    /// The C-step runs in the first this many rounds only, and C is held after them
+    /// (docs/math.md §9, "the colour under the prior"); `u32::MAX` runs it in every round.
+    pub color_rounds: u32,
 }
 
 impl Phase {
-    /// EM: α, direction (when `update_direction`), S and C, under the prior.
-    pub fn em(rounds: u32, update_direction: bool) -> Phase {
+    /// EM: α, direction (when `update_direction`), S and C, under the prior; the C-step in
+    /// the first `color_rounds` rounds only.
+    pub fn em(rounds: u32, update_direction: bool, color_rounds: u32) -> Phase {
         let mut steps = vec![(Step::Alpha, StepName::Alpha)];
         if update_direction {
             steps.push((Step::Direction, StepName::Direction));
@@ -110,6 +114,7 @@ impl Phase {
             opening: None,
             numbering: Numbering::Round,
             reports_progress: true,
+            color_rounds,
         }
     }
 
@@ -127,6 +132,7 @@ impl Phase {
             opening: Some(StepName::Debias),
             numbering: Numbering::AfterEm,
             reports_progress: false,
+            color_rounds: u32::MAX,
         }
     }
 
@@ -148,6 +154,7 @@ impl Phase {
             opening: None,
             numbering: Numbering::AtEm,
             reports_progress: false,
+            color_rounds: u32::MAX,
         }
     }
 }
@@ -354,6 +361,9 @@ impl State {
         for round in 1..=rounds {
             let e_start = self.e.total;
             for &(step, name) in &phase.steps {
+                if step == Step::Color && round > phase.color_rounds {
+                    continue;
+                }
                 let lead = followed.as_ref().map(|t| (t, round as usize - 1));
                 self.take(step, run, objective, support.as_deref(), lead, &mut out);
                 self.records

@@ -346,6 +346,7 @@ pub fn bake_source(
         reference_frame: reference,
         noise_model: lead.noise_model,
         noise_ratio: lead.noise_ratio,
+        sparsity: lead.sparsity_kappa.filter(|&k| k > 0.0),
         // The proxy's record: every tile follows its steps, each on its own region.
         energy: lead.energy.clone(),
         iterations: lead.iterations,
