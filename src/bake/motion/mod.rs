@@ -10,7 +10,8 @@
 //! 1. it differs from the median S⁰ by more than τ in some channel ([`MotionScale`]: τ is
 //!    5 σ of the clip's noise, so noise alone does not pass);
 //! 2. it survives a binary opening by an L × L square (L from the clip's granulometry: the
-//!    smallest square past which the number of changed pieces stops falling, so every rain
+//!    smallest square past which the number of changed pieces stops falling, and at least
+//!    [`WIDTH_MARGIN`] times the rain's width measured across D ([`width`]), so every rain
 //!    streak, whatever its width, is gone from it);
 //! 3. its opened component is covered, on at least [`MIN_OVERLAP`] of its area, by the
 //!    opened changes of one of the frames within [`PERSIST_FRAMES`] of k (grown by L/2 for
@@ -23,6 +24,8 @@
 
 use crate::imageops::label::label_components;
 use crate::imageops::morphology::{dilate, erode};
+
+pub mod width;
 use ndarray::{Array2, Array3, Zip};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -44,6 +47,8 @@ pub const RAIN_BELOW: f32 = 0.25;
 /// Under a moving object, a pixel neither background candidate explains to within this
 /// many τ is not rain ([`local_background`]).
 pub const UNEXPLAINED: f32 = 3.0;
+/// L exceeds the rain's width across D ([`width`]) by this factor at least.
+pub const WIDTH_MARGIN: f32 = 1.25;
 /// At most this many frames (evenly spread) measure the granulometry.
 pub const GRANULOMETRY_FRAMES: usize = 6;
 /// A component persists when the opened changes of one of the frames this near it ...
@@ -315,13 +320,20 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
     // Sizes in turn, stopping once the count is flat; each frame's erosion by s + 2 is its
     // erosion by s eroded by a 3 × 3 square.
     let n = frames.len().clamp(1, GRANULOMETRY_FRAMES);
-    let mut eroded: Vec<Array2<f32>> = (0..n)
+    let (mut eroded, widths): (Vec<Array2<f32>>, Vec<Vec<f32>>) = (0..n)
         .into_par_iter()
         .map(|i| {
             let c = changed(&frames[i * frames.len() / n], median, threshold);
-            erode(&c, SIZES[0] / 2, SIZES[0] / 2)
+            let widths = width::streak_widths(&c);
+            (erode(&c, SIZES[0] / 2, SIZES[0] / 2), widths)
         })
-        .collect();
+        .unzip();
+    // L also exceeds the rain's width measured across D by a margin: wide streaks flatten
+    // the count early, before the opening has removed them (docs/math.md §19).
+    let across = width::rain_width(widths.concat()).map_or(0, |w| {
+        let l = (WIDTH_MARGIN * w).floor() as usize + 1;
+        l | 1
+    });
     let mut pieces = Vec::with_capacity(SIZES.len());
     let mut size_px = *SIZES.last().expect("sizes");
     let mut too_dense = true;
@@ -345,7 +357,11 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
     }
     MotionScale {
         threshold,
-        size_px,
+        size_px: if too_dense {
+            size_px
+        } else {
+            size_px.max(across)
+        },
         too_dense,
     }
 }
