@@ -5,7 +5,6 @@ use ndarray::Array2;
 use rayon::prelude::*;
 
 use super::border::Border;
-use super::simd::dispatch;
 
 /// The border rule of [`rotate`] and [`bilinear`]: a tap outside the image reads 0.
 pub const BORDER: Border = Border::Zero;
@@ -173,34 +172,147 @@ pub fn rotate(image: &Array2<f32>, angle_deg: f64) -> Array2<f32> {
     out
 }
 
-dispatch! {
-    /// Output row `yo` of [`rotate`] (`data`: the image's row-major samples).
-    fn rotate_row / rotate_row_baseline(
-        rot: &Rotation,
-        image: &Array2<f32>,
-        data: &[f32],
-        yo: usize,
-        row: &mut [f32]
-    ) {
-        let (h, w) = image.dim();
-        for (xo, v) in row.iter_mut().enumerate() {
-            let (sx, sy) = rot.to_original(xo as f64, yo as f64);
-            if sx <= -1.0 || sy <= -1.0 || sx >= w as f64 || sy >= h as f64 {
-                continue;
-            }
-            let (xf, yf) = (sx.floor(), sy.floor());
-            let (xi, yi) = (xf as i64, yf as i64);
-            // A cell wholly inside reads its taps straight from the row-major samples;
-            // only cells over the border go through the border rule.
-            *v = if xi >= 0 && yi >= 0 && xi + 1 < w as i64 && yi + 1 < h as i64 {
-                let i = yi as usize * w + xi as usize;
-                let cell = [data[i], data[i + 1], data[i + w], data[i + w + 1]];
-                blend(cell.map(f64::from), sx - xf, sy - yf) as f32
-            } else {
-                bilinear(image, sx, sy) as f32
-            };
-        }
+/// Output row `yo` of [`rotate`] (`data`: the image's row-major samples): four pixels at a
+/// time in AVX2 where the processor has it ([`rotate_row_avx2`]), else [`rotate_row_baseline`].
+fn rotate_row(rot: &Rotation, image: &Array2<f32>, data: &[f32], yo: usize, row: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if super::simd::avx2() && data.len() < i32::MAX as usize {
+        // SAFETY: AVX2 was detected on this processor, and every index fits an i32.
+        unsafe { rotate_row_avx2(rot, image, data, yo, row) };
+        return;
     }
+    rotate_row_baseline(rot, image, data, yo, row, 0);
+}
+
+/// Output row `yo` of [`rotate`] from column `from` on, one pixel at a time: each output
+/// pixel mapped back with [`Rotation::to_original`] and interpolated with [`blend`].
+fn rotate_row_baseline(
+    rot: &Rotation,
+    image: &Array2<f32>,
+    data: &[f32],
+    yo: usize,
+    row: &mut [f32],
+    from: usize,
+) {
+    let (h, w) = image.dim();
+    for (xo, v) in row.iter_mut().enumerate().skip(from) {
+        *v = rotated_pixel(rot, image, data, (h, w), xo, yo);
+    }
+}
+
+/// One output pixel of [`rotate`] (0 where its source point lies outside the frame).
+#[inline(always)]
+fn rotated_pixel(
+    rot: &Rotation,
+    image: &Array2<f32>,
+    data: &[f32],
+    (h, w): (usize, usize),
+    xo: usize,
+    yo: usize,
+) -> f32 {
+    let (sx, sy) = rot.to_original(xo as f64, yo as f64);
+    if sx <= -1.0 || sy <= -1.0 || sx >= w as f64 || sy >= h as f64 {
+        return 0.0;
+    }
+    let (xf, yf) = (sx.floor(), sy.floor());
+    let (xi, yi) = (xf as i64, yf as i64);
+    // A cell wholly inside reads its taps straight from the row-major samples; only
+    // cells over the border go through the border rule.
+    if xi >= 0 && yi >= 0 && xi + 1 < w as i64 && yi + 1 < h as i64 {
+        let i = yi as usize * w + xi as usize;
+        let cell = [data[i], data[i + 1], data[i + w], data[i + w + 1]];
+        blend(cell.map(f64::from), sx - xf, sy - yf) as f32
+    } else {
+        bilinear(image, sx, sy) as f32
+    }
+}
+
+/// [`rotate_row_baseline`] four output pixels at a time: the same IEEE operations in the same
+/// order per pixel ([`Rotation::to_original`], `floor`, [`blend`] in f64; no fused
+/// multiply-add), so the same bits; the taps of four cells wholly inside are gathered at
+/// once, and a group that touches the border goes through the baseline.
+///
+/// # Safety
+/// The processor must have AVX2, and `data.len()` must fit an i32.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rotate_row_avx2(
+    rot: &Rotation,
+    image: &Array2<f32>,
+    data: &[f32],
+    yo: usize,
+    row: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (h, w) = image.dim();
+    let groups = row.len() / 4;
+    // to_original's terms of the row, as it computes them: sx = (c·dx − s·dy) + cx,
+    // sy = (s·dx + c·dy) + cy with dx = xo − cx', dy = yo − cy'.
+    let dy = yo as f64 - rot.dst_centre.1;
+    let (cos, sin) = (_mm256_set1_pd(rot.cos), _mm256_set1_pd(rot.sin));
+    let (sdy, cdy) = (_mm256_set1_pd(rot.sin * dy), _mm256_set1_pd(rot.cos * dy));
+    let (cx, cy) = (
+        _mm256_set1_pd(rot.src_centre.0),
+        _mm256_set1_pd(rot.src_centre.1),
+    );
+    let (dcx, one, zero) = (
+        _mm256_set1_pd(rot.dst_centre.0),
+        _mm256_set1_pd(1.0),
+        _mm256_setzero_pd(),
+    );
+    // A cell is wholly inside when 0 ≤ ⌊sx⌋ ≤ w − 2 and 0 ≤ ⌊sy⌋ ≤ h − 2.
+    let (x_last, y_last) = (
+        _mm256_set1_pd(w as f64 - 2.0),
+        _mm256_set1_pd(h as f64 - 2.0),
+    );
+    let stride = _mm_set1_epi32(w as i32);
+    let (right, below) = (_mm_set1_epi32(1), _mm_set1_epi32(w as i32 + 1));
+    let base = data.as_ptr();
+    for g in 0..groups {
+        let xo = 4 * g;
+        let x0 = xo as f64;
+        let dx = _mm256_sub_pd(_mm256_setr_pd(x0, x0 + 1.0, x0 + 2.0, x0 + 3.0), dcx);
+        let sx = _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(cos, dx), sdy), cx);
+        let sy = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(sin, dx), cdy), cy);
+        let (xf, yf) = (_mm256_floor_pd(sx), _mm256_floor_pd(sy));
+        let inside = _mm256_and_pd(
+            _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(xf, zero),
+                _mm256_cmp_pd::<_CMP_LE_OQ>(xf, x_last),
+            ),
+            _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(yf, zero),
+                _mm256_cmp_pd::<_CMP_LE_OQ>(yf, y_last),
+            ),
+        );
+        if _mm256_movemask_pd(inside) != 0b1111 {
+            for (k, v) in row[xo..xo + 4].iter_mut().enumerate() {
+                *v = rotated_pixel(rot, image, data, (h, w), xo + k, yo);
+            }
+            continue;
+        }
+        let i = _mm_add_epi32(
+            _mm_mullo_epi32(_mm256_cvttpd_epi32(yf), stride),
+            _mm256_cvttpd_epi32(xf),
+        );
+        // SAFETY: every cell is wholly inside, so i, i + 1, i + w and i + w + 1 index data.
+        let (a00, a10, a01, a11) = unsafe {
+            (
+                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, i)),
+                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, _mm_add_epi32(i, right))),
+                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, _mm_add_epi32(i, stride))),
+                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, _mm_add_epi32(i, below))),
+            )
+        };
+        let (fx, fy) = (_mm256_sub_pd(sx, xf), _mm256_sub_pd(sy, yf));
+        let (gx, gy) = (_mm256_sub_pd(one, fx), _mm256_sub_pd(one, fy));
+        let top = _mm256_add_pd(_mm256_mul_pd(a00, gx), _mm256_mul_pd(a10, fx));
+        let bottom = _mm256_add_pd(_mm256_mul_pd(a01, gx), _mm256_mul_pd(a11, fx));
+        let v = _mm256_add_pd(_mm256_mul_pd(top, gy), _mm256_mul_pd(bottom, fy));
+        // SAFETY: xo + 4 ≤ row.len().
+        unsafe { _mm_storeu_ps(row.as_mut_ptr().add(xo), _mm256_cvtpd_ps(v)) };
+    }
+    rotate_row_baseline(rot, image, data, yo, row, 4 * groups);
 }
 
 #[cfg(test)]
@@ -239,15 +351,17 @@ mod tests {
         let a = Array2::from_shape_fn((37, 53), |(y, x)| {
             ((y * 53 + x) * 7919 % 1000) as f32 / 999.0
         });
-        let rot = Rotation::new(37, 53, 12.0);
         let data = a.as_slice().unwrap();
-        let ow = rot.rotated_dim.1;
-        for yo in 0..rot.rotated_dim.0 {
-            let (mut fast, mut base) = (vec![0.0f32; ow], vec![0.0f32; ow]);
-            rotate_row(&rot, &a, data, yo, &mut fast);
-            rotate_row_baseline(&rot, &a, data, yo, &mut base);
-            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&fast), bits(&base), "row {yo}");
+        for angle in [12.0, -33.5, 0.25, 90.0, 178.0] {
+            let rot = Rotation::new(37, 53, angle);
+            let ow = rot.rotated_dim.1;
+            for yo in 0..rot.rotated_dim.0 {
+                let (mut fast, mut base) = (vec![0.0f32; ow], vec![0.0f32; ow]);
+                rotate_row(&rot, &a, data, yo, &mut fast);
+                rotate_row_baseline(&rot, &a, data, yo, &mut base, 0);
+                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fast), bits(&base), "angle {angle}, row {yo}");
+            }
         }
     }
 
