@@ -220,7 +220,12 @@ impl DirectionFinder {
         transpose(&self.rows, &mut self.cols, w, h, |v| v);
         self.fft_col
             .process_with_scratch(&mut self.cols, &mut self.scratch);
-        transpose(&self.cols, &mut self.magnitude, h, w, |v| v.norm());
+        // |F| as glibc's hypotf forms it (the squares and their sum in f64, one square
+        // root, rounded to f32), so the same bits, without a library call per sample.
+        transpose(&self.cols, &mut self.magnitude, h, w, |v| {
+            let (re, im) = (v.re as f64, v.im as f64);
+            (re * re + im * im).sqrt() as f32
+        });
         true
     }
 
