@@ -229,8 +229,8 @@ fn rotated_pixel(
 
 /// [`rotate_row_baseline`] four output pixels at a time: the same IEEE operations in the same
 /// order per pixel ([`Rotation::to_original`], `floor`, [`blend`] in f64; no fused
-/// multiply-add), so the same bits; the taps of four cells wholly inside are gathered at
-/// once, and a group that touches the border goes through the baseline.
+/// multiply-add), so the same bits; four cells wholly inside are interpolated at once, and
+/// a group that touches the border goes through the baseline.
 ///
 /// # Safety
 /// The processor must have AVX2, and `data.len()` must fit an i32.
@@ -266,7 +266,6 @@ unsafe fn rotate_row_avx2(
         _mm256_set1_pd(h as f64 - 2.0),
     );
     let stride = _mm_set1_epi32(w as i32);
-    let (right, below) = (_mm_set1_epi32(1), _mm_set1_epi32(w as i32 + 1));
     let base = data.as_ptr();
     for g in 0..groups {
         let xo = 4 * g;
@@ -295,15 +294,22 @@ unsafe fn rotate_row_avx2(
             _mm_mullo_epi32(_mm256_cvttpd_epi32(yf), stride),
             _mm256_cvttpd_epi32(xf),
         );
+        // Each cell's two rows are read as pairs of neighbouring samples (one 8-byte load
+        // each) and sorted into lanes: gathers are slower here than the loads they replace.
+        let mut at = [0i32; 4];
+        // SAFETY: `at` holds four i32.
+        unsafe { _mm_storeu_si128(at.as_mut_ptr().cast(), i) };
         // SAFETY: every cell is wholly inside, so i, i + 1, i + w and i + w + 1 index data.
-        let (a00, a10, a01, a11) = unsafe {
+        let pair = |j: i32| unsafe { std::ptr::read_unaligned(base.add(j as usize).cast::<i64>()) };
+        let rows = |off: i32| {
+            let lo = _mm_castsi128_ps(_mm_set_epi64x(pair(at[1] + off), pair(at[0] + off)));
+            let hi = _mm_castsi128_ps(_mm_set_epi64x(pair(at[3] + off), pair(at[2] + off)));
             (
-                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, i)),
-                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, _mm_add_epi32(i, right))),
-                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, _mm_add_epi32(i, stride))),
-                _mm256_cvtps_pd(_mm_i32gather_ps::<4>(base, _mm_add_epi32(i, below))),
+                _mm256_cvtps_pd(_mm_shuffle_ps::<0b10_00_10_00>(lo, hi)),
+                _mm256_cvtps_pd(_mm_shuffle_ps::<0b11_01_11_01>(lo, hi)),
             )
         };
+        let ((a00, a10), (a01, a11)) = (rows(0), rows(w as i32));
         let (fx, fy) = (_mm256_sub_pd(sx, xf), _mm256_sub_pd(sy, yf));
         let (gx, gy) = (_mm256_sub_pd(one, fx), _mm256_sub_pd(one, fy));
         let top = _mm256_add_pd(_mm256_mul_pd(a00, gx), _mm256_mul_pd(a10, fx));
