@@ -225,12 +225,12 @@ WHY = {
     ),
     "rotate": (
         "rainbake maps every output pixel back with the full f64 affine transform and "
-        "interpolates in f64 (a cell wholly inside reads its taps without the border rule; "
-        "the row loop is AVX2-dispatched); "
+        "interpolates in f64, four pixels at a time with AVX2 where all four cells lie wholly "
+        "inside (each cell's rows read as 8-byte pairs: gathers were slower), the same "
+        "operations per pixel as the scalar path, so the same bits; "
         "OpenCV steps the source coordinates incrementally in fixed point and interpolates "
-        "with SIMD. Stepping the coordinates would round differently from the per-pixel "
-        "transform and change the extractor's output, so what is left is SIMD over the "
-        "inside span of each row."
+        "in f32 SIMD lanes, twice as many per instruction. Stepping the coordinates or "
+        "interpolating in f32 would round differently and change the extractor's output."
     ),
     "label": (
         "rainbake floods each component from its first pixel with an explicit stack (every "
