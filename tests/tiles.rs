@@ -110,7 +110,7 @@ fn check_against_truth(name: &str) {
     // The whole solve reports the direction of its last EM direction step, the tiled one
     // that of its final α (after debiasing, which now runs until E settles: docs/math.md
     // §9), so the two read slightly different α: both are held to the truth, and to each
-    // other within 0.15° (issue 16 asked 0.1°; the light clip gives 0.115°).
+    // other within 0.15° (the light clip gives 0.115°, over the 0.1° first asked of tiling).
     assert!(
         angle_diff(dt, dw) <= 0.15,
         "{name}: direction {dt}° tiled, {dw}° whole"

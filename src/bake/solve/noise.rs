@@ -112,7 +112,8 @@ pub fn adapted_kappa(kappa: f64, model: NoiseModel, ratio: f64) -> f64 {
     if model == NoiseModel::SceneMotion {
         return kappa * SCENE_MOTION_KAPPA_FRACTION;
     }
-    if !(ratio > DENSE_RAIN_RATIO as f64) {
+    // A NaN ratio (no estimate) leaves κ as given.
+    if ratio.is_nan() || ratio <= DENSE_RAIN_RATIO as f64 {
         return kappa;
     }
     let scale = (DENSE_RAIN_RATIO as f64 / ratio).powi(2);
