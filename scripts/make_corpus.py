@@ -86,19 +86,10 @@ def live_clip(out: Path, name: str, stack8, median8, first: int, frames: int, ra
     clean_lin, still = [], np.ones((h, w), bool)
     for k, a in enumerate(alphas):
         b8 = stack8[first + k]
-        lin = msd.srgb_to_linear(b8 / 255.0)
-        rainy = (1.0 - a[..., None]) * lin + a[..., None] * C
-        frame8 = np.clip(np.round(msd.linear_to_srgb(rainy) * 255.0), 0, 255).astype(np.uint8)
-        diff = np.abs(b8.astype(np.float64) - median8).max(axis=-1)
-        moving = (diff > mlc.MOVING_CODES).astype(np.uint8)
-        moving = cv2.morphologyEx(moving, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        frame8, moving, lin = mlc.rainy_frame(b8, a, C, median8)
         still &= moving == 0
         clean_lin.append(lin)
-        n = k + 1
-        msd.write_png(clip_dir / f"frame_{n:04d}.png", frame8)
-        msd.write_png(truth_dir / f"alpha_{n:04d}.png", np.round(a * 65535.0).astype(np.uint16))
-        msd.write_png(truth_dir / f"moving_{n:04d}.png", moving * 255)
-        msd.write_png(truth_dir / f"clean_{n:04d}.png", b8)
+        mlc.write_frame(clip_dir, truth_dir, k + 1, frame8, a, moving, b8)
     plate = np.median(np.stack(clean_lin), axis=0)
     msd.write_png(truth_dir / "background.png",
                   np.round(msd.linear_to_srgb(plate) * 65535.0).astype(np.uint16))

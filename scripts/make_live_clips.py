@@ -70,6 +70,27 @@ def read_srgb8(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+def rainy_frame(b8: np.ndarray, a: np.ndarray, C: np.ndarray, median8: np.ndarray):
+    """One clean 8-bit frame with rain α of colour C composited in linear light (docs/math.md
+    §1), the 8-bit result, and its moving mask (MOVING_CODES against the clean median,
+    opened by 3×3): (frame8, moving as 0/1 uint8, clean frame in linear light)."""
+    lin = msd.srgb_to_linear(b8 / 255.0)
+    rainy = (1.0 - a[..., None]) * lin + a[..., None] * C
+    frame8 = np.clip(np.round(msd.linear_to_srgb(rainy) * 255.0), 0, 255).astype(np.uint8)
+    diff = np.abs(b8.astype(np.float64) - median8).max(axis=-1)
+    moving = (diff > MOVING_CODES).astype(np.uint8)
+    moving = cv2.morphologyEx(moving, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    return frame8, moving, lin
+
+
+def write_frame(clip_dir: Path, truth_dir: Path, n: int, frame8, a, moving, b8) -> None:
+    """Frame n's rainy frame and its truth (α, moving mask, clean frame)."""
+    msd.write_png(clip_dir / f"frame_{n:04d}.png", frame8)
+    msd.write_png(truth_dir / f"alpha_{n:04d}.png", np.round(a * 65535.0).astype(np.uint16))
+    msd.write_png(truth_dir / f"moving_{n:04d}.png", moving * 255)
+    msd.write_png(truth_dir / f"clean_{n:04d}.png", b8)
+
+
 def main() -> None:
     if len(sys.argv) != 3:
         raise SystemExit(__doc__)
@@ -94,18 +115,9 @@ def main() -> None:
         moving_share = []
         for k, a in enumerate(alphas):
             b8 = stack8[first + k]
-            lin = msd.srgb_to_linear(b8 / 255.0)
-            rainy = (1.0 - a[..., None]) * lin + a[..., None] * C
-            frame8 = np.clip(np.round(msd.linear_to_srgb(rainy) * 255.0), 0, 255).astype(np.uint8)
-            diff = np.abs(b8.astype(np.float64) - median8).max(axis=-1)
-            moving = (diff > MOVING_CODES).astype(np.uint8)
-            moving = cv2.morphologyEx(moving, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+            frame8, moving, _ = rainy_frame(b8, a, C, median8)
             moving_share.append(float(moving.mean()))
-            n = k + 1
-            msd.write_png(clip_dir / f"frame_{n:04d}.png", frame8)
-            msd.write_png(truth_dir / f"alpha_{n:04d}.png", np.round(a * 65535.0).astype(np.uint16))
-            msd.write_png(truth_dir / f"moving_{n:04d}.png", moving * 255)
-            msd.write_png(truth_dir / f"clean_{n:04d}.png", b8)
+            write_frame(clip_dir, truth_dir, k + 1, frame8, a, moving, b8)
         cover = float(np.mean([(a > msd.COVER_EPS).mean() for a in alphas]))
         truth = {
             "clean_frames": [names[first + k].name for k in range(count)],
