@@ -309,12 +309,7 @@ fn resolved_ratio(both: &[[f32; 2]], gap_floor: f32, spread_floor: f32, ratio: f
     if resolved.is_empty() {
         return ratio;
     }
-    let median = |k: usize| {
-        let mut col: Vec<f32> = resolved.iter().map(|v| v[k]).collect();
-        let mid = col.len() / 2;
-        *col.select_nth_unstable_by(mid, |p, q| p.total_cmp(q)).1
-    };
-    let (gap, spread) = (median(0), median(1));
+    let (gap, spread) = (clip_floor(&resolved, 0), clip_floor(&resolved, 1));
     if gap > 0.0 {
         (spread / gap) as f64
     } else {
