@@ -107,12 +107,10 @@ fn check_against_truth(name: &str) {
         rt <= rw * 1.05,
         "{name}: tiled α RMSE {rt:.5} > 1.05 × whole {rw:.5}"
     );
-    // The whole solve reports the direction of its last EM direction step, the tiled one
-    // that of its final α (after debiasing, which now runs until E settles: docs/math.md
-    // §9), so the two read slightly different α: both are held to the truth, and to each
-    // other within 0.15° (the light clip gives 0.115°, over the 0.1° first asked of tiling).
+    // Both report the direction of their final α (the tiled one reads its frames back
+    // whole), so they differ only by what tiling changes in α.
     assert!(
-        angle_diff(dt, dw) <= 0.15,
+        angle_diff(dt, dw) <= 0.1,
         "{name}: direction {dt}° tiled, {dw}° whole"
     );
     for (how, d) in [("tiled", dt), ("whole", dw)] {

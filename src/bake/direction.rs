@@ -104,12 +104,18 @@ pub struct DirectionFinder {
     fft_col: Arc<dyn Fft<f32>>,
     window_x: Vec<f32>,
     window_y: Vec<f32>,
-    /// Row-major (height, width) complex work image.
+    /// Columns kept of the spectrum: α is real, so |F(−k)| = |F(k)| and the columns
+    /// 0..=width/2 (+1 for the bilinear neighbour) hold all of it.
+    half: usize,
+    /// One complex row: two windowed rows of α packed as real and imaginary parts, so one
+    /// FFT transforms both.
+    pair: Vec<Complex32>,
+    /// Row-major (height, half) row transforms.
     rows: Vec<Complex32>,
     /// Column-major transpose of `rows` for the second pass.
     cols: Vec<Complex32>,
     scratch: Vec<Complex32>,
-    /// |F| in row-major (height, width) order, unshifted (index 0 is DC).
+    /// |F| in row-major (height, half) order, unshifted (index 0 is DC).
     magnitude: Vec<f32>,
 }
 
@@ -122,7 +128,9 @@ impl DirectionFinder {
         let scratch_len = fft_row
             .get_inplace_scratch_len()
             .max(fft_col.get_inplace_scratch_len());
-        let n = width * height;
+        let half = (width / 2 + 2).min(width);
+        let n = half * height;
+        let zero = Complex32::new(0.0, 0.0);
         DirectionFinder {
             width,
             height,
@@ -130,9 +138,11 @@ impl DirectionFinder {
             fft_col,
             window_x: hann(width),
             window_y: hann(height),
-            rows: vec![Complex32::new(0.0, 0.0); n],
-            cols: vec![Complex32::new(0.0, 0.0); n],
-            scratch: vec![Complex32::new(0.0, 0.0); scratch_len],
+            half,
+            pair: vec![zero; width],
+            rows: vec![zero; n],
+            cols: vec![zero; n],
+            scratch: vec![zero; scratch_len],
             magnitude: vec![0.0; n],
         }
     }
@@ -197,49 +207,65 @@ impl DirectionFinder {
 
     /// Fills `magnitude` with |FFT(hann · (α − mean))|; false when α is flat.
     fn spectrum(&mut self, alpha: &Array2<f32>) -> bool {
-        let (w, h) = (self.width, self.height);
-        let mut sum = 0.0f64;
-        for v in alpha.iter() {
-            if v.is_finite() {
-                sum += *v as f64;
-            }
-        }
+        let (w, h, m) = (self.width, self.height, self.half);
+        let finite = |v: f32| if v.is_finite() { v } else { 0.0 };
+        let sum: f64 = alpha.iter().map(|&v| finite(v) as f64).sum();
         let mean = (sum / (w * h) as f64) as f32;
         let mut energy = 0.0f64;
-        for ((y, x), v) in alpha.indexed_iter() {
-            let v = if v.is_finite() { *v } else { 0.0 };
-            let z = (v - mean) * self.window_x[x] * self.window_y[y];
-            energy += (z as f64) * (z as f64);
-            self.rows[y * w + x] = Complex32::new(z, 0.0);
+        // Rows y and y + 1 as the real and imaginary parts of one complex row; its
+        // transform Z gives both, A_k = (Z_k + Z̄_{w−k})/2 and B_k = (Z_k − Z̄_{w−k})/2i.
+        let rows: Vec<_> = alpha.rows().into_iter().collect();
+        for y in (0..h).step_by(2) {
+            let wy0 = self.window_y[y];
+            let wy1 = if y + 1 < h { self.window_y[y + 1] } else { 0.0 };
+            let (r0, r1) = (&rows[y], rows.get(y + 1));
+            for (x, (p, &wx)) in self.pair.iter_mut().zip(&self.window_x).enumerate() {
+                let a = (finite(r0[x]) - mean) * wx * wy0;
+                let b = r1.map_or(0.0, |r| (finite(r[x]) - mean) * wx * wy1);
+                energy += (a as f64) * (a as f64) + (b as f64) * (b as f64);
+                *p = Complex32::new(a, b);
+            }
+            self.fft_row
+                .process_with_scratch(&mut self.pair, &mut self.scratch);
+            for k in 0..m {
+                let z = self.pair[k];
+                let zc = self.pair[(w - k) % w].conj();
+                self.rows[y * m + k] = (z + zc) * 0.5;
+                if y + 1 < h {
+                    let d = z - zc;
+                    self.rows[(y + 1) * m + k] = Complex32::new(d.im * 0.5, -d.re * 0.5);
+                }
+            }
         }
         if energy.is_nan() || energy <= 1e-20 {
             return false;
         }
-        self.fft_row
-            .process_with_scratch(&mut self.rows, &mut self.scratch);
-        transpose(&self.rows, &mut self.cols, w, h, |v| v);
+        transpose(&self.rows, &mut self.cols, m, h, |v| v);
         self.fft_col
             .process_with_scratch(&mut self.cols, &mut self.scratch);
         // |F| as glibc's hypotf forms it (the squares and their sum in f64, one square
-        // root, rounded to f32), so the same bits, without a library call per sample.
-        transpose(&self.cols, &mut self.magnitude, h, w, |v| {
+        // root, rounded to f32), without a library call per sample.
+        transpose(&self.cols, &mut self.magnitude, h, m, |v| {
             let (re, im) = (v.re as f64, v.im as f64);
             (re * re + im * im).sqrt() as f32
         });
         true
     }
 
-    /// |F| at fractional frequency indices (periodic, so negative frequencies wrap).
+    /// |F| at fractional frequency indices (periodic, so negative frequencies wrap; a
+    /// negative column reads its mirror, |F(−k)| = |F(k)|, bilinear weights and all).
     fn sample(&self, kx: f64, ky: f64) -> f64 {
+        let (kx, ky) = if kx < 0.0 { (-kx, -ky) } else { (kx, ky) };
         let x0 = floor(kx);
         let y0 = floor(ky);
         let fx = kx - x0;
         let fy = ky - y0;
         let xi = wrap_index(x0, self.width);
         let yi = wrap_index(y0, self.height);
-        let xj = if xi + 1 == self.width { 0 } else { xi + 1 };
+        // kx ≤ width/2 here, so xi + 1 < half.
+        let xj = (xi + 1).min(self.half - 1);
         let yj = if yi + 1 == self.height { 0 } else { yi + 1 };
-        let m = |x: usize, y: usize| self.magnitude[y * self.width + x] as f64;
+        let m = |x: usize, y: usize| self.magnitude[y * self.half + x] as f64;
         (1.0 - fy) * ((1.0 - fx) * m(xi, yi) + fx * m(xj, yi))
             + fy * ((1.0 - fx) * m(xi, yj) + fx * m(xj, yj))
     }
@@ -397,6 +423,65 @@ pub fn clip_direction(per_frame: &[DirectionEstimate]) -> DirectionEstimate {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The half spectrum, read through `sample` at any frequency (negative columns
+    /// included), against the magnitude of a direct 2-D DFT in f64 of the windowed,
+    /// mean-removed matte, interpolated bilinearly over the full periodic grid.
+    #[test]
+    fn half_spectrum_samples_match_a_direct_dft() {
+        for (w, h) in [(12usize, 10usize), (11, 9), (16, 7)] {
+            let mut seed = 11u64;
+            let a = Array2::from_shape_fn((h, w), |_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+                (seed >> 40) as f32 / (1u64 << 24) as f32
+            });
+            let mut f = DirectionFinder::new(w, h);
+            assert!(f.spectrum(&a));
+            let mean = a.iter().map(|&v| v as f64).sum::<f64>() / (w * h) as f64;
+            let (wx, wy) = (hann(w), hann(h));
+            let full = |kx: usize, ky: usize| {
+                let (mut re, mut im) = (0.0f64, 0.0f64);
+                for y in 0..h {
+                    for x in 0..w {
+                        let z = (a[[y, x]] as f64 - mean) * wx[x] as f64 * wy[y] as f64;
+                        let t = -2.0
+                            * std::f64::consts::PI
+                            * (kx as f64 * x as f64 / w as f64 + ky as f64 * y as f64 / h as f64);
+                        re += z * t.cos();
+                        im += z * t.sin();
+                    }
+                }
+                re.hypot(im)
+            };
+            let at = |kx: f64, ky: f64| {
+                let (x0, y0) = (kx.floor(), ky.floor());
+                let (fx, fy) = (kx - x0, ky - y0);
+                let wrap = |v: f64, n: usize| v.rem_euclid(n as f64) as usize;
+                let (xi, yi) = (wrap(x0, w), wrap(y0, h));
+                let (xj, yj) = ((xi + 1) % w, (yi + 1) % h);
+                (1.0 - fy) * ((1.0 - fx) * full(xi, yi) + fx * full(xj, yi))
+                    + fy * ((1.0 - fx) * full(xi, yj) + fx * full(xj, yj))
+            };
+            let half = w as f64 / 2.0;
+            for (kx, ky) in [
+                (0.0, 0.0),
+                (1.3, 2.7),
+                (-1.3, 2.7),
+                (-2.6, -3.1),
+                (half, 1.0),
+                (-half, -1.5),
+                (half - 0.4, 0.25),
+                (0.5, -4.2),
+            ] {
+                let got = f.sample(kx, ky);
+                let want = at(kx, ky);
+                assert!(
+                    (got - want).abs() <= 1e-5 * want.max(1.0),
+                    "{w}×{h} at ({kx}, {ky}): {got} against the direct DFT's {want}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn wrap_maps_onto_half_open_range() {

@@ -347,7 +347,11 @@ pub fn bake_clip(
     let t_solve = t_s.elapsed().as_secs_f64();
 
     let t1 = Instant::now();
-    let angles = solution.used_angles_deg.clone();
+    // The strokes are cut along the final α's directions, as a tiled extraction cuts them.
+    let (_, angles) = solve::used_angles(
+        &solution.directions,
+        settings.solve.direction_min_confidence,
+    );
     // Strokes never come from a moving object (docs/math.md §19).
     let clear = solution
         .motion

@@ -658,9 +658,6 @@ fn solve_with(
         &run,
     );
     state.em_iterations = em.rounds;
-    if follow.is_none() && (!settings.update_direction || em.rounds == 0) {
-        state.estimate_directions(settings.direction_min_confidence);
-    }
     let debias = sparse && settings.debias_iterations > 0;
     let mut later = Vec::new();
     if debias {
@@ -675,6 +672,12 @@ fn solve_with(
     if moving {
         let m = found.as_ref().expect("found");
         moving_alpha(originals, m, &mut state, &run, debias);
+    }
+
+    // The directions reported are those of the final α, as a tiled solve reports them (its
+    // whole frames read back); D_k, what the energy used, stays in `used_angles`.
+    if follow.is_none() {
+        state.estimate_directions(settings.direction_min_confidence);
     }
 
     if em.color_kept {

@@ -159,6 +159,13 @@ impl Phase {
     }
 }
 
+/// A direction step that changes E by less than this share of what ends a phase (the
+/// tolerance's share of E) is the last: D is held from there. D enters E only through α's
+/// smoothness along it, and once α's streaks have formed a new D_k moves E by a few
+/// millionths (heavy sample clip at 640×480: 1–6 × 10⁻⁶ of E from the second round on,
+/// against the tolerance's 10⁻³), while each step costs one FFT per frame.
+pub const DIRECTION_SETTLED_SHARE: f64 = 0.01;
+
 /// What stays fixed through a solve: the frames, the energies (with the prior chosen for
 /// this clip, solver state rather than a setting), the α solver and the steps' limits.
 pub struct Run<'a> {
@@ -221,6 +228,9 @@ pub struct State {
     pub reverted: u32,
     /// EM iterations run, which the later phases' records count from.
     pub em_iterations: u32,
+    /// A direction step changed E by less than [`DIRECTION_SETTLED_SHARE`] of the
+    /// tolerance's share, so the later ones hold D (docs/math.md §1, step 3).
+    direction_settled: bool,
     /// C_k and D_k after every C-step and direction step, per phase and round: what a part
     /// of the frame follows.
     pub trace: Vec<PhaseTrace>,
@@ -297,6 +307,7 @@ impl State {
             records: Vec::new(),
             reverted: 0,
             em_iterations: 0,
+            direction_settled: false,
             trace: Vec::new(),
         };
         s.e = s.parts.terms(&run.with_prior);
@@ -464,7 +475,11 @@ impl State {
                     out.color_kept |= !all;
                 },
             ),
+            // D has settled: holding it changes E by nothing a step could see, and spares
+            // the FFT of every frame.
+            Step::Direction if self.direction_settled => {}
             Step::Direction => {
+                let e_before = self.e.total;
                 self.used_angles = self.estimate_directions(run.min_confidence);
                 self.dirs = self
                     .used_angles
@@ -472,6 +487,8 @@ impl State {
                     .map(|&a| direction_vector(a))
                     .collect();
                 self.e = self.evaluate(run, objective, Changed::DIRECTION);
+                self.direction_settled = (e_before - self.e.total).abs()
+                    <= DIRECTION_SETTLED_SHARE * run.tolerance * e_before.abs();
             }
             Step::RobustBackground => {
                 self.background =
