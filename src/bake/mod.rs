@@ -72,8 +72,9 @@ impl Default for ExtractSettings {
 /// aligned copies while aligning (12), α (4) and the solver's per-frame weights. Fitted
 /// to peak RSS (`/usr/bin/time -v`) of 640×480 × 20, 1280×720 × 8 and 1280×720 × 20
 /// extracts: 30.3 bytes per pixel-frame, 194 per pixel, 16.5 MB fixed (ARCHITECTURE.md,
-/// "Budgets"); rounded up.
-pub const BYTES_PER_PIXEL_FRAME: f64 = 32.0;
+/// "Budgets"); rounded up, plus the α an extrapolated round keeps of its start (4;
+/// docs/math.md §9).
+pub const BYTES_PER_PIXEL_FRAME: f64 = 36.0;
 /// Bytes per pixel of the frame independent of the count: S, the median, the sparsity
 /// map, the direction's FFT buffers, stroke images.
 pub const BYTES_PER_PIXEL: f64 = 200.0;

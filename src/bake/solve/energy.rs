@@ -112,10 +112,12 @@ pub enum StepName {
     Direction,
     Background,
     Color,
+    Extrapolate,
     Debias,
     DebiasAlpha,
     DebiasBackground,
     DebiasColor,
+    DebiasExtrapolate,
     RobustBackground,
     RobustAlpha,
 }
@@ -129,10 +131,12 @@ impl StepName {
             StepName::Direction => "direction",
             StepName::Background => "background",
             StepName::Color => "color",
+            StepName::Extrapolate => "extrapolate",
             StepName::Debias => "debias",
             StepName::DebiasAlpha => "debias-alpha",
             StepName::DebiasBackground => "debias-background",
             StepName::DebiasColor => "debias-color",
+            StepName::DebiasExtrapolate => "debias-extrapolate",
             StepName::RobustBackground => "robust-background",
             StepName::RobustAlpha => "robust-alpha",
         }
@@ -258,6 +262,13 @@ impl Changed {
         data: true,
         smooth_alpha: false,
         alpha_sums: false,
+        smooth_background: true,
+    };
+    /// α and S changed (an extrapolated round).
+    pub const ALPHA_AND_BACKGROUND: Changed = Changed {
+        data: true,
+        smooth_alpha: true,
+        alpha_sums: true,
         smooth_background: true,
     };
     /// C changed.

@@ -36,6 +36,7 @@ mod alpha;
 mod background;
 mod color;
 mod energy;
+mod extrapolate;
 mod lbfgs;
 mod noise;
 mod operator;
@@ -674,12 +675,10 @@ fn solve_with(
         moving_alpha(originals, m, &mut state, &run, debias);
     }
 
-    // The directions reported are those of the final α, as a tiled solve reports them (its
-    // whole frames read back); D_k, what the energy used, stays in `used_angles`.
+    // The directions reported are the final α's, as a tiled solve's (D_k: `used_angles`).
     if follow.is_none() {
         state.estimate_directions(settings.direction_min_confidence);
     }
-
     if em.color_kept {
         progress.note(
             "solve: the mattes are (nearly) empty, so the rain colour could not be \

@@ -20,6 +20,10 @@
 //!    same support) then fits α to the new S. The record "robust-background" changes the
 //!    objective for S, so E may rise there.
 //!
+//! From the third round of EM and of debiasing on, a round ends with a trial further along
+//! its own move, kept only where it lowers E ([`super::extrapolate`]; docs/math.md §9,
+//! "Extrapolated rounds").
+//!
 //! After every step E is evaluated in f64 and recorded. A step that minimises E over its
 //! own variables and still came out higher (only possible through f32 round-off in a step
 //! that had nothing left to gain) is undone and counted, so the record never rises except
@@ -31,6 +35,7 @@ use super::color::color_step;
 use super::energy::{
     Changed, EnergyInputs, EnergyParts, EnergyRecord, EnergyTerms, Objective, StepName,
 };
+use super::extrapolate;
 use super::problem::AlphaSolver;
 use crate::bake::direction::{
     DirectionEstimate, DirectionFinder, clip_direction, direction_vector,
@@ -94,6 +99,9 @@ pub struct Phase {
     /// The C-step runs in the first this many rounds only, and C is held after them
     /// (docs/math.md §9, "the colour under the prior"); `u32::MAX` runs it in every round.
     pub color_rounds: u32,
+    /// From round [`extrapolate::FROM_ROUND`] on, each round ends with a trial further
+    /// along its move ([`super::extrapolate`]), recorded under this name.
+    pub extrapolate: Option<StepName>,
 }
 
 impl Phase {
@@ -115,6 +123,7 @@ impl Phase {
             numbering: Numbering::Round,
             reports_progress: true,
             color_rounds,
+            extrapolate: Some(StepName::Extrapolate),
         }
     }
 
@@ -133,6 +142,7 @@ impl Phase {
             numbering: Numbering::AfterEm,
             reports_progress: false,
             color_rounds: u32::MAX,
+            extrapolate: Some(StepName::DebiasExtrapolate),
         }
     }
 
@@ -155,6 +165,7 @@ impl Phase {
             numbering: Numbering::AtEm,
             reports_progress: false,
             color_rounds: u32::MAX,
+            extrapolate: None,
         }
     }
 }
@@ -228,6 +239,10 @@ pub struct State {
     pub reverted: u32,
     /// EM iterations run, which the later phases' records count from.
     pub em_iterations: u32,
+    /// α and S at the start of an extrapolated round ([`super::extrapolate`]); the round's
+    /// α-step restores from it instead of keeping a copy of its own, so an extrapolated
+    /// round holds no more copies of α than a plain one.
+    round_start: Option<(Vec<Array2<f32>>, Array3<f32>)>,
     /// A direction step changed E by less than [`DIRECTION_SETTLED_SHARE`] of the
     /// tolerance's share, so the later ones hold D (docs/math.md §1, step 3).
     direction_settled: bool,
@@ -248,6 +263,8 @@ pub struct PhaseTrace {
     pub rounds: u32,
     pub colors: Vec<Vec<[f32; 3]>>,
     pub angles: Vec<Vec<f64>>,
+    /// Per extrapolated round, whether its trial was kept.
+    pub extrapolated: Vec<bool>,
 }
 
 /// What a solve of the whole frame hands to the solves of its tiles ([`super::Follow`]):
@@ -307,6 +324,7 @@ impl State {
             records: Vec::new(),
             reverted: 0,
             em_iterations: 0,
+            round_start: None,
             direction_settled: false,
             trace: Vec::new(),
         };
@@ -369,14 +387,33 @@ impl State {
             Some(t) => phase.rounds.min(t.rounds),
             None => phase.rounds,
         };
+        let mut beta = extrapolate::BETA_START;
         for round in 1..=rounds {
             let e_start = self.e.total;
+            let extrapolated = phase
+                .extrapolate
+                .filter(|_| round >= extrapolate::FROM_ROUND);
+            self.round_start = extrapolated
+                .is_some()
+                .then(|| (self.alpha.clone(), self.background.clone()));
             for &(step, name) in &phase.steps {
                 if step == Step::Color && round > phase.color_rounds {
                     continue;
                 }
                 let lead = followed.as_ref().map(|t| (t, round as usize - 1));
                 self.take(step, run, objective, support.as_deref(), lead, &mut out);
+                self.records
+                    .push(EnergyRecord::new(name, iteration(round), self.e));
+            }
+            if let (Some(name), Some(start)) = (extrapolated, self.round_start.take()) {
+                // A follower keeps the trial where its leader kept it, as it takes C and D.
+                let led = followed.as_ref().map(|t| {
+                    let i = (round - extrapolate::FROM_ROUND) as usize;
+                    t.extrapolated.get(i).copied().unwrap_or(false)
+                });
+                let kept = self.extrapolate(run, objective, start, beta, phase.hold_support, led);
+                beta = extrapolate::next_beta(beta, kept);
+                self.trace[index].extrapolated.push(kept);
                 self.records
                     .push(EnergyRecord::new(name, iteration(round), self.e));
             }
@@ -424,6 +461,31 @@ impl State {
                     .map(|&a| direction_vector(a))
                     .collect();
                 self.e = self.evaluate(run, objective, Changed::DIRECTION);
+            }
+            Step::Alpha if self.round_start.is_some() => {
+                // The round's first step: α is still the round's start, which is kept
+                // there, so the step restores from it rather than from a copy of its own.
+                let parts_before = self.parts.clone();
+                alpha_step_with(
+                    run.frames,
+                    &self.background,
+                    &self.colors,
+                    &self.dirs,
+                    &mut self.alpha,
+                    objective,
+                    run.solver,
+                    support,
+                );
+                let e_new = self.evaluate(run, objective, Changed::ALPHA);
+                if e_new.total > self.e.total {
+                    if let Some((start, _)) = &self.round_start {
+                        self.alpha.clone_from(start);
+                    }
+                    self.parts = parts_before;
+                    self.reverted += 1;
+                } else {
+                    self.e = e_new;
+                }
             }
             Step::Alpha => self.guarded(
                 run,
@@ -502,6 +564,45 @@ impl State {
                 Step::Direction => t.angles.push(self.used_angles.clone()),
                 _ => {}
             }
+        }
+    }
+
+    /// The trial at the end of an extrapolated round that started at `start`: the state
+    /// moves to it if that lowers E, and stays otherwise; with `led`, the leader's decision
+    /// is taken instead. Returns whether the state moved.
+    fn extrapolate(
+        &mut self,
+        run: &Run,
+        objective: &Objective,
+        start: (Vec<Array2<f32>>, Array3<f32>),
+        beta: f32,
+        hold_support: bool,
+        led: Option<bool>,
+    ) -> bool {
+        if led == Some(false) {
+            return false;
+        }
+        let (mut alpha, mut background) = start;
+        extrapolate::trial_into(
+            &mut alpha,
+            &mut background,
+            &self.alpha,
+            &self.background,
+            beta,
+            hold_support,
+        );
+        std::mem::swap(&mut self.alpha, &mut alpha);
+        std::mem::swap(&mut self.background, &mut background);
+        let parts_before = self.parts.clone();
+        let e_new = self.evaluate(run, objective, Changed::ALPHA_AND_BACKGROUND);
+        if led == Some(true) || e_new.total < self.e.total {
+            self.e = e_new;
+            true
+        } else {
+            self.alpha = alpha;
+            self.background = background;
+            self.parts = parts_before;
+            false
         }
     }
 
