@@ -37,6 +37,10 @@ import numpy as np
 
 SCALING_BEGIN = "<!-- scaling: written by scripts/bench_scaling.py -->"
 SCALING_END = "<!-- scaling: end -->"
+# Hand-written notes on the whole extract's time (what changed it, and what is left), kept
+# as they are when the kernels' part of the page is rewritten.
+NOTES_BEGIN = "<!-- notes: kept by scripts/bench_vs_libs.py and scripts/bench_scaling.py -->"
+NOTES_END = "<!-- notes: end -->"
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -416,13 +420,15 @@ def main():
     lines += ["", "Bit-identical to rainbake's result (as benches/kernels.rs checks it):", ""]
     lines += [f"- {line}" for line in identical]
     lines.append("")
-    # The whole-extract scaling section (scripts/bench_scaling.py) is kept as it is.
+    # The whole-extract scaling section (scripts/bench_scaling.py) and the notes after it
+    # are kept as they are.
     out = Path(args.out)
     kept = ""
     if out.exists():
         old = out.read_text()
-        if SCALING_BEGIN in old and SCALING_END in old:
-            kept = old[old.index(SCALING_BEGIN):old.index(SCALING_END) + len(SCALING_END)] + "\n"
+        for begin, end in ((SCALING_BEGIN, SCALING_END), (NOTES_BEGIN, NOTES_END)):
+            if begin in old and end in old:
+                kept += old[old.index(begin):old.index(end) + len(end)] + "\n"
     out.write_text("\n".join(lines) + ("\n" + kept if kept else ""))
     print(f"wrote {args.out}")
 
