@@ -116,11 +116,7 @@ def main() -> None:
     if len(sys.argv) != 3:
         raise SystemExit(__doc__)
     clean_dir, out = Path(sys.argv[1]), Path(sys.argv[2])
-    names = sorted(p for p in clean_dir.iterdir() if p.suffix.lower() == ".png")
-    if len(names) < 100:
-        raise SystemExit(f"{clean_dir}: needs at least 100 PNG frames, found {len(names)}")
-    stack8 = np.stack([mlc.read_srgb8(p) for p in names])
-    median8 = np.median(stack8.astype(np.float64), axis=0)
+    _, stack8, median8 = mlc.clean_footage(clean_dir, 100)
     lines = []
     for name, bg, frames, rain, seed in CLIPS:
         if bg.startswith("live:"):

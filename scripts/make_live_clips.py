@@ -91,15 +91,21 @@ def write_frame(clip_dir: Path, truth_dir: Path, n: int, frame8, a, moving, b8) 
     msd.write_png(truth_dir / f"clean_{n:04d}.png", b8)
 
 
+def clean_footage(clean_dir: Path, min_frames: int):
+    """The PNG frames of `clean_dir` in name order, as 8-bit sRGB (frames, h, w, 3), and
+    their per-pixel temporal median; at least `min_frames` of them."""
+    names = sorted(p for p in clean_dir.iterdir() if p.suffix.lower() == ".png")
+    if len(names) < min_frames:
+        raise SystemExit(f"{clean_dir}: needs at least {min_frames} PNG frames, found {len(names)}")
+    stack8 = np.stack([read_srgb8(p) for p in names])
+    return names, stack8, np.median(stack8.astype(np.float64), axis=0)
+
+
 def main() -> None:
     if len(sys.argv) != 3:
         raise SystemExit(__doc__)
     clean_dir, out = Path(sys.argv[1]), Path(sys.argv[2])
-    names = sorted(p for p in clean_dir.iterdir() if p.suffix.lower() == ".png")
-    if len(names) < 8:
-        raise SystemExit(f"{clean_dir}: fewer than 8 PNG frames")
-    stack8 = np.stack([read_srgb8(p) for p in names])
-    median8 = np.median(stack8.astype(np.float64), axis=0)
+    names, stack8, median8 = clean_footage(clean_dir, 8)
     h, w = stack8.shape[1:3]
     msd.WIDTH, msd.HEIGHT = w, h
     summary = []

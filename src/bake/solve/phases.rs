@@ -462,37 +462,8 @@ impl State {
                     .collect();
                 self.e = self.evaluate(run, objective, Changed::DIRECTION);
             }
-            Step::Alpha if self.round_start.is_some() => {
-                // The round's first step: α is still the round's start, which is kept
-                // there, so the step restores from it rather than from a copy of its own.
-                let parts_before = self.parts.clone();
-                alpha_step_with(
-                    run.frames,
-                    &self.background,
-                    &self.colors,
-                    &self.dirs,
-                    &mut self.alpha,
-                    objective,
-                    run.solver,
-                    support,
-                );
-                let e_new = self.evaluate(run, objective, Changed::ALPHA);
-                if e_new.total > self.e.total {
-                    if let Some((start, _)) = &self.round_start {
-                        self.alpha.clone_from(start);
-                    }
-                    self.parts = parts_before;
-                    self.reverted += 1;
-                } else {
-                    self.e = e_new;
-                }
-            }
-            Step::Alpha => self.guarded(
-                run,
-                objective,
-                Changed::ALPHA,
-                |s| &mut s.alpha,
-                |s| {
+            Step::Alpha => {
+                let step = |s: &mut State| {
                     alpha_step_with(
                         run.frames,
                         &s.background,
@@ -503,8 +474,19 @@ impl State {
                         run.solver,
                         support,
                     );
-                },
-            ),
+                };
+                if self.round_start.is_some() {
+                    // The round's first step: α is still the round's start, which is kept
+                    // there, so the step restores from it rather than from a copy of its own.
+                    self.undo_if_raised(run, objective, Changed::ALPHA, step, |s| {
+                        if let Some((start, _)) = &s.round_start {
+                            s.alpha.clone_from(start);
+                        }
+                    });
+                } else {
+                    self.guarded(run, objective, Changed::ALPHA, |s| &mut s.alpha, step);
+                }
+            }
             Step::Background => self.guarded(
                 run,
                 objective,
@@ -618,11 +600,24 @@ impl State {
         step: impl FnOnce(&mut State),
     ) {
         let before = part(self).clone();
+        self.undo_if_raised(run, objective, changed, step, |s| *part(s) = before);
+    }
+
+    /// Runs `step`, and if E rose, runs `undo` (which puts back what the step changed),
+    /// restores E's sums and counts it.
+    fn undo_if_raised(
+        &mut self,
+        run: &Run,
+        objective: &Objective,
+        changed: Changed,
+        step: impl FnOnce(&mut State),
+        undo: impl FnOnce(&mut State),
+    ) {
         let parts_before = self.parts.clone();
         step(self);
         let e_new = self.evaluate(run, objective, changed);
         if e_new.total > self.e.total {
-            *part(self) = before;
+            undo(self);
             self.parts = parts_before;
             self.reverted += 1;
         } else {
