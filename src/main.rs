@@ -47,6 +47,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     }
     solve.noise = a.noise.into();
     solve.alpha_solver = a.alpha_solver;
+    solve.color_fit = a.color_fit;
     solve.motion = !a.no_motion;
     s.align = !a.no_align;
     s.strokes.count = a.strokes;

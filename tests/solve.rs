@@ -10,7 +10,7 @@ use proptest::prelude::*;
 use rainbake::bake::direction::{DirectionEstimate, DirectionFinder, clip_direction};
 use rainbake::bake::median::temporal_median;
 use rainbake::bake::solve::{
-    AlphaMethod, AlphaProblem, AlphaSolver, Lbfgs, NoiseModel, SolveError, SolveSettings,
+    AlphaMethod, AlphaProblem, AlphaSolver, ColorFit, Lbfgs, NoiseModel, SolveError, SolveSettings,
     alpha_step, background_step, color_step, energy, initial_alpha, solve, solve_alpha_lbfgs,
 };
 use rainbake::progress::NoProgress;
@@ -719,6 +719,55 @@ fn solver_beats_median_on_synthetic_clip() {
         angle_diff(sol.direction.angle_deg, 10.0) < 2.0,
         "{:?}",
         sol.direction
+    );
+}
+
+#[test]
+fn rain_colour_from_the_lines_is_held_and_finds_the_scale() {
+    // Only α·(C − S) is observable pixel by pixel, but the lines from S through every rain
+    // sample meet at C (docs/math.md §1, step 1), so the lines give C's scale as well as its
+    // hue; the energy's C-steps, which trade scale against α, are then skipped. This clip's
+    // noise (σ = 0.02) tilts the lines from the 8-frame median S⁰; refitted against the EM's
+    // S, C is held to 3% of the truth in every channel.
+    let syn = synthetic(64, 48, 8, 10.0, 25, 31);
+    let sol = solve(&syn.frames, &SolveSettings::default(), &NoProgress).unwrap();
+    let norm = |v: &[f32; 3]| v.iter().map(|x| (x * x) as f64).sum::<f64>().sqrt();
+    let (nc, nt) = (norm(&sol.color), norm(&syn.c));
+    eprintln!("lines: C {:?} against {:?}", sol.color, syn.c);
+    for j in 0..3 {
+        assert!(
+            (sol.color[j] - syn.c[j]).abs() < 0.03,
+            "C {:?} vs {:?}",
+            sol.color,
+            syn.c
+        );
+    }
+    assert!(
+        (nc / nt - 1.0).abs() < 0.03,
+        "C {:?} vs {:?}",
+        sol.color,
+        syn.c
+    );
+    assert!(
+        sol.energy
+            .iter()
+            .all(|r| !r.step.as_str().ends_with("color")),
+        "a C-step ran: {:?}",
+        sol.energy
+            .iter()
+            .map(|r| r.step.as_str())
+            .collect::<Vec<_>>()
+    );
+    // The paper's way runs its C-steps.
+    let energy = SolveSettings {
+        color_fit: ColorFit::Energy,
+        ..SolveSettings::default()
+    };
+    let sol = solve(&syn.frames, &energy, &NoProgress).unwrap();
+    assert!(
+        sol.energy
+            .iter()
+            .any(|r| r.step.as_str().ends_with("color"))
     );
 }
 

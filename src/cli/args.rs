@@ -153,6 +153,15 @@ pub struct ExtractArgs {
     /// (with fewer frames the few samples below the median read rain as noise).
     #[arg(long, value_enum, default_value = "auto", value_name = "MODEL")]
     pub noise: NoiseArg,
+    /// How the rain colour C is found. `lines` (default): under rain I = S + α(C − S), so C
+    /// lies on the line from the background through every rain sample; C is where those
+    /// lines meet, and it is held through the solve, since the paper's C-steps trade C's
+    /// brightness against α's (they end a few percent bright, α dim). Where the lines do not
+    /// meet in one colour (moving objects or highlights among the samples, or a scene of
+    /// one hue), the solve falls back to `energy` and says so. `energy`: the paper's C⁰
+    /// (a high percentile of the brightened samples) and C-steps (docs/math.md §1).
+    #[arg(long, value_name = "lines|energy", default_value_t = solve_defaults().color_fit)]
+    pub color_fit: rainbake::bake::solve::ColorFit,
     /// How the α-step's box-constrained quadratic is solved. `psor` (default): projected
     /// successive over-relaxation, exact coordinate steps on the box, 5 sweeps per step.
     /// `lbfgs`: argmin's L-BFGS (10 iterations per step) with the box as a penalty, an

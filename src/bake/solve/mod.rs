@@ -50,7 +50,7 @@ pub use alpha::{AlphaMethod, AlphaStats, alpha_step_with, initial_alpha_with};
 pub use background::{
     BackgroundStats, BackgroundSystem, ROBUST_ALPHA_MAX, background_step_with, robust_background,
 };
-pub use color::{color_step, initial_color};
+pub use color::{ColorFit, InitialColor, color_step, converging_lines, initial_color};
 pub use energy::{EnergyRecord, EnergyTerms, Objective, Prior, StepName, energy_terms};
 pub use lbfgs::{LBFGS_MEMORY, Lbfgs, solve_alpha_lbfgs};
 pub use noise::{
@@ -120,8 +120,15 @@ pub struct SolveSettings {
     pub background_tolerance: f64,
     /// A pixel is "clearly brighter" for C⁰ when its mean channel exceeds S⁰ by this much.
     pub init_color_threshold: f64,
-    /// C⁰ is this percentile (0..1) of the clearly brighter pixels, per channel.
+    /// C⁰ is this percentile (0..1) of the clearly brighter pixels, per channel, where it
+    /// does not come from the lines ([`ColorFit`]).
     pub init_color_percentile: f64,
+    /// How C is found ([`ColorFit`]). Default [`ColorFit::Lines`]: where the rain samples'
+    /// lines from S⁰ meet in one colour, C is that point and the C-steps are skipped
+    /// (docs/math.md §1, step 1): along the valley where α and C trade scale, the energy's
+    /// smoothness, ridge and prior all favour a smaller α, so the C-steps move C brighter
+    /// than the truth and α dimmer (corpus, docs/accuracy.md §8).
+    pub color_fit: ColorFit,
     /// A frame whose direction confidence is below this uses the clip's direction.
     pub direction_min_confidence: f64,
     /// Solve one rain colour per frame (C_jk) instead of one for the clip.
@@ -190,6 +197,7 @@ impl Default for SolveSettings {
             background_tolerance: 1e-5,
             init_color_threshold: 0.02,
             init_color_percentile: 0.99,
+            color_fit: ColorFit::Lines,
             direction_min_confidence: MIN_CONFIDENCE,
             per_frame_color: false,
             update_direction: true,
@@ -560,27 +568,33 @@ fn solve_with(
             .map(|f| f.iter().copied().fold(0.0f32, f32::max))
             .reduce(|| 0.0, f32::max),
     };
-    // C⁰ (docs/math.md §1, step 1) of these frames and this median.
-    let initial = |frames: &[Array3<f32>], median: &Array3<f32>| -> Vec<[f32; 3]> {
+    // C⁰ (docs/math.md §1, step 1) of these frames and this median, and the number of lines
+    // that met at it (None where it is the percentile).
+    let initial = |frames: &[Array3<f32>], median: &Array3<f32>| {
         if let Some(f) = follow {
-            return f.schedule.initial_colors.clone();
+            let lines = f.schedule.color_held.then_some(0);
+            return (f.schedule.initial_colors.clone(), lines);
         }
         let c0 = initial_color(
             frames,
             median,
             settings.init_color_threshold,
             settings.init_color_percentile,
+            settings.color_fit,
         )
         .unwrap_or_else(|| {
             progress.note(
                 "solve: no pixels clearly brighter than the median background; \
                  the initial rain colour is the clip's brightest value",
             );
-            [i_max; 3]
+            InitialColor {
+                color: [i_max; 3],
+                lines: None,
+            }
         });
-        vec![c0; frames.len()]
+        (vec![c0.color; frames.len()], c0.lines)
     };
-    let mut colors = initial(frames, &median);
+    let (mut colors, mut lines) = initial(frames, &median);
     // Moving objects (docs/math.md §19), found against S⁰ (C⁰ tells a sheet of rain from an
     // object); then the static solve runs on frames whose moving pixels hold their static
     // samples' median, from that median and its C⁰.
@@ -598,11 +612,33 @@ fn solve_with(
         let m = found.as_ref().expect("found");
         still = motion::static_frames(frames, m, &median);
         let median = temporal_median(&still);
-        colors = initial(&still, &median);
+        (colors, lines) = initial(&still, &median);
         (frames, &still[..], median)
     } else {
         (frames, frames, median)
     };
+    // C from the lines is held: the C-steps would trade it along the α–C valley (ColorFit).
+    // One colour per frame is the C-steps' to find.
+    let color_held = lines.is_some() && !settings.per_frame_color;
+    if follow.is_none() {
+        let c = colors[0];
+        match lines {
+            Some(n) if color_held => progress.note(&format!(
+                "solve: rain colour ({:.3}, {:.3}, {:.3}), where the lines from the background \
+                 through {n} rain samples meet; held through the solve (--color-fit energy \
+                 for the paper's C-steps; docs/math.md §1)",
+                c[0], c[1], c[2]
+            )),
+            None if settings.color_fit == ColorFit::Lines => progress.note(&format!(
+                "solve: the rain samples' lines from the background do not meet in one \
+                 colour (moving objects or highlights among them, or a background of one \
+                 hue), so the rain colour starts from their {}th percentile and the C-steps \
+                 refine it (docs/math.md §1)",
+                (settings.init_color_percentile * 100.0).round()
+            )),
+            _ => {}
+        }
+    }
     let quiet = crate::progress::NoProgress;
     let chosen = noise::choose_prior(
         frames,
@@ -650,7 +686,9 @@ fn solve_with(
         &Phase::em(
             settings.max_iterations,
             settings.update_direction,
-            if sparse {
+            if color_held {
+                0
+            } else if sparse {
                 settings.color_iterations
             } else {
                 u32::MAX
@@ -662,10 +700,34 @@ fn solve_with(
     let debias = sparse && settings.debias_iterations > 0;
     let mut later = Vec::new();
     if debias {
-        later.push(Phase::debias(settings.debias_iterations));
+        let mut phase = Phase::debias(settings.debias_iterations);
+        if color_held {
+            phase.color_rounds = 0;
+        }
+        later.push(phase);
     }
     if settings.robust_background {
         later.push(Phase::robust(debias));
+    }
+    // C refitted by the lines against the EM's S, which is nearer the truth than S⁰ (a
+    // noisy S⁰ tilts the lines), and held through the later phases.
+    let refit_colors = match follow {
+        Some(f) => f.schedule.refit_colors.clone(),
+        None if color_held && !later.is_empty() => initial_color(
+            frames,
+            &state.background,
+            settings.init_color_threshold,
+            settings.init_color_percentile,
+            ColorFit::Lines,
+        )
+        .and_then(|c| c.lines.map(|_| vec![c.color; frames.len()])),
+        None => None,
+    };
+    if let Some(c) = &refit_colors {
+        state.set_colors(c.clone(), &run);
+        for phase in &mut later {
+            phase.color_rounds = 0;
+        }
     }
     for phase in &later {
         state.run(phase, &run);
@@ -693,6 +755,8 @@ fn solve_with(
     }
     let schedule = Schedule {
         initial_colors,
+        color_held,
+        refit_colors,
         noise_model,
         noise_floors,
         noise_ratio,

@@ -273,6 +273,10 @@ pub struct PhaseTrace {
 pub struct Schedule {
     /// C⁰ per frame.
     pub initial_colors: Vec<[f32; 3]>,
+    /// Whether C⁰ came from the lines and was held (no C-step ran).
+    pub color_held: bool,
+    /// C refitted by the lines against the EM's S, before the later phases, when it was.
+    pub refit_colors: Option<Vec<[f32; 3]>>,
     /// The noise model the prior used (never Auto) and its clip-wide floors.
     pub noise_model: super::noise::NoiseModel,
     pub noise_floors: Option<[f32; 2]>,
@@ -623,6 +627,15 @@ impl State {
         } else {
             self.e = e_new;
         }
+    }
+
+    /// Sets C between phases (the colour refitted by the lines against the solved S,
+    /// docs/math.md §1 step 1) and E's data term with it. The next phase starts a new energy
+    /// (debiasing drops ν, the robust background an L1 S), and its first record says so.
+    pub fn set_colors(&mut self, colors: Vec<[f32; 3]>, run: &Run) {
+        self.colors = colors;
+        let objective = run.objective(self.parts_energy);
+        self.e = self.evaluate(run, objective, Changed::COLOR);
     }
 
     /// Sets the per-frame and clip directions from α, and returns the angles D_k would take
