@@ -86,14 +86,8 @@ pub struct SolveSettings {
     /// μ, weight of the α smoothness along the rain direction (paper: 1/4).
     pub mu: f64,
     /// Cap on EM iterations (one iteration = α, direction, S and C steps), before the
-    /// debiasing and robust phases.
-    ///
-    /// The energy keeps falling slowly long after S has settled: α and C trade scale along
-    /// a shallow valley (μ and the sparsity prior favour smaller α, so C creeps up towards
-    /// its bound). On the sample clips of `data/` the α error is lowest at 3–4 iterations
-    /// (heavy clip: α RMSE 0.011 at 4, 0.028 at 8, background 50.0 and 53.1 dB; light clip
-    /// α RMSE 0.0019 at 4), and each iteration costs about a ninth of the solve, so the
-    /// default stops at 4.
+    /// debiasing and robust phases. Default 8; the loop stops earlier at the first iteration
+    /// that lowers E by less than `tolerance` (docs/accuracy.md §1 and §8 measure both).
     pub max_iterations: u32,
     /// Stop when one iteration lowers E by less than this fraction of E.
     pub tolerance: f64,

@@ -100,6 +100,9 @@ impl TileOptions {
     }
 }
 
+/// The proxy's solve stops at this share of the tolerance (see its call).
+const PROXY_TOLERANCE_SHARE: f64 = 0.5;
+
 /// The peak memory of a tiled extraction: one tile's (or the proxy's) solve, the clean
 /// plate, static α and the direction finder over the whole frame, and the strokes of the
 /// frames in flight.
@@ -223,7 +226,15 @@ pub fn bake_source(
         } else {
             read.proxy
         };
-        solve::solve(&proxy_frames, &settings.solve, progress)?
+        // The proxy's rounds are every tile's, and a mosaic of patches settles at its own
+        // round, which may come before the whole frame's (the heavy sample clip: 5 EM
+        // rounds against the whole solve's 6, and 0.6 dB of background): so it runs to a
+        // stricter tolerance, and the tiles to no fewer rounds than the whole would.
+        let lead = solve::SolveSettings {
+            tolerance: settings.solve.tolerance * PROXY_TOLERANCE_SHARE,
+            ..settings.solve.clone()
+        };
+        solve::solve(&proxy_frames, &lead, progress)?
     };
     let follow = solve::Follow {
         schedule: &lead.schedule,
