@@ -254,10 +254,12 @@ def section(verdict: dict) -> str:
         "below each pixel's temporal median (scene motion) on clips of 16 frames or more "
         "whose ratio of that spread to the bottom gap is under 2, and from the darkest "
         "samples otherwise; κ is 2 for the first, and for the second 4 scaled by (2/ratio)² "
-        "down to 0.5 (the denser the rain, the smaller κ); under the prior the rain colour "
-        "is estimated in the first 2 iterations only and again in the debiasing phase, which "
-        "runs until E settles (at most 12 rounds); at most 8 iterations, stopping when E "
-        "falls by less than 0.1% in one.",
+        "down to 0.5 (the denser the rain, the smaller κ); the rain colour is where the "
+        "rain samples' lines from the background meet (docs/math.md §1), refitted against "
+        "the EM's background and held, and only where those lines do not meet is it "
+        "estimated by the C-steps, under the prior in the first 2 iterations only and again "
+        "in the debiasing phase; debiasing runs until E settles (at most 12 rounds); at most "
+        "8 iterations, stopping when E falls by less than 0.1% in one.",
         END,
     ]
     return "\n".join(lines)
