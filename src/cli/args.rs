@@ -165,8 +165,8 @@ pub struct ExtractArgs {
     /// How the α-step's box-constrained quadratic is solved. `psor` (default): projected
     /// successive over-relaxation, exact coordinate steps on the box, 5 sweeps per step.
     /// `lbfgs`: argmin's L-BFGS (10 iterations per step) with the box as a penalty, an
-    /// independent solver to check PSOR against; on the sample clips it takes 14–18× the
-    /// solve time and leaves α 1.3–1.8× as far from the truth (docs/accuracy.md §7).
+    /// independent solver to check PSOR against; on the sample clips it takes 8–18× the
+    /// solve time and leaves α 1.2–1.5× as far from the truth (docs/accuracy.md §7).
     #[arg(long, value_name = "psor|lbfgs", default_value_t = rainbake::bake::solve::SolveSettings::default().alpha_solver)]
     pub alpha_solver: rainbake::bake::solve::AlphaMethod,
     /// Solve the frames as they are, even when the camera drifts (by default a drift of half

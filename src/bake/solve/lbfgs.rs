@@ -16,7 +16,7 @@ pub const LBFGS_MEMORY: usize = 7;
 
 /// L-BFGS with a bound penalty. Cost: each iteration evaluates q and ∇q (a pass over the
 /// frame each, in f64) once or more in its line search, and a unit of its progress costs
-/// far more than a PSOR sweep: the whole solve takes 14–18× as long (docs/accuracy.md
+/// far more than a PSOR sweep: the whole solve takes 8–18× as long (docs/accuracy.md
 /// §7). It is here as an independent second solver to check PSOR against, not for speed.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
