@@ -219,9 +219,12 @@ pub fn converging_lines(samples: &[Sample], start: [f32; 3]) -> Option<([f32; 3]
         .iter()
         .map(|s| s.image.iter().copied().fold(0.0f32, f32::max))
         .fold(0.0f32, f32::max);
-    // (S, I − S) per sample; clipped samples sit off their lines.
+    // (S, I − S) per sample; clipped samples sit off their lines. A quarter of a million
+    // samples fix three unknowns to far below the noise, and each round passes over them.
+    let stride = samples.len().div_ceil(MAX_LINE_SAMPLES).max(1);
     let pairs: Vec<([f64; 3], [f64; 3])> = samples
         .iter()
+        .step_by(stride)
         .filter(|s| s.image.iter().all(|&v| v < 0.99 * brightest))
         .map(|s| {
             let bg = s.background.map(f64::from);
@@ -305,6 +308,9 @@ pub fn converging_lines(samples: &[Sample], start: [f32; 3]) -> Option<([f32; 3]
     let agree = 2 * inside >= pairs.len() && (beyond as f64) <= 0.05 * inside as f64;
     agree.then(|| (c.map(|v| v as f32), inside))
 }
+
+/// The most samples [`converging_lines`] fits (evenly spaced among them).
+const MAX_LINE_SAMPLES: usize = 250_000;
 
 /// The solution of the symmetric 3×3 system `a x = b` by Cramer's rule; None where `a` is
 /// all but singular (its determinant below 10⁻⁶ of a well-spread matrix of its trace).

@@ -425,66 +425,206 @@ impl FrameGroup<'_> {
         let a: [&[f32]; G] = std::array::from_fn(|g| &self.alphas[g][..n]);
         let c: [[f64; 3]; G] = std::array::from_fn(|g| self.colors[g].map(f64::from));
         let bg = &self.bg[..3 * n];
-        let mut out = [FrameSums::default(); G];
-        if data {
-            // docs/math.md §1, eq. 1, data term, summed pixel by pixel and channel by
-            // channel in f64 for each frame.
-            // The squared residuals of a block of pixels are formed first, frame by frame
-            // (four pixels at a time with AVX2), then added to each frame's sum in pixel
-            // and channel order: the same products and the same chain of additions per
-            // frame as summing them one by one, with the frames' chains side by side.
-            const BLOCK: usize = 256;
-            let simd = residual_simd();
-            let mut acc = [0.0f64; G];
-            let mut sq = vec![0.0f64; G * 3 * BLOCK];
-            let mut i0 = 0;
-            while i0 < n {
-                let m = BLOCK.min(n - i0);
-                for (g, out) in sq.chunks_exact_mut(3 * BLOCK).enumerate() {
-                    squared_residuals(
-                        &img[g][3 * i0..3 * (i0 + m)],
-                        &a[g][i0..i0 + m],
-                        &bg[3 * i0..3 * (i0 + m)],
-                        c[g],
-                        &mut out[..3 * m],
-                        simd,
-                    );
-                }
-                let rows: [&[f64]; G] = std::array::from_fn(|g| &sq[g * 3 * BLOCK..][..3 * m]);
-                for q in 0..3 * m {
-                    for g in 0..G {
-                        acc[g] += rows[g][q];
-                    }
-                }
-                i0 += m;
-            }
+        let nu = match self.prior {
+            Prior::PerPixel(m) => Nu::PerPixel(&m[..n]),
+            Prior::Uniform(v) if *v > 0.0 => Nu::Uniform(*v as f32 as f64),
+            _ => Nu::None,
+        };
+        let what = Sums {
+            data,
+            alpha: alpha_sums,
+        };
+        let simd = residual_simd();
+        // Block by block, every frame of the group in turn, so that S's block (and ν's) is
+        // read from memory once for the group; each frame's lanes carry on across blocks.
+        const BLOCK: usize = 256;
+        let mut lanes = [Lanes::default(); G];
+        let mut i0 = 0;
+        while i0 < n {
+            let i1 = (i0 + BLOCK).min(n);
             for g in 0..G {
-                out[g].data = acc[g];
+                let block = Block {
+                    img: &img[g][3 * i0..3 * i1],
+                    a: &a[g][i0..i1],
+                    bg: &bg[3 * i0..3 * i1],
+                    nu: nu.slice(i0, i1),
+                    c: c[g],
+                };
+                lanes[g].add(&block, what, simd);
             }
+            i0 = i1;
         }
-        if alpha_sums {
-            let mut ridge = [0.0f64; G];
-            for i in 0..n {
-                for g in 0..G {
-                    let ai = a[g][i] as f64;
-                    ridge[g] += ai * ai;
-                }
-            }
-            let sum = match self.prior {
-                Prior::PerPixel(m) => nu_sums(&a, n, |i| m[i]),
-                Prior::Uniform(v) if *v > 0.0 => nu_sums(&a, n, |_| *v as f32),
-                _ => [0.0; G],
-            };
-            for g in 0..G {
-                out[g].ridge = ridge[g];
-                out[g].sparsity = sum[g];
-            }
-        }
-        out
+        lanes.map(|l| l.total())
     }
 }
 
-/// Whether [`squared_residuals`] may take its AVX2 path on this processor.
+/// What [`Lanes::add`] sums.
+#[derive(Clone, Copy)]
+struct Sums {
+    data: bool,
+    alpha: bool,
+}
+
+/// ν over a run of pixels, as [`Prior`] gives it (f32 per pixel, read in f64).
+#[derive(Clone, Copy)]
+enum Nu<'a> {
+    None,
+    Uniform(f64),
+    PerPixel(&'a [f32]),
+}
+
+impl<'a> Nu<'a> {
+    fn slice(self, i0: usize, i1: usize) -> Nu<'a> {
+        match self {
+            Nu::PerPixel(m) => Nu::PerPixel(&m[i0..i1]),
+            other => other,
+        }
+    }
+}
+
+/// One frame's samples over a run of pixels whose first is a multiple of four.
+struct Block<'a> {
+    img: &'a [f32],
+    a: &'a [f32],
+    bg: &'a [f32],
+    nu: Nu<'a>,
+    c: [f64; 3],
+}
+
+/// One frame's partial sums, in a fixed order that does not depend on threads or on the
+/// processor (docs/math.md §1, eq. 1): the squared residual of sample q = 3p + j (pixel p,
+/// channel j) goes to `data[(q / 4) % 3][q % 4]`, and pixel p's α² and ν α to lane p % 4,
+/// each lane added to in pixel order, all in f64. Twelve (and four) independent chains of
+/// additions, where one chain per frame waited on every addition before; the AVX2 path
+/// holds them in registers and gives the scalar path's bits.
+#[derive(Clone, Copy, Default)]
+struct Lanes {
+    data: [[f64; 4]; 3],
+    ridge: [f64; 4],
+    sparsity: [f64; 4],
+}
+
+impl Lanes {
+    /// Adds a block's samples; pixels are taken four at a time, then one by one at the
+    /// frame's end (a block's first pixel is a multiple of four, so the lanes line up).
+    fn add(&mut self, b: &Block, what: Sums, simd: bool) {
+        let m = b.a.len();
+        let mut p = 0;
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            // SAFETY: `simd` is only true where AVX2 was detected (residual_simd).
+            p = unsafe { self.add_avx2(b, what) };
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = simd;
+        for p in p..m {
+            let ai = b.a[p] as f64;
+            if what.data {
+                for j in 0..3 {
+                    let q = 3 * p + j;
+                    let s = b.bg[q] as f64;
+                    let r = b.img[q] as f64 - (1.0 - ai) * s - ai * b.c[j];
+                    self.data[(q / 4) % 3][q % 4] += r * r;
+                }
+            }
+            if what.alpha {
+                self.ridge[p % 4] += ai * ai;
+                match b.nu {
+                    Nu::PerPixel(m) => self.sparsity[p % 4] += m[p] as f64 * ai,
+                    Nu::Uniform(v) => self.sparsity[p % 4] += v * ai,
+                    Nu::None => {}
+                }
+            }
+        }
+    }
+
+    /// The AVX2 form of [`Lanes::add`]'s loop, four pixels (twelve samples, three vectors)
+    /// at a time; returns the pixels done.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn add_avx2(&mut self, b: &Block, what: Sums) -> usize {
+        use std::arch::x86_64::*;
+        let m = b.a.len();
+        assert!(b.img.len() >= 3 * m && b.bg.len() >= 3 * m);
+        if let Nu::PerPixel(nu) = b.nu {
+            assert!(nu.len() >= m);
+        }
+        // SAFETY (every load and store below): pixels p..p + 4 are inside the slices
+        // (asserted above), and the lane arrays are four f64 each.
+        unsafe {
+            // Samples 4v..4v + 4 of four pixels: their channels' C and their pixels' α.
+            let c = b.c;
+            let cv = [
+                _mm256_setr_pd(c[0], c[1], c[2], c[0]),
+                _mm256_setr_pd(c[1], c[2], c[0], c[1]),
+                _mm256_setr_pd(c[2], c[0], c[1], c[2]),
+            ];
+            let one = _mm256_set1_pd(1.0);
+            let mut acc = [
+                _mm256_loadu_pd(self.data[0].as_ptr()),
+                _mm256_loadu_pd(self.data[1].as_ptr()),
+                _mm256_loadu_pd(self.data[2].as_ptr()),
+            ];
+            let mut ridge = _mm256_loadu_pd(self.ridge.as_ptr());
+            let mut sparsity = _mm256_loadu_pd(self.sparsity.as_ptr());
+            let uniform = match b.nu {
+                Nu::Uniform(v) => _mm256_set1_pd(v),
+                _ => _mm256_setzero_pd(),
+            };
+            let mut p = 0;
+            while p + 4 <= m {
+                let av = _mm256_cvtps_pd(_mm_loadu_ps(b.a.as_ptr().add(p)));
+                if what.data {
+                    let al = [
+                        _mm256_permute4x64_pd::<0b01_00_00_00>(av),
+                        _mm256_permute4x64_pd::<0b10_10_01_01>(av),
+                        _mm256_permute4x64_pd::<0b11_11_11_10>(av),
+                    ];
+                    for v in 0..3 {
+                        let q = 3 * p + 4 * v;
+                        let iv = _mm256_cvtps_pd(_mm_loadu_ps(b.img.as_ptr().add(q)));
+                        let sv = _mm256_cvtps_pd(_mm_loadu_ps(b.bg.as_ptr().add(q)));
+                        let keep = _mm256_mul_pd(_mm256_sub_pd(one, al[v]), sv);
+                        let r = _mm256_sub_pd(_mm256_sub_pd(iv, keep), _mm256_mul_pd(al[v], cv[v]));
+                        acc[v] = _mm256_add_pd(acc[v], _mm256_mul_pd(r, r));
+                    }
+                }
+                if what.alpha {
+                    ridge = _mm256_add_pd(ridge, _mm256_mul_pd(av, av));
+                    match b.nu {
+                        Nu::PerPixel(nu) => {
+                            let nv = _mm256_cvtps_pd(_mm_loadu_ps(nu.as_ptr().add(p)));
+                            sparsity = _mm256_add_pd(sparsity, _mm256_mul_pd(nv, av));
+                        }
+                        Nu::Uniform(_) => {
+                            sparsity = _mm256_add_pd(sparsity, _mm256_mul_pd(uniform, av));
+                        }
+                        Nu::None => {}
+                    }
+                }
+                p += 4;
+            }
+            for v in 0..3 {
+                _mm256_storeu_pd(self.data[v].as_mut_ptr(), acc[v]);
+            }
+            _mm256_storeu_pd(self.ridge.as_mut_ptr(), ridge);
+            _mm256_storeu_pd(self.sparsity.as_mut_ptr(), sparsity);
+            p
+        }
+    }
+
+    /// The frame's sums from its lanes, in a fixed order.
+    fn total(&self) -> FrameSums {
+        let four = |l: &[f64; 4]| (l[0] + l[1]) + (l[2] + l[3]);
+        FrameSums {
+            data: (four(&self.data[0]) + four(&self.data[1])) + four(&self.data[2]),
+            ridge: four(&self.ridge),
+            sparsity: four(&self.sparsity),
+        }
+    }
+}
+
+/// Whether [`Lanes::add`] may take its AVX2 path on this processor.
 fn residual_simd() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -494,87 +634,6 @@ fn residual_simd() -> bool {
     {
         false
     }
-}
-
-/// `out[3p + j] = r²` with `r = I_j − (1 − α_p) S_j − α_p C_j` in f64 for the pixels p of
-/// one frame's block (docs/math.md §1, eq. 1, data term), `simd` where AVX2 was detected:
-/// both paths do the same f64 operations on each sample, so they give the same bits.
-fn squared_residuals(img: &[f32], a: &[f32], bg: &[f32], c: [f64; 3], out: &mut [f64], simd: bool) {
-    let m = a.len();
-    let mut p = 0;
-    #[cfg(target_arch = "x86_64")]
-    if simd {
-        // SAFETY: `simd` is only true where AVX2 was detected (residual_simd).
-        p = unsafe { squared_residuals_avx2(img, a, bg, c, out) };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = simd;
-    for p in p..m {
-        let ai = a[p] as f64;
-        for j in 0..3 {
-            let s = bg[3 * p + j] as f64;
-            let r = img[3 * p + j] as f64 - (1.0 - ai) * s - ai * c[j];
-            out[3 * p + j] = r * r;
-        }
-    }
-}
-
-/// The AVX2 form of [`squared_residuals`]' loop, four pixels (twelve samples, three
-/// vectors) at a time; returns the pixels done.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn squared_residuals_avx2(
-    img: &[f32],
-    a: &[f32],
-    bg: &[f32],
-    c: [f64; 3],
-    out: &mut [f64],
-) -> usize {
-    use std::arch::x86_64::*;
-    let m = a.len();
-    assert!(img.len() >= 3 * m && bg.len() >= 3 * m && out.len() >= 3 * m);
-    // Samples 4v..4v + 4 of four pixels: their channels and their pixels' α.
-    let cv = [
-        _mm256_setr_pd(c[0], c[1], c[2], c[0]),
-        _mm256_setr_pd(c[1], c[2], c[0], c[1]),
-        _mm256_setr_pd(c[2], c[0], c[1], c[2]),
-    ];
-    let one = _mm256_set1_pd(1.0);
-    let mut p = 0;
-    while p + 4 <= m {
-        // SAFETY: pixels p..p + 4 are inside all four slices (asserted above).
-        unsafe {
-            let av = _mm256_cvtps_pd(_mm_loadu_ps(a.as_ptr().add(p)));
-            let al = [
-                _mm256_permute4x64_pd::<0b01_00_00_00>(av),
-                _mm256_permute4x64_pd::<0b10_10_01_01>(av),
-                _mm256_permute4x64_pd::<0b11_11_11_10>(av),
-            ];
-            for v in 0..3 {
-                let q = 3 * p + 4 * v;
-                let iv = _mm256_cvtps_pd(_mm_loadu_ps(img.as_ptr().add(q)));
-                let sv = _mm256_cvtps_pd(_mm_loadu_ps(bg.as_ptr().add(q)));
-                let keep = _mm256_mul_pd(_mm256_sub_pd(one, al[v]), sv);
-                let r = _mm256_sub_pd(_mm256_sub_pd(iv, keep), _mm256_mul_pd(al[v], cv[v]));
-                _mm256_storeu_pd(out.as_mut_ptr().add(q), _mm256_mul_pd(r, r));
-            }
-        }
-        p += 4;
-    }
-    p
-}
-
-/// Σ ν_i α_i per frame of a group, in f64 (ν_i as the prior stores it, f32).
-#[allow(clippy::needless_range_loop)]
-fn nu_sums<const G: usize>(a: &[&[f32]; G], n: usize, nu: impl Fn(usize) -> f32) -> [f64; G] {
-    let mut sum = [0.0f64; G];
-    for i in 0..n {
-        let v = nu(i) as f64;
-        for g in 0..G {
-            sum[g] += v * a[g][i] as f64;
-        }
-    }
-    sum
 }
 
 /// Σ ‖∇S‖² over 4-neighbour pairs inside the image, each once (module docs).
@@ -603,30 +662,63 @@ fn gradient_sq(bg: &[f32], w: usize, h: usize) -> f64 {
 mod tests {
     use super::*;
 
-    /// The AVX2 squared residuals are the scalar loop's bits, over blocks with a scalar
-    /// tail (n not a multiple of four).
+    /// The AVX2 lanes are the scalar loop's bits, over blocks with a scalar tail (n not a
+    /// multiple of four), for every prior; and the lanes add up to the data term's formula.
     #[test]
-    fn simd_residuals_match_scalar_bit_for_bit() {
-        if !residual_simd() {
-            return;
-        }
+    fn simd_lanes_match_scalar_bit_for_bit() {
         let n = 23;
         let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
         let img: Vec<f32> = (0..3 * n).map(|i| val(1, i)).collect();
         let bg: Vec<f32> = (0..3 * n).map(|i| val(2, i)).collect();
         let a: Vec<f32> = (0..n).map(|i| val(3, i)).collect();
+        let nu: Vec<f32> = (0..n).map(|i| val(4, i)).collect();
         let c = [0.81f32, 0.87, 0.93].map(f64::from);
-        let mut want = vec![0.0f64; 3 * n];
-        let mut got = vec![0.0f64; 3 * n];
-        squared_residuals(&img, &a, &bg, c, &mut want, false);
-        squared_residuals(&img, &a, &bg, c, &mut got, true);
-        for (g, w) in got.iter().zip(&want) {
-            assert_eq!(g.to_bits(), w.to_bits());
+        let what = Sums {
+            data: true,
+            alpha: true,
+        };
+        for prior in [Nu::None, Nu::Uniform(0.37), Nu::PerPixel(&nu)] {
+            // Two blocks, as sums_n feeds them: pixels 0..8 and 8..23.
+            let run = |simd: bool| {
+                let mut l = Lanes::default();
+                for (i0, i1) in [(0, 8), (8, n)] {
+                    let block = Block {
+                        img: &img[3 * i0..3 * i1],
+                        a: &a[i0..i1],
+                        bg: &bg[3 * i0..3 * i1],
+                        nu: prior.slice(i0, i1),
+                        c,
+                    };
+                    l.add(&block, what, simd);
+                }
+                l.total()
+            };
+            let want = run(false);
+            if residual_simd() {
+                let got = run(true);
+                assert_eq!(got.data.to_bits(), want.data.to_bits());
+                assert_eq!(got.ridge.to_bits(), want.ridge.to_bits());
+                assert_eq!(got.sparsity.to_bits(), want.sparsity.to_bits());
+            }
+            // The formula, summed plainly.
+            let (mut data, mut ridge, mut sparsity) = (0.0f64, 0.0f64, 0.0f64);
+            for i in 0..n {
+                let ai = a[i] as f64;
+                for j in 0..3 {
+                    let r = img[3 * i + j] as f64 - (1.0 - ai) * bg[3 * i + j] as f64 - ai * c[j];
+                    data += r * r;
+                }
+                ridge += ai * ai;
+                sparsity += ai
+                    * match prior {
+                        Nu::None => 0.0,
+                        Nu::Uniform(v) => v,
+                        Nu::PerPixel(m) => m[i] as f64,
+                    };
+            }
+            assert!((want.data - data).abs() <= 1e-12 * data);
+            assert!((want.ridge - ridge).abs() <= 1e-12 * ridge);
+            assert!((want.sparsity - sparsity).abs() <= 1e-12 * sparsity.max(1e-300));
         }
-        // And the scalar loop is the data term's formula.
-        let i = 5;
-        let r =
-            img[3 * i + 1] as f64 - (1.0 - a[i] as f64) * bg[3 * i + 1] as f64 - a[i] as f64 * c[1];
-        assert_eq!(want[3 * i + 1], r * r);
     }
 }
