@@ -604,8 +604,8 @@ impl Lanes {
                 }
                 p += 4;
             }
-            for v in 0..3 {
-                _mm256_storeu_pd(self.data[v].as_mut_ptr(), acc[v]);
+            for (lanes, v) in self.data.iter_mut().zip(acc) {
+                _mm256_storeu_pd(lanes.as_mut_ptr(), v);
             }
             _mm256_storeu_pd(self.ridge.as_mut_ptr(), ridge);
             _mm256_storeu_pd(self.sparsity.as_mut_ptr(), sparsity);
