@@ -23,6 +23,8 @@
 //! | `solver_exactly_four_frames` | 4 rainy frames | Ok; α ∈ [0, 1]; all finite; final E ≤ initial E |
 //! | `solver_three_frames_is_an_error` | 3 frames (library and CLI) | TooFewFrames quoting the paper; CLI exit 2 naming the folder, no pack written |
 //! | `solver_clip_without_rain` | a still, noisy clip | mean α < 0.02; CLI exit 0, 0 strokes, a note, vertical with confidence < 0.2 |
+//! | `solver_grey_scene_under_grey_rain` | grey backgrounds under grey rain: the lines of §1 all on the grey axis | finite; E never rises; the note that the lines do not meet; the C-steps run |
+//! | `solver_exposure_flicker_is_not_a_rain_colour` | every other frame 30% brighter, with rain | finite; E never rises; C within [0, 1] |
 //! | `solver_background_has_the_rain_colour` | half the background equals C (a_i = 0) | finite, α ∈ [0, 1] |
 //! | `solver_pixel_rained_on_in_every_frame` | a pixel at C in all frames | finite; the model explains the pixel |
 //! | `solver_saturated_white_frames` | every value 1.0 | S = 1 within 1e-5, finite |
@@ -711,6 +713,59 @@ fn solver_clip_without_rain() {
     assert_eq!(r["direction_deg"].as_f64(), Some(0.0));
     assert!(r["direction_confidence"].as_f64().unwrap() < 0.2, "{r}");
     Pack::load(&out).unwrap();
+}
+
+#[test]
+fn solver_grey_scene_under_grey_rain() {
+    // Backgrounds of one hue under rain of that hue: every line from S through a rain
+    // sample is the grey axis, so the lines leave C free along it (docs/math.md §1, "The
+    // rain colour from the lines"). The solve must see that, say so, and fall back to the
+    // paper's C-steps, finite, with E never rising within a phase.
+    let mut rng = Rng(41);
+    let (w, h) = (32, 24);
+    let s = Array3::from_shape_fn((h, w, 3), |(y, x, _)| {
+        0.2 + 0.3 * (x as f32 / w as f32) + 0.1 * (y as f32 / h as f32)
+    });
+    let frames: Vec<Array3<f32>> = (0..6)
+        .map(|_| {
+            let a = streaks(w, h, 10.0, (w * h) / 60 + 2, &mut rng);
+            Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                let al = a[[y, x]];
+                ((1.0 - al) * s[[y, x, c]] + al * 0.9 + 0.002 * rng.normal() as f32).clamp(0.0, 1.0)
+            })
+        })
+        .collect();
+    let notes = CollectNotes::default();
+    let sol = solve(&frames, &SolveSettings::default(), &notes).unwrap();
+    solution_ok(&sol);
+    energy_never_rises(&sol);
+    let notes = notes.notes.lock().unwrap().join("\n");
+    assert!(notes.contains("do not meet in one colour"), "{notes}");
+    assert!(
+        sol.energy
+            .iter()
+            .any(|r| r.step.as_str().ends_with("color")),
+        "no C-step ran"
+    );
+}
+
+#[test]
+fn solver_exposure_flicker_is_not_a_rain_colour() {
+    // Every other frame 30% brighter, a few streaks of rain besides: the flicker's samples
+    // have lines that meet behind the backgrounds, the rain's meet at C. Whatever the lines
+    // decide, the solve stays finite and E never rises within a phase.
+    let (mut frames, _) = rainy_clip(24, 16, 6, 43);
+    for f in frames.iter_mut().skip(1).step_by(2) {
+        f.mapv_inplace(|v| (1.3 * v).min(1.0));
+    }
+    let sol = solve(&frames, &SolveSettings::default(), &NoProgress).unwrap();
+    solution_ok(&sol);
+    energy_never_rises(&sol);
+    assert!(
+        sol.color.iter().all(|&c| (0.0..=1.0).contains(&c)),
+        "{:?}",
+        sol.color
+    );
 }
 
 #[test]

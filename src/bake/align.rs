@@ -66,33 +66,85 @@ pub fn estimate_shifts(frames: &[Array3<f32>], reference: usize) -> Vec<Shift> {
         ];
     }
     let fft = Fft2::new(w, h);
-    let spectra: Vec<Vec<Complex32>> = frames
+    let k = frames.len();
+    // Two real frames go through one complex FFT each way (luma of frame a as the real
+    // part, of frame b as the imaginary): a real signal's spectrum has F(−u) = F(u)*, which
+    // parts the two spectra again, and a real correlation's spectrum is Hermitian, so two
+    // correlations come back from one inverse as its real and imaginary parts.
+    let firsts: Vec<usize> = (0..k).step_by(2).collect();
+    let spectra: Vec<Vec<Complex32>> = firsts
         .par_iter()
-        .map(|f| fft.forward(&windowed_luma(f)))
+        .flat_map_iter(|&a| {
+            let mut z = windowed_luma(&frames[a]);
+            if a + 1 < k {
+                for (zi, yi) in z.iter_mut().zip(windowed_luma(&frames[a + 1])) {
+                    zi.im = yi.re;
+                }
+            }
+            let z = fft.forward(&z);
+            if a + 1 < k {
+                let (x, y) = split_spectra(&z, w, h);
+                vec![x, y]
+            } else {
+                vec![z]
+            }
+        })
         .collect();
     let r = &spectra[reference];
-    spectra
+    // The normalised cross-power spectrum of frame g against the reference.
+    let cross = |g: &[Complex32]| -> Vec<Complex32> {
+        r.iter()
+            .zip(g)
+            .map(|(a, b)| {
+                let c = a.conj() * b;
+                let n = c.norm();
+                if n > 1e-20 {
+                    c / n
+                } else {
+                    Complex32::new(0.0, 0.0)
+                }
+            })
+            .collect()
+    };
+    let scale = 1.0 / (w * h) as f32;
+    firsts
         .par_iter()
-        .map(|g| {
-            let mut cross: Vec<Complex32> = r
-                .iter()
-                .zip(g)
-                .map(|(a, b)| {
-                    let c = a.conj() * b;
-                    let n = c.norm();
-                    if n > 1e-20 {
-                        c / n
-                    } else {
-                        Complex32::new(0.0, 0.0)
-                    }
-                })
-                .collect();
-            fft.inverse(&mut cross);
-            let scale = 1.0 / (w * h) as f32;
-            let corr: Vec<f32> = cross.iter().map(|c| c.re * scale).collect();
-            peak_of(&corr, w, h)
+        .flat_map_iter(|&a| {
+            let mut p = cross(&spectra[a]);
+            let pair = a + 1 < k;
+            if pair {
+                // p + i q
+                for (pi, qi) in p.iter_mut().zip(cross(&spectra[a + 1])) {
+                    *pi += Complex32::new(-qi.im, qi.re);
+                }
+            }
+            fft.inverse(&mut p);
+            let corr: Vec<f32> = p.iter().map(|c| c.re * scale).collect();
+            let mut out = vec![peak_of(&corr, w, h)];
+            if pair {
+                let corr: Vec<f32> = p.iter().map(|c| c.im * scale).collect();
+                out.push(peak_of(&corr, w, h));
+            }
+            out
         })
         .collect()
+}
+
+/// The spectra X and Y of two real signals from the spectrum Z of x + i y (row-major w × h):
+/// X(u) = (Z(u) + Z(−u)*) / 2 and Y(u) = (Z(u) − Z(−u)*) / 2i.
+fn split_spectra(z: &[Complex32], w: usize, h: usize) -> (Vec<Complex32>, Vec<Complex32>) {
+    let mut x = Vec::with_capacity(w * h);
+    let mut y = Vec::with_capacity(w * h);
+    for ky in 0..h {
+        let my = (h - ky) % h;
+        for kx in 0..w {
+            let zi = z[ky * w + kx];
+            let zm = z[my * w + (w - kx) % w].conj();
+            x.push((zi + zm) * 0.5);
+            y.push((zi - zm) * Complex32::new(0.0, -0.5));
+        }
+    }
+    (x, y)
 }
 
 /// Resamples every frame onto the reference grid: `aligned_k(x) = frame_k(x + d_k)`,
@@ -256,5 +308,31 @@ impl Fft2 {
         transpose(data, &mut t, w, h, |v| v);
         col.process(&mut t);
         transpose(&t, data, h, w, |v| v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The two spectra parted from one complex FFT are each real signal's own FFT.
+    #[test]
+    fn split_spectra_match_separate_transforms() {
+        let (w, h) = (8, 6);
+        let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
+        let x: Vec<Complex32> = (0..w * h).map(|i| Complex32::new(val(1, i), 0.0)).collect();
+        let y: Vec<Complex32> = (0..w * h).map(|i| Complex32::new(val(2, i), 0.0)).collect();
+        let fft = Fft2::new(w, h);
+        let z: Vec<Complex32> = x
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| Complex32::new(a.re, b.re))
+            .collect();
+        let (sx, sy) = split_spectra(&fft.forward(&z), w, h);
+        for (got, want) in [(sx, fft.forward(&x)), (sy, fft.forward(&y))] {
+            for (g, v) in got.iter().zip(&want) {
+                assert!((g - v).norm() < 1e-4, "{g} against {v}");
+            }
+        }
     }
 }

@@ -129,14 +129,16 @@ pub fn color_step(
 /// C⁰ (docs/math.md §1, step 1) from the samples whose mean channel exceeds the median
 /// background by more than `threshold`: with [`ColorFit::Lines`], where they are consistent
 /// with one colour, the point their lines from S⁰ through I meet ([`converging_lines`]);
-/// otherwise the `percentile` of each channel over them. None when fewer than 16 such
-/// samples exist (no rain to speak of).
+/// otherwise the `percentile` of each channel over them. The lines' colour must lie within
+/// the C-step's bound `[0, c_max]`. None when fewer than 16 such samples exist (no rain to
+/// speak of).
 pub fn initial_color(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
     threshold: f64,
     percentile: f64,
     fit: ColorFit,
+    c_max: f32,
 ) -> Option<InitialColor> {
     let bg = samples3(median);
     let n = bg.len() / 3;
@@ -178,7 +180,7 @@ pub fn initial_color(
         *c = *x;
     }
     let met = match fit {
-        ColorFit::Lines => converging_lines(&samples, c),
+        ColorFit::Lines => converging_lines(&samples, c, c_max),
         ColorFit::Energy => None,
     };
     Some(match met {
@@ -211,10 +213,15 @@ pub struct Sample {
 /// eliminated (variable projection; Gauss–Newton in C, Kaufman's Jacobian), starting from
 /// `start`; each round keeps the samples within 3 robust deviations of their lines, so
 /// samples that are not rain's (a passing object, a clipped highlight) drop out. None where
-/// the samples do not agree on one colour: fewer than half of them kept, more than 5% of
-/// the kept ones would need α > 1, or the lines all but parallel (backgrounds of one hue
-/// leave C free along that hue).
-pub fn converging_lines(samples: &[Sample], start: [f32; 3]) -> Option<([f32; 3], usize)> {
+/// the samples do not agree on one colour within `[0, c_max]`: fewer than half of them
+/// kept, more than 5% of the kept ones would need α > 1, the lines all but parallel
+/// (backgrounds of one hue leave C free along that hue), or C beyond the bound (lines that
+/// are parallel rather than meeting, or that meet behind the backgrounds).
+pub fn converging_lines(
+    samples: &[Sample],
+    start: [f32; 3],
+    c_max: f32,
+) -> Option<([f32; 3], usize)> {
     let brightest = samples
         .iter()
         .map(|s| s.image.iter().copied().fold(0.0f32, f32::max))
@@ -289,11 +296,11 @@ pub fn converging_lines(samples: &[Sample], start: [f32; 3]) -> Option<([f32; 3]
             break;
         }
     }
-    // A colour twice the brightest sample is the fit running off along lines that do not
-    // meet (they meet behind the backgrounds, as under a flicker of exposure).
+    // Beyond the C-step's bound is the fit running off along lines that do not meet (they
+    // are parallel, or meet behind the backgrounds, as under a flicker of exposure).
     if !c
         .iter()
-        .all(|v| v.is_finite() && *v >= 0.0 && *v <= 2.0 * brightest as f64)
+        .all(|v| v.is_finite() && *v >= 0.0 && *v <= c_max as f64)
     {
         return None;
     }
@@ -398,7 +405,7 @@ mod tests {
         let mut rng = Lcg(0x9e37_79b9_7f4a_7c15);
         let samples = rain(truth, 4000, 0.003, &mut rng);
         // Started far off (grey, dim), as the percentile would be.
-        let (c, n) = converging_lines(&samples, [0.5, 0.5, 0.5]).expect("lines meet");
+        let (c, n) = converging_lines(&samples, [0.5, 0.5, 0.5], 1.0).expect("lines meet");
         for j in 0..3 {
             assert!((c[j] - truth[j]).abs() < 0.01, "{c:?} against {truth:?}");
         }
@@ -421,7 +428,7 @@ mod tests {
             samples.push(Sample { image, background });
         }
         let start = [0.6, 0.6, 0.6];
-        let (c, _) = converging_lines(&samples, start).expect("lines meet");
+        let (c, _) = converging_lines(&samples, start, 1.0).expect("lines meet");
         for j in 0..3 {
             assert!((c[j] - truth[j]).abs() < 0.02, "{c:?} against {truth:?}");
         }
@@ -443,7 +450,7 @@ mod tests {
                 }
             })
             .collect();
-        assert_eq!(converging_lines(&samples, [0.6; 3]), None);
+        assert_eq!(converging_lines(&samples, [0.6; 3], 1.0), None);
     }
 
     #[test]
@@ -462,7 +469,7 @@ mod tests {
                 Sample { image, background }
             })
             .collect();
-        assert_eq!(converging_lines(&samples, [0.8; 3]), None);
+        assert_eq!(converging_lines(&samples, [0.8; 3], 1.0), None);
     }
 
     #[test]

@@ -38,6 +38,7 @@ mod color;
 mod energy;
 mod extrapolate;
 mod lbfgs;
+mod moving;
 mod noise;
 mod operator;
 mod phases;
@@ -575,6 +576,7 @@ fn solve_with(
             settings.init_color_threshold,
             settings.init_color_percentile,
             settings.color_fit,
+            i_max.max(1.0),
         )
         .unwrap_or_else(|| {
             progress.note(
@@ -713,6 +715,7 @@ fn solve_with(
             settings.init_color_threshold,
             settings.init_color_percentile,
             ColorFit::Lines,
+            i_max.max(1.0),
         )
         .and_then(|c| c.lines.map(|_| vec![c.color; frames.len()])),
         None => None,
@@ -728,7 +731,7 @@ fn solve_with(
     }
     if moving {
         let m = found.as_ref().expect("found");
-        moving_alpha(originals, m, &mut state, &run, debias);
+        moving::moving_alpha(originals, m, &mut state, &run, debias);
     }
 
     // The directions reported are the final α's, as a tiled solve's (D_k: `used_angles`).
@@ -777,81 +780,4 @@ fn solve_with(
         schedule,
         motion: found,
     })
-}
-
-/// α under the moving pixels (docs/math.md §19): each frame with motion solved again on
-/// its own pixels, against S where the scene is static and, under a moving object, the
-/// object's own surface where that explains the pixel better
-/// ([`motion::local_background`], across the frame's D_k); first with
-/// the solve's prior, then (when the solve was debiased) without it on the support that
-/// found. Only the moving pixels take the new α; the static solve's α stands elsewhere.
-fn moving_alpha(
-    frames: &[ndarray::Array3<f32>],
-    motion: &Motion,
-    state: &mut phases::State,
-    run: &phases::Run,
-    debias: bool,
-) {
-    let r = motion.scale.size_px / 2 + 1;
-    let background = &state.background;
-    let updated: Vec<Option<Array2<f32>>> = (0..frames.len())
-        .into_par_iter()
-        .map(|k| {
-            let mask = &motion.masks[k];
-            if !mask.iter().any(|&v| v) {
-                return None;
-            }
-            let local = motion::local_background(
-                &frames[k],
-                mask,
-                background,
-                state.colors[k],
-                state.used_angles[k],
-                r,
-                motion.scale.threshold,
-            );
-            let one = std::slice::from_ref(&frames[k]);
-            let (c, d) = ([state.colors[k]], [state.dirs[k]]);
-            let mut a = [state.alpha[k].clone()];
-            alpha_step_with(
-                one,
-                &local,
-                &c,
-                &d,
-                &mut a,
-                &run.with_prior,
-                run.solver,
-                None,
-            );
-            if debias {
-                let support = [a[0].iter().map(|&v| v > 0.0).collect::<Vec<bool>>()];
-                alpha_step_with(
-                    one,
-                    &local,
-                    &c,
-                    &d,
-                    &mut a,
-                    &run.plain,
-                    run.solver,
-                    Some(&support),
-                );
-            }
-            let [a] = a;
-            let mut out = state.alpha[k].clone();
-            ndarray::Zip::from(&mut out)
-                .and(mask)
-                .and(&a)
-                .for_each(|o, &m, &v| {
-                    if m {
-                        *o = v;
-                    }
-                });
-            Some(out)
-        })
-        .collect();
-    for (k, a) in updated.into_iter().enumerate() {
-        if let Some(a) = a {
-            state.alpha[k] = a;
-        }
-    }
 }
