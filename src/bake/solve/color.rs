@@ -254,33 +254,34 @@ pub fn converging_lines(
             (a, d.map(|x| x / n), e)
         })
     };
-    // The samples within 3 robust deviations (1.4826 × the median) of their lines.
-    let near = |c: &[f64; 3]| -> Vec<bool> {
-        let dist: Vec<f64> = pairs
+    // Every sample's fit at `c`, the samples within 3 robust deviations (1.4826 × the
+    // median) of their lines kept; a sample whose background is C is dropped.
+    let kept_fits = |c: &[f64; 3]| {
+        let fits: Vec<_> = pairs.iter().map(|p| fit(c, p)).collect();
+        let mut dist: Vec<f64> = fits
             .iter()
-            .map(|p| fit(c, p).map_or(f64::INFINITY, |(_, _, e)| dot(&e, &e).sqrt()))
+            .map(|f| f.map_or(f64::INFINITY, |(_, _, e)| dot(&e, &e).sqrt()))
             .collect();
-        let mut sorted = dist.clone();
-        let mid = sorted.len() / 2;
-        let (_, &mut med, _) = sorted.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-        dist.iter().map(|&d| d <= 3.0 * 1.4826 * med).collect()
+        let mid = dist.len() / 2;
+        let (_, &mut med, _) = dist.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+        let cut = 3.0 * 1.4826 * med;
+        fits.into_iter()
+            .flatten()
+            .filter(move |(_, _, e)| dot(e, e).sqrt() <= cut)
     };
     let mut c = start.map(f64::from);
     for _ in 0..50 {
-        // Gauss–Newton: Σ α² P and Σ α P e over the kept samples, P = 1 − d̂d̂ᵀ.
+        // Gauss–Newton: Σ α² P and Σ α P r over the kept samples, P = 1 − d̂d̂ᵀ; P r is the
+        // residual e itself (e ⟂ d).
         let mut a = [[0.0f64; 3]; 3];
         let mut b = [0.0f64; 3];
-        for (p, _) in pairs.iter().zip(near(&c)).filter(|(_, k)| *k) {
-            let Some((al, u, e)) = fit(&c, p) else {
-                continue;
-            };
-            let pe = dot(&u, &e);
+        for (al, u, e) in kept_fits(&c) {
             for r in 0..3 {
                 for q in 0..3 {
                     let proj = if r == q { 1.0 } else { 0.0 } - u[r] * u[q];
                     a[r][q] += al * al * proj;
                 }
-                b[r] += al * (e[r] - u[r] * pe);
+                b[r] += al * e[r];
             }
         }
         let mut step = solve3(a, b)?;
@@ -306,9 +307,9 @@ pub fn converging_lines(
     }
     let mut inside = 0usize;
     let mut beyond = 0usize;
-    for (p, _) in pairs.iter().zip(near(&c)).filter(|(_, k)| *k) {
+    for (a, _, _) in kept_fits(&c) {
         inside += 1;
-        if fit(&c, p).is_none_or(|(a, _, _)| a > 1.0) {
+        if a > 1.0 {
             beyond += 1;
         }
     }

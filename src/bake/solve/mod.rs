@@ -567,8 +567,7 @@ fn solve_with(
     // that met at it (None where it is the percentile).
     let initial = |frames: &[Array3<f32>], median: &Array3<f32>| {
         if let Some(f) = follow {
-            let lines = f.schedule.color_held.then_some(0);
-            return (f.schedule.initial_colors.clone(), lines);
+            return (f.schedule.initial_colors.clone(), None);
         }
         let c0 = initial_color(
             frames,
@@ -615,7 +614,10 @@ fn solve_with(
     };
     // C from the lines is held: the C-steps would trade it along the α–C valley (ColorFit).
     // One colour per frame is the C-steps' to find.
-    let color_held = lines.is_some() && !settings.per_frame_color;
+    let color_held = match follow {
+        Some(f) => f.schedule.color_held,
+        None => lines.is_some() && !settings.per_frame_color,
+    };
     if follow.is_none() {
         let c = colors[0];
         match lines {
