@@ -204,20 +204,30 @@ fn windowed_luma(f: &Array3<f32>) -> Vec<Complex32> {
     };
     let wx: Vec<f32> = (0..w).map(|x| hann(x, w)).collect();
     let wy: Vec<f32> = (0..h).map(|y| hann(y, h)).collect();
-    let mut out = Vec::with_capacity(w * h);
-    let mut mean = 0.0f64;
-    for y in 0..h {
-        for x in 0..w {
-            let l = 0.2126 * f[[y, x, 0]] + 0.7152 * f[[y, x, 1]] + 0.0722 * f[[y, x, 2]];
-            mean += l as f64;
-            out.push(l);
+    let owned: Vec<f32>;
+    let samples = match f.as_slice() {
+        Some(s) => s,
+        None => {
+            owned = f.iter().copied().collect();
+            &owned
         }
-    }
+    };
+    let out: Vec<f32> = samples
+        .as_chunks::<3>()
+        .0
+        .iter()
+        .map(|p| 0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2])
+        .collect();
+    let mean: f64 = out.iter().map(|&l| l as f64).sum();
     // The mean removed first, so the window does not turn it into a broad low-pass bump.
     let mean = (mean / (w * h) as f64) as f32;
-    out.iter()
-        .enumerate()
-        .map(|(i, &l)| Complex32::new((l - mean) * wx[i % w] * wy[i / w], 0.0))
+    out.chunks_exact(w)
+        .zip(&wy)
+        .flat_map(|(row, &wyv)| {
+            row.iter()
+                .zip(&wx)
+                .map(move |(&l, &wxv)| Complex32::new((l - mean) * wxv * wyv, 0.0))
+        })
         .collect()
 }
 

@@ -173,6 +173,15 @@ pub fn check_frame(
 /// Refuses a frame with a sample beyond ±[`MAX_SAMPLE`] (not footage; its square would
 /// overflow the energy), naming the file and the pixel.
 pub fn check_sample_range(path: &Path, img: &Array3<f32>) -> Result<(), ClipError> {
+    // The flat scan first (it vectorises; a NaN passes both, as it always did); the
+    // indexed one only names the sample.
+    let in_range = |c: &[f32]| {
+        c.iter()
+            .fold(true, |ok, v| ok & (v.abs() <= MAX_SAMPLE || v.is_nan()))
+    };
+    if img.as_slice().is_some_and(|s| s.chunks(4096).all(in_range)) {
+        return Ok(());
+    }
     match img.indexed_iter().find(|(_, v)| v.abs() > MAX_SAMPLE) {
         None => Ok(()),
         Some(((y, x, c), v)) => Err(ClipError::SampleRange {

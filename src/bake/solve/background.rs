@@ -31,6 +31,10 @@ pub struct BackgroundStats {
 /// The S-step (docs/math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j`,
 /// `w_i = Σ_k (1 − α_ik)²`, `r_ij = Σ_k (1 − α_ik)(I_ijk − α_ik C_jk)`, by Jacobi-
 /// preconditioned CG warm-started from `background`.
+///
+/// The system is strongly diagonal (w_i is about the frame count, λL's diagonal at most
+/// 4λ), so CG settles in a few iterations and the pass that forms w and r over every frame
+/// is most of the step's time: it runs once, rows in parallel, into one plane per channel.
 pub fn background_step_with(
     frames: &[Array3<f32>],
     alpha: &[Array2<f32>],
@@ -42,38 +46,44 @@ pub fn background_step_with(
     let n = w * h;
     let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
     let alphas: Vec<Cow<[f32]>> = alpha.iter().map(samples2).collect();
-    // w_i and r_ij, accumulated in f64 per row.
+    // w_i and r_ij (one plane per channel), accumulated in f64 per row.
     let mut weight = vec![0.0f64; n];
-    let mut rhs = vec![[0.0f64; 3]; n];
+    let mut rhs = vec![0.0f64; 3 * n];
+    let (r0, rest) = rhs.split_at_mut(n);
+    let (r1, r2) = rest.split_at_mut(n);
     weight
         .par_chunks_mut(w)
-        .zip(rhs.par_chunks_mut(w))
+        .zip(r0.par_chunks_mut(w))
+        .zip(r1.par_chunks_mut(w))
+        .zip(r2.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(y, (wrow, rrow))| {
+        .for_each(|(y, (((wrow, q0), q1), q2))| {
             for (k, img) in imgs.iter().enumerate() {
                 let c = colors[k].map(f64::from);
                 let arow = &alphas[k][y * w..(y + 1) * w];
                 let irow = img[3 * y * w..3 * (y + 1) * w].as_chunks::<3>().0;
-                for (((wx, rx), &a), px) in wrow.iter_mut().zip(rrow.iter_mut()).zip(arow).zip(irow)
-                {
-                    let a = a as f64;
+                for x in 0..w {
+                    let a = arow[x] as f64;
+                    let px = irow[x];
                     let om = 1.0 - a;
-                    *wx += om * om;
-                    for j in 0..3 {
-                        rx[j] += om * (px[j] as f64 - a * c[j]);
-                    }
+                    wrow[x] += om * om;
+                    q0[x] += om * (px[0] as f64 - a * c[0]);
+                    q1[x] += om * (px[1] as f64 - a * c[1]);
+                    q2[x] += om * (px[2] as f64 - a * c[2]);
                 }
             }
         });
+    let inv_diag = jacobi(&weight, w, h, system.lambda);
     let bg = samples3(background).into_owned();
-    let solved: Vec<(Vec<f64>, u32, f64)> = (0..3)
-        .into_par_iter()
-        .map(|j| {
-            let b: Vec<f64> = rhs.iter().map(|r| r[j]).collect();
-            let x0: Vec<f64> = (0..n).map(|i| bg[3 * i + j] as f64).collect();
+    let solved: Vec<(Vec<f64>, u32, f64)> = rhs
+        .par_chunks(n)
+        .enumerate()
+        .map(|(j, b)| {
+            let x0: Vec<f64> = bg.iter().skip(j).step_by(3).map(|&v| v as f64).collect();
             screened_poisson_cg(
                 &weight,
-                &b,
+                &inv_diag,
+                b,
                 x0,
                 w,
                 h,
@@ -91,18 +101,38 @@ pub fn background_step_with(
     for (j, (x, it, res)) in solved.into_iter().enumerate() {
         stats.iterations = stats.iterations.max(it);
         stats.relative_residual = stats.relative_residual.max(res);
-        for i in 0..n {
-            dst[3 * i + j] = x[i] as f32;
+        for (d, v) in dst.iter_mut().skip(j).step_by(3).zip(&x) {
+            *d = *v as f32;
         }
     }
     stats
 }
 
-/// Applies (diag(w) + λL) with L the 4-neighbour Neumann graph Laplacian.
+/// The Jacobi preconditioner of `diag(w) + λL`: 1 / (w_i + λ·degree_i), degree the
+/// pixel's count of 4-neighbours (1 where the diagonal is not positive).
+fn jacobi(weight: &[f64], w: usize, h: usize, lambda: f64) -> Vec<f64> {
+    let mut inv = vec![0.0f64; weight.len()];
+    inv.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let vertical = (y > 0) as u32 + (y + 1 < h) as u32;
+        for (xx, v) in row.iter_mut().enumerate() {
+            let deg = vertical + (xx > 0) as u32 + (xx + 1 < w) as u32;
+            let d = weight[y * w + xx] + lambda * deg as f64;
+            *v = if d > 0.0 { 1.0 / d } else { 1.0 };
+        }
+    });
+    inv
+}
+
+/// Applies (diag(w) + λL) with L the 4-neighbour Neumann graph Laplacian. Interior
+/// pixels take the branch-free five-point form (so the loop vectorises); the first and
+/// last column and row count only the neighbours they have.
 fn apply_screened(weight: &[f64], x: &[f64], w: usize, h: usize, lambda: f64, out: &mut [f64]) {
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (xx, o) in row.iter_mut().enumerate() {
-            let i = y * w + xx;
+        let i0 = y * w;
+        let cur = &x[i0..i0 + w];
+        let wt = &weight[i0..i0 + w];
+        let edge = |xx: usize| {
+            let i = i0 + xx;
             let xi = x[i];
             let mut lap = 0.0;
             if xx > 0 {
@@ -117,9 +147,55 @@ fn apply_screened(weight: &[f64], x: &[f64], w: usize, h: usize, lambda: f64, ou
             if y + 1 < h {
                 lap += xi - x[i + w];
             }
-            *o = weight[i] * xi + lambda * lap;
+            weight[i] * xi + lambda * lap
+        };
+        if y == 0 || y + 1 >= h || w < 3 {
+            for (xx, o) in row.iter_mut().enumerate() {
+                *o = edge(xx);
+            }
+            return;
         }
+        let up = &x[i0 - w..i0];
+        let down = &x[i0 + w..i0 + 2 * w];
+        for xx in 1..w - 1 {
+            let xi = cur[xx];
+            // The same additions, in the same order, as `edge` on an interior pixel.
+            let lap = (xi - cur[xx - 1]) + (xi - cur[xx + 1]) + (xi - up[xx]) + (xi - down[xx]);
+            row[xx] = wt[xx] * xi + lambda * lap;
+        }
+        row[0] = edge(0);
+        row[w - 1] = edge(w - 1);
     });
+}
+
+/// Σ a_i b_i in four interleaved lanes (so the loop vectorises), added as
+/// ((l0 + l1) + (l2 + l3)) + the tail: the same order on every machine and thread count.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let (ca, ta) = a.as_chunks::<4>();
+    let (cb, tb) = b.as_chunks::<4>();
+    for (p, q) in ca.iter().zip(cb) {
+        for l in 0..4 {
+            lanes[l] += p[l] * q[l];
+        }
+    }
+    let tail: f64 = ta.iter().zip(tb).map(|(p, q)| p * q).sum();
+    ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail
+}
+
+/// Σ a_i b_i c_i, in [`dot`]'s lanes and order.
+fn dot3(a: &[f64], b: &[f64], c: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let (ca, ta) = a.as_chunks::<4>();
+    let (cb, tb) = b.as_chunks::<4>();
+    let (cc, tc) = c.as_chunks::<4>();
+    for ((p, q), r) in ca.iter().zip(cb).zip(cc) {
+        for l in 0..4 {
+            lanes[l] += p[l] * q[l] * r[l];
+        }
+    }
+    let tail: f64 = ta.iter().zip(tb).zip(tc).map(|((p, q), r)| p * q * r).sum();
+    ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail
 }
 
 /// Jacobi-preconditioned CG on the screened Poisson system; returns (x, iterations,
@@ -127,6 +203,7 @@ fn apply_screened(weight: &[f64], x: &[f64], w: usize, h: usize, lambda: f64, ou
 #[allow(clippy::too_many_arguments)]
 fn screened_poisson_cg(
     weight: &[f64],
+    inv_diag: &[f64],
     b: &[f64],
     mut x: Vec<f64>,
     w: usize,
@@ -136,27 +213,17 @@ fn screened_poisson_cg(
     tol: f64,
 ) -> (Vec<f64>, u32, f64) {
     let n = w * h;
-    let dot = |a: &[f64], b: &[f64]| -> f64 { a.iter().zip(b).map(|(p, q)| p * q).sum() };
-    let inv_diag: Vec<f64> = (0..n)
-        .map(|i| {
-            let (xx, y) = (i % w, i / w);
-            let deg = (xx > 0) as u32 + (xx + 1 < w) as u32 + (y > 0) as u32 + (y + 1 < h) as u32;
-            let d = weight[i] + lambda * deg as f64;
-            if d > 0.0 { 1.0 / d } else { 1.0 }
-        })
-        .collect();
-    let mut ax = vec![0.0; n];
-    apply_screened(weight, &x, w, h, lambda, &mut ax);
-    let mut r: Vec<f64> = b.iter().zip(&ax).map(|(b, a)| b - a).collect();
+    // z = M⁻¹r is never stored: r·z and p = z + βp read M⁻¹ = `inv_diag` directly.
+    let mut ap = vec![0.0; n];
+    apply_screened(weight, &x, w, h, lambda, &mut ap);
+    let mut r: Vec<f64> = b.iter().zip(&ap).map(|(b, a)| b - a).collect();
     let bnorm = dot(b, b).sqrt().max(1e-300);
     let mut rnorm = dot(&r, &r).sqrt();
     if rnorm <= tol * bnorm {
         return (x, 0, rnorm / bnorm);
     }
-    let mut z: Vec<f64> = r.iter().zip(&inv_diag).map(|(r, d)| r * d).collect();
-    let mut p = z.clone();
-    let mut rz = dot(&r, &z);
-    let mut ap = vec![0.0; n];
+    let mut p: Vec<f64> = r.iter().zip(inv_diag).map(|(r, d)| r * d).collect();
+    let mut rz = dot(&r, &p);
     let mut it = 0;
     while it < max_iter {
         apply_screened(weight, &p, w, h, lambda, &mut ap);
@@ -165,26 +232,20 @@ fn screened_poisson_cg(
             break;
         }
         let step = rz / pap;
-        // The updates of x and r, z = M⁻¹r, and the sums r·r and r·z in one pass: each sum
-        // keeps the order (and the -0.0 start) of `dot`, so its value; the two chains of
-        // additions run side by side. z and r·z are only used when the loop goes on.
-        let (mut rr, mut rz_new) = (-0.0f64, -0.0f64);
-        for i in 0..n {
-            x[i] += step * p[i];
-            r[i] -= step * ap[i];
-            z[i] = r[i] * inv_diag[i];
-            rr += r[i] * r[i];
-            rz_new += r[i] * z[i];
+        for ((xi, &pi), (ri, &api)) in x.iter_mut().zip(&p).zip(r.iter_mut().zip(&ap)) {
+            *xi += step * pi;
+            *ri -= step * api;
         }
         it += 1;
-        rnorm = rr.sqrt();
+        rnorm = dot(&r, &r).sqrt();
         if rnorm <= tol * bnorm {
             break;
         }
+        let rz_new = dot3(&r, &r, inv_diag);
         let beta = rz_new / rz;
         rz = rz_new;
-        for i in 0..n {
-            p[i] = z[i] + beta * p[i];
+        for ((pi, &ri), &di) in p.iter_mut().zip(&r).zip(inv_diag) {
+            *pi = ri * di + beta * *pi;
         }
     }
     (x, it, rnorm / bnorm)
@@ -239,4 +300,126 @@ pub fn robust_background(
         },
     );
     Array3::from_shape_vec((h, w, 3), out).expect("shape")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Solves A x = b by Gaussian elimination with partial pivoting (dense, small).
+    fn gauss(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+        let n = b.len();
+        for col in 0..n {
+            let piv = (col..n)
+                .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+                .expect("rows");
+            a.swap(col, piv);
+            b.swap(col, piv);
+            let pivot_row = a[col].clone();
+            for row in col + 1..n {
+                let f = a[row][col] / pivot_row[col];
+                for (v, &p) in a[row][col..].iter_mut().zip(&pivot_row[col..]) {
+                    *v -= f * p;
+                }
+                b[row] -= f * b[col];
+            }
+        }
+        let mut x = vec![0.0; n];
+        for row in (0..n).rev() {
+            let s: f64 = (row + 1..n).map(|k| a[row][k] * x[k]).sum();
+            x[row] = (b[row] - s) / a[row][row];
+        }
+        x
+    }
+
+    /// The S-step lands on the solution of docs/math.md §1's normal equations, formed here
+    /// as a dense matrix (diag(w) + λL, L the 4-neighbour Neumann Laplacian) and solved by
+    /// elimination, on frames of odd and even sizes, with a colour per frame.
+    #[test]
+    fn s_step_matches_a_dense_solve() {
+        let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f64 / 999.0;
+        for (w, h) in [(5usize, 4usize), (7, 3), (3, 6), (1, 5)] {
+            let n = w * h;
+            let k = 6;
+            let frames: Vec<Array3<f32>> = (0..k)
+                .map(|f| {
+                    Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                        val(f + 1, (y * w + x) * 3 + c) as f32
+                    })
+                })
+                .collect();
+            let alpha: Vec<Array2<f32>> = (0..k)
+                .map(|f| {
+                    Array2::from_shape_fn((h, w), |(y, x)| (0.8 * val(f + 20, y * w + x)) as f32)
+                })
+                .collect();
+            let colors: Vec<[f32; 3]> = (0..k).map(|f| [0.7 + 0.02 * f as f32, 0.8, 0.9]).collect();
+            let lambda = 0.3;
+            let mut s = Array3::from_elem((h, w, 3), 0.5f32);
+            let system = BackgroundSystem {
+                lambda,
+                max_iterations: 500,
+                tolerance: 1e-13,
+            };
+            let stats = background_step_with(&frames, &alpha, &colors, &mut s, &system);
+            assert!(stats.relative_residual <= 1e-12, "{stats:?}");
+            for j in 0..3 {
+                let mut a = vec![vec![0.0f64; n]; n];
+                let mut b = vec![0.0f64; n];
+                for y in 0..h {
+                    for x in 0..w {
+                        let i = y * w + x;
+                        for f in 0..k {
+                            let al = alpha[f][[y, x]] as f64;
+                            a[i][i] += (1.0 - al) * (1.0 - al);
+                            b[i] += (1.0 - al)
+                                * (frames[f][[y, x, j]] as f64 - al * colors[f][j] as f64);
+                        }
+                        let mut nb = Vec::new();
+                        if x > 0 {
+                            nb.push(i - 1);
+                        }
+                        if x + 1 < w {
+                            nb.push(i + 1);
+                        }
+                        if y > 0 {
+                            nb.push(i - w);
+                        }
+                        if y + 1 < h {
+                            nb.push(i + w);
+                        }
+                        for &q in &nb {
+                            a[i][i] += lambda;
+                            a[i][q] -= lambda;
+                        }
+                    }
+                }
+                let want = gauss(a, b);
+                for y in 0..h {
+                    for x in 0..w {
+                        let got = s[[y, x, j]] as f64;
+                        let exp = want[y * w + x];
+                        assert!(
+                            (got - exp).abs() <= 1e-6,
+                            "{w}×{h} ch {j} ({x},{y}): {got} vs {exp}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`dot`] and [`dot3`] against plain sums, on lengths with and without a tail.
+    #[test]
+    fn dots_match_plain_sums() {
+        for n in [0usize, 1, 3, 4, 9, 1000] {
+            let a: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+            let c: Vec<f64> = (0..n).map(|i| 1.0 + i as f64 * 1e-3).collect();
+            let want: f64 = a.iter().zip(&b).map(|(p, q)| p * q).sum();
+            let want3: f64 = a.iter().zip(&b).zip(&c).map(|((p, q), r)| p * q * r).sum();
+            assert!((dot(&a, &b) - want).abs() <= 1e-12 * (1.0 + want.abs()));
+            assert!((dot3(&a, &b, &c) - want3).abs() <= 1e-12 * (1.0 + want3.abs()));
+        }
+    }
 }

@@ -487,6 +487,11 @@ pub fn validate_frames(frames: &[Array3<f32>]) -> Result<(), SolveError> {
         }
     }
     let bad = frames.par_iter().enumerate().find_map_first(|(k, f)| {
+        // The flat scan first (it vectorises); the indexed one only names the sample.
+        let finite = |c: &[f32]| c.iter().fold(true, |ok, v| ok & v.is_finite());
+        if f.as_slice().is_some_and(|s| s.chunks(4096).all(finite)) {
+            return None;
+        }
         f.indexed_iter()
             .find(|(_, v)| !v.is_finite())
             .map(|((y, x, channel), &value)| SolveError::NonFinite {
