@@ -158,7 +158,9 @@ def main() -> None:
             "from the clean footage's temporal median by more than 12 8-bit codes. A stroke "
             "is \"from a moving object\" when its source position lies within 4 px of a "
             "moving pixel of its frame. The derained gain is each `--derained` frame's PSNR "
-            "against its clean frame minus the rainy frame's (linear light).",
+            "against its clean frame minus the rainy frame's (linear light). How well α can "
+            "be known over the moving objects at all, with the clean frames' help: "
+            "docs/moving-objects.md (`scripts/moving_ceiling.py`).",
             "",
             f"Machine: {model}, {os.cpu_count()} cores; load average after the run {load} "
             "(seconds are wall time of one `extract`, with other work running).",
