@@ -16,6 +16,9 @@ backgrounds built with more than an extractor has (the clean frames):
 - **temporal, dense flow**: B the per-channel median of the *clean* neighbouring frames
   (k ± 1, k ± 2) warped onto frame k by OpenCV's DIS optical flow computed *between the clean
   frames* (an oracle: an extractor only has rainy frames, whose rain also breaks the flow);
+- **temporal, from the rainy frames**: what an extractor could do along that route: the
+  median of the *rainy* neighbouring frames warped by DIS flow computed between the rainy
+  frames, each median-filtered (5 × 5) first so that the flow follows the scene, not the rain;
 - **rainbake**: the default extraction's α (`--alpha`);
 - **the lesser of the two** per pixel: the temporal α as a veto on rainbake's (a streak
   that persists in the neighbouring frames, carried by the object, is the object's).
@@ -87,12 +90,13 @@ def score(clip: Path, truth: Path, work: Path) -> dict:
     clean8 = [read(truth / f"clean_{k + 1:04d}.png") for k in range(n)]
     clean = [srgb_to_linear(unit(x)) for x in clean8]
     grey = [cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in clean8]
+    rainy_grey = [cv2.medianBlur(cv2.cvtColor(read(f), cv2.COLOR_RGB2GRAY), 5) for f in frames]
     out = work / clip.name
     subprocess.run([binary, "extract", str(clip), "-o", str(out / "pack"), "--alpha",
                     str(out / "alpha"), "-q"], check=True, capture_output=True)
     ours = sorted((out / "alpha").glob("*.png"))
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    sq = {"floor": [], "dense": [], "veto": [], "ours": [], "ours_static": []}
+    sq = {"floor": [], "dense": [], "rainy": [], "veto": [], "ours": [], "ours_static": []}
     bg_err = []
     for k in range(n):
         moving = read(truth / f"moving_{k + 1:04d}.png") > 127
@@ -112,6 +116,10 @@ def score(clip: Path, truth: Path, work: Path) -> dict:
         b = np.median(np.stack(dense), axis=0)
         bg_err.append(((b - clean[k]) ** 2).mean(-1)[moving])
         temporal = pointwise_alpha(rainy[k], b, c)
+        seen = [warp_dense(rainy[j], dis.calc(rainy_grey[k], rainy_grey[j], None))
+                for j in (k - 2, k - 1, k + 1, k + 2) if 0 <= j < n]
+        b_rainy = np.median(np.stack(seen), axis=0)
+        sq["rainy"].append(((pointwise_alpha(rainy[k], b_rainy, c) - t) ** 2)[moving])
         sq["dense"].append(((temporal - t) ** 2)[moving])
         sq["veto"].append(((np.minimum(a, temporal) - t) ** 2)[moving])
     rms = lambda v: float(np.sqrt(np.concatenate(v).mean()))  # noqa: E731
@@ -124,6 +132,7 @@ def score(clip: Path, truth: Path, work: Path) -> dict:
         "dense": rms(sq["dense"]),
         "dense_bg": rms(bg_err),
         "veto": rms(sq["veto"]),
+        "rainy": rms(sq["rainy"]),
     }
 
 
@@ -145,13 +154,13 @@ def main() -> None:
         "",
         "| clip | frames | rainbake static | rainbake moving | model floor (B = clean frame) "
         "| temporal, flow on the clean frames: α (B error) | the lesser of rainbake's and the "
-        "temporal α |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "temporal α | temporal, flow on the rainy frames |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['clip']} | {r['frames']} | {r['static']:.4f} | {r['ours']:.4f} | "
-            f"{r['floor']:.4f} | {r['dense']:.4f} ({r['dense_bg']:.4f}) | {r['veto']:.4f} |")
+            f"{r['floor']:.4f} | {r['dense']:.4f} ({r['dense_bg']:.4f}) | {r['veto']:.4f} | {r['rainy']:.4f} |")
     lines += [
         "",
         "What the table says:",
@@ -163,6 +172,11 @@ def main() -> None:
         "on the *clean* frames (which no extractor has), is off by the background error in "
         "brackets: a car's appearance changes from frame to frame (it turns, its "
         "reflections move, the footage's compression redraws it).",
+        "- From the rainy frames, as an extractor would have to, the same flow gives the last "
+        "column: " + ("worse than rainbake's α on every clip."
+                      if all(r["rainy"] >= r["ours"] for r in rows) else
+                      "better than rainbake's α on " + ", ".join(
+                          r["clip"] for r in rows if r["rainy"] < r["ours"]) + "."),
         "- The issue's target is moving α at most twice the static α. Per clip:",
         "",
     ]
