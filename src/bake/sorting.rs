@@ -69,6 +69,20 @@ impl Network {
         }
         sort_lanes(&self.pairs, keys);
     }
+
+    /// [`Network::sort`] for u64 keys (a sort key in the high half and a payload the order
+    /// breaks ties by in the low half: the robust background's votes). Every exact sort of
+    /// u64 gives the same sequence, so this is `sort_unstable`'s.
+    pub fn sort_u64(&self, keys: &mut [[u64; LANES]]) {
+        let keys = &mut keys[..self.n];
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 was detected on this processor.
+            unsafe { sort_avx2_u64(&self.pairs, keys) };
+            return;
+        }
+        sort_lanes(&self.pairs, keys);
+    }
 }
 
 /// [`sort_lanes`] built for AVX2 (each comparator one vpminud and one vpmaxud).
@@ -78,12 +92,19 @@ unsafe fn sort_avx2(pairs: &[(u8, u8)], keys: &mut [[u32; LANES]]) {
     sort_lanes(pairs, keys)
 }
 
+/// [`sort_lanes`] on u64 keys, built for AVX2 (compares and blends; AVX2 has no u64 min).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sort_avx2_u64(pairs: &[(u8, u8)], keys: &mut [[u64; LANES]]) {
+    sort_lanes(pairs, keys)
+}
+
 #[inline(always)]
-fn sort_lanes(pairs: &[(u8, u8)], keys: &mut [[u32; LANES]]) {
+fn sort_lanes<T: Copy + Ord + Default>(pairs: &[(u8, u8)], keys: &mut [[T; LANES]]) {
     for &(a, b) in pairs {
         let (x, y) = (keys[a as usize], keys[b as usize]);
-        let mut lo = [0u32; LANES];
-        let mut hi = [0u32; LANES];
+        let mut lo = [T::default(); LANES];
+        let mut hi = [T::default(); LANES];
         for l in 0..LANES {
             lo[l] = x[l].min(y[l]);
             hi[l] = x[l].max(y[l]);

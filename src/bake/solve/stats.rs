@@ -97,7 +97,6 @@ pub(super) fn weighted_median_packed(votes: &mut [u64], total: f64, equal: bool)
         return None;
     }
     let value = |v: u64| from_order_key((v >> 32) as u32);
-    let weight = |v: u64| f32::from_bits(v as u32);
     if equal {
         // Weights 1: the running sum reaches half at the middle vote, exactly at the lower
         // middle one when the count is even (a tie: the midpoint of the middle two).
@@ -112,6 +111,26 @@ pub(super) fn weighted_median_packed(votes: &mut [u64], total: f64, equal: bool)
         return Some(0.5 * (below + upper));
     }
     votes.sort_unstable();
+    weighted_median_sorted(votes, total, false)
+}
+
+/// [`weighted_median_packed`] of votes already sorted ascending (as integers).
+pub(super) fn weighted_median_sorted(votes: &[u64], total: f64, equal: bool) -> Option<f32> {
+    if total.is_nan() || total <= 0.0 {
+        return None;
+    }
+    let value = |v: u64| from_order_key((v >> 32) as u32);
+    let weight = |v: u64| f32::from_bits(v as u32);
+    if equal {
+        // As the selection above: the middle vote, or the midpoint of the middle two.
+        let n = votes.len();
+        let mid = n / 2;
+        let upper = value(*votes.get(mid)?);
+        if n % 2 == 1 {
+            return Some(upper);
+        }
+        return Some(0.5 * (value(votes[mid - 1]) + upper));
+    }
     let half = 0.5 * total;
     let mut acc = 0.0f64;
     for (n, &v) in votes.iter().enumerate() {
