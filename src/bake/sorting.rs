@@ -1,9 +1,9 @@
 //! Sorting a few samples per pixel (the temporal median's, the noise model's and the robust
 //! background's ≤ 32 frames): `f32::total_cmp`'s order as unsigned integers
 //! ([`order_key`]), and a sorting network that sorts eight pixels' samples side by side
-//! ([`Network`]), branch-free. Any
-//! exact sort by `total_cmp` gives the same sequence of values, so callers get the bits a
-//! `sort_unstable_by(total_cmp)` or `select_nth_unstable_by(total_cmp)` would give them.
+//! ([`Network`]), branch-free. Any exact sort by `total_cmp` gives the same sequence of
+//! values, so callers get the bits a `sort_unstable_by(total_cmp)` or
+//! `select_nth_unstable_by(total_cmp)` would give them.
 
 /// The pixels a [`Network`] sorts at once (one AVX2 register of u32).
 pub const LANES: usize = 8;
