@@ -38,6 +38,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from linear_io import read, srgb_to_linear, unit  # noqa: E402
+
 root = Path(__file__).resolve().parent.parent
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 write = None
@@ -50,22 +53,7 @@ live = Path(args[0])
 binary = args[1] if len(args) > 1 else str(root / "target/release/rainbake")
 
 
-def srgb_to_linear(v):
-    v = np.asarray(v, np.float64)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
 
-
-def read(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise SystemExit(f"{path}: cannot read")
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    return img
-
-
-def unit(img: np.ndarray) -> np.ndarray:
-    return img.astype(np.float64) / (65535.0 if img.dtype == np.uint16 else 255.0)
 
 
 def pointwise_alpha(frame, b, c):

@@ -29,6 +29,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from linear_io import read, srgb_to_linear  # noqa: E402
+
 root = Path(__file__).resolve().parent.parent
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 write = None
@@ -41,18 +44,6 @@ live = Path(args[0])
 binary = args[1] if len(args) > 1 else str(root / "target/release/rainbake")
 
 
-def srgb_to_linear(v):
-    v = np.asarray(v, np.float64)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
-def read(path: Path, flags=cv2.IMREAD_UNCHANGED) -> np.ndarray:
-    img = cv2.imread(str(path), flags)
-    if img is None:
-        raise SystemExit(f"{path}: cannot read")
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    return img
 
 
 def psnr(a, b):
