@@ -24,7 +24,7 @@ backgrounds built with more than an extractor has (the clean frames):
   that persists in the neighbouring frames, carried by the object, is the object's).
 
 All α but rainbake's are the pointwise least-squares α (no smoothness along D), clipped to
-[0, 1]. The static pixels' α RMSE of the default extraction is given for the issue's ratio.
+[0, 1]. The static pixels' α RMSE of the default extraction is given for the ratio of the two.
 """
 
 from __future__ import annotations
@@ -165,7 +165,7 @@ def main() -> None:
                       if all(r["rainy"] >= r["ours"] for r in rows) else
                       "better than rainbake's α on " + ", ".join(
                           r["clip"] for r in rows if r["rainy"] < r["ours"]) + "."),
-        "- The issue's target is moving α at most twice the static α. Per clip:",
+        "- The target for rainbake's moving α is at most twice its static α. Per clip:",
         "",
     ]
     for r in rows:
