@@ -34,8 +34,9 @@ pub struct BackgroundStats {
 /// preconditioned CG warm-started from `background`.
 ///
 /// The system is strongly diagonal (w_i is about the frame count, λL's diagonal at most
-/// 4λ), so CG settles in a few iterations and the pass that forms w and r over every frame
-/// is most of the step's time: it runs once, rows in parallel, into one plane per channel.
+/// 4λ), so CG settles in one or two iterations and the pass that forms w and r over every
+/// frame is most of the step's time: it runs once, rows in parallel. The three channels'
+/// solves then run side by side ([`screened_poisson_cg3`]).
 pub fn background_step_with(
     frames: &[Array3<f32>],
     alpha: &[Array2<f32>],
@@ -45,66 +46,91 @@ pub fn background_step_with(
 ) -> BackgroundStats {
     let (h, w, _) = background.dim();
     let n = w * h;
+    if n == 0 {
+        return BackgroundStats::default();
+    }
     let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
     let alphas: Vec<Cow<[f32]>> = alpha.iter().map(samples2).collect();
-    // w_i and r_ij (one plane per channel), accumulated in f64 per row.
+    // w_i, and r_ij in rows of the three channels one after another ([`Rows3`]),
+    // accumulated in f64 per row.
     let mut weight = vec![0.0f64; n];
     let mut rhs = vec![0.0f64; 3 * n];
-    let (r0, rest) = rhs.split_at_mut(n);
-    let (r1, r2) = rest.split_at_mut(n);
     weight
         .par_chunks_mut(w)
-        .zip(r0.par_chunks_mut(w))
-        .zip(r1.par_chunks_mut(w))
-        .zip(r2.par_chunks_mut(w))
+        .zip(rhs.par_chunks_mut(3 * w))
         .enumerate()
-        .for_each(|(y, (((wrow, q0), q1), q2))| {
-            for (k, img) in imgs.iter().enumerate() {
-                let c = colors[k].map(f64::from);
-                let arow = &alphas[k][y * w..(y + 1) * w];
-                let irow = img[3 * y * w..3 * (y + 1) * w].as_chunks::<3>().0;
-                for x in 0..w {
-                    let a = arow[x] as f64;
-                    let px = irow[x];
-                    let om = 1.0 - a;
-                    wrow[x] += om * om;
-                    q0[x] += om * (px[0] as f64 - a * c[0]);
-                    q1[x] += om * (px[1] as f64 - a * c[1]);
-                    q2[x] += om * (px[2] as f64 - a * c[2]);
+        .for_each_init(
+            || vec![0.0f32; 3 * w],
+            |planar, (y, (wrow, q))| {
+                let (q0, rest) = q.split_at_mut(w);
+                let (q1, q2) = rest.split_at_mut(w);
+                let (p0, rest) = planar.split_at_mut(w);
+                let (p1, p2) = rest.split_at_mut(w);
+                for (k, img) in imgs.iter().enumerate() {
+                    let c = colors[k].map(f64::from);
+                    let arow = &alphas[k][y * w..(y + 1) * w];
+                    // The row's samples one channel after another first, so that the sums
+                    // below run over plain slices and vectorise (the same operations, in
+                    // the same order, on every pixel).
+                    let irow = img[3 * y * w..3 * (y + 1) * w].as_chunks::<3>().0;
+                    for (x, px) in irow.iter().enumerate() {
+                        p0[x] = px[0];
+                        p1[x] = px[1];
+                        p2[x] = px[2];
+                    }
+                    for x in 0..w {
+                        let a = arow[x] as f64;
+                        let om = 1.0 - a;
+                        wrow[x] += om * om;
+                        q0[x] += om * (p0[x] as f64 - a * c[0]);
+                        q1[x] += om * (p1[x] as f64 - a * c[1]);
+                        q2[x] += om * (p2[x] as f64 - a * c[2]);
+                    }
                 }
-            }
-        });
+            },
+        );
     let inv_diag = jacobi(&weight, w, h, system.lambda);
-    let bg = samples3(background).into_owned();
-    let solved: Vec<(Vec<f64>, u32, f64)> = rhs
-        .par_chunks(n)
-        .enumerate()
-        .map(|(j, b)| {
-            let x0: Vec<f64> = bg.iter().skip(j).step_by(3).map(|&v| v as f64).collect();
-            screened_poisson_cg(
-                &weight,
-                &inv_diag,
-                b,
-                x0,
-                w,
-                h,
-                system.lambda,
-                system.max_iterations,
-                system.tolerance,
-            )
-        })
-        .collect();
-    let mut stats = BackgroundStats::default();
     if background.as_slice().is_none() {
         *background = background.as_standard_layout().to_owned();
     }
     let dst = background.as_slice_mut().expect("standard layout");
-    for (j, (x, it, res)) in solved.into_iter().enumerate() {
+    // The warm start, in the same rows of three channels.
+    let mut x = vec![0.0f64; 3 * n];
+    x.par_chunks_mut(3 * w)
+        .zip(dst.par_chunks(3 * w))
+        .for_each(|(xr, sr)| {
+            for (xx, s) in sr.as_chunks::<3>().0.iter().enumerate() {
+                for j in 0..3 {
+                    xr[j * w + xx] = s[j] as f64;
+                }
+            }
+        });
+    let solved = screened_poisson_cg3(
+        &Rows3 {
+            weight: &weight,
+            inv_diag: &inv_diag,
+            w,
+            h,
+            lambda: system.lambda,
+        },
+        &rhs,
+        &mut x,
+        system.max_iterations,
+        system.tolerance,
+    );
+    dst.par_chunks_mut(3 * w)
+        .zip(x.par_chunks(3 * w))
+        .for_each(|(sr, xr)| {
+            for (xx, s) in sr.as_chunks_mut::<3>().0.iter_mut().enumerate() {
+                for j in 0..3 {
+                    s[j] = xr[j * w + xx] as f32;
+                }
+            }
+        });
+    let mut stats = BackgroundStats::default();
+    for (it, res) in solved {
         stats.iterations = stats.iterations.max(it);
         stats.relative_residual = stats.relative_residual.max(res);
-        for (d, v) in dst.iter_mut().skip(j).step_by(3).zip(&x) {
-            *d = *v as f32;
-        }
     }
     stats
 }
@@ -124,49 +150,235 @@ fn jacobi(weight: &[f64], w: usize, h: usize, lambda: f64) -> Vec<f64> {
     inv
 }
 
-/// Applies (diag(w) + λL) with L the 4-neighbour Neumann graph Laplacian. Interior
-/// pixels take the branch-free five-point form (so the loop vectorises); the first and
-/// last column and row count only the neighbours they have.
-fn apply_screened(weight: &[f64], x: &[f64], w: usize, h: usize, lambda: f64, out: &mut [f64]) {
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let i0 = y * w;
-        let cur = &x[i0..i0 + w];
-        let wt = &weight[i0..i0 + w];
+/// The S-step's operator `diag(w) + λL` (L the 4-neighbour Neumann graph Laplacian) and
+/// its Jacobi preconditioner, on vectors of three channels laid out by rows: row y of
+/// channel j is `v[(3y + j)w .. (3y + j + 1)w]`, so one chunk of 3w holds a row of every
+/// channel and a row-parallel pass serves all three.
+struct Rows3<'a> {
+    weight: &'a [f64],
+    inv_diag: &'a [f64],
+    w: usize,
+    h: usize,
+    lambda: f64,
+}
+
+impl Rows3<'_> {
+    /// Row y of channel j of `(diag(w) + λL) v`, into `out` (w values). Interior pixels
+    /// take the branch-free five-point form (so the loop vectorises); the first and last
+    /// column and row count only the neighbours they have.
+    fn apply_row(&self, v: &[f64], y: usize, j: usize, out: &mut [f64]) {
+        let (w, h, lambda) = (self.w, self.h, self.lambda);
+        let row = |y: usize| &v[(3 * y + j) * w..(3 * y + j + 1) * w];
+        let cur = row(y);
+        let wt = &self.weight[y * w..(y + 1) * w];
+        let up = (y > 0).then(|| row(y - 1));
+        let down = (y + 1 < h).then(|| row(y + 1));
         let edge = |xx: usize| {
-            let i = i0 + xx;
-            let xi = x[i];
+            let xi = cur[xx];
             let mut lap = 0.0;
             if xx > 0 {
-                lap += xi - x[i - 1];
+                lap += xi - cur[xx - 1];
             }
             if xx + 1 < w {
-                lap += xi - x[i + 1];
+                lap += xi - cur[xx + 1];
             }
-            if y > 0 {
-                lap += xi - x[i - w];
+            if let Some(u) = up {
+                lap += xi - u[xx];
             }
-            if y + 1 < h {
-                lap += xi - x[i + w];
+            if let Some(d) = down {
+                lap += xi - d[xx];
             }
-            weight[i] * xi + lambda * lap
+            wt[xx] * xi + lambda * lap
         };
-        if y == 0 || y + 1 >= h || w < 3 {
-            for (xx, o) in row.iter_mut().enumerate() {
+        let (Some(up), Some(down)) = (up, down) else {
+            for (xx, o) in out.iter_mut().enumerate() {
+                *o = edge(xx);
+            }
+            return;
+        };
+        if w < 3 {
+            for (xx, o) in out.iter_mut().enumerate() {
                 *o = edge(xx);
             }
             return;
         }
-        let up = &x[i0 - w..i0];
-        let down = &x[i0 + w..i0 + 2 * w];
         for xx in 1..w - 1 {
             let xi = cur[xx];
             // The same additions, in the same order, as `edge` on an interior pixel.
             let lap = (xi - cur[xx - 1]) + (xi - cur[xx + 1]) + (xi - up[xx]) + (xi - down[xx]);
-            row[xx] = wt[xx] * xi + lambda * lap;
+            out[xx] = wt[xx] * xi + lambda * lap;
         }
-        row[0] = edge(0);
-        row[w - 1] = edge(w - 1);
-    });
+        out[0] = edge(0);
+        out[w - 1] = edge(w - 1);
+    }
+
+    /// Row y of the preconditioner.
+    fn inv_row(&self, y: usize) -> &[f64] {
+        &self.inv_diag[y * self.w..(y + 1) * self.w]
+    }
+}
+
+/// Sums of per-row values in row order, per channel: each row's share comes from [`dot`]
+/// (four lanes), so the total is the same on any thread count.
+fn row_sums(rows: &[[f64; 3]]) -> [f64; 3] {
+    let mut t = [0.0f64; 3];
+    for r in rows {
+        for j in 0..3 {
+            t[j] += r[j];
+        }
+    }
+    t
+}
+
+/// Jacobi-preconditioned CG on each channel's screened Poisson system, the three run side
+/// by side: `x` holds the warm start and ends at the solution, both laid out as [`Rows3`],
+/// as is `b`. Per channel this is textbook preconditioned CG (z = M⁻¹r is never stored:
+/// r·z and p = z + βp read M⁻¹ directly), stopping at ‖r‖ ≤ tol·‖b‖, after `max_iter`
+/// iterations, or where pᵀAp is not positive; each pass over the pixels (apply A, update
+/// x and r, update p) runs rows in parallel for every channel still iterating. Returns
+/// each channel's (iterations, relative residual).
+fn screened_poisson_cg3(
+    op: &Rows3,
+    b: &[f64],
+    x: &mut [f64],
+    max_iter: u32,
+    tol: f64,
+) -> [(u32, f64); 3] {
+    let w = op.w;
+    let n3 = b.len();
+    let mut r = vec![0.0f64; n3];
+    let mut p = vec![0.0f64; n3];
+    let mut ap = vec![0.0f64; n3];
+    // r = b − Ax, p = M⁻¹r, and per row b·b, r·r and r·p.
+    let init: Vec<[[f64; 3]; 3]> = r
+        .par_chunks_mut(3 * w)
+        .zip(p.par_chunks_mut(3 * w))
+        .zip(ap.par_chunks_mut(3 * w))
+        .enumerate()
+        .map(|(y, ((rr, pr), ar))| {
+            let inv = op.inv_row(y);
+            let mut sums = [[0.0f64; 3]; 3];
+            for j in 0..3 {
+                let seg = j * w..(j + 1) * w;
+                let out = &mut ar[seg.clone()];
+                op.apply_row(x, y, j, out);
+                let bj = &b[(3 * y + j) * w..(3 * y + j + 1) * w];
+                let (rj, pj) = (&mut rr[seg.clone()], &mut pr[seg]);
+                for i in 0..w {
+                    rj[i] = bj[i] - out[i];
+                    pj[i] = rj[i] * inv[i];
+                }
+                sums[0][j] = dot(bj, bj);
+                sums[1][j] = dot(rj, rj);
+                sums[2][j] = dot(rj, pj);
+            }
+            sums
+        })
+        .collect();
+    let part = |k: usize| row_sums(&init.iter().map(|s| s[k]).collect::<Vec<_>>());
+    let (bb, rr0, rz0) = (part(0), part(1), part(2));
+    let bnorm = bb.map(|v| v.sqrt().max(1e-300));
+    let mut rnorm = rr0.map(f64::sqrt);
+    let mut rz = rz0;
+    let mut iterations = [0u32; 3];
+    // Channels still iterating.
+    let mut active: [bool; 3] = std::array::from_fn(|j| rnorm[j] > tol * bnorm[j]);
+    while active.iter().any(|&a| a) {
+        let on: Vec<usize> = (0..3)
+            .filter(|&j| active[j] && iterations[j] < max_iter)
+            .collect();
+        for (j, a) in active.iter_mut().enumerate() {
+            *a = on.contains(&j);
+        }
+        if on.is_empty() {
+            break;
+        }
+        // Ap and p·Ap.
+        let pap_rows: Vec<[f64; 3]> = ap
+            .par_chunks_mut(3 * w)
+            .enumerate()
+            .map(|(y, ar)| {
+                let mut s = [0.0f64; 3];
+                for &j in &on {
+                    let out = &mut ar[j * w..(j + 1) * w];
+                    op.apply_row(&p, y, j, out);
+                    s[j] = dot(&p[(3 * y + j) * w..(3 * y + j + 1) * w], out);
+                }
+                s
+            })
+            .collect();
+        let pap = row_sums(&pap_rows);
+        let mut step = [0.0f64; 3];
+        let mut stepping = Vec::with_capacity(3);
+        for &j in &on {
+            if pap[j].is_nan() || pap[j] <= 0.0 {
+                active[j] = false;
+            } else {
+                step[j] = rz[j] / pap[j];
+                stepping.push(j);
+            }
+        }
+        if stepping.is_empty() {
+            break;
+        }
+        // x += step·p, r −= step·Ap, and per row r·r and r·M⁻¹r.
+        let sums: Vec<[[f64; 3]; 2]> = x
+            .par_chunks_mut(3 * w)
+            .zip(r.par_chunks_mut(3 * w))
+            .zip(p.par_chunks(3 * w).zip(ap.par_chunks(3 * w)))
+            .enumerate()
+            .map(|(y, ((xr, rr), (pr, ar)))| {
+                let inv = op.inv_row(y);
+                let mut s = [[0.0f64; 3]; 2];
+                for &j in &stepping {
+                    let seg = j * w..(j + 1) * w;
+                    let (xj, rj) = (&mut xr[seg.clone()], &mut rr[seg.clone()]);
+                    let (pj, aj) = (&pr[seg.clone()], &ar[seg]);
+                    let st = step[j];
+                    for i in 0..w {
+                        xj[i] += st * pj[i];
+                        rj[i] -= st * aj[i];
+                    }
+                    s[0][j] = dot(rj, rj);
+                    s[1][j] = dot3(rj, rj, inv);
+                }
+                s
+            })
+            .collect();
+        let rr = row_sums(&sums.iter().map(|s| s[0]).collect::<Vec<_>>());
+        let rz_new = row_sums(&sums.iter().map(|s| s[1]).collect::<Vec<_>>());
+        let mut beta = [0.0f64; 3];
+        let mut continuing = Vec::with_capacity(3);
+        for &j in &stepping {
+            iterations[j] += 1;
+            rnorm[j] = rr[j].sqrt();
+            if rnorm[j] <= tol * bnorm[j] {
+                active[j] = false;
+            } else {
+                beta[j] = rz_new[j] / rz[j];
+                rz[j] = rz_new[j];
+                continuing.push(j);
+            }
+        }
+        if continuing.is_empty() {
+            break;
+        }
+        // p = M⁻¹r + βp.
+        p.par_chunks_mut(3 * w)
+            .zip(r.par_chunks(3 * w))
+            .enumerate()
+            .for_each(|(y, (pr, rr))| {
+                let inv = op.inv_row(y);
+                for &j in &continuing {
+                    let seg = j * w..(j + 1) * w;
+                    let (pj, rj) = (&mut pr[seg.clone()], &rr[seg]);
+                    for i in 0..w {
+                        pj[i] = rj[i] * inv[i] + beta[j] * pj[i];
+                    }
+                }
+            });
+    }
+    std::array::from_fn(|j| (iterations[j], rnorm[j] / bnorm[j]))
 }
 
 /// Σ a_i b_i in four interleaved lanes (so the loop vectorises), added as
@@ -197,59 +409,6 @@ fn dot3(a: &[f64], b: &[f64], c: &[f64]) -> f64 {
     }
     let tail: f64 = ta.iter().zip(tb).zip(tc).map(|((p, q), r)| p * q * r).sum();
     ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail
-}
-
-/// Jacobi-preconditioned CG on the screened Poisson system; returns (x, iterations,
-/// relative residual).
-#[allow(clippy::too_many_arguments)]
-fn screened_poisson_cg(
-    weight: &[f64],
-    inv_diag: &[f64],
-    b: &[f64],
-    mut x: Vec<f64>,
-    w: usize,
-    h: usize,
-    lambda: f64,
-    max_iter: u32,
-    tol: f64,
-) -> (Vec<f64>, u32, f64) {
-    let n = w * h;
-    // z = M⁻¹r is never stored: r·z and p = z + βp read M⁻¹ = `inv_diag` directly.
-    let mut ap = vec![0.0; n];
-    apply_screened(weight, &x, w, h, lambda, &mut ap);
-    let mut r: Vec<f64> = b.iter().zip(&ap).map(|(b, a)| b - a).collect();
-    let bnorm = dot(b, b).sqrt().max(1e-300);
-    let mut rnorm = dot(&r, &r).sqrt();
-    if rnorm <= tol * bnorm {
-        return (x, 0, rnorm / bnorm);
-    }
-    let mut p: Vec<f64> = r.iter().zip(inv_diag).map(|(r, d)| r * d).collect();
-    let mut rz = dot(&r, &p);
-    let mut it = 0;
-    while it < max_iter {
-        apply_screened(weight, &p, w, h, lambda, &mut ap);
-        let pap = dot(&p, &ap);
-        if pap.is_nan() || pap <= 0.0 {
-            break;
-        }
-        let step = rz / pap;
-        for ((xi, &pi), (ri, &api)) in x.iter_mut().zip(&p).zip(r.iter_mut().zip(&ap)) {
-            *xi += step * pi;
-            *ri -= step * api;
-        }
-        it += 1;
-        rnorm = dot(&r, &r).sqrt();
-        if rnorm <= tol * bnorm {
-            break;
-        }
-        let rz_new = dot3(&r, &r, inv_diag);
-        let beta = rz_new / rz;
-        rz = rz_new;
-        for ((pi, &ri), &di) in p.iter_mut().zip(&r).zip(inv_diag) {
-            *pi = ri * di + beta * *pi;
-        }
-    }
-    (x, it, rnorm / bnorm)
 }
 
 /// Samples whose α is at least this carry too little of the background to vote for it

@@ -638,24 +638,30 @@ fn residual_simd() -> bool {
 
 /// Σ ‖∇S‖² over 4-neighbour pairs inside the image, each once (module docs).
 fn gradient_sq(bg: &[f32], w: usize, h: usize) -> f64 {
-    let mut grad = 0.0f64;
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            for j in 0..3 {
-                let s = bg[3 * i + j] as f64;
-                if x + 1 < w {
-                    let d = bg[3 * (i + 1) + j] as f64 - s;
-                    grad += d * d;
-                }
-                if y + 1 < h {
-                    let d = bg[3 * (i + w) + j] as f64 - s;
-                    grad += d * d;
+    // Row by row in parallel, each row's sum in one chain, the rows then added in order:
+    // the same total on any thread count.
+    let rows: Vec<f64> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut grad = 0.0f64;
+            for x in 0..w {
+                let i = y * w + x;
+                for j in 0..3 {
+                    let s = bg[3 * i + j] as f64;
+                    if x + 1 < w {
+                        let d = bg[3 * (i + 1) + j] as f64 - s;
+                        grad += d * d;
+                    }
+                    if y + 1 < h {
+                        let d = bg[3 * (i + w) + j] as f64 - s;
+                        grad += d * d;
+                    }
                 }
             }
-        }
-    }
-    grad
+            grad
+        })
+        .collect();
+    rows.iter().sum()
 }
 
 #[cfg(test)]

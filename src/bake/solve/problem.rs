@@ -7,6 +7,9 @@ use super::samples::samples3;
 use ndarray::Array3;
 use std::sync::Arc;
 
+/// b_i where α_i is held at 0 ([`AlphaProblem::restrict_to`]).
+pub(super) const HELD_B: f32 = -1e30;
+
 /// One frame's α-step problem (docs/math.md §1, step 2): minimise
 /// `q(α) = Σ_i ((a_i + ε) α_i² − 2 b_i α_i) + μ ‖Gα‖²` over `0 ≤ α ≤ 1`, which is that
 /// frame's share of E up to a constant.
@@ -110,7 +113,7 @@ impl AlphaProblem {
     pub fn restrict_to(&mut self, support: &[bool]) {
         for (b, &on) in self.b.iter_mut().zip(support) {
             if !on {
-                *b = -1e30;
+                *b = HELD_B;
             }
         }
         self.held = Some(support.iter().map(|&on| !on).collect());

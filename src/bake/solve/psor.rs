@@ -3,7 +3,7 @@
 //! minimises the convex quadratic q along that coordinate and projects onto [0, 1], so q
 //! never rises, and the fixed point satisfies the KKT conditions.
 
-use super::problem::{AlphaProblem, AlphaSolver, AlphaWork};
+use super::problem::{AlphaProblem, AlphaSolver, AlphaWork, HELD_B};
 
 /// PSOR with the solve's `alpha_sweeps`, `alpha_tolerance` and `alpha_relaxation`. Cost:
 /// one pass over the frame per sweep (a 3×3 stencil per pixel); warm-started, a few sweeps
@@ -104,6 +104,7 @@ impl AlphaProblem {
             sf,
             omega: omega as f32,
             simd: simd_enabled(),
+            held: self.held.is_some(),
         }
     }
 
@@ -153,6 +154,7 @@ impl AlphaProblem {
                 b,
                 sf: k.sf,
                 omega: k.omega,
+                skip_held: k.held,
             };
             let row_change = row.update(if cx == 1 { 1 } else { 2 }, k.simd);
             change = change.max(row_change as f64);
@@ -172,6 +174,8 @@ struct RowConstants {
     sf: [f32; 9],
     omega: f32,
     simd: bool,
+    /// Whether the problem holds α at 0 somewhere ([`AlphaProblem::restrict_to`]).
+    held: bool,
 }
 
 /// One interior row of a PSOR colour pass (`y` neither the first nor the last row): the
@@ -186,6 +190,9 @@ struct InteriorRow<'a> {
     /// μ·stencil, row-major over the 3×3 neighbourhood.
     sf: [f32; 9],
     omega: f32,
+    /// Pass over the vector blocks whose eight pixels are all held at 0 (b = [`HELD_B`],
+    /// α = 0): their update would store 0 again and change nothing, bit for bit.
+    skip_held: bool,
 }
 
 /// Whether the AVX2 path of [`InteriorRow::update`] may run on this processor.
@@ -250,44 +257,94 @@ impl InteriorRow<'_> {
     unsafe fn update_avx2(&mut self, x0: usize) -> (usize, f32) {
         use std::arch::x86_64::*;
         let w = self.cur.len();
-        // The pixels x, x + 2, …, x + 14 of a slice: two loads, then the even lanes.
+        // The pixels x, x + 2, …, x + 14 of a slice, in the lane order
+        // (x, x + 2, x + 8, x + 10 | x + 4, x + 6, x + 12, x + 14): two loads and one shuffle
+        // within each 128-bit half. Every operand is loaded in this order, so each lane holds
+        // one pixel's values throughout, and the store puts them back in place.
+        // The caller keeps `start + 16 <= s.len()`: every slice here is one row (w long,
+        // checked below) and a block at x reads from x − 1 to x + 16 < w. The check is
+        // left to debug builds: in the loop its compare-and-branch per load cost more
+        // than the loads.
         #[inline(always)]
         unsafe fn evens(s: &[f32], start: usize) -> __m256 {
-            let s = &s[start..start + 16];
-            // SAFETY: the slice above holds the sixteen floats read.
+            debug_assert!(start + 16 <= s.len());
+            // SAFETY: the sixteen floats from `start` lie inside `s` (above).
             unsafe {
-                let a = _mm256_loadu_ps(s.as_ptr());
-                let b = _mm256_loadu_ps(s.as_ptr().add(8));
-                // Per 128-bit half: a0 a2 b0 b2 | a4 a6 b4 b6; then the 64-bit pairs reordered.
-                let t = _mm256_shuffle_ps::<0b10_00_10_00>(a, b);
-                _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(t)))
+                let a = _mm256_loadu_ps(s.as_ptr().add(start));
+                let b = _mm256_loadu_ps(s.as_ptr().add(start + 8));
+                _mm256_shuffle_ps::<0b10_00_10_00>(a, b)
             }
         }
+        assert!(
+            [
+                self.prev.len(),
+                self.next.len(),
+                self.diag.len(),
+                self.b.len()
+            ]
+            .iter()
+            .all(|&l| l == w),
+            "PSOR rows of unequal lengths"
+        );
         let sf = self.sf.map(|v| _mm256_set1_ps(v));
         let centre = sf[4];
         let omega = _mm256_set1_ps(self.omega);
         let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
         let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let held_b = _mm256_set1_ps(HELD_B);
         let mut change = zero;
         let mut x = x0;
-        let mut out = [0.0f32; 8];
+        // This row's reads for the block at x: columns x − 1 ..= x + 16, as the odd
+        // neighbours left and right and the sixteen columns the block stores back.
+        // They are made before the previous block's store, which writes columns up to the
+        // x − 1 read here (its value unchanged: an odd column): a load that overlapped that
+        // store in part would wait for it to reach the cache.
+        #[inline(always)]
+        unsafe fn own_row(c: &[f32], x: usize) -> (__m256, __m256, __m256, __m256) {
+            // SAFETY: as for `evens`: columns x − 1 ..= x + 16 lie inside the row.
+            unsafe {
+                let left = evens(c, x - 1);
+                let right = evens(c, x + 1);
+                let lo = _mm256_loadu_ps(c.as_ptr().add(x));
+                let hi = _mm256_loadu_ps(c.as_ptr().add(x + 8));
+                (left, right, lo, hi)
+            }
+        }
+        // SAFETY: AVX2 is enabled here; reads are bounds-checked.
+        let mut ahead = (x + 16 < w).then(|| unsafe { own_row(self.cur, x) });
         // The block reads columns x − 1 ..= x + 16.
-        while x + 16 < w {
+        while let Some((cl, cr, lo, hi)) = ahead {
             // SAFETY: every read is bounds-checked by `evens`; AVX2 is enabled here.
             unsafe {
-                let (p, c, n) = (self.prev, &*self.cur, self.next);
+                let (p, n) = (self.prev, self.next);
                 // The same sum, term by term, as the scalar loop.
                 let mut off = _mm256_mul_ps(sf[0], evens(p, x - 1));
                 off = _mm256_add_ps(off, _mm256_mul_ps(sf[1], evens(p, x)));
                 off = _mm256_add_ps(off, _mm256_mul_ps(sf[2], evens(p, x + 1)));
-                off = _mm256_add_ps(off, _mm256_mul_ps(sf[3], evens(c, x - 1)));
-                off = _mm256_add_ps(off, _mm256_mul_ps(sf[5], evens(c, x + 1)));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[3], cl));
+                off = _mm256_add_ps(off, _mm256_mul_ps(sf[5], cr));
                 off = _mm256_add_ps(off, _mm256_mul_ps(sf[6], evens(n, x - 1)));
                 off = _mm256_add_ps(off, _mm256_mul_ps(sf[7], evens(n, x)));
                 off = _mm256_add_ps(off, _mm256_mul_ps(sf[8], evens(n, x + 1)));
-                let old = evens(c, x);
+                let old = _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi);
+                let bv = evens(self.b, x);
+                if self.skip_held {
+                    // b = HELD_B and α = 0 in every lane: star is hugely negative (the
+                    // diagonal is positive and finite, the neighbours' sum bounded), so
+                    // the update would clamp to the 0 already there, a change of 0.
+                    let held = _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_EQ_OQ>(bv, held_b),
+                        _mm256_cmp_ps::<_CMP_EQ_OQ>(old, zero),
+                    );
+                    if _mm256_movemask_ps(held) == 0xff {
+                        let next = x + 16;
+                        ahead = (next + 16 < w).then(|| own_row(self.cur, next));
+                        x = next;
+                        continue;
+                    }
+                }
                 let star = _mm256_div_ps(
-                    _mm256_sub_ps(evens(self.b, x), off),
+                    _mm256_sub_ps(bv, off),
                     _mm256_add_ps(evens(self.diag, x), centre),
                 );
                 let mut new = _mm256_add_ps(old, _mm256_mul_ps(omega, _mm256_sub_ps(star, old)));
@@ -297,12 +354,17 @@ impl InteriorRow<'_> {
                 // max(d, acc) returns acc where d is NaN, as f32::max ignores a NaN.
                 let d = _mm256_and_ps(_mm256_sub_ps(new, old), abs_mask);
                 change = _mm256_max_ps(d, change);
-                _mm256_storeu_ps(out.as_mut_ptr(), new);
+                let next = x + 16;
+                ahead = (next + 16 < w).then(|| own_row(self.cur, next));
+                // Back in place: the even columns from `new`, the odd ones as they were:
+                // (n0, a1, n2, a3 | n4, a5, n6, a7) and (n8, b1, n10, b3 | n12, b5, n14, b7).
+                let lo_odd = _mm256_shuffle_ps::<0b11_01_11_01>(lo, lo);
+                let hi_odd = _mm256_shuffle_ps::<0b11_01_11_01>(hi, hi);
+                let dst = self.cur.as_mut_ptr().add(x);
+                _mm256_storeu_ps(dst, _mm256_unpacklo_ps(new, lo_odd));
+                _mm256_storeu_ps(dst.add(8), _mm256_unpackhi_ps(new, hi_odd));
+                x = next;
             }
-            for (l, &v) in out.iter().enumerate() {
-                self.cur[x + 2 * l] = v;
-            }
-            x += 16;
         }
         let mut lanes = [0.0f32; 8];
         // SAFETY: an unaligned store into a local array of eight floats.
@@ -361,13 +423,38 @@ mod tests {
         if !simd_enabled() {
             return;
         }
-        let w = 77;
+        // Widths where the block loop ends one, two and a few columns short of the row,
+        // so the loads made ahead of each store meet every way a row can end.
+        // Held pixels too: a run long enough to hold whole blocks, and lone ones, which
+        // the AVX2 path passes over where a whole block is held.
+        for w in [17, 18, 33, 34, 35, 77, 80] {
+            row_matches(w, false);
+            row_matches(w, true);
+        }
+    }
+
+    fn row_matches(w: usize, with_held: bool) {
         let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 997.0;
         let rows: Vec<Vec<f32>> = (0..3)
             .map(|r| (0..w).map(|i| val(r, i)).collect())
             .collect();
         let diag: Vec<f32> = (0..w).map(|i| 0.01 + val(5, i) * 0.3).collect();
-        let b: Vec<f32> = (0..w).map(|i| val(6, i) * 0.4 - 0.1).collect();
+        let held = |i: usize| with_held && ((3..3 + 40).contains(&i) || i.is_multiple_of(9));
+        let b: Vec<f32> = (0..w)
+            .map(|i| {
+                if held(i) {
+                    HELD_B
+                } else {
+                    val(6, i) * 0.4 - 0.1
+                }
+            })
+            .collect();
+        let mut rows = rows;
+        for (i, v) in rows[1].iter_mut().enumerate() {
+            if held(i) {
+                *v = 0.0;
+            }
+        }
         let op = super::super::operator::DirectionalDifference::new([-0.2, 0.98]);
         let mut sf = [0.0f32; 9];
         for (n, v) in sf.iter_mut().enumerate() {
@@ -384,6 +471,7 @@ mod tests {
                     b: &b,
                     sf,
                     omega: 1.5,
+                    skip_held: with_held,
                 }
                 .update(x0, simd);
                 (cur, change)
@@ -391,8 +479,11 @@ mod tests {
             let (want, c_want) = run(false);
             let (got, c_got) = run(true);
             assert_eq!(c_got.to_bits(), c_want.to_bits());
-            for (g, w) in got.iter().zip(&want) {
-                assert_eq!(g.to_bits(), w.to_bits());
+            for (i, (g, e)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(g.to_bits(), e.to_bits(), "width {w}, start {x0}, x {i}");
+                if held(i) {
+                    assert_eq!(*e, 0.0, "a held pixel left 0");
+                }
             }
             assert!(c_want > 0.0);
         }
