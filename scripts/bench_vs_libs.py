@@ -237,12 +237,12 @@ WHY = {
         "interpolating in f32 would round differently and change the extractor's output."
     ),
     "label": (
-        "rainbake floods each component from its first pixel with an explicit stack (every "
-        "pixel visited through random access to its eight neighbours); OpenCV's default for "
-        "8-connectivity is a two-scan union–find over 2×2 blocks driven by a decision "
-        "forest (Bolelli et al.'s Spaghetti), which reads the image in order. Closing the "
-        "gap: a two-scan labelling whose final relabel keeps rainbake's order (raster order "
-        "of each component's first pixel)."
+        "rainbake finds each row's runs of mask pixels one pixel at a time and joins every "
+        "run to the touching runs of the row above in a union–find whose root is the "
+        "raster-first run (two scans: the second numbers the roots and writes each run); "
+        "OpenCV's default for 8-connectivity is a two-scan union–find over 2×2 blocks driven "
+        "by a decision forest (Bolelli et al.'s Spaghetti), which settles several pixels per "
+        "branch. Closing the gap: finding the runs a machine word of mask bytes at a time."
     ),
 }
 
