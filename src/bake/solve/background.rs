@@ -190,18 +190,12 @@ impl Rows3<'_> {
             }
             wt[xx] * xi + lambda * lap
         };
-        let (Some(up), Some(down)) = (up, down) else {
+        let (Some(up), Some(down), true) = (up, down, w >= 3) else {
             for (xx, o) in out.iter_mut().enumerate() {
                 *o = edge(xx);
             }
             return;
         };
-        if w < 3 {
-            for (xx, o) in out.iter_mut().enumerate() {
-                *o = edge(xx);
-            }
-            return;
-        }
         for xx in 1..w - 1 {
             let xi = cur[xx];
             // The same additions, in the same order, as `edge` on an interior pixel.
@@ -220,7 +214,7 @@ impl Rows3<'_> {
 
 /// Sums of per-row values in row order, per channel: each row's share comes from [`dot`]
 /// (four lanes), so the total is the same on any thread count.
-fn row_sums(rows: &[[f64; 3]]) -> [f64; 3] {
+fn row_sums(rows: impl IntoIterator<Item = [f64; 3]>) -> [f64; 3] {
     let mut t = [0.0f64; 3];
     for r in rows {
         for j in 0..3 {
@@ -275,7 +269,7 @@ fn screened_poisson_cg3(
             sums
         })
         .collect();
-    let part = |k: usize| row_sums(&init.iter().map(|s| s[k]).collect::<Vec<_>>());
+    let part = |k: usize| row_sums(init.iter().map(|s| s[k]));
     let (bb, rr0, rz0) = (part(0), part(1), part(2));
     let bnorm = bb.map(|v| v.sqrt().max(1e-300));
     let mut rnorm = rr0.map(f64::sqrt);
@@ -307,7 +301,7 @@ fn screened_poisson_cg3(
                 s
             })
             .collect();
-        let pap = row_sums(&pap_rows);
+        let pap = row_sums(pap_rows);
         let mut step = [0.0f64; 3];
         let mut stepping = Vec::with_capacity(3);
         for &j in &on {
@@ -345,8 +339,8 @@ fn screened_poisson_cg3(
                 s
             })
             .collect();
-        let rr = row_sums(&sums.iter().map(|s| s[0]).collect::<Vec<_>>());
-        let rz_new = row_sums(&sums.iter().map(|s| s[1]).collect::<Vec<_>>());
+        let rr = row_sums(sums.iter().map(|s| s[0]));
+        let rz_new = row_sums(sums.iter().map(|s| s[1]));
         let mut beta = [0.0f64; 3];
         let mut continuing = Vec::with_capacity(3);
         for &j in &stepping {

@@ -310,11 +310,13 @@ impl InteriorRow<'_> {
                 (left, right, lo, hi)
             }
         }
-        // SAFETY: AVX2 is enabled here; reads are bounds-checked.
+        // SAFETY: AVX2 is enabled here; the block at x reads columns x − 1 ..= x + 16 < w
+        // of rows asserted w long above.
         let mut ahead = (x + 16 < w).then(|| unsafe { own_row(self.cur, x) });
         // The block reads columns x − 1 ..= x + 16.
         while let Some((cl, cr, lo, hi)) = ahead {
-            // SAFETY: every read is bounds-checked by `evens`; AVX2 is enabled here.
+            // SAFETY: AVX2 is enabled here; every read and the two stores lie in columns
+            // x − 1 ..= x + 16 < w of rows w long (asserted above).
             unsafe {
                 let (p, n) = (self.prev, self.next);
                 // The same sum, term by term, as the scalar loop.
