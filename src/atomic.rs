@@ -20,9 +20,16 @@
 //! `flock` of `.<name>.rainbake-lock` ([`TargetLock`]): a second writer fails at once with
 //! a message naming the first one's pid.
 //!
+//! An interruption (SIGINT, SIGTERM, SIGHUP: [`crate::interrupt`]) calls [`abandon`], which
+//! waits for a rename in progress to finish, removes every temporary file, folder and lock
+//! this process made and has not yet published ([`track`]), and keeps every later rename
+//! from starting: the run ends with its targets as they were, or as they became, never
+//! with a partial pack or a scratch folder beside them.
+//!
 //! Test hooks (environment): `RAINBAKE_FAULT_STEP=k` kills the process with SIGKILL right
 //! after the k-th file-system step of this module (1-based), so tests can check the target
-//! after a kill at every step; `RAINBAKE_NO_EXCHANGE=1` forces the fallback.
+//! after a kill at every step, and with `RAINBAKE_FAULT_SIGNAL=TERM` (or `INT`, `HUP`) it
+//! sends that signal instead, which the binary catches; `RAINBAKE_NO_EXCHANGE=1` forces the fallback.
 
 use std::fs;
 use std::io::{self, Write};
@@ -58,14 +65,87 @@ fn sibling(target: &Path, tag: &str) -> PathBuf {
     ))
 }
 
-/// A fresh scratch folder `.<name>.rainbake-tmp-<pid>-<n>` in `root` (made if missing), after
+/// What this process has made and not yet published or removed: temporary siblings being
+/// built, scratch folders, the lock files it holds. Only names of this process's own
+/// (`sibling`'s pid and counter) are tracked, so removing one never touches a user's file.
+fn unfinished() -> &'static Mutex<Vec<PathBuf>> {
+    static UNFINISHED: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    &UNFINISHED
+}
+
+/// Held across every rename that publishes a result (and every removal that follows one)
+/// and every creation of a tracked path, so that [`abandon`] never runs in the middle of
+/// one, and nothing it removed is made again; [`abandon`] keeps it.
+fn publishing() -> std::sync::MutexGuard<'static, ()> {
+    static PUBLISHING: Mutex<()> = Mutex::new(());
+    PUBLISHING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Records `path` as unfinished: [`abandon`] removes it.
+pub fn track(path: &Path) {
+    unfinished()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .push(path.to_path_buf());
+}
+
+/// `path` is published or removed: [`abandon`] leaves it alone.
+pub fn untrack(path: &Path) {
+    let mut u = unfinished().lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(i) = u.iter().rposition(|p| p == path) {
+        u.swap_remove(i);
+    }
+}
+
+static ABANDONED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether [`abandon`] has run: the process is ending, and a command's own error after it is
+/// only the removal showing (its caller waits for the exit instead of reporting it).
+pub fn abandoned() -> bool {
+    ABANDONED.load(std::sync::atomic::Ordering::SeqCst)
+}
+
+/// For an interruption: waits for a rename in progress, then removes everything tracked
+/// and returns what it removed. Nothing is made or published after it (it keeps the lock
+/// that every rename and every tracked creation takes, so other threads block there), and
+/// the caller must end the process.
+pub fn abandon() -> Vec<PathBuf> {
+    std::mem::forget(publishing());
+    ABANDONED.store(true, std::sync::atomic::Ordering::SeqCst);
+    let paths = std::mem::take(&mut *unfinished().lock().unwrap_or_else(|e| e.into_inner()));
+    let mut removed = Vec::new();
+    for p in paths.iter().rev() {
+        if fs::symlink_metadata(p).is_err() {
+            continue;
+        }
+        // Other threads may still be writing into a folder: moved aside first, it takes no
+        // new files (their paths name the old place), and then goes whole. A name left by a
+        // failure here is a dead run's leftover, which the next run removes.
+        let aside = sibling(p, TMP);
+        let doomed = if fs::rename(p, &aside).is_ok() {
+            aside
+        } else {
+            p.clone()
+        };
+        if remove_any(&doomed).is_ok() {
+            removed.push(p.clone());
+        }
+    }
+    removed
+}
+
+/// A fresh scratch folder `.<name>.rainbake-tmp-<pid>-<n>` in `root` (which must exist), after
 /// removing the scratch folders and temporary files that dead runs left there: a killed
 /// tiled extraction's spill is reclaimed by the next run that uses the same temporary root.
 pub fn scratch_dir(root: &Path, name: &str) -> io::Result<PathBuf> {
-    fs::create_dir_all(root)?;
     clean_leftovers_in(root);
     let dir = sibling(&root.join(name), TMP);
-    fs::create_dir(&dir)?;
+    {
+        let _publishing = publishing();
+        track(&dir);
+        fs::create_dir(&dir)?;
+    }
+    fault_point();
     Ok(dir)
 }
 
@@ -83,9 +163,16 @@ fn fault_point() {
     if let Some(k) = at {
         let n = DONE.fetch_add(1, Ordering::SeqCst) + 1;
         if n == k {
-            // SIGKILL, as a user's kill -9 or the OOM killer would: no destructor runs.
+            // SIGKILL by default, as a user's kill -9 or the OOM killer would: no destructor
+            // runs. A caught signal's handler runs on its own thread while this one goes on.
+            let signal = match std::env::var("RAINBAKE_FAULT_SIGNAL").as_deref() {
+                Ok("TERM") => libc::SIGTERM,
+                Ok("INT") => libc::SIGINT,
+                Ok("HUP") => libc::SIGHUP,
+                _ => libc::SIGKILL,
+            };
             unsafe {
-                libc::kill(libc::getpid(), libc::SIGKILL);
+                libc::kill(libc::getpid(), signal);
             }
         }
     }
@@ -239,9 +326,14 @@ impl PendingFile {
     /// Reserves a temporary sibling for `target` (a symlink is written through; a folder or
     /// special file at `target` is refused).
     pub fn new(target: &Path) -> io::Result<PendingFile> {
+        // Under the lock: the folder it may make could be a pack being built that an
+        // interruption has just removed.
+        let _publishing = publishing();
         let real = file_target(target)?;
+        let tmp = sibling(&real, TMP);
+        track(&tmp);
         Ok(PendingFile {
-            tmp: sibling(&real, TMP),
+            tmp,
             real,
             committed: false,
         })
@@ -262,8 +354,10 @@ impl PendingFile {
         f.sync_all()?;
         drop(f);
         fault_point();
+        let _publishing = publishing();
         fs::rename(&self.tmp, &self.real)?;
         self.committed = true;
+        untrack(&self.tmp);
         fault_point();
         Ok(())
     }
@@ -273,6 +367,7 @@ impl Drop for PendingFile {
     fn drop(&mut self) {
         if !self.committed {
             let _ = fs::remove_file(&self.tmp);
+            untrack(&self.tmp);
         }
     }
 }
@@ -313,6 +408,7 @@ impl TargetLock {
         }
         fs::create_dir_all(parent_of(&real))?;
         let lock_path = parent_of(&real).join(format!(".{}.rainbake-lock", file_name(&real)));
+        let _publishing = publishing();
         // The holder unlinks the lock file when done; a lock taken on an unlinked file is
         // worthless, so the inode is checked after locking and the open retried.
         for _ in 0..100 {
@@ -343,6 +439,7 @@ impl TargetLock {
             if !same {
                 continue;
             }
+            track(&lock_path);
             f.set_len(0)?;
             write!(f, "{}", std::process::id())?;
             held()
@@ -367,6 +464,7 @@ impl Drop for TargetLock {
         if let Some(f) = self.file.take() {
             // Unlink while still holding the lock, then release it by closing.
             let _ = fs::remove_file(&self.lock_path);
+            untrack(&self.lock_path);
             held()
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
@@ -432,7 +530,11 @@ pub fn replace_dir<E>(
     let _lock = TargetLock::acquire(&real).map_err(&io_err)?;
     clean_leftovers(&real);
     let tmp = sibling(&real, TMP);
-    fs::create_dir(&tmp).map_err(&io_err)?;
+    {
+        let _publishing = publishing();
+        track(&tmp);
+        fs::create_dir(&tmp).map_err(&io_err)?;
+    }
     fault_point();
     let built = fill(&tmp).and_then(|()| {
         sync_dir(&tmp);
@@ -440,12 +542,18 @@ pub fn replace_dir<E>(
     });
     if let Err(e) = built {
         let _ = fs::remove_dir_all(&tmp);
+        untrack(&tmp);
         return Err(e);
     }
-    let swapped = swap_in(&tmp, &real);
-    if swapped.is_err() {
-        let _ = fs::remove_dir_all(&tmp);
-    }
+    let swapped = {
+        let _publishing = publishing();
+        let swapped = swap_in(&tmp, &real);
+        if swapped.is_err() {
+            let _ = fs::remove_dir_all(&tmp);
+        }
+        untrack(&tmp);
+        swapped
+    };
     sync_dir(&parent_of(&real));
     swapped.map_err(io_err)
 }

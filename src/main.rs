@@ -15,6 +15,7 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     keep_heap();
+    cli::interrupt::install();
     let result = match Cli::parse().command {
         Command::Extract(a) => extract(a),
         Command::Inspect(a) => inspect(a),
@@ -22,6 +23,13 @@ fn main() -> ExitCode {
         Command::Render(a) => render(a),
         Command::Merge(a) => merge(a),
     };
+    if rainbake::atomic::abandoned() {
+        // A signal is ending the run (cli::interrupt); what the command returned after it is
+        // only the removal of its unfinished work showing. The handler's exit is the one.
+        loop {
+            std::thread::park();
+        }
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {

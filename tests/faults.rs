@@ -286,6 +286,98 @@ fn a_kill_in_the_fallback_swap_is_recovered_by_the_next_run() {
     kill_at_every_step(true);
 }
 
+/// `extract` with `env`, returning the exit code and stderr (-9 for a SIGKILL).
+fn extract_env_err(
+    clip: &Path,
+    pack: &Path,
+    extra: &[&str],
+    env: &[(&str, &str)],
+) -> (i32, String) {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rainbake"));
+    c.arg("extract").arg(clip).arg("-o").arg(pack);
+    c.args(FAST).args(extra);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let out = c.output().unwrap();
+    (
+        out.status.code().unwrap_or(-9),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_caught_signal_at_any_step_leaves_no_leftovers_and_one_whole_pack() {
+    // SIGTERM after each file-system step in turn: the handler (on its own thread, while the
+    // run goes on) must leave the old pack or the new one, nothing beside it, and exit 143;
+    // a run that finished first exits 0 with the new pack.
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &["--strokes", "3"]);
+    assert_eq!(code, 0, "{err}");
+    let mut stopped = 0;
+    let mut completed = false;
+    for step in 1..40 {
+        let s = step.to_string();
+        let env = [
+            ("RAINBAKE_FAULT_STEP", s.as_str()),
+            ("RAINBAKE_FAULT_SIGNAL", "TERM"),
+        ];
+        let (code, err) = extract_env_err(&clip, &pack, &["--strokes", "5"], &env);
+        assert!(code == 143 || code == 0, "step {step}: exit {code}: {err}");
+        let strokes = strokes_setting(&pack);
+        rainbake::pack::Pack::load(&pack).unwrap();
+        if code == 143 {
+            stopped += 1;
+            assert!(strokes == 3 || strokes == 5, "step {step}: {strokes}");
+            assert!(err.contains("stopped by SIGTERM"), "step {step}: {err}");
+        }
+        assert!(
+            leftovers(&pack).is_empty(),
+            "step {step}: {:?}",
+            leftovers(&pack)
+        );
+        if code == 0 {
+            // The signal came after the last step, or too late to stop the run.
+            assert_eq!(strokes, 5, "step {step}");
+            completed = true;
+            break;
+        }
+        let (code, _, err) = extract(&clip, &pack, &["--strokes", "3"]);
+        assert_eq!(code, 0, "{err}");
+    }
+    assert!(completed, "the write has fewer than 40 steps");
+    assert!(stopped > 0, "no run was stopped by its signal");
+}
+
+#[test]
+fn an_interrupted_tiled_extract_removes_its_scratch() {
+    // SIGINT right after the scratch folder is made (the tiled run's first file-system step
+    // in this module): the folder goes with the run, and no pack appears.
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let scratch = d.path().join("scratch");
+    fs::create_dir(&scratch).unwrap();
+    let pack = d.path().join("t.rainpack");
+    let env = [
+        ("RAINBAKE_FAULT_STEP", "1"),
+        ("RAINBAKE_FAULT_SIGNAL", "INT"),
+    ];
+    let temp = scratch.to_str().unwrap();
+    let (code, err) = extract_env_err(&clip, &pack, &["--tile", "64", "--temp-dir", temp], &env);
+    assert_eq!(code, 130, "{err}");
+    assert!(err.contains("stopped by SIGINT"), "{err}");
+    assert!(
+        err.contains(".tiles.rainbake-tmp-"),
+        "names the scratch: {err}"
+    );
+    let left: Vec<_> = fs::read_dir(&scratch).unwrap().collect();
+    assert!(left.is_empty(), "{left:?}");
+    assert!(!pack.exists());
+    assert!(leftovers(&pack).is_empty(), "{:?}", leftovers(&pack));
+}
+
 #[test]
 fn leftovers_of_dead_runs_are_removed_and_live_ones_kept() {
     let d = tempfile::tempdir().unwrap();

@@ -18,7 +18,9 @@ use std::path::PathBuf;
         rainbake render rain.rainpack --scene scene.toml --out frames/  # rain over your plate\n\n\
         Exit codes: 0 success; 2 bad or unreadable input, or an output path that holds something \
         rainbake will not replace (the message names the file); 1 anything else (an output \
-        that cannot be written, a full disk, another rainbake writing the same pack)."
+        that cannot be written, a full disk, another rainbake writing the same pack); 130, 143 \
+        or 129 when stopped by SIGINT (Ctrl-C), SIGTERM or SIGHUP, after removing what it had not \
+        finished (a finished output, and whatever was at an output before, stay as they were)."
 )]
 pub struct Cli {
     #[command(subcommand)]

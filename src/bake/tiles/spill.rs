@@ -47,6 +47,7 @@ impl Scratch {
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.dir);
+        crate::atomic::untrack(&self.dir);
     }
 }
 
