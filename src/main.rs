@@ -128,6 +128,9 @@ fn merge(a: MergeArgs) -> Result<(), Failure> {
         force: a.force,
     };
     let done = commands::merge::run(&job)?;
+    for n in &done.notes {
+        tell(&format!("note: {n}"));
+    }
     let kept: Vec<String> = job
         .packs
         .iter()

@@ -1132,3 +1132,52 @@ fn a_huge_frame_range_or_an_impossible_report_folder_is_refused_before_work() {
     assert_eq!(code, 0, "{err}");
     assert!(report.is_file() && pack.join("manifest.json").is_file());
 }
+
+#[test]
+fn a_temp_dir_that_is_not_a_folder_and_no_strokes_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    // A missing --temp-dir is not made (it would be left behind); a file is not a folder.
+    let missing = d.path().join("no-such-dir");
+    let (code, _, err) = extract(&clip, &pack, &["--temp-dir", missing.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("no-such-dir") && err.contains("--temp-dir"),
+        "{err}"
+    );
+    assert!(!missing.exists());
+    let file = d.path().join("a-file");
+    fs::write(&file, b"x").unwrap();
+    let (code, _, err) = extract(&clip, &pack, &["--temp-dir", file.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("not a folder"), "{err}");
+    let (code, _, err) = extract(&clip, &pack, &["--strokes", "0"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--strokes 0"), "{err}");
+    assert!(!pack.exists());
+}
+
+#[test]
+fn a_depth_map_no_effect_reads_is_still_checked() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("frames");
+    // Missing: the error names the file, though no effect would read it.
+    let scene = write_scene(
+        d.path(),
+        "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 40\n[rain]\ncount = 100\n[plate]\ncolor = [0.2, 0.2, 0.2]\n[depth]\nimage = \"nope.png\"\n",
+    );
+    let (code, _, err) = rainbake(&cpu_render(shared_pack(), &scene, &out, &[]));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("nope.png"), "{err}");
+    // Another size than the camera's.
+    let depth = d.path().join("depth.png");
+    image::GrayImage::new(32, 24).save(&depth).unwrap();
+    let scene = write_scene(
+        d.path(),
+        "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 40\n[rain]\ncount = 100\n[plate]\ncolor = [0.2, 0.2, 0.2]\n[depth]\nimage = \"depth.png\"\n",
+    );
+    let (code, _, err) = rainbake(&cpu_render(shared_pack(), &scene, &out, &[]));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("depth.png") && err.contains("32×24"), "{err}");
+}

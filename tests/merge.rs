@@ -239,3 +239,36 @@ fn packs_of_other_light_or_a_path_that_is_not_a_pack_are_refused() {
     assert_eq!(merge(&[&w.w0, &w.w1], &out, &["--strokes", "6"]).0, 0);
     assert_eq!(Pack::load(&out).unwrap().manifest.strokes.len(), 6);
 }
+
+#[test]
+fn packs_whose_rain_falls_other_ways_are_named_in_a_note() {
+    let w = windows();
+    let dir = tempfile::tempdir().unwrap();
+    // Windows of one shot agree: no note.
+    let out = dir.path().join("m.rainpack");
+    let (code, _, err) = merge(&[&w.w0, &w.w1], &out, &[]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("different directions"), "{err}");
+    // The second window's copy, its rain turned by 40° (the pooled axis then lies about 20°
+    // from each, past the note's 10°).
+    let turned = dir.path().join("turned.rainpack");
+    std::fs::create_dir(&turned).unwrap();
+    for e in std::fs::read_dir(&w.w1).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), turned.join(e.file_name())).unwrap();
+    }
+    let manifest = turned.join("manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    let d0 = Pack::load(&w.w0).unwrap().manifest.rain.direction_deg;
+    m["rain"]["direction_deg"] = serde_json::json!(d0 + 40.0);
+    std::fs::write(&manifest, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    let out = dir.path().join("mixed.rainpack");
+    let (code, _, err) = merge(&[&w.w0, &turned], &out, &[]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("different directions"), "{err}");
+    assert!(
+        err.contains("w0.rainpack") && err.contains("turned.rainpack"),
+        "{err}"
+    );
+}

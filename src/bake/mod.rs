@@ -91,7 +91,7 @@ pub fn check_settings(settings: &ExtractSettings) -> Result<(), String> {
     check_range("--lambda", s.lambda, 0.0, 1e6)?;
     check_range("--mu", s.mu, 0.0, 1e6)?;
     check_range("--sparsity", s.sparsity, 0.0, 100.0)?;
-    check_range("--strokes", settings.strokes.count as f64, 0.0, 65_536.0)?;
+    check_range("--strokes", settings.strokes.count as f64, 1.0, 65_536.0)?;
     check_range("--hfov", settings.hfov_deg, 1.0, 179.0)?;
     let o = &settings.optics;
     o.check()?;

@@ -10,7 +10,7 @@
 //! println!("{}: {} strokes", done.pack_path.display(), done.report.strokes);
 //! ```
 
-use super::{Failure, create_folder, tidy, write_output};
+use super::{Failure, MadeFolders, tidy, write_output};
 use crate::bake::tiles::TileOptions;
 use crate::bake::{self, EnvSource, ExtractError, ExtractSettings, Report};
 use crate::budget::Bytes;
@@ -116,6 +116,25 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
             bake::tiles::plan::MAX_OVERLAP
         )));
     }
+    if let Some(t) = &job.tiles.temp_dir {
+        // Made by no one but the user: a folder rainbake made would be left behind.
+        match std::fs::metadata(t) {
+            Ok(m) if m.is_dir() => {}
+            Ok(m) => {
+                return Err(Failure::Input(format!(
+                    "--temp-dir {}: {} is there, not a folder",
+                    t.display(),
+                    crate::files::describe(m.file_type())
+                )));
+            }
+            Err(e) => {
+                return Err(Failure::Input(format!(
+                    "--temp-dir {}: {e} (make the folder first, or leave --temp-dir out for the system's temporary folder)",
+                    t.display()
+                )));
+            }
+        }
+    }
     let pack_path = job.pack_path();
     // Every output is checked before any work, so a refusal costs nothing; the pack's
     // target is locked for the whole run, so a second extract to it stops here.
@@ -177,13 +196,14 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     estimate
         .check(budget, "this extract")
         .map_err(Failure::Input)?;
+    let mut made = MadeFolders::default();
     for dir in job
         .alpha
         .iter()
         .chain(&job.derained)
         .chain(&job.motion_mask)
     {
-        create_folder(dir)?;
+        made.create(dir)?;
     }
     let (baked, tiling, windows) = if spans.len() == 1 {
         let (baked, tiling) = bake_part(source.as_ref(), job, core, t0, progress)?;
@@ -242,6 +262,7 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         let bytes = serde_json::to_vec_pretty(&value).map_err(Failure::other)?;
         write_output(path, &bytes)?;
     }
+    made.keep();
     Ok(ExtractDone {
         pack_path,
         report,

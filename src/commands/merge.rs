@@ -28,6 +28,8 @@ pub struct MergeDone {
     /// Strokes kept from each input, in the order given.
     pub kept: Vec<usize>,
     pub duplicates: usize,
+    /// What the user should know about the merge ([`crate::pack::merge::Merged::notes`]).
+    pub notes: Vec<String>,
     pub seconds: f64,
 }
 
@@ -77,6 +79,7 @@ pub fn run(job: &MergeJob) -> Result<MergeDone, Failure> {
         strokes: pack.manifest.strokes.len(),
         kept: merged.kept,
         duplicates: merged.duplicates,
+        notes: merged.notes,
         seconds: t0.elapsed().as_secs_f64(),
     })
 }

@@ -116,8 +116,42 @@ pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
         .map_err(|e| Failure::Other(format!("{}: cannot write: {e}", path.display())))
 }
 
-/// Creates an output folder (and its parents).
-pub(crate) fn create_folder(dir: &Path) -> Result<(), Failure> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| Failure::Other(format!("{}: cannot create: {e}", dir.display())))
+/// The output folders a command made (with the parents it made for them). Dropped before
+/// [`MadeFolders::keep`] (the command failed), it removes those still empty, innermost
+/// first: a failed run leaves no empty folder behind, and never a frame it finished.
+#[derive(Default)]
+pub(crate) struct MadeFolders {
+    made: Vec<std::path::PathBuf>,
+    keep: bool,
+}
+
+impl MadeFolders {
+    /// Creates an output folder (and its parents), remembering the ones that were missing.
+    pub fn create(&mut self, dir: &Path) -> Result<(), Failure> {
+        let missing: Vec<_> = dir
+            .ancestors()
+            .take_while(|d| !d.as_os_str().is_empty() && std::fs::symlink_metadata(d).is_err())
+            .map(Path::to_path_buf)
+            .collect();
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Failure::Other(format!("{}: cannot create: {e}", dir.display())))?;
+        self.made.extend(missing.into_iter().rev());
+        Ok(())
+    }
+
+    /// The command succeeded: its folders stay.
+    pub fn keep(mut self) {
+        self.keep = true;
+    }
+}
+
+impl Drop for MadeFolders {
+    fn drop(&mut self) {
+        if !self.keep {
+            for d in self.made.iter().rev() {
+                // Only an empty folder goes; one holding finished frames is output.
+                let _ = std::fs::remove_dir(d);
+            }
+        }
+    }
 }

@@ -13,7 +13,7 @@
 //! println!("{} frames on {}", done.frames, done.device);
 //! ```
 
-use super::{Failure, create_folder, tidy, write_output};
+use super::{Failure, MadeFolders, tidy, write_output};
 use crate::budget::Bytes;
 use crate::clip::{FrameRange, FrameSpan};
 use crate::files::{OutputKind, check_output, check_overlap};
@@ -142,6 +142,12 @@ pub fn prepare(job: &RenderJob) -> Result<Prepared, Failure> {
         if plan.depth_use.starts_with("given but unused") {
             notes.push(format!("depth {}", plan.depth_use));
         }
+        if pack.manifest.strokes.is_empty() {
+            notes.push(format!(
+                "{} holds no strokes: every frame is the plate with no rain (extract with --strokes N, N > 0)",
+                job.pack.display()
+            ));
+        }
         let gain = scene.lighting.opacity_gain;
         if gain != 1.0 {
             log.push(format!(
@@ -210,8 +216,9 @@ impl Prepared {
     /// atomically.
     pub fn render(mut self, progress: &dyn Progress) -> Result<RenderDone, Failure> {
         let job = &self.job;
+        let mut made = MadeFolders::default();
         for dir in std::iter::once(&job.out).chain(&job.alpha) {
-            create_folder(dir)?;
+            made.create(dir)?;
         }
         let ext = match job.format {
             Format::Png => "png",
@@ -258,6 +265,7 @@ impl Prepared {
             let v = serde_json::json!({ "device": device, "frames": dumps });
             write_output(path, &serde_json::to_vec(&v).map_err(Failure::other)?)?;
         }
+        made.keep();
         Ok(RenderDone {
             frames: self.last - self.first + 1,
             first: self.first,

@@ -67,6 +67,41 @@ pub struct Merged {
     pub kept: Vec<usize>,
     /// Strokes dropped as duplicates of an earlier pack's.
     pub duplicates: usize,
+    /// What the user should know about the merge (rain that falls in different directions).
+    pub notes: Vec<String>,
+}
+
+/// Packs whose rain directions lie further than this from the pooled one are named in a
+/// note: windows of one shot agree to a few degrees (the direction's own scatter), so a gap
+/// this wide means other rain, or another clip.
+pub const DIRECTION_NOTE_DEG: f64 = 10.0;
+
+/// The angle between two axes, in degrees (0 to 90): −89° and 89° are 2° apart.
+fn axis_gap(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(180.0);
+    d.min(180.0 - d)
+}
+
+/// The note for packs whose directions lie more than [`DIRECTION_NOTE_DEG`] from the
+/// pooled one, if any.
+fn direction_note(packs: &[(String, Pack)], pooled: f64) -> Option<String> {
+    let far: Vec<String> = packs
+        .iter()
+        .filter(|(_, p)| axis_gap(p.manifest.rain.direction_deg, pooled) > DIRECTION_NOTE_DEG)
+        .map(|(n, p)| format!("{n} {:+.2}°", p.manifest.rain.direction_deg))
+        .collect();
+    if far.is_empty() {
+        return None;
+    }
+    let all: Vec<String> = packs
+        .iter()
+        .map(|(n, p)| format!("{n} {:+.2}°", p.manifest.rain.direction_deg))
+        .collect();
+    Some(format!(
+        "the packs' rain falls in different directions ({}): the merged pack records their frame-weighted mean axis, {pooled:+.2}°, more than {DIRECTION_NOTE_DEG}° from {}'s; windows of one shot agree to a few degrees",
+        all.join(", "),
+        far.join(" and ")
+    ))
 }
 
 /// One stroke of the pool.
@@ -353,6 +388,9 @@ pub fn merge(packs: &[(String, Pack)], settings: &MergeSettings) -> Result<Merge
     let light = shared_light(packs)?;
     let (source, offsets) = pooled_source(packs)?;
     let rain = pooled_rain(packs);
+    let notes: Vec<String> = direction_note(packs, rain.direction_deg)
+        .into_iter()
+        .collect();
     let n = settings.strokes.unwrap_or_else(|| {
         packs
             .iter()
@@ -440,6 +478,7 @@ pub fn merge(packs: &[(String, Pack)], settings: &MergeSettings) -> Result<Merge
         },
         kept,
         duplicates,
+        notes,
     })
 }
 
@@ -452,5 +491,20 @@ fn copy_cell(from: &Atlas, from_rect: [u32; 4], to: &mut Atlas, to_rect: [u32; 4
         let src = (fy + y) * fw + fx;
         let dst = (ty + y) * tw + tx;
         to.pixels[dst..dst + w].copy_from_slice(&from.pixels[src..src + w]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::axis_gap;
+
+    #[test]
+    fn axes_are_compared_modulo_a_half_turn() {
+        // Hand values: an axis at −89° is 2° from one at 89°, and 90° is as far as axes get.
+        assert!((axis_gap(-89.0, 89.0) - 2.0).abs() < 1e-12);
+        assert!((axis_gap(12.11, -10.20) - 22.31).abs() < 1e-9);
+        assert!((axis_gap(0.0, 90.0) - 90.0).abs() < 1e-12);
+        assert!((axis_gap(170.0, -10.0)).abs() < 1e-12);
+        assert!((axis_gap(5.0, 185.0)).abs() < 1e-12);
     }
 }

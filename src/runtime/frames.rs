@@ -136,8 +136,16 @@ impl DepthFrames {
     /// The scene's depth, when an effect reads it (`needed`); a single image is read now.
     pub fn new(depth: Depth, needed: bool, w: u32, h: u32) -> Result<DepthFrames, RuntimeError> {
         Ok(match depth {
-            _ if !needed => DepthFrames::None,
             Depth::None => DepthFrames::None,
+            _ if !needed => {
+                // Read by nothing, but a wrong path or size is still a mistake in the scene,
+                // said now rather than when an effect is added; the header alone is read.
+                depth_header(&depth, w, h, || RuntimeError::Input {
+                    path: PathBuf::new(),
+                    message: "no depth".into(),
+                })?;
+                DepthFrames::None
+            }
             Depth::Image { path, scale } => DepthFrames::One(load_depth(&path, scale, w, h)?),
             Depth::Folder { path, scale } => DepthFrames::Folder {
                 files: list_folder(&path)?,
