@@ -27,6 +27,21 @@ impl fmt::Display for Bytes {
     }
 }
 
+/// A number as a message shows it: as Rust writes it, except far from 1, where it goes in
+/// scientific notation (1e308 is "1e308", not its 309 digits).
+pub struct Number(pub f64);
+
+impl std::fmt::Display for Number {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if self.0.is_finite() && (a >= 1e15 || (a != 0.0 && a < 1e-6)) {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
+    }
+}
+
 /// Parses `4G`, `512M`, `1.5GiB`, `2048k`, or a plain number of bytes. Units are binary
 /// (K = 1024), as memory is counted.
 pub fn parse_size(s: &str) -> Result<Bytes, String> {
@@ -46,7 +61,12 @@ pub fn parse_size(s: &str) -> Result<Bytes, String> {
         _ => return Err(bad()),
     };
     let bytes = v * (1u64 << shift) as f64;
-    if !(bytes.is_finite() && bytes >= 1.0 && bytes < u64::MAX as f64) {
+    if bytes.is_finite() && bytes < 1.0 {
+        return Err(format!(
+            "\"{s}\": a budget of no memory refuses every job; give a size such as 4G, 512M or 1.5GiB"
+        ));
+    }
+    if !(bytes.is_finite() && bytes < u64::MAX as f64) {
         return Err(bad());
     }
     Ok(Bytes(bytes as u64))
@@ -107,6 +127,18 @@ impl Estimate {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn numbers_far_from_one_are_written_short() {
+        use super::Number;
+        assert_eq!(Number(1e308).to_string(), "1e308");
+        assert_eq!(Number(-2.5e20).to_string(), "-2.5e20");
+        assert_eq!(Number(3e-9).to_string(), "3e-9");
+        assert_eq!(Number(65536.0).to_string(), "65536");
+        assert_eq!(Number(0.0).to_string(), "0");
+        assert_eq!(Number(f64::NAN).to_string(), "NaN");
+        assert_eq!(Number(f64::INFINITY).to_string(), "inf");
+    }
+
     use super::*;
 
     #[test]

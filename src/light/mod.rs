@@ -23,7 +23,10 @@ pub fn check_range(name: &str, value: f64, lo: f64, hi: f64) -> Result<(), Strin
     if value.is_finite() && value >= lo && value <= hi {
         Ok(())
     } else {
-        Err(format!("{name} {value}: must be between {lo} and {hi}"))
+        Err(format!(
+            "{name} {}: must be between {lo} and {hi}",
+            crate::budget::Number(value)
+        ))
     }
 }
 
