@@ -1134,19 +1134,21 @@ fn a_huge_frame_range_or_an_impossible_report_folder_is_refused_before_work() {
 }
 
 #[test]
-fn a_temp_dir_that_is_not_a_folder_and_no_strokes_are_refused() {
+fn a_temp_dir_is_made_and_removed_or_refused_and_no_strokes_are_refused() {
     let d = tempfile::tempdir().unwrap();
     let clip = clip_in(d.path());
     let pack = d.path().join("p.rainpack");
-    // A missing --temp-dir is not made (it would be left behind); a file is not a folder.
-    let missing = d.path().join("no-such-dir");
-    let (code, _, err) = extract(&clip, &pack, &["--temp-dir", missing.to_str().unwrap()]);
-    assert_eq!(code, 2, "{err}");
-    assert!(
-        err.contains("no-such-dir") && err.contains("--temp-dir"),
-        "{err}"
+    // A missing --temp-dir is made for the run and removed after it (tiled here, so its
+    // scratch went through it); a file is not a folder.
+    let missing = d.path().join("no-such-dir").join("scratch");
+    let (code, _, err) = extract(
+        &clip,
+        &pack,
+        &["--tile", "64", "--temp-dir", missing.to_str().unwrap()],
     );
-    assert!(!missing.exists());
+    assert_eq!(code, 0, "{err}");
+    assert!(!d.path().join("no-such-dir").exists());
+    fs::remove_dir_all(&pack).unwrap();
     let file = d.path().join("a-file");
     fs::write(&file, b"x").unwrap();
     let (code, _, err) = extract(&clip, &pack, &["--temp-dir", file.to_str().unwrap()]);

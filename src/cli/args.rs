@@ -196,8 +196,8 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "PX", default_value_t = rainbake::bake::tiles::plan::DEFAULT_OVERLAP)]
     pub tile_overlap: usize,
     /// Folder for a tiled extraction's scratch files (every frame's tiles and α, removed
-    /// when done, or when the run is stopped; its free space is checked first). It must
-    /// exist (default: the system's temporary folder,
+    /// when done, or when the run is stopped; its free space is checked first; made if
+    /// missing, and then removed at the end) (default: the system's temporary folder,
     /// $TMPDIR, else /tmp).
     #[arg(long, value_name = "DIR")]
     pub temp_dir: Option<PathBuf>,

@@ -116,8 +116,10 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
             bake::tiles::plan::MAX_OVERLAP
         )));
     }
+    // A --temp-dir that is missing is made, and removed again at the end once its scratch
+    // is gone (this guard is never kept); one that holds a file is refused.
+    let mut made_temp = MadeFolders::default();
     if let Some(t) = &job.tiles.temp_dir {
-        // Made by no one but the user: a folder rainbake made would be left behind.
         match std::fs::metadata(t) {
             Ok(m) if m.is_dir() => {}
             Ok(m) => {
@@ -127,12 +129,7 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
                     crate::files::describe(m.file_type())
                 )));
             }
-            Err(e) => {
-                return Err(Failure::Input(format!(
-                    "--temp-dir {}: {e} (make the folder first, or leave --temp-dir out for the system's temporary folder)",
-                    t.display()
-                )));
-            }
+            Err(_) => made_temp.create(t)?,
         }
     }
     let pack_path = job.pack_path();
