@@ -1183,3 +1183,58 @@ fn a_depth_map_no_effect_reads_is_still_checked() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("depth.png") && err.contains("32×24"), "{err}");
 }
+
+#[test]
+fn manifest_values_no_solve_could_give_are_refused_by_key() {
+    // Each edit alone, on a copy of a good pack: the loader names the key.
+    type Edit = fn(&mut serde_json::Value);
+    let edits: [(&str, Edit); 9] = [
+        ("source.width", |m| m["source"]["width"] = 0.into()),
+        ("source.height", |m| {
+            m["source"]["height"] = 4_294_967_295u64.into()
+        }),
+        ("source.frames", |m| {
+            m["source"]["frames"] = serde_json::json!([])
+        }),
+        ("rain.direction_deg", |m| {
+            m["rain"]["direction_deg"] = 1e30.into()
+        }),
+        ("rain.direction_confidence", |m| {
+            m["rain"]["direction_confidence"] = (-7.0).into()
+        }),
+        ("rain.color", |m| {
+            m["rain"]["color"] = serde_json::json!([-1.0, 1e30, 5.0])
+        }),
+        ("strokes[1].peak_alpha", |m| {
+            m["strokes"][1]["peak_alpha"] = (-3.0).into()
+        }),
+        ("strokes[0].source_position", |m| {
+            m["strokes"][0]["source_position"] = serde_json::json!([1e30, 5.0])
+        }),
+        ("strokes[2].cell_length_px", |m| {
+            m["strokes"][2]["cell_length_px"] = (-1.0).into()
+        }),
+    ];
+    let d = tempfile::tempdir().unwrap();
+    let good: serde_json::Value =
+        serde_json::from_slice(&fs::read(shared_pack().join("manifest.json")).unwrap()).unwrap();
+    for (key, edit) in edits {
+        let pack = d
+            .path()
+            .join(format!("{}.rainpack", key.replace(['[', ']', '.'], "_")));
+        fs::create_dir(&pack).unwrap();
+        for f in ["atlas.png", "light.bin"] {
+            fs::copy(shared_pack().join(f), pack.join(f)).unwrap();
+        }
+        let mut m = good.clone();
+        edit(&mut m);
+        fs::write(pack.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+        let (code, _, err) = rainbake(&[os("inspect"), pack.as_os_str()]);
+        assert_eq!(code, 2, "{key}: {err}");
+        assert!(err.contains(key), "{key}: {err}");
+        assert!(
+            !err.contains("000000000000"),
+            "{key}: numbers written short: {err}"
+        );
+    }
+}

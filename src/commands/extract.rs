@@ -149,7 +149,7 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         .chain(&job.derained)
         .chain(&job.motion_mask)
     {
-        check_output(p, OutputKind::Folder, false)?;
+        super::check_frames_folder(p)?;
     }
     let mut outputs = vec![("pack", pack_path.as_path())];
     outputs.extend(job.report.as_deref().map(|p| ("report", p)));

@@ -110,6 +110,20 @@ pub(crate) fn tidy<'a>(
     }
 }
 
+/// An output folder of frames: [`crate::files::check_output`]'s folder rules, and never a
+/// pack, which frames written into would leave unloadable.
+pub(crate) fn check_frames_folder(p: &Path) -> Result<(), Failure> {
+    let real = crate::files::check_output(p, crate::files::OutputKind::Folder, false)?;
+    let holds_any = std::fs::read_dir(&real).is_ok_and(|mut d| d.next().is_some());
+    if holds_any && crate::pack::identify(&real).is_ok() {
+        return Err(Failure::Input(format!(
+            "{}: a rainbake pack is there; frames written into it would leave a pack that no longer loads (choose another folder)",
+            p.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Writes `bytes` to `path` atomically, as an output the user asked for.
 pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     crate::atomic::write_file(path, bytes)

@@ -279,10 +279,10 @@ impl Prepared {
 /// The render's outputs (the frames folder, the α folder, the particle dump) may not
 /// replace anything rainbake did not write, nor lie inside or around any of its inputs.
 fn check_paths(job: &RenderJob, scene: &Scene) -> Result<(), Failure> {
-    check_output(&job.out, OutputKind::Folder, false)?;
+    super::check_frames_folder(&job.out)?;
     let mut outputs = vec![("frames folder", job.out.as_path())];
     if let Some(p) = &job.alpha {
-        check_output(p, OutputKind::Folder, false)?;
+        super::check_frames_folder(p)?;
         outputs.push(("α folder", p.as_path()));
     }
     if let Some(p) = &job.dump_particles {

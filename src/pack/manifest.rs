@@ -13,6 +13,12 @@ pub const PACK_FORMAT_VERSION: u32 = 2;
 pub const MAX_MANIFEST_BYTES: usize = 16 << 20;
 /// Most strokes a pack may list.
 pub const MAX_STROKES: usize = 65_536;
+/// Longest side of a source frame a manifest may record (16K footage is 15,360).
+pub const MAX_SOURCE_SIDE: u32 = 65_536;
+/// Largest rain colour component a manifest may record: the frames' own sample bound
+/// (`clip::MAX_SAMPLE`, which reads this manifest module, so the value is written here),
+/// under which C is clamped.
+pub const MAX_COLOR: f32 = 1e6;
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -185,6 +191,42 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
             m.rain.direction_deg, m.rain.direction_confidence, m.rain.color
         ));
     }
+    // Beyond finite: what a solve can give (docs/math.md §1: α in [0, 1], C within the
+    // samples' bounds; a direction is an axis in [−90°, 90°]). A pack edited by hand, or
+    // damaged, is refused here by name instead of rendering nonsense.
+    let (w, h) = (m.source.width, m.source.height);
+    if !(1..=MAX_SOURCE_SIDE).contains(&w) || !(1..=MAX_SOURCE_SIDE).contains(&h) {
+        return Err(format!(
+            "source.width {w}, source.height {h}: a frame is 1 to {MAX_SOURCE_SIDE} pixels on a side"
+        ));
+    }
+    if m.source.frames.is_empty() {
+        return Err("source.frames: empty (a pack is baked from at least one frame)".into());
+    }
+    if !(-90.0..=90.0).contains(&m.rain.direction_deg) {
+        return Err(format!(
+            "rain.direction_deg {}: a direction is an angle from vertical, −90° to 90°",
+            crate::budget::Number(m.rain.direction_deg)
+        ));
+    }
+    if !(0.0..=1.0).contains(&m.rain.direction_confidence) {
+        return Err(format!(
+            "rain.direction_confidence {}: a confidence is between 0 and 1",
+            crate::budget::Number(m.rain.direction_confidence)
+        ));
+    }
+    if let Some(c) = m
+        .rain
+        .color
+        .iter()
+        .find(|&&c| !(0.0..=MAX_COLOR).contains(&c))
+    {
+        return Err(format!(
+            "rain.color {:?}: {} is not a colour a clip can give (0 to {MAX_COLOR:e})",
+            m.rain.color,
+            crate::budget::Number(f64::from(*c))
+        ));
+    }
     for (i, s) in m.strokes.iter().enumerate() {
         let vals = [
             ("source_position[0]", s.source_position[0]),
@@ -199,7 +241,40 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
         if let Some((name, v)) = vals.iter().find(|(_, v)| !v.is_finite()) {
             return Err(format!("strokes[{i}].{name}: {v} is not a finite number"));
         }
-        if s.source_frame as usize >= m.source.frames.len().max(1) && !m.source.frames.is_empty() {
+        // A centre lies in the frame; a frame's size of slack keeps this about damage, not
+        // about where an edge stroke's half-maximum centre may land.
+        let (fw, fh) = (w as f32, h as f32);
+        let [x, y] = s.source_position;
+        if !(-fw..=2.0 * fw).contains(&x) || !(-fh..=2.0 * fh).contains(&y) {
+            return Err(format!(
+                "strokes[{i}].source_position [{}, {}]: not in or near the {w}×{h} source frame",
+                crate::budget::Number(f64::from(x)),
+                crate::budget::Number(f64::from(y))
+            ));
+        }
+        if !(0.0..=1.0).contains(&s.peak_alpha) {
+            return Err(format!(
+                "strokes[{i}].peak_alpha {}: α is between 0 and 1",
+                crate::budget::Number(f64::from(s.peak_alpha))
+            ));
+        }
+        let extents = [
+            ("source_length_px", s.source_length_px),
+            ("source_width_px", s.source_width_px),
+            ("cell_length_px", s.cell_length_px),
+            ("cell_width_px", s.cell_width_px),
+        ];
+        if let Some((name, v)) = extents
+            .iter()
+            .find(|(_, v)| !(0.0..=MAX_SOURCE_SIDE as f32 * 2.0).contains(v))
+        {
+            return Err(format!(
+                "strokes[{i}].{name} {}: an extent in pixels, 0 to {}",
+                crate::budget::Number(f64::from(*v)),
+                MAX_SOURCE_SIDE * 2
+            ));
+        }
+        if s.source_frame as usize >= m.source.frames.len() {
             return Err(format!(
                 "strokes[{i}].source_frame: {} but the source has {} frames",
                 s.source_frame,
