@@ -1238,3 +1238,33 @@ fn manifest_values_no_solve_could_give_are_refused_by_key() {
         );
     }
 }
+
+#[test]
+fn a_pack_is_never_a_frames_folder() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    // A copy of a good pack, so the shared one is never at risk.
+    let pack = d.path().join("keep.rainpack");
+    fs::create_dir(&pack).unwrap();
+    for f in ["manifest.json", "atlas.png", "light.bin"] {
+        fs::copy(shared_pack().join(f), pack.join(f)).unwrap();
+    }
+    let out = d.path().join("new.rainpack");
+    let (code, _, err) = extract(&clip, &out, &["--alpha", pack.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("keep.rainpack") && err.contains("pack"),
+        "{err}"
+    );
+    let scene = write_scene(
+        d.path(),
+        "[camera]\nwidth = 64\nheight = 48\nhfov_deg = 40\n[rain]\ncount = 100\n[plate]\ncolor = [0.2, 0.2, 0.2]\n",
+    );
+    let (code, _, err) = rainbake(&cpu_render(shared_pack(), &scene, &pack, &[]));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("keep.rainpack"), "{err}");
+    // The pack is untouched and loads.
+    assert_eq!(fs::read_dir(&pack).unwrap().count(), 3);
+    rainbake::pack::Pack::load(&pack).unwrap();
+    assert!(!out.exists());
+}
