@@ -37,15 +37,7 @@ fn extract(clip: &Path, pack: &Path, extra: &[&str]) -> (i32, String, String) {
 }
 
 fn extract_env(clip: &Path, pack: &Path, extra: &[&str], env: &[(&str, &str)]) -> i32 {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rainbake"));
-    c.arg("extract").arg(clip).arg("-o").arg(pack);
-    c.args(FAST).args(extra);
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    let out = c.output().unwrap();
-    // A SIGKILL has no exit code.
-    out.status.code().unwrap_or(-9)
+    extract_env_err(clip, pack, extra, env).0
 }
 
 /// A pack built once for the tests that only read one.
@@ -300,6 +292,7 @@ fn extract_env_err(
         c.env(k, v);
     }
     let out = c.output().unwrap();
+    // A SIGKILL has no exit code.
     (
         out.status.code().unwrap_or(-9),
         String::from_utf8_lossy(&out.stderr).into_owned(),
