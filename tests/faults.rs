@@ -1261,3 +1261,35 @@ fn a_pack_is_never_a_frames_folder() {
     rainbake::pack::Pack::load(&pack).unwrap();
     assert!(!out.exists());
 }
+
+#[test]
+fn a_frame_range_past_the_clip_says_how_many_frames_it_found() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    // The copied clip holds frame_0002 to frame_0007: 3-10 finds five of the eight asked for.
+    let mut args: Vec<&OsStr> = vec![os("extract"), clip.as_os_str(), os("-o"), pack.as_os_str()];
+    args.extend(["--table-resolution", "8", "--frames", "3-10"].map(os));
+    let (code, out, err) = rainbake(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("asks for 8 frames") && err.contains("has 5"),
+        "{err}"
+    );
+    assert!(out.contains("5 frames"), "{out}");
+    // A range inside the clip says nothing.
+    let args: Vec<&OsStr> = [
+        os("extract"),
+        clip.as_os_str(),
+        os("-o"),
+        pack.as_os_str(),
+        os("--table-resolution"),
+        os("8"),
+        os("--frames"),
+        os("2-5"),
+    ]
+    .to_vec();
+    let (code, _, err) = rainbake(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("asks for"), "{err}");
+}

@@ -170,6 +170,20 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
 
     let t0 = Instant::now();
     let source = crate::clip::scan(&job.clip, &job.load).map_err(Failure::input)?;
+    if let Some(r) = job.load.range {
+        // A range past the clip's end (or over gaps in a folder's numbers) keeps the
+        // frames it finds; say so, since the user asked for more.
+        let asked = r.last.saturating_sub(r.first).saturating_add(1);
+        if asked > source.len() as u64 {
+            progress.note(&format!(
+                "--frames {}-{} asks for {asked} frames; {} has {} of them, and uses those",
+                r.first,
+                r.last,
+                job.clip.display(),
+                source.len()
+            ));
+        }
+    }
     let budget = job
         .memory_budget
         .unwrap_or_else(crate::budget::default_budget);
