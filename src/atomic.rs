@@ -20,16 +20,17 @@
 //! `flock` of `.<name>.rainbake-lock` ([`TargetLock`]): a second writer fails at once with
 //! a message naming the first one's pid.
 //!
-//! An interruption (SIGINT, SIGTERM, SIGHUP: [`crate::interrupt`]) calls [`abandon`], which
-//! waits for a rename in progress to finish, removes every temporary file, folder and lock
-//! this process made and has not yet published ([`track`]), and keeps every later rename
-//! from starting: the run ends with its targets as they were, or as they became, never
-//! with a partial pack or a scratch folder beside them.
+//! An interruption (SIGINT, SIGTERM, SIGHUP: the binary's `cli/interrupt.rs`) calls
+//! [`abandon`], which waits for a rename in progress to finish, removes every temporary
+//! file, folder and lock this process made and has not yet published ([`track`]), and keeps
+//! every later rename from starting: the run ends with its targets as they were, or as
+//! they became, never with a partial pack or a scratch folder beside them.
 //!
 //! Test hooks (environment): `RAINBAKE_FAULT_STEP=k` kills the process with SIGKILL right
 //! after the k-th file-system step of this module (1-based), so tests can check the target
 //! after a kill at every step, and with `RAINBAKE_FAULT_SIGNAL=TERM` (or `INT`, `HUP`) it
-//! sends that signal instead, which the binary catches; `RAINBAKE_NO_EXCHANGE=1` forces the fallback.
+//! sends that signal instead, which the binary catches; `RAINBAKE_NO_EXCHANGE=1` forces the
+//! fallback.
 
 use std::fs;
 use std::io::{self, Write};

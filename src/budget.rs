@@ -127,9 +127,10 @@ impl Estimate {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn numbers_far_from_one_are_written_short() {
-        use super::Number;
         assert_eq!(Number(1e308).to_string(), "1e308");
         assert_eq!(Number(-2.5e20).to_string(), "-2.5e20");
         assert_eq!(Number(3e-9).to_string(), "3e-9");
@@ -138,8 +139,6 @@ mod tests {
         assert_eq!(Number(f64::NAN).to_string(), "NaN");
         assert_eq!(Number(f64::INFINITY).to_string(), "inf");
     }
-
-    use super::*;
 
     #[test]
     fn sizes_parse_in_binary_units() {

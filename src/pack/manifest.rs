@@ -181,19 +181,10 @@ pub fn parse(bytes: &[u8]) -> Result<Manifest, String> {
             m.strokes.len()
         ));
     }
-    let finite = |x: f64| x.is_finite();
-    if !finite(m.rain.direction_deg)
-        || !finite(m.rain.direction_confidence)
-        || m.rain.color.iter().any(|c| !c.is_finite())
-    {
-        return Err(format!(
-            "rain.direction_deg {}, rain.direction_confidence {} or rain.color {:?}: not a finite number",
-            m.rain.direction_deg, m.rain.direction_confidence, m.rain.color
-        ));
-    }
-    // Beyond finite: what a solve can give (docs/math.md §1: α in [0, 1], C within the
-    // samples' bounds; a direction is an axis in [−90°, 90°]). A pack edited by hand, or
-    // damaged, is refused here by name instead of rendering nonsense.
+    // What a solve can give (docs/math.md §1: α in [0, 1], C within the samples' bounds; a
+    // direction is an axis in [−90°, 90°]); a range check also refuses what is not finite.
+    // A pack edited by hand, or damaged, is refused here by name instead of rendering
+    // nonsense.
     let (w, h) = (m.source.width, m.source.height);
     if !(1..=MAX_SOURCE_SIDE).contains(&w) || !(1..=MAX_SOURCE_SIDE).contains(&h) {
         return Err(format!(

@@ -140,6 +140,7 @@ impl DepthFrames {
             _ if !needed => {
                 // Read by nothing, but a wrong path or size is still a mistake in the scene,
                 // said now rather than when an effect is added; the header alone is read.
+                // (`Depth::None` is matched above, so the "no depth" error is never made.)
                 depth_header(&depth, w, h, || RuntimeError::Input {
                     path: PathBuf::new(),
                     message: "no depth".into(),
