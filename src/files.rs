@@ -173,6 +173,10 @@ pub fn absolute(path: &Path) -> PathBuf {
 pub enum OutputKind {
     /// One file, replaced atomically.
     File,
+    /// One file written from bytes in memory (a JSON report, a PNG sheet): replaced
+    /// atomically like [`OutputKind::File`], or, where the path is a pipe or a character
+    /// device (`/dev/stdout`, a FIFO, `/dev/null`), written into as a stream ([`is_stream`]).
+    Bytes,
     /// A folder rainbake adds files to (rendered frames, α mattes), created if missing.
     Folder,
     /// A folder replaced as a whole, which may be replaced only when it is empty or the
@@ -190,6 +194,9 @@ pub type Identify = fn(&Path) -> Result<(), String>;
 /// (symlinks resolved). `force` lets a regular file or a folder rainbake did not write be
 /// replaced; special files are refused regardless.
 pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBuf, PathError> {
+    if matches!(kind, OutputKind::Bytes) && is_stream(path) {
+        return Ok(path.to_path_buf());
+    }
     let real = resolve_links(path).map_err(|source| PathError::Io {
         path: path.to_path_buf(),
         source,
@@ -200,7 +207,10 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
         // make theirs), so `--report out/r.json` works on a fresh checkout; nothing is made
         // now, while the other checks may still refuse the job. A folder that could not be
         // made (a file in its way) is reported now, not after the work.
-        Err(e) if e.kind() == io::ErrorKind::NotFound && matches!(kind, OutputKind::File) => {
+        Err(e)
+            if e.kind() == io::ErrorKind::NotFound
+                && matches!(kind, OutputKind::File | OutputKind::Bytes) =>
+        {
             let mut folder = real.parent();
             while let Some(f) = folder.filter(|f| !f.as_os_str().is_empty()) {
                 match fs::metadata(f) {
@@ -244,11 +254,11 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
         }
     };
     match kind {
-        OutputKind::File if ft.is_dir() => Err(PathError::NotRegular {
+        OutputKind::File | OutputKind::Bytes if ft.is_dir() => Err(PathError::NotRegular {
             path: path.to_path_buf(),
             what: "a folder",
         }),
-        OutputKind::File => Ok(real),
+        OutputKind::File | OutputKind::Bytes => Ok(real),
         OutputKind::Folder if ft.is_file() => Err(PathError::NotFolder {
             path: path.to_path_buf(),
         }),
@@ -259,6 +269,16 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
             Err(what) => not_ours(what),
         },
     }
+}
+
+/// Whether `path` names a pipe or a character device (the kernel's own lookup, which
+/// follows `/dev/stdout`'s link to the process's standard output): such an output is
+/// written into as it is, since it cannot be replaced by a rename and holds nothing a
+/// failed write could damage. Sockets and block devices are not streams: one cannot be
+/// opened, the other is a disk.
+pub fn is_stream(path: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo() || m.file_type().is_char_device())
 }
 
 /// Follows `path` through symlinks (at most 40, as the kernel does) to the entry an open

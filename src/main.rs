@@ -68,7 +68,10 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     job.output = a.output;
     job.force = a.force;
     job.memory_budget = a.memory_budget;
-    job.report = a.report;
+    // `--report -`: the report is the standard output, and the summary goes to standard
+    // error, so that a pipe (`| jq .direction_deg`) reads JSON only.
+    let report_to_stdout = a.report.as_deref() == Some(std::path::Path::new("-"));
+    job.report = a.report.filter(|_| !report_to_stdout);
     job.background = a.background;
     job.alpha = a.alpha;
     job.derained = a.derained;
@@ -96,7 +99,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     bars.finish();
     let done = done?;
     let r = &done.report;
-    say!(
+    let summary = format!(
         "{}: {} {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
         done.pack_path.display(),
         rainbake::clip::frames_count(r.frames as u64),
@@ -110,7 +113,17 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
         r.strokes,
         r.iterations,
         done.seconds
-    )?;
+    );
+    if report_to_stdout {
+        let bytes = commands::extract::report_json(r)?;
+        out(format_args!("{}", String::from_utf8_lossy(&bytes)))?;
+        tell(&summary);
+        for n in &r.notes {
+            tell(&format!("note: {n}"));
+        }
+        return Ok(());
+    }
+    say!("{summary}")?;
     for n in &r.notes {
         say!("note: {n}")?;
     }

@@ -179,24 +179,41 @@ fn symlinks_are_written_through_and_special_files_refused() {
         v["frames"], 6,
         "the report went into the file the link names"
     );
-    // A device and a FIFO are never written over.
+    // A FIFO and a character device are never replaced: a report is written into them as
+    // a stream (what `--report /dev/stdout` or a shell's `>(jq ...)` needs), and an image
+    // output, which is written by name, is refused.
+    use std::os::unix::fs::FileTypeExt;
+    let mkfifo = |p: &Path| {
+        assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
+    };
     let fifo = d.path().join("pipe.json");
+    mkfifo(&fifo);
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || fs::read(&fifo).unwrap())
+    };
+    let (code, _, err) = extract(&clip, &pack, &["--report", fifo.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&reader.join().unwrap()).unwrap();
+    assert_eq!(v["frames"], 6, "the report came down the FIFO");
+    assert!(fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+    let (code, _, err) = extract(&clip, &pack, &["--report", "/dev/null"]);
+    assert_eq!(code, 0, "{err}");
     assert!(
-        Command::new("mkfifo")
-            .arg(&fifo)
-            .status()
+        fs::metadata("/dev/null")
             .unwrap()
-            .success()
+            .file_type()
+            .is_char_device()
     );
-    for special in [fifo.as_path(), Path::new("/dev/null")] {
-        let (code, _, err) = extract(
-            &clip,
-            &pack,
-            &["--report", special.to_str().unwrap(), "--force"],
-        );
-        assert_eq!(code, 2, "{err}");
-        assert!(err.contains("FIFO") || err.contains("device"), "{err}");
-    }
+    let fifo_png = d.path().join("plate.png");
+    mkfifo(&fifo_png);
+    let (code, _, err) = extract(
+        &clip,
+        &pack,
+        &["--background", fifo_png.to_str().unwrap(), "--force"],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("FIFO"), "{err}");
     // --plot with another extension than .png is refused, not written as PNG bytes.
     let (code, _, err) = rainbake(&[
         os("optics"),
@@ -205,6 +222,23 @@ fn symlinks_are_written_through_and_special_files_refused() {
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(!d.path().join("x.jpg").exists());
+}
+
+/// `--report -` puts the report, and only it, on standard output: a pipe reads JSON, and
+/// the summary line goes to standard error.
+#[test]
+fn report_to_standard_output() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("p.rainpack");
+    let (code, out, err) = extract(&clip, &pack, &["--report", "-"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("standard output is JSON");
+    assert_eq!(v["frames"], 6);
+    assert_eq!(v["pack"], pack.display().to_string());
+    assert!(err.contains("6 frames"), "the summary is on standard error: {err}");
+    assert!(!d.path().join("-").exists(), "no file named -");
+    rainbake::pack::Pack::load(&pack).unwrap();
 }
 
 /// Kills the extract at every file-system step of the pack swap and checks that the target

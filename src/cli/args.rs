@@ -91,7 +91,9 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
     pub memory_budget: Option<rainbake::budget::Bytes>,
     /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
-    /// after every solver step, iterations, stroke count, seconds per stage (default: not written).
+    /// after every solver step, iterations, stroke count, seconds per stage. `-` writes it to
+    /// standard output (the summary line then goes to standard error); a pipe or a
+    /// character device (/dev/stdout, a FIFO) is written into as it is (default: not written).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
     /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG;

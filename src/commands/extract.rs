@@ -137,7 +137,7 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     // target is locked for the whole run, so a second extract to it stops here.
     let pack_target = check_output(&pack_path, crate::pack::PACK_OUTPUT, job.force)?;
     if let Some(p) = &job.report {
-        check_output(p, OutputKind::File, false)?;
+        check_output(p, OutputKind::Bytes, false)?;
     }
     if let Some(p) = &job.background {
         super::check_extension(p, &["png", "exr"], "--background")?;
@@ -267,11 +267,7 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     report.timings_s.write = t1.elapsed().as_secs_f64();
     report.pack = Some(pack_path.display().to_string());
     if let Some(path) = &job.report {
-        // Through a JSON value, whose keys are sorted: the report's layout does not move
-        // when a field is added to the struct.
-        let value = serde_json::to_value(&report).map_err(Failure::other)?;
-        let bytes = serde_json::to_vec_pretty(&value).map_err(Failure::other)?;
-        write_output(path, &bytes)?;
+        write_output(path, &report_json(&report)?)?;
     }
     made.keep();
     Ok(ExtractDone {
@@ -279,6 +275,15 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
         report,
         seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// The report as the file `--report` writes: pretty JSON, its keys sorted (through a JSON
+/// value), so that its layout does not move when a field is added to the struct.
+pub fn report_json(report: &Report) -> Result<Vec<u8>, Failure> {
+    let value = serde_json::to_value(report).map_err(Failure::other)?;
+    let mut bytes = serde_json::to_vec_pretty(&value).map_err(Failure::other)?;
+    bytes.push(b'\n');
+    Ok(bytes)
 }
 
 /// One part of the job (the clip, or one window of it) baked up to its strokes, whole or

@@ -32,7 +32,7 @@ pub fn run(job: &InspectJob) -> Result<Summary, Failure> {
     let pack = Pack::load(&job.pack)?;
     if let Some(path) = &job.contact_sheet {
         check_extension(path, &["png"], "--contact-sheet")?;
-        check_output(path, OutputKind::File, false)?;
+        check_output(path, OutputKind::Bytes, false)?;
         check_overlap(&[("contact sheet", path)], &[("pack", &job.pack)])?;
     }
     let summary = crate::pack::inspect::summary(&pack);

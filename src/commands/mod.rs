@@ -98,7 +98,7 @@ pub(crate) fn tidy<'a>(
     files: impl IntoIterator<Item = &'a PathBuf>,
     folders: impl IntoIterator<Item = &'a PathBuf>,
 ) {
-    for f in files {
+    for f in files.into_iter().filter(|f| !crate::files::is_stream(f)) {
         let parent = f
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
@@ -124,10 +124,24 @@ pub(crate) fn check_frames_folder(p: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Writes `bytes` to `path` atomically, as an output the user asked for.
+/// Writes `bytes` to `path` as an output the user asked for (checked as
+/// [`crate::files::OutputKind::Bytes`]): atomically, or into a pipe or character device as
+/// a stream.
 pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    crate::atomic::write_file(path, bytes)
-        .map_err(|e| Failure::Other(format!("{}: cannot write: {e}", path.display())))
+    let written = if crate::files::is_stream(path) {
+        // Opening a FIFO waits for its reader, as any writer of one does.
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .and_then(|mut f| {
+                use std::io::Write;
+                f.write_all(bytes)?;
+                f.flush()
+            })
+    } else {
+        crate::atomic::write_file(path, bytes)
+    };
+    written.map_err(|e| Failure::Other(format!("{}: cannot write: {e}", path.display())))
 }
 
 /// The output folders a command made (with the parents it made for them). Dropped before

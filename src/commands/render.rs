@@ -286,7 +286,7 @@ fn check_paths(job: &RenderJob, scene: &Scene) -> Result<(), Failure> {
         outputs.push(("α folder", p.as_path()));
     }
     if let Some(p) = &job.dump_particles {
-        check_output(p, OutputKind::File, false)?;
+        check_output(p, OutputKind::Bytes, false)?;
         outputs.push(("particle dump", p.as_path()));
     }
     if let Some(p) = &job.preview {
