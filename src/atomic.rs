@@ -82,6 +82,40 @@ fn publishing() -> std::sync::MutexGuard<'static, ()> {
     PUBLISHING.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The output folders this process made for a command still running (with the missing
+/// parents made for them, outermost first): [`abandon`] removes those still empty,
+/// innermost first. A folder that holds a finished frame is output and stays.
+fn made_folders() -> &'static Mutex<Vec<PathBuf>> {
+    static MADE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    &MADE
+}
+
+/// Makes the output folder `dir` and its missing parents, and returns the ones it made
+/// (outermost first), recorded for [`abandon`] until [`forget_folders`].
+pub fn create_folder(dir: &Path) -> io::Result<Vec<PathBuf>> {
+    let _publishing = publishing();
+    let missing: Vec<PathBuf> = dir
+        .ancestors()
+        .take_while(|d| !d.as_os_str().is_empty() && fs::symlink_metadata(d).is_err())
+        .map(Path::to_path_buf)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
+    fs::create_dir_all(dir)?;
+    made_folders()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .extend(missing.iter().cloned());
+    Ok(missing)
+}
+
+/// The command that made these folders ended: [`abandon`] leaves them alone.
+pub fn forget_folders(dirs: &[PathBuf]) {
+    let mut m = made_folders().lock().unwrap_or_else(|e| e.into_inner());
+    m.retain(|d| !dirs.contains(d));
+}
+
 /// Records `path` as unfinished: [`abandon`] removes it.
 pub fn track(path: &Path) {
     unfinished()
@@ -130,6 +164,13 @@ pub fn abandon() -> Vec<PathBuf> {
         };
         if remove_any(&doomed).is_ok() {
             removed.push(p.clone());
+        }
+    }
+    // After the scratch inside them has gone; only an empty folder is removed.
+    let made = std::mem::take(&mut *made_folders().lock().unwrap_or_else(|e| e.into_inner()));
+    for d in made.iter().rev() {
+        if fs::remove_dir(d).is_ok() {
+            removed.push(d.clone());
         }
     }
     removed

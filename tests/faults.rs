@@ -236,7 +236,10 @@ fn report_to_standard_output() {
     let v: serde_json::Value = serde_json::from_str(&out).expect("standard output is JSON");
     assert_eq!(v["frames"], 6);
     assert_eq!(v["pack"], pack.display().to_string());
-    assert!(err.contains("6 frames"), "the summary is on standard error: {err}");
+    assert!(
+        err.contains("6 frames"),
+        "the summary is on standard error: {err}"
+    );
     assert!(!d.path().join("-").exists(), "no file named -");
     rainbake::pack::Pack::load(&pack).unwrap();
 }
@@ -403,6 +406,64 @@ fn an_interrupted_tiled_extract_removes_its_scratch() {
     assert!(left.is_empty(), "{left:?}");
     assert!(!pack.exists());
     assert!(leftovers(&pack).is_empty(), "{:?}", leftovers(&pack));
+}
+
+#[test]
+fn an_interrupted_run_removes_the_empty_folders_it_made() {
+    // A --temp-dir and a render --out that did not exist are made for the run; a signal
+    // before anything is finished in them takes them away again, with the parents made for
+    // them, and leaves the folders that were there.
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let pack = d.path().join("t.rainpack");
+    let env = [
+        ("RAINBAKE_FAULT_STEP", "1"),
+        ("RAINBAKE_FAULT_SIGNAL", "INT"),
+    ];
+    let scratch = d.path().join("new").join("scratch");
+    let temp = scratch.to_str().unwrap();
+    let (code, err) = extract_env_err(&clip, &pack, &["--tile", "64", "--temp-dir", temp], &env);
+    assert_eq!(code, 130, "{err}");
+    assert!(!d.path().join("new").exists(), "{err}");
+    assert!(d.path().exists() && clip.exists());
+
+    let (code, _, err) = extract(&clip, &pack, &["--strokes", "4"]);
+    assert_eq!(code, 0, "{err}");
+    let scene = common::repo().join("data/scene.toml");
+    let out = d.path().join("renders").join("frames");
+    let args = cpu_render(&pack, &scene, &out, &["--frames", "0-1", "-q"]);
+    // The signal's handler runs beside the render, which may publish the frame it is
+    // writing before the handler takes the lock: then that frame, and its folder, stay.
+    // Either way no empty folder and no unfinished file is left.
+    let mut kept = 0;
+    for step in 1..=4 {
+        let o = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+            .args(&args)
+            .env("RAINBAKE_FAULT_STEP", step.to_string())
+            .env("RAINBAKE_FAULT_SIGNAL", "TERM")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(143), "step {step}: {err}");
+        if !d.path().join("renders").exists() {
+            continue;
+        }
+        let left: Vec<String> = fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(!left.is_empty(), "step {step}: an empty folder is left");
+        for f in &left {
+            assert!(
+                f.starts_with("frame_") && f.ends_with(".png"),
+                "step {step}: {f}"
+            );
+            image::open(out.join(f)).unwrap();
+        }
+        kept += 1;
+        fs::remove_dir_all(d.path().join("renders")).unwrap();
+    }
+    assert!(kept > 0, "no run got as far as a finished frame");
 }
 
 #[test]

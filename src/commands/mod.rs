@@ -155,15 +155,11 @@ pub(crate) struct MadeFolders {
 
 impl MadeFolders {
     /// Creates an output folder (and its parents), remembering the ones that were missing.
+    /// A run stopped by a signal removes them too ([`crate::atomic::abandon`]).
     pub fn create(&mut self, dir: &Path) -> Result<(), Failure> {
-        let missing: Vec<_> = dir
-            .ancestors()
-            .take_while(|d| !d.as_os_str().is_empty() && std::fs::symlink_metadata(d).is_err())
-            .map(Path::to_path_buf)
-            .collect();
-        std::fs::create_dir_all(dir)
+        let missing = crate::atomic::create_folder(dir)
             .map_err(|e| Failure::Other(format!("{}: cannot create: {e}", dir.display())))?;
-        self.made.extend(missing.into_iter().rev());
+        self.made.extend(missing);
         Ok(())
     }
 
@@ -181,5 +177,6 @@ impl Drop for MadeFolders {
                 let _ = std::fs::remove_dir(d);
             }
         }
+        crate::atomic::forget_folders(&self.made);
     }
 }
