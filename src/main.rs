@@ -250,15 +250,17 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
 /// those of more than a few MB back to the kernel on free (mmap, trimming, and the worker
 /// threads' own arenas, whose heaps of at most 64 MiB hold few such buffers), and every
 /// reuse then faults its pages in again (a tenth of an extract's time was page faults).
-/// One arena, buffers up to 64 MiB from its heap, and the heap's top returned to the kernel
-/// only beyond 256 MiB free: a freed buffer is reused as it is (docs/performance.md has the
-/// page faults and peak memory this changes).
+/// One arena, buffers up to 64 MiB from its heap, and the heap's top kept (returned to the
+/// kernel only beyond 2 GiB free): a freed buffer is reused as it is. A lower trim threshold
+/// (256 MiB) was crossed at 1920×1080 whenever the S-step freed its CG vectors together, and
+/// every S-step faulted them in again. Peak memory is what the heap held at its largest
+/// either way (docs/performance.md has the page faults and times this changes).
 fn keep_heap() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
     unsafe {
         libc::mallopt(libc::M_ARENA_MAX, 1);
         libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }
