@@ -102,6 +102,25 @@ fn running_extremum(
     let (g, h) = scratch.split_at_mut(padded_len);
     g[r * lane..(r + n) * lane].copy_from_slice(src);
     h[r * lane..(r + n) * lane].copy_from_slice(src);
+    if lane == 1 {
+        // Along a row the items are single samples: the same folds, in the same order, as
+        // plain loops (a call per sample to the run-wide fold cost more than the fold).
+        let op = |a: f32, b: f32| if e.take_max { a.max(b) } else { a.min(b) };
+        for block in g.chunks_exact_mut(k) {
+            for i in 1..k {
+                block[i] = op(block[i], block[i - 1]);
+            }
+        }
+        for block in h.chunks_exact_mut(k) {
+            for i in (0..k - 1).rev() {
+                block[i] = op(block[i], block[i + 1]);
+            }
+        }
+        for (i, dst) in out.iter_mut().enumerate() {
+            *dst = op(h[i], g[i + 2 * r]);
+        }
+        return;
+    }
     for block in g.chunks_exact_mut(k * lane) {
         for i in 1..k {
             let (done, rest) = block.split_at_mut(i * lane);
