@@ -657,3 +657,32 @@ fn artist_override_cuts_a_rejected_component() {
     let same = remove_static_alpha(&[a.clone(), a.clone(), a.clone()]).unwrap();
     assert!(same.iter().all(|f| f.iter().all(|&v| v == 0.0)));
 }
+
+/// The static α removed is each pixel's temporal median (the mean of the middle two for an
+/// even count), by hand, on a row wide enough for eight pixels side by side and a tail.
+#[test]
+fn static_alpha_is_the_per_pixel_median() {
+    let values: [[f32; 5]; 2] = [[0.1, 0.5, 0.3, 0.9, 0.2], [0.7, 0.0, 1.0, 0.25, 0.6]];
+    for k in [4usize, 5] {
+        let frames: Vec<Array2<f32>> = (0..k)
+            .map(|f| Array2::from_shape_fn((3, 11), |(y, x)| values[(x + y) % 2][f]))
+            .collect();
+        let out = remove_static_alpha(&frames).unwrap();
+        for (p, v) in values.iter().enumerate() {
+            let mut s: Vec<f32> = v[..k].to_vec();
+            s.sort_by(f32::total_cmp);
+            let m = if k % 2 == 1 {
+                s[k / 2]
+            } else {
+                (s[k / 2 - 1] + s[k / 2]) / 2.0
+            };
+            for (f, o) in out.iter().enumerate() {
+                for ((y, x), &got) in o.indexed_iter() {
+                    if (x + y) % 2 == p {
+                        assert_eq!(got, (v[f] - m).max(0.0), "k {k} frame {f} ({x}, {y})");
+                    }
+                }
+            }
+        }
+    }
+}

@@ -28,19 +28,25 @@ use rayon::prelude::*;
 /// assert_eq!(m[[0, 0, 0]], (0.2 + 0.3) / 2.0);
 /// ```
 pub fn temporal_median(frames: &[Array3<f32>]) -> Array3<f32> {
-    let Some(first) = frames.first() else {
+    if frames.is_empty() {
         return Array3::zeros((0, 0, 3));
-    };
-    let (h, w, c) = first.dim();
-    for f in frames {
+    }
+    let views: Vec<ArrayView3<f32>> = frames.iter().map(|f| f.view()).collect();
+    temporal_median_of(&views)
+}
+
+/// [`temporal_median`] of views (one channel for a clip of mattes: `a.view().insert_axis
+/// (Axis(2))`); panics on an empty slice or on views that differ in shape.
+pub fn temporal_median_of(views: &[ArrayView3<f32>]) -> Array3<f32> {
+    let (h, w, c) = views[0].dim();
+    for f in views {
         assert_eq!(
             f.dim(),
             (h, w, c),
             "temporal_median: frames differ in shape"
         );
     }
-    let k = frames.len();
-    let views: Vec<ArrayView3<f32>> = frames.iter().map(|f| f.view()).collect();
+    let k = views.len();
     let mut out = Array3::<f32>::zeros((h, w, c));
     let net = Network::new(k);
     out.axis_iter_mut(Axis(0))

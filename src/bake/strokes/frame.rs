@@ -35,30 +35,15 @@ pub(super) fn remove_static(frames: &[Array2<f32>]) -> Vec<Array2<f32>> {
         .collect()
 }
 
-/// The per-pixel temporal median of `frames` (the clip's static α).
+/// The per-pixel temporal median of `frames` (the clip's static α): the clip's median
+/// ([`crate::bake::median`]) over one channel, so the mean of the middle two for an even
+/// count, ordered by `f32::total_cmp`.
 pub(super) fn static_alpha(frames: &[Array2<f32>]) -> Array2<f32> {
-    let dim = frames[0].dim();
-    let k = frames.len();
-    let mut median = Array2::<f32>::zeros(dim);
-    median
-        .axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(y, mut row)| {
-            let mut buf = vec![0.0f32; k];
-            for (x, m) in row.iter_mut().enumerate() {
-                for (b, f) in buf.iter_mut().zip(frames) {
-                    *b = f[[y, x]];
-                }
-                buf.sort_unstable_by(f32::total_cmp);
-                *m = if k % 2 == 1 {
-                    buf[k / 2]
-                } else {
-                    0.5 * (buf[k / 2 - 1] + buf[k / 2])
-                };
-            }
-        });
-    median
+    let views: Vec<_> = frames
+        .iter()
+        .map(|a| a.view().insert_axis(Axis(2)))
+        .collect();
+    crate::bake::median::temporal_median_of(&views).remove_axis(Axis(2))
 }
 
 /// `frame − median`, clamped at 0.
@@ -91,9 +76,13 @@ pub(super) fn prepare(alpha: &Array2<f32>, angle_deg: f64, settings: &StrokeSett
     let mask = smooth.mapv(|v| v > settings.threshold);
     let (labels, n) = label_components(&mask);
     let mut components = vec![Vec::new(); n as usize];
-    for ((y, x), &l) in labels.indexed_iter() {
-        if l > 0 {
-            components[l as usize - 1].push((y, x));
+    // In raster order, row by row over the labels' storage (standard layout).
+    for (y, row) in labels.rows().into_iter().enumerate() {
+        let row = row.to_slice().expect("standard layout");
+        for (x, &l) in row.iter().enumerate() {
+            if l > 0 {
+                components[l as usize - 1].push((y, x));
+            }
         }
     }
     Prepared {
