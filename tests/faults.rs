@@ -244,6 +244,52 @@ fn report_to_standard_output() {
     rainbake::pack::Pack::load(&pack).unwrap();
 }
 
+/// A contact sheet goes into a FIFO as PNG bytes (no extension to check there), and through
+/// a link by the extension of the file it names.
+#[test]
+fn a_contact_sheet_goes_into_a_stream_or_through_a_link() {
+    let d = tempfile::tempdir().unwrap();
+    let fifo = d.path().join("sheet");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || fs::read(&fifo).unwrap())
+    };
+    let inspect = |sheet: &Path| {
+        rainbake(&[
+            os("inspect"),
+            shared_pack().as_os_str(),
+            os("--contact-sheet"),
+            sheet.as_os_str(),
+        ])
+    };
+    let (code, _, err) = inspect(&fifo);
+    assert_eq!(code, 0, "{err}");
+    let bytes = reader.join().unwrap();
+    let fed = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).unwrap();
+    let link = d.path().join("link");
+    std::os::unix::fs::symlink("sheet.png", &link).unwrap();
+    let (code, _, err) = inspect(&link);
+    assert_eq!(code, 0, "{err}");
+    let named = image::open(d.path().join("sheet.png")).unwrap();
+    assert_eq!(
+        named.to_rgba8(),
+        fed.to_rgba8(),
+        "the same sheet either way"
+    );
+    let bad = d.path().join("bad");
+    std::os::unix::fs::symlink("sheet.jpg", &bad).unwrap();
+    let (code, _, err) = inspect(&bad);
+    assert_eq!(code, 2, "{err}");
+    assert!(!d.path().join("sheet.jpg").exists());
+}
+
 /// Kills the extract at every file-system step of the pack swap and checks that the target
 /// holds the old pack or the new one after each kill (with the exchange), or that the next
 /// run restores the old one (the documented fallback's gap), and that a clean run leaves

@@ -31,7 +31,12 @@ const SHEET_COLUMNS: u32 = 16;
 pub fn run(job: &InspectJob) -> Result<Summary, Failure> {
     let pack = Pack::load(&job.pack)?;
     if let Some(path) = &job.contact_sheet {
-        check_extension(path, &["png"], "--contact-sheet")?;
+        // A stream (`/dev/stdout` into a pipe, a FIFO) has no extension to check and gets
+        // PNG bytes; a link (`/dev/stdout` into `> sheet.png`) is checked by what it names.
+        if !crate::files::is_stream(path) {
+            let named = crate::files::resolve_links(path).unwrap_or_else(|_| path.clone());
+            check_extension(&named, &["png"], "--contact-sheet")?;
+        }
         check_output(path, OutputKind::Bytes, false)?;
         check_overlap(&[("contact sheet", path)], &[("pack", &job.pack)])?;
     }
