@@ -221,14 +221,17 @@ fn windowed_luma(f: &Array3<f32>) -> Vec<Complex32> {
     let mean: f64 = out.iter().map(|&l| l as f64).sum();
     // The mean removed first, so the window does not turn it into a broad low-pass bump.
     let mean = (mean / (w * h) as f64) as f32;
-    out.chunks_exact(w)
-        .zip(&wy)
-        .flat_map(|(row, &wyv)| {
+    // Sized up front: a flattened iterator cannot tell collect its length, and the buffer
+    // grew by copies and fresh pages.
+    let mut z = Vec::with_capacity(w * h);
+    for (row, &wyv) in out.chunks_exact(w).zip(&wy) {
+        z.extend(
             row.iter()
                 .zip(&wx)
-                .map(move |(&l, &wxv)| Complex32::new((l - mean) * wxv * wyv, 0.0))
-        })
-        .collect()
+                .map(|(&l, &wxv)| Complex32::new((l - mean) * wxv * wyv, 0.0)),
+        );
+    }
+    z
 }
 
 /// The correlation peak (wrapped to signed shifts), refined per axis (Foroosh et al.).
