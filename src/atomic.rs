@@ -94,14 +94,12 @@ fn made_folders() -> &'static Mutex<Vec<PathBuf>> {
 /// (outermost first), recorded for [`abandon`] until [`forget_folders`].
 pub fn create_folder(dir: &Path) -> io::Result<Vec<PathBuf>> {
     let _publishing = publishing();
-    let missing: Vec<PathBuf> = dir
+    let mut missing: Vec<PathBuf> = dir
         .ancestors()
         .take_while(|d| !d.as_os_str().is_empty() && fs::symlink_metadata(d).is_err())
         .map(Path::to_path_buf)
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
         .collect();
+    missing.reverse();
     fs::create_dir_all(dir)?;
     made_folders()
         .lock()

@@ -271,14 +271,29 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
     }
 }
 
-/// Whether `path` names a pipe or a character device (the kernel's own lookup, which
+/// Whether `path` names a pipe, a terminal or `/dev/null` (the kernel's own lookup, which
 /// follows `/dev/stdout`'s link to the process's standard output): such an output is
 /// written into as it is, since it cannot be replaced by a rename and holds nothing a
-/// failed write could damage. Sockets and block devices are not streams: one cannot be
-/// opened, the other is a disk.
+/// failed write could damage. Other character devices (`/dev/mem`, a serial port, a disk's
+/// control node) are not streams, nor are sockets (they cannot be opened) and block
+/// devices (disks): those stay refused.
 pub fn is_stream(path: &Path) -> bool {
-    use std::os::unix::fs::FileTypeExt;
-    fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo() || m.file_type().is_char_device())
+    use std::os::unix::fs::{FileTypeExt, MetadataExt};
+    let Ok(m) = fs::metadata(path) else {
+        return false;
+    };
+    if m.file_type().is_fifo() {
+        return true;
+    }
+    if !m.file_type().is_char_device() {
+        return false;
+    }
+    // Linux's fixed device numbers: 1:3 is /dev/null;
+    // 4 the virtual consoles, 5:0 /dev/tty, 136–143 the pseudo-terminals.
+    let dev = m.rdev();
+    let major = ((dev >> 8) & 0xfff) | ((dev >> 32) & !0xfff);
+    let minor = (dev & 0xff) | ((dev >> 12) & !0xff);
+    matches!((major, minor), (1, 3) | (4, _) | (5, 0) | (136..=143, _))
 }
 
 /// Follows `path` through symlinks (at most 40, as the kernel does) to the entry an open

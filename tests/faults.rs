@@ -179,9 +179,9 @@ fn symlinks_are_written_through_and_special_files_refused() {
         v["frames"], 6,
         "the report went into the file the link names"
     );
-    // A FIFO and a character device are never replaced: a report is written into them as
-    // a stream (what `--report /dev/stdout` or a shell's `>(jq ...)` needs), and an image
-    // output, which is written by name, is refused.
+    // A FIFO and /dev/null are never replaced: a report is written into them as a stream
+    // (what `--report /dev/stdout` or a shell's `>(jq ...)` needs); an image output, which
+    // is written by name, and any other device are refused before the work.
     use std::os::unix::fs::FileTypeExt;
     let mkfifo = |p: &Path| {
         assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
@@ -214,6 +214,9 @@ fn symlinks_are_written_through_and_special_files_refused() {
     );
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("FIFO"), "{err}");
+    let (code, _, err) = extract(&clip, &pack, &["--report", "/dev/full", "--force"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("character device"), "{err}");
     // --plot with another extension than .png is refused, not written as PNG bytes.
     let (code, _, err) = rainbake(&[
         os("optics"),

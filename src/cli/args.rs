@@ -93,7 +93,8 @@ pub struct ExtractArgs {
     /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
     /// after every solver step, iterations, stroke count, seconds per stage. `-` writes it to
     /// standard output (the summary line then goes to standard error); a pipe or a
-    /// character device (/dev/stdout, a FIFO) is written into as it is (default: not written).
+    /// terminal (/dev/stdout, a FIFO, /dev/null) is written into as it is (default: not
+    /// written).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
     /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG;

@@ -125,8 +125,8 @@ pub(crate) fn check_frames_folder(p: &Path) -> Result<(), Failure> {
 }
 
 /// Writes `bytes` to `path` as an output the user asked for (checked as
-/// [`crate::files::OutputKind::Bytes`]): atomically, or into a pipe or character device as
-/// a stream.
+/// [`crate::files::OutputKind::Bytes`]): atomically, or into a pipe, a terminal or
+/// `/dev/null` as a stream ([`crate::files::is_stream`]).
 pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     let written = if crate::files::is_stream(path) {
         // Opening a FIFO waits for its reader, as any writer of one does.
