@@ -3,7 +3,7 @@
 
 use super::energy::Objective;
 use super::lbfgs::Lbfgs;
-use super::problem::{AlphaProblem, AlphaSolver};
+use super::problem::{AlphaProblem, AlphaSolver, Diagonal};
 use super::psor::Psor;
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
@@ -90,11 +90,11 @@ pub fn alpha_step_with(
 ) -> AlphaStats {
     // One rain colour for the clip (the default) gives every frame the same diagonal.
     let shared = colors.iter().all(|c| *c == colors[0]).then(|| {
-        Arc::new(AlphaProblem::diagonal(
+        Arc::new(Diagonal::new(AlphaProblem::diagonal(
             background,
             colors[0],
             objective.epsilon,
-        ))
+        )))
     });
     let stats: Vec<(u32, f64)> = alpha
         .par_iter_mut()

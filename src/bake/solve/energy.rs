@@ -57,6 +57,27 @@ impl Prior {
         }
     }
 
+    /// The prior over the window `rows` × `cols` of a frame `width` pixels wide (a per-pixel
+    /// map cut to the window, row-major; the others as they are).
+    pub fn window(
+        &self,
+        width: usize,
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+    ) -> Prior {
+        match self {
+            Prior::PerPixel(m) => Prior::PerPixel(Arc::new(
+                rows.flat_map(|y| {
+                    m[y * width + cols.start..y * width + cols.end]
+                        .iter()
+                        .copied()
+                })
+                .collect(),
+            )),
+            other => other.clone(),
+        }
+    }
+
     /// The mean ν_i.
     pub fn mean(&self) -> f64 {
         match self {

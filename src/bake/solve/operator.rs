@@ -139,10 +139,12 @@ impl DirectionalDifference {
         acc
     }
 
-    /// Row i of GᵀG at a border pixel: (diagonal, Σ_{j≠i} (GᵀG)_ij α_j).
+    /// Row i of GᵀG at a border pixel: (diagonal, Σ_{j≠i} (GᵀG)_ij α_j), with α read
+    /// through `alpha`, which takes a pixel's row-major index (the matte may be stored
+    /// otherwise: PSOR keeps each row's even columns before its odd ones).
     pub(super) fn border_row(
         &self,
-        alpha: &[f32],
+        alpha: impl Fn(usize) -> f32,
         x: isize,
         y: isize,
         w: isize,
@@ -159,11 +161,11 @@ impl DirectionalDifference {
             let g: f64 = self
                 .taps()
                 .iter()
-                .map(|&(qx, qy, cq)| cq * alpha[((ry + qy) * w + rx + qx) as usize] as f64)
+                .map(|&(qx, qy, cq)| cq * alpha(((ry + qy) * w + rx + qx) as usize) as f64)
                 .sum();
             full += cp * g;
         }
-        let own = alpha[(y * w + x) as usize] as f64;
+        let own = alpha((y * w + x) as usize) as f64;
         (diag, full - diag * own)
     }
 

@@ -10,6 +10,36 @@ use std::sync::Arc;
 /// b_i where α_i is held at 0 ([`AlphaProblem::restrict_to`]).
 pub(super) const HELD_B: f32 = -1e30;
 
+/// a_i + ε per pixel (row-major), which frames that share S and C share, with the copy a
+/// solver rearranges for its sweeps made once for all of them ([`Diagonal::arranged`]).
+#[derive(Debug, Default)]
+pub(super) struct Diagonal {
+    values: Vec<f32>,
+    arranged: std::sync::OnceLock<Vec<f32>>,
+}
+
+impl Diagonal {
+    pub(super) fn new(values: Vec<f32>) -> Diagonal {
+        Diagonal {
+            values,
+            arranged: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// The values as `arrange` rearranges them, made by the first caller; every caller
+    /// passes the same rearrangement (PSOR's split rows).
+    pub(super) fn arranged(&self, arrange: impl FnOnce(&[f32]) -> Vec<f32>) -> &[f32] {
+        self.arranged.get_or_init(|| arrange(&self.values))
+    }
+}
+
+impl std::ops::Deref for Diagonal {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.values
+    }
+}
+
 /// One frame's α-step problem (docs/math.md §1, step 2): minimise
 /// `q(α) = Σ_i ((a_i + ε) α_i² − 2 b_i α_i) + μ ‖Gα‖²` over `0 ≤ α ≤ 1`, which is that
 /// frame's share of E up to a constant.
@@ -17,7 +47,7 @@ pub struct AlphaProblem {
     pub width: usize,
     pub height: usize,
     /// a_i + ε.
-    pub(super) diag: Arc<Vec<f32>>,
+    pub(super) diag: Arc<Diagonal>,
     pub(super) b: Vec<f32>,
     pub(super) mu: f64,
     pub(super) op: DirectionalDifference,
@@ -35,7 +65,11 @@ impl AlphaProblem {
         direction: [f64; 2],
         objective: &Objective,
     ) -> AlphaProblem {
-        let diag = Arc::new(AlphaProblem::diagonal(background, color, objective.epsilon));
+        let diag = Arc::new(Diagonal::new(AlphaProblem::diagonal(
+            background,
+            color,
+            objective.epsilon,
+        )));
         AlphaProblem::with_diagonal(frame, background, color, direction, objective, diag)
     }
 
@@ -63,7 +97,7 @@ impl AlphaProblem {
         color: [f32; 3],
         direction: [f64; 2],
         objective: &Objective,
-        diag: Arc<Vec<f32>>,
+        diag: Arc<Diagonal>,
     ) -> AlphaProblem {
         let (h, w, _) = frame.dim();
         let img = samples3(frame);
