@@ -116,13 +116,28 @@ pub fn find(
 fn halve(img: &Array3<f32>) -> Array3<f32> {
     let (h, w, c) = img.dim();
     let (hs, ws) = (h.div_ceil(2), w.div_ceil(2));
-    Array3::from_shape_fn((hs, ws, c), |(y, x, ch)| {
-        let (y1, x1) = ((2 * y + 1).min(h - 1), (2 * x + 1).min(w - 1));
-        0.25 * (img[[2 * y, 2 * x, ch]]
-            + img[[2 * y, x1, ch]]
-            + img[[y1, 2 * x, ch]]
-            + img[[y1, x1, ch]])
-    })
+    let img = img.as_standard_layout();
+    let src = img.as_slice().expect("standard layout");
+    let mut out = Array3::zeros((hs, ws, c));
+    // Row pairs of the source into rows of the result: 0.25 · (I(2y, 2x) + I(2y, x₁) +
+    // I(y₁, 2x) + I(y₁, x₁)), x₁ and y₁ the next column and row or the last one.
+    for (y, dst) in out
+        .as_slice_mut()
+        .expect("standard layout")
+        .chunks_exact_mut(ws * c)
+        .enumerate()
+    {
+        let (y0, y1) = (2 * y, (2 * y + 1).min(h - 1));
+        let r0 = &src[y0 * w * c..(y0 + 1) * w * c];
+        let r1 = &src[y1 * w * c..(y1 + 1) * w * c];
+        for (x, px) in dst.chunks_exact_mut(c).enumerate() {
+            let (x0, x1) = (2 * x * c, (2 * x + 1).min(w - 1) * c);
+            for (ch, v) in px.iter_mut().enumerate() {
+                *v = 0.25 * (r0[x0 + ch] + r0[x1 + ch] + r1[x0 + ch] + r1[x1 + ch]);
+            }
+        }
+    }
+    out
 }
 
 /// The moving pixels of every frame.
@@ -466,6 +481,18 @@ pub fn static_frames(
     median: &Array3<f32>,
 ) -> Vec<Array3<f32>> {
     let w = median.dim().1;
+    // Where any frame moves, from the masks' rows side by side (one pass over each mask
+    // instead of a lookup in every mask per pixel).
+    let any: Vec<bool> = {
+        let mut any = vec![false; median.dim().0 * w];
+        for m in &motion.masks {
+            let m = m.as_standard_layout();
+            for (a, &v) in any.iter_mut().zip(m.iter()) {
+                *a |= v;
+            }
+        }
+        any
+    };
     let mut fill = median.clone();
     fill.axis_iter_mut(ndarray::Axis(0))
         .into_par_iter()
@@ -473,7 +500,7 @@ pub fn static_frames(
         .for_each(|(y, mut row)| {
             let mut values = Vec::with_capacity(frames.len());
             for x in 0..w {
-                if !motion.masks.iter().any(|m| m[[y, x]]) {
+                if !any[y * w + x] {
                     continue;
                 }
                 for c in 0..3 {
@@ -496,13 +523,19 @@ pub fn static_frames(
         .zip(&motion.masks)
         .map(|(f, m)| {
             let mut out = f.clone();
-            Zip::indexed(m).for_each(|(y, x), &moving| {
-                if moving {
-                    for c in 0..3 {
-                        out[[y, x, c]] = fill[[y, x, c]];
+            // Rows with nothing moving are left as copied.
+            for (y, row) in m.outer_iter().enumerate() {
+                if !row.iter().any(|&v| v) {
+                    continue;
+                }
+                for (x, &moving) in row.iter().enumerate() {
+                    if moving {
+                        for c in 0..3 {
+                            out[[y, x, c]] = fill[[y, x, c]];
+                        }
                     }
                 }
-            });
+            }
             out
         })
         .collect()
@@ -616,6 +649,22 @@ fn explain_from(pixel: [f32; 3], b: [f32; 3], c: [f32; 3], below: f32) -> (f32, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 2 × 2 means by hand on a 3 × 3 frame: the last row and column are halved alone
+    /// (each taken twice), and the corner is the sample itself.
+    #[test]
+    fn halve_takes_two_by_two_means_and_the_odd_edges_alone() {
+        let img =
+            Array3::from_shape_fn((3, 3, 2), |(y, x, c)| (y * 3 + x) as f32 + 10.0 * c as f32);
+        let out = halve(&img);
+        assert_eq!(out.dim(), (2, 2, 2));
+        // Samples 0 1 2 / 3 4 5 / 6 7 8 in channel 0.
+        assert_eq!(out[[0, 0, 0]], (0.0 + 1.0 + 3.0 + 4.0) / 4.0);
+        assert_eq!(out[[0, 1, 0]], (2.0 + 2.0 + 5.0 + 5.0) / 4.0);
+        assert_eq!(out[[1, 0, 0]], (6.0 + 7.0 + 6.0 + 7.0) / 4.0);
+        assert_eq!(out[[1, 1, 0]], 8.0);
+        assert_eq!(out[[1, 1, 1]], 18.0);
+    }
 
     /// A grey clip with thin one-frame streaks and a 30 × 20 box sliding 8 px a frame, so it
     /// covers any pixel in at most 4 of the 10 frames and the median is the grey scene.

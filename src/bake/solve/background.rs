@@ -27,6 +27,11 @@ pub struct BackgroundStats {
     pub iterations: u32,
     /// Largest final relative residual over the channels.
     pub relative_residual: f64,
+    /// The data term Σ_k ‖I_k − α_k C_k − (1 − α_k) S‖² at the S the step leaves (its
+    /// f32 values), from the step's own sums: with t = I − αC it is Σ t² − 2⟨S, r⟩ +
+    /// ⟨w, S²⟩ (docs/math.md §1, step 4), so E after the step needs no pass over the
+    /// frames. It equals the residuals' direct sum up to f64 round-off.
+    pub data: f64,
 }
 
 /// The S-step (docs/math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j`,
@@ -55,13 +60,17 @@ pub fn background_step_with(
     // accumulated in f64 per row.
     let mut weight = vec![0.0f64; n];
     let mut rhs = vec![0.0f64; 3 * n];
+    // Σ_k Σ_j t² per row (t = I − αC), summed per pixel first so the sum vectorises.
+    let mut t_sq = vec![0.0f64; h];
     weight
         .par_chunks_mut(w)
         .zip(rhs.par_chunks_mut(3 * w))
+        .zip(t_sq.par_iter_mut())
         .enumerate()
         .for_each_init(
-            || vec![0.0f32; 3 * w],
-            |planar, (y, (wrow, q))| {
+            || (vec![0.0f32; 3 * w], vec![0.0f64; w]),
+            |(planar, tt), (y, ((wrow, q), t_row))| {
+                tt.iter_mut().for_each(|v| *v = 0.0);
                 let (q0, rest) = q.split_at_mut(w);
                 let (q1, q2) = rest.split_at_mut(w);
                 let (p0, rest) = planar.split_at_mut(w);
@@ -81,12 +90,19 @@ pub fn background_step_with(
                     for x in 0..w {
                         let a = arow[x] as f64;
                         let om = 1.0 - a;
+                        let t = [
+                            p0[x] as f64 - a * c[0],
+                            p1[x] as f64 - a * c[1],
+                            p2[x] as f64 - a * c[2],
+                        ];
                         wrow[x] += om * om;
-                        q0[x] += om * (p0[x] as f64 - a * c[0]);
-                        q1[x] += om * (p1[x] as f64 - a * c[1]);
-                        q2[x] += om * (p2[x] as f64 - a * c[2]);
+                        q0[x] += om * t[0];
+                        q1[x] += om * t[1];
+                        q2[x] += om * t[2];
+                        tt[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
                     }
                 }
+                *t_row = tt.iter().sum();
             },
         );
     let inv_diag = jacobi(&weight, w, h, system.lambda);
@@ -127,7 +143,27 @@ pub fn background_step_with(
                 }
             }
         });
-    let mut stats = BackgroundStats::default();
+    // The data term at the stored S, row by row, the rows then added in order.
+    let rows: Vec<f64> = dst
+        .par_chunks(3 * w)
+        .zip(weight.par_chunks(w))
+        .zip(rhs.par_chunks(3 * w))
+        .zip(t_sq.par_iter())
+        .map(|(((sr, wr), q), &t)| {
+            let mut acc = 0.0f64;
+            for (x, px) in sr.as_chunks::<3>().0.iter().enumerate() {
+                for (j, &v) in px.iter().enumerate() {
+                    let v = v as f64;
+                    acc += v * (wr[x] * v - 2.0 * q[j * w + x]);
+                }
+            }
+            t + acc
+        })
+        .collect();
+    let mut stats = BackgroundStats {
+        data: rows.iter().sum(),
+        ..BackgroundStats::default()
+    };
     for (it, res) in solved {
         stats.iterations = stats.iterations.max(it);
         stats.relative_residual = stats.relative_residual.max(res);
@@ -642,6 +678,48 @@ mod tests {
     /// The sorting network's robust background gives the per-pixel sorts' bits: frame
     /// counts 4 to 32, sizes that leave partial lanes and chunks, pixels where some, all or
     /// no frames vote, weights all 1 and not, ties in value.
+    /// The data term the S-step reports is the residuals' sum at the S it leaves, summed
+    /// here directly sample by sample (I − (1 − α)S − αC, in f64 from the stored f32
+    /// values), on frames of several sizes, with a colour per frame and a CG stopped early.
+    #[test]
+    fn s_step_reports_the_data_term_it_leaves() {
+        let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 999.0;
+        for (w, h, iterations) in [(9usize, 7usize, 50u32), (16, 3, 1), (1, 5, 2), (40, 30, 3)] {
+            let k = 5;
+            let frames: Vec<Array3<f32>> = (0..k)
+                .map(|f| {
+                    Array3::from_shape_fn((h, w, 3), |(y, x, c)| val(f + 1, (y * w + x) * 3 + c))
+                })
+                .collect();
+            let alpha: Vec<Array2<f32>> = (0..k)
+                .map(|f| Array2::from_shape_fn((h, w), |(y, x)| 0.8 * val(f + 20, y * w + x)))
+                .collect();
+            let colors: Vec<[f32; 3]> = (0..k).map(|f| [0.7 + 0.02 * f as f32, 0.8, 0.9]).collect();
+            let mut s = Array3::from_shape_fn((h, w, 3), |(y, x, c)| val(40, (y * w + x) * 3 + c));
+            let system = BackgroundSystem {
+                lambda: 0.05,
+                max_iterations: iterations,
+                tolerance: 1e-12,
+            };
+            let stats = background_step_with(&frames, &alpha, &colors, &mut s, &system);
+            let mut direct = 0.0f64;
+            for f in 0..k {
+                for ((y, x, j), &v) in frames[f].indexed_iter() {
+                    let a = alpha[f][[y, x]] as f64;
+                    let r = v as f64 - (1.0 - a) * s[[y, x, j]] as f64 - a * colors[f][j] as f64;
+                    direct += r * r;
+                }
+            }
+            assert!(direct > 0.0);
+            let rel = (stats.data - direct).abs() / direct;
+            assert!(
+                rel < 1e-11,
+                "{w}×{h}: {} against {direct} ({rel:e})",
+                stats.data
+            );
+        }
+    }
+
     #[test]
     fn robust_network_matches_per_pixel_sorts() {
         let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 999.0;

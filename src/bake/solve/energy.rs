@@ -250,7 +250,9 @@ pub(super) struct EnergyInputs<'a> {
 /// Which of E's sums a change of the state touches: each step of the solve changes only
 /// some (docs/math.md §1: the direction step only μ‖D·∇α‖², the S-step the data term and
 /// λ‖∇S‖², the C-step the data term), so the others are kept from the last evaluation,
-/// which gives E bit for bit as a full evaluation would.
+/// which gives E bit for bit as a full evaluation would. (After the S-step the data term
+/// comes from the step's own sums instead, [`EnergyParts::update_with_data`]: the same
+/// value up to f64 round-off, without a pass over the frames.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Changed {
     /// The data term (α, S or C changed).
@@ -387,6 +389,26 @@ impl EnergyParts {
         }
         if changed.smooth_background {
             self.smooth_background = gradient_sq(&bg, w, h);
+        }
+    }
+
+    /// [`EnergyParts::update`] after a step that gives the data term itself (the S-step's
+    /// closed form, `BackgroundStats::data`): the clip's data term is `data`, and the other
+    /// sums `changed` names are recomputed.
+    pub fn update_with_data(&mut self, inputs: &EnergyInputs, changed: Changed, data: f64) {
+        self.update(
+            inputs,
+            Changed {
+                data: false,
+                ..changed
+            },
+        );
+        // Held as the first frame's share, the others 0: [`EnergyParts::terms`] adds them
+        // to exactly `data`, and every later step that moves the data term recomputes all
+        // frames' shares.
+        self.data.iter_mut().for_each(|d| *d = 0.0);
+        if let Some(first) = self.data.first_mut() {
+            *first = data;
         }
     }
 

@@ -352,6 +352,26 @@ impl State {
         self.parts.terms(objective)
     }
 
+    /// [`State::evaluate`] where the data term is known (`data`, from the step's own sums).
+    fn evaluate_with_data(
+        &mut self,
+        run: &Run,
+        objective: &Objective,
+        changed: Changed,
+        data: f64,
+    ) -> EnergyTerms {
+        let inputs = EnergyInputs {
+            frames: run.frames,
+            alpha: &self.alpha,
+            background: &self.background,
+            colors: &self.colors,
+            directions: &self.dirs,
+            objective,
+        };
+        self.parts.update_with_data(&inputs, changed, data);
+        self.parts.terms(objective)
+    }
+
     /// Runs one phase: its rounds of steps, each evaluated, undone if it raised E (unless
     /// it redefines E), and recorded.
     pub fn run(&mut self, phase: &Phase, run: &Run) -> PhaseRun {
@@ -478,6 +498,7 @@ impl State {
                         run.solver,
                         support,
                     );
+                    None
                 };
                 if self.round_start.is_some() {
                     // The round's first step: α is still the round's start, which is kept
@@ -497,13 +518,15 @@ impl State {
                 Changed::BACKGROUND,
                 |s| &mut s.background,
                 |s| {
-                    background_step_with(
+                    // The step's own sums give the data term at the S it leaves.
+                    let stats = background_step_with(
                         run.frames,
                         &s.alpha,
                         &s.colors,
                         &mut s.background,
                         &run.background,
                     );
+                    Some(stats.data)
                 },
             ),
             Step::Color => self.guarded(
@@ -521,6 +544,7 @@ impl State {
                         run.c_max,
                     );
                     out.color_kept |= !all;
+                    None
                 },
             ),
             // D has settled: holding it changes E by nothing a step could see, and spares
@@ -601,25 +625,29 @@ impl State {
         objective: &Objective,
         changed: Changed,
         part: fn(&mut State) -> &mut T,
-        step: impl FnOnce(&mut State),
+        step: impl FnOnce(&mut State) -> Option<f64>,
     ) {
         let before = part(self).clone();
         self.undo_if_raised(run, objective, changed, step, |s| *part(s) = before);
     }
 
     /// Runs `step`, and if E rose, runs `undo` (which puts back what the step changed),
-    /// restores E's sums and counts it.
+    /// restores E's sums and counts it. A step that returns the data term it leaves (the
+    /// S-step, from its own sums) spares E's pass over the frames.
     fn undo_if_raised(
         &mut self,
         run: &Run,
         objective: &Objective,
         changed: Changed,
-        step: impl FnOnce(&mut State),
+        step: impl FnOnce(&mut State) -> Option<f64>,
         undo: impl FnOnce(&mut State),
     ) {
         let parts_before = self.parts.clone();
-        step(self);
-        let e_new = self.evaluate(run, objective, changed);
+        let data = step(self);
+        let e_new = match data {
+            Some(d) => self.evaluate_with_data(run, objective, changed, d),
+            None => self.evaluate(run, objective, changed),
+        };
         if e_new.total > self.e.total {
             undo(self);
             self.parts = parts_before;
