@@ -1477,3 +1477,44 @@ fn cli_default_extract_records_the_library_default_settings() {
     check(&[], AlphaMethod::Psor);
     check(&["--alpha-solver", "lbfgs"], AlphaMethod::LBFGS);
 }
+
+/// The data term the S-step reports is the residuals' sum at the S it leaves, summed
+/// here directly sample by sample (I − (1 − α)S − αC, in f64 from the stored f32
+/// values), on frames of several sizes, with a colour per frame and a CG stopped early.
+#[test]
+fn s_step_reports_the_data_term_it_leaves() {
+    let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 999.0;
+    for (w, h, iterations) in [(9usize, 7usize, 50u32), (16, 3, 1), (1, 5, 2), (40, 30, 3)] {
+        let k = 5;
+        let frames: Vec<Array3<f32>> = (0..k)
+            .map(|f| Array3::from_shape_fn((h, w, 3), |(y, x, c)| val(f + 1, (y * w + x) * 3 + c)))
+            .collect();
+        let alpha: Vec<Array2<f32>> = (0..k)
+            .map(|f| Array2::from_shape_fn((h, w), |(y, x)| 0.8 * val(f + 20, y * w + x)))
+            .collect();
+        let colors: Vec<[f32; 3]> = (0..k).map(|f| [0.7 + 0.02 * f as f32, 0.8, 0.9]).collect();
+        let mut s = Array3::from_shape_fn((h, w, 3), |(y, x, c)| val(40, (y * w + x) * 3 + c));
+        let system = rainbake::bake::solve::BackgroundSystem {
+            lambda: 0.05,
+            max_iterations: iterations,
+            tolerance: 1e-12,
+        };
+        let stats =
+            rainbake::bake::solve::background_step_with(&frames, &alpha, &colors, &mut s, &system);
+        let mut direct = 0.0f64;
+        for f in 0..k {
+            for ((y, x, j), &v) in frames[f].indexed_iter() {
+                let a = alpha[f][[y, x]] as f64;
+                let r = v as f64 - (1.0 - a) * s[[y, x, j]] as f64 - a * colors[f][j] as f64;
+                direct += r * r;
+            }
+        }
+        assert!(direct > 0.0);
+        let rel = (stats.data - direct).abs() / direct;
+        assert!(
+            rel < 1e-11,
+            "{w}×{h}: {} against {direct} ({rel:e})",
+            stats.data
+        );
+    }
+}
