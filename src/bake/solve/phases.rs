@@ -340,25 +340,17 @@ impl State {
     /// E under `objective` after a change of the state that touched the sums `changed`
     /// names (the others are kept: the same E, bit for bit, as evaluating it whole).
     fn evaluate(&mut self, run: &Run, objective: &Objective, changed: Changed) -> EnergyTerms {
-        let inputs = EnergyInputs {
-            frames: run.frames,
-            alpha: &self.alpha,
-            background: &self.background,
-            colors: &self.colors,
-            directions: &self.dirs,
-            objective,
-        };
-        self.parts.update(&inputs, changed);
-        self.parts.terms(objective)
+        self.evaluate_known(run, objective, changed, None)
     }
 
-    /// [`State::evaluate`] where the data term is known (`data`, from the step's own sums).
-    fn evaluate_with_data(
+    /// [`State::evaluate`], with the data term given where the step knows it (`data`, from
+    /// the S-step's own sums).
+    fn evaluate_known(
         &mut self,
         run: &Run,
         objective: &Objective,
         changed: Changed,
-        data: f64,
+        data: Option<f64>,
     ) -> EnergyTerms {
         let inputs = EnergyInputs {
             frames: run.frames,
@@ -368,7 +360,10 @@ impl State {
             directions: &self.dirs,
             objective,
         };
-        self.parts.update_with_data(&inputs, changed, data);
+        match data {
+            Some(d) => self.parts.update_with_data(&inputs, changed, d),
+            None => self.parts.update(&inputs, changed),
+        }
         self.parts.terms(objective)
     }
 
@@ -644,10 +639,7 @@ impl State {
     ) {
         let parts_before = self.parts.clone();
         let data = step(self);
-        let e_new = match data {
-            Some(d) => self.evaluate_with_data(run, objective, changed, d),
-            None => self.evaluate(run, objective, changed),
-        };
+        let e_new = self.evaluate_known(run, objective, changed, data);
         if e_new.total > self.e.total {
             undo(self);
             self.parts = parts_before;
