@@ -183,9 +183,6 @@ fn symlinks_are_written_through_and_special_files_refused() {
     // (what `--report /dev/stdout` or a shell's `>(jq ...)` needs); an image output, which
     // is written by name, and any other device are refused before the work.
     use std::os::unix::fs::FileTypeExt;
-    let mkfifo = |p: &Path| {
-        assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
-    };
     let fifo = d.path().join("pipe.json");
     mkfifo(&fifo);
     let reader = {
@@ -253,13 +250,7 @@ fn report_to_standard_output() {
 fn a_contact_sheet_goes_into_a_stream_or_through_a_link() {
     let d = tempfile::tempdir().unwrap();
     let fifo = d.path().join("sheet");
-    assert!(
-        Command::new("mkfifo")
-            .arg(&fifo)
-            .status()
-            .unwrap()
-            .success()
-    );
+    mkfifo(&fifo);
     let reader = {
         let fifo = fifo.clone();
         std::thread::spawn(move || fs::read(&fifo).unwrap())
@@ -702,13 +693,7 @@ fn fifos_and_costly_numbers_are_refused_without_hanging() {
     let d = tempfile::tempdir().unwrap();
     let clip = clip_in(d.path());
     let fifo = clip.join("frame_9999.png");
-    assert!(
-        Command::new("mkfifo")
-            .arg(&fifo)
-            .status()
-            .unwrap()
-            .success()
-    );
+    mkfifo(&fifo);
     let pack = d.path().join("p.rainpack");
     let (code, err) = run_with_deadline(
         &[
@@ -731,13 +716,7 @@ fn fifos_and_costly_numbers_are_refused_without_hanging() {
     for f in ["manifest.json", "light.bin"] {
         fs::copy(shared_pack().join(f), bad_pack.join(f)).unwrap();
     }
-    assert!(
-        Command::new("mkfifo")
-            .arg(bad_pack.join("atlas.png"))
-            .status()
-            .unwrap()
-            .success()
-    );
+    mkfifo(&bad_pack.join("atlas.png"));
     let (code, err) = run_with_deadline(&[os("inspect"), bad_pack.as_os_str()], 60);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("atlas.png") && err.contains("FIFO"), "{err}");
@@ -1436,4 +1415,9 @@ fn a_frame_range_past_the_clip_says_how_many_frames_it_found() {
     let (code, _, err) = rainbake(&args);
     assert_eq!(code, 0, "{err}");
     assert!(!err.contains("asks for"), "{err}");
+}
+
+/// Makes a FIFO at `p` (the `mkfifo` program).
+fn mkfifo(p: &Path) {
+    assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
 }

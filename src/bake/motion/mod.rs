@@ -486,7 +486,6 @@ pub fn static_frames(
     let any: Vec<bool> = {
         let mut any = vec![false; median.dim().0 * w];
         for m in &motion.masks {
-            let m = m.as_standard_layout();
             for (a, &v) in any.iter_mut().zip(m.iter()) {
                 *a |= v;
             }

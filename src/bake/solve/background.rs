@@ -9,7 +9,8 @@ use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use std::borrow::Cow;
 
-/// Pixels of a row that the S-step's sums take over every frame in turn ([`background_step_with`]).
+/// Pixels of a row that the S-step's sums take over every frame in turn
+/// ([`background_step_with`]): their sums stay in the L1 cache meanwhile.
 const CHUNK: usize = 256;
 
 /// The S-step's system `(diag(w) + λL) S_j = r_j` and the limits of its CG solve.
@@ -73,55 +74,49 @@ pub fn background_step_with(
         .for_each_init(
             || (vec![0.0f32; 3 * w], vec![0.0f64; w]),
             |(planar, tt), (y, ((wrow, q), t_row))| {
-                // Compiled for AVX2 where the processor has it: the same bits (`wide`).
-                super::wide::run(
-                    #[inline(always)]
-                    || {
-                        tt.iter_mut().for_each(|v| *v = 0.0);
-                        let (q0, rest) = q.split_at_mut(w);
-                        let (q1, q2) = rest.split_at_mut(w);
-                        let (p0, rest) = planar.split_at_mut(w);
-                        let (p1, p2) = rest.split_at_mut(w);
-                        // The row in chunks whose sums stay in the L1 cache while every
-                        // frame adds to them (each pixel still adds its frames in order).
-                        for x0 in (0..w).step_by(CHUNK) {
-                            let x1 = (x0 + CHUNK).min(w);
-                            let n = x1 - x0;
-                            let (wr, tc) = (&mut wrow[x0..x1], &mut tt[x0..x1]);
-                            let (q0, q1, q2) = (&mut q0[x0..x1], &mut q1[x0..x1], &mut q2[x0..x1]);
-                            let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
-                            for (k, img) in imgs.iter().enumerate() {
-                                let c = colors[k].map(f64::from);
-                                let (i0, i1) = (y * w + x0, y * w + x1);
-                                let arow = &alphas[k][i0..i1];
-                                // The chunk's samples one channel after another first, so
-                                // that the sums below run over plain slices and vectorise
-                                // (the same operations, in the same order, on every pixel).
-                                let irow = img[3 * i0..3 * i1].as_chunks::<3>().0;
-                                for (x, px) in irow.iter().enumerate() {
-                                    p0[x] = px[0];
-                                    p1[x] = px[1];
-                                    p2[x] = px[2];
-                                }
-                                for x in 0..n {
-                                    let a = arow[x] as f64;
-                                    let om = 1.0 - a;
-                                    let t = [
-                                        p0[x] as f64 - a * c[0],
-                                        p1[x] as f64 - a * c[1],
-                                        p2[x] as f64 - a * c[2],
-                                    ];
-                                    wr[x] += om * om;
-                                    q0[x] += om * t[0];
-                                    q1[x] += om * t[1];
-                                    q2[x] += om * t[2];
-                                    tc[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
-                                }
-                            }
+                tt.iter_mut().for_each(|v| *v = 0.0);
+                let (q0, rest) = q.split_at_mut(w);
+                let (q1, q2) = rest.split_at_mut(w);
+                let (p0, rest) = planar.split_at_mut(w);
+                let (p1, p2) = rest.split_at_mut(w);
+                // The row in chunks whose sums stay in the L1 cache while every
+                // frame adds to them (each pixel still adds its frames in order).
+                for x0 in (0..w).step_by(CHUNK) {
+                    let x1 = (x0 + CHUNK).min(w);
+                    let n = x1 - x0;
+                    let (wr, tc) = (&mut wrow[x0..x1], &mut tt[x0..x1]);
+                    let (q0, q1, q2) = (&mut q0[x0..x1], &mut q1[x0..x1], &mut q2[x0..x1]);
+                    let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
+                    for (k, img) in imgs.iter().enumerate() {
+                        let c = colors[k].map(f64::from);
+                        let (i0, i1) = (y * w + x0, y * w + x1);
+                        let arow = &alphas[k][i0..i1];
+                        // The chunk's samples one channel after another first, so
+                        // that the sums below run over plain slices and vectorise
+                        // (the same operations, in the same order, on every pixel).
+                        let irow = img[3 * i0..3 * i1].as_chunks::<3>().0;
+                        for (x, px) in irow.iter().enumerate() {
+                            p0[x] = px[0];
+                            p1[x] = px[1];
+                            p2[x] = px[2];
                         }
-                        *t_row = tt.iter().sum();
-                    },
-                )
+                        for x in 0..n {
+                            let a = arow[x] as f64;
+                            let om = 1.0 - a;
+                            let t = [
+                                p0[x] as f64 - a * c[0],
+                                p1[x] as f64 - a * c[1],
+                                p2[x] as f64 - a * c[2],
+                            ];
+                            wr[x] += om * om;
+                            q0[x] += om * t[0];
+                            q1[x] += om * t[1];
+                            q2[x] += om * t[2];
+                            tc[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+                        }
+                    }
+                }
+                *t_row = tt.iter().sum();
             },
         );
     let inv_diag = jacobi(&weight, w, h, system.lambda);

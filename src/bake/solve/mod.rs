@@ -46,7 +46,6 @@ mod problem;
 mod psor;
 mod samples;
 mod stats;
-mod wide;
 
 pub use alpha::{AlphaMethod, AlphaStats, alpha_step_with, initial_alpha_with};
 pub use background::{

@@ -9,10 +9,11 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 /// How far past the object's surface taps a frame's window reaches (px). The α-problem
-/// couples pixels only through μ‖D·∇α‖², and a pixel's pull on its neighbour along D is at
-/// most μ/(a + 2μ) < 1/2 of its own change, so a pixel this far inside the window moves by
-/// less than 2⁻³² of what the window's edge would change: the whole frame's α, to f32
-/// round-off (tests/motion.rs compares the two).
+/// couples pixels only through μ‖D·∇α‖², and a coordinate step passes on at most
+/// μ/(a + ε + 2μ) < 1/2 of a neighbour's change, so what the window's edge changes has
+/// shrunk below 2⁻³² by the time it reaches a moving pixel: the whole frame's α, to f32
+/// round-off. (Measured when this came in: the 16-bit α mattes of the benchmark clips and
+/// of docs/accuracy.md §8's corpus were identical to the whole frame's; docs/performance.md.)
 const WINDOW_MARGIN: usize = 32;
 
 /// α under the moving pixels (docs/math.md §19): each frame with motion solved again on

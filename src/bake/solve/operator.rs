@@ -75,17 +75,8 @@ impl DirectionalDifference {
         (c(x0), c(x1).max(c(x0)), c(y0), c(y1).max(c(y0)))
     }
 
-    /// ‖Gα‖² for one row-major w × h matte, in f64 (AVX2 where the processor has it, the
-    /// same bits: `super::wide`).
+    /// ‖Gα‖² for one row-major w × h matte, in f64.
     pub fn norm_sq(&self, alpha: &[f32], w: usize, h: usize) -> f64 {
-        super::wide::run(
-            #[inline(always)]
-            || self.norm_sq_plain(alpha, w, h),
-        )
-    }
-
-    #[inline(always)]
-    fn norm_sq_plain(&self, alpha: &[f32], w: usize, h: usize) -> f64 {
         let (x0, x1, y0, y1) = self.row_range(w, h);
         // Four taps always (unused ones weigh 0 at offset 0), so the inner loop is
         // branch-free; f32 products summed per row in f64.
@@ -99,7 +90,7 @@ impl DirectionalDifference {
         // (each in its own order, so its value is unchanged) and are added to the total in
         // row order. The squares themselves are formed first, a row at a time, in a loop
         // free of the chain (so it vectorises).
-        const ROWS: usize = 8;
+        const ROWS: usize = 4;
         let len = x1 - x0;
         if len == 0 || y1 <= y0 {
             return 0.0;
@@ -124,13 +115,14 @@ impl DirectionalDifference {
             }
             let mut racc = [0.0f64; ROWS];
             if rows == ROWS {
-                let s: [&[f64]; ROWS] = std::array::from_fn(|r| &sq[r * len..(r + 1) * len]);
-                // Column x of every row in lockstep is the point: the rows' chains overlap.
-                #[allow(clippy::needless_range_loop)]
+                let (s0, rest) = sq.split_at(len);
+                let (s1, rest) = rest.split_at(len);
+                let (s2, s3) = rest.split_at(len);
                 for x in 0..len {
-                    for r in 0..ROWS {
-                        racc[r] += s[r][x];
-                    }
+                    racc[0] += s0[x];
+                    racc[1] += s1[x];
+                    racc[2] += s2[x];
+                    racc[3] += s3[x];
                 }
             } else {
                 for (r, a) in racc.iter_mut().enumerate().take(rows) {

@@ -119,20 +119,16 @@ impl AlphaProblem {
         // The sparsity prior ν_i α_i is linear in α: it shifts b by ν_i/2. One loop per
         // kind of prior, so the per-pixel loop has no branch on it (the same operations as
         // `bi - 0.5 * prior.at(i)` for each).
-        // Compiled for AVX2 where the processor has it: the same bits (`super::wide`).
-        let b: Vec<f32> = super::wide::run(
-            #[inline(always)]
-            || match &objective.prior {
-                Prior::PerPixel(m) => pixels
-                    .zip(&m[..n])
-                    .map(|((im, s), &nu)| dot(im, s) - 0.5 * nu)
-                    .collect(),
-                p => {
-                    let nu = p.at(0);
-                    pixels.map(|(im, s)| dot(im, s) - 0.5 * nu).collect()
-                }
-            },
-        );
+        let b: Vec<f32> = match &objective.prior {
+            Prior::PerPixel(m) => pixels
+                .zip(&m[..n])
+                .map(|((im, s), &nu)| dot(im, s) - 0.5 * nu)
+                .collect(),
+            p => {
+                let nu = p.at(0);
+                pixels.map(|(im, s)| dot(im, s) - 0.5 * nu).collect()
+            }
+        };
         AlphaProblem {
             width: w,
             height: h,

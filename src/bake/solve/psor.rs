@@ -37,7 +37,7 @@ impl AlphaProblem {
     /// dependency chain of lexicographic Gauss–Seidel. Every update is still an exact (or
     /// over-relaxed, ω < 2) coordinate minimisation projected onto [0, 1], so q never rises.
     ///
-    /// The four colour passes run as one wavefront down the frame ([`Split::sweep`]), which
+    /// The four colour passes run as one wavefront down the frame ([`Split::sweeps`]), which
     /// updates every pixel from exactly the values the passes one after another would
     /// give it, in one pass over the memory instead of four. The sweeps work on a copy of
     /// α, b and the diagonal whose rows hold their even columns first and their odd ones
@@ -133,6 +133,10 @@ struct Split<'a> {
 fn split_rows(values: &[f32], w: usize) -> Vec<f32> {
     let evens = w.div_ceil(2);
     let n = values.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    assert_eq!(n % w, 0, "split_rows: not whole rows");
     // Written into the vector's spare capacity: zeroing it first would be a pass over
     // the frame's memory of its own.
     let mut out: Vec<f32> = Vec::with_capacity(n);
@@ -147,9 +151,8 @@ fn split_rows(values: &[f32], w: usize) -> Vec<f32> {
             e[evens - 1].write(src[w - 1]);
         }
     }
-    // SAFETY: the rows above wrote all n values: ⌊w/2⌋ pairs per row, and the last even
-    // column where w is odd. (`values.len()` is a multiple of w: whole rows of a frame.)
-    assert_eq!(n % w.max(1), 0, "split_rows: not whole rows");
+    // SAFETY: the rows above wrote all n values (n is a multiple of w, asserted above):
+    // ⌊w/2⌋ pairs per row, and the last even column where w is odd.
     unsafe { out.set_len(n) };
     out
 }
@@ -292,13 +295,8 @@ impl<'a> Split<'a> {
             let (cur, after) = rest.split_at_mut(w);
             let prev = &before[(y - 1) * w..];
             let next = &after[..w];
-            let (cur_own, cur_other) = if cx == 0 {
-                let (e, o) = cur.split_at_mut(evens);
-                (e, &*o)
-            } else {
-                let (e, o) = cur.split_at_mut(evens);
-                (o, &*e)
-            };
+            let (e, o) = cur.split_at_mut(evens);
+            let (cur_own, cur_other) = if cx == 0 { (e, &*o) } else { (o, &*e) };
             let b = &self.b[y * w..(y + 1) * w];
             let diag = &self.diag[y * w..(y + 1) * w];
             let row = InteriorRow {
