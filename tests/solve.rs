@@ -1518,3 +1518,56 @@ fn s_step_reports_the_data_term_it_leaves() {
         );
     }
 }
+
+/// The last record of a solve is E of the state it returns, evaluated here afresh from the
+/// frames (every term summed directly): the records after α- and S-steps take the data
+/// term from the S-step's sums, formed once at the α-step and carried to the S-step, so a
+/// stale or misplaced sum shows up here. Debiasing on (its energy has ν = 0) for two rounds,
+/// too few for an extrapolated trial (whose E is summed directly), and the robust
+/// background off, so that the last record is a debiasing S-step's, from its sums; few EM
+/// rounds, so that α still moves in every step.
+#[test]
+fn the_last_record_is_e_of_the_state_the_solve_returns() {
+    for (w, h, k, seed) in [(64usize, 48usize, 8usize, 31u64), (40, 33, 6, 7)] {
+        let syn = synthetic(w, h, k, 12.0, 20, seed);
+        let settings = SolveSettings {
+            robust_background: false,
+            max_iterations: 2,
+            debias_iterations: 2,
+            ..SolveSettings::default()
+        };
+        let sol = solve(&syn.frames, &settings, &NoProgress).unwrap();
+        let last = sol.energy.last().expect("records");
+        assert!(
+            last.step.as_str() == "debias-background",
+            "{w}×{h}: the solve ended at {}",
+            last.step.as_str()
+        );
+        let dirs: Vec<[f64; 2]> = sol
+            .used_angles_deg
+            .iter()
+            .map(|&a| rainbake::bake::direction::direction_vector(a))
+            .collect();
+        let plain = SolveSettings {
+            sparsity_weight: Some(0.0),
+            ..settings.clone()
+        };
+        let direct = rainbake::bake::solve::energy_with_frame_colors(
+            &syn.frames,
+            &sol.alpha,
+            &sol.background,
+            &sol.frame_colors,
+            &dirs,
+            &plain,
+        );
+        let rel = (last.total - direct.total).abs() / direct.total;
+        assert!(
+            rel < 1e-9,
+            "{w}×{h}: recorded {} against {} afresh ({rel:e})",
+            last.total,
+            direct.total
+        );
+        let rel_data = (last.data - direct.data).abs() / direct.data;
+        assert!(rel_data < 1e-9, "{w}×{h}: data term {rel_data:e} apart");
+    }
+}

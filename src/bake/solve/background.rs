@@ -1,10 +1,8 @@
-//! The background (S) steps: the least-squares S-step (docs/math.md §1, step 4), a screened
-//! Poisson system solved by Jacobi-preconditioned conjugate gradients, and the robust
-//! background (docs/math.md §9), S as the minimiser of the data term's L1 form.
+//! The least-squares background (S) step (docs/math.md §1, step 4): its sums over the
+//! frames, and the screened Poisson system they give, solved by Jacobi-preconditioned
+//! conjugate gradients. (The robust background, the L1 form, is `robust.rs`.)
 
 use super::samples::{samples2, samples3};
-use super::stats::{pack_vote, weighted_median_packed, weighted_median_sorted};
-use crate::bake::sorting::{LANES, Network};
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -38,18 +36,162 @@ pub struct BackgroundStats {
     pub data: f64,
 }
 
-/// The S-step (docs/math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j`,
-/// `w_i = Σ_k (1 − α_ik)²`, `r_ij = Σ_k (1 − α_ik)(I_ijk − α_ik C_jk)`, by Jacobi-
-/// preconditioned CG warm-started from `background`.
-///
-/// The system is strongly diagonal (w_i is about the frame count, λL's diagonal at most
-/// 4λ), so CG settles in one or two iterations and the pass that forms w and r over every
-/// frame is most of the step's time: it runs once, rows in parallel. The three channels'
-/// solves then run side by side ([`screened_poisson_cg3`]).
+/// The S-step's sums over the frames at one α and C (docs/math.md §1, step 4):
+/// `w_i = Σ_k (1 − α_ik)²`, `r_ij = Σ_k (1 − α_ik)(I_ijk − α_ik C_jk)` and, per row,
+/// Σ_k Σ_j t² with t = I − αC. They do not depend on S, so the α-step's E can form them
+/// ([`BackgroundSums::data_at`] gives the data term at the S it leaves) and the S-step that
+/// follows solve from them, both with one pass over the frames.
+pub struct BackgroundSums {
+    width: usize,
+    /// w_i.
+    weight: Vec<f64>,
+    /// r_ij in rows of the three channels one after another ([`Rows3`]).
+    rhs: Vec<f64>,
+    /// Σ_k Σ_j t² per row.
+    t_sq: Vec<f64>,
+}
+
+impl BackgroundSums {
+    /// The sums over `frames` at `alpha` and `colors`, rows in parallel, each pixel adding
+    /// its frames in order in f64.
+    pub fn gather(
+        frames: &[Array3<f32>],
+        alpha: &[Array2<f32>],
+        colors: &[[f32; 3]],
+    ) -> BackgroundSums {
+        let (h, w) = match frames.first() {
+            Some(f) => (f.dim().0, f.dim().1),
+            None => (0, 0),
+        };
+        let n = w * h;
+        let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
+        let alphas: Vec<Cow<[f32]>> = alpha.iter().map(samples2).collect();
+        let mut weight = vec![0.0f64; n];
+        let mut rhs = vec![0.0f64; 3 * n];
+        // Summed per pixel first, so that the sum vectorises.
+        let mut t_sq = vec![0.0f64; h];
+        if n == 0 {
+            return BackgroundSums {
+                width: w,
+                weight,
+                rhs,
+                t_sq,
+            };
+        }
+        weight
+            .par_chunks_mut(w)
+            .zip(rhs.par_chunks_mut(3 * w))
+            .zip(t_sq.par_iter_mut())
+            .enumerate()
+            .for_each_init(
+                || (vec![0.0f32; 3 * w], vec![0.0f64; w]),
+                |(planar, tt), (y, ((wrow, q), t_row))| {
+                    tt.iter_mut().for_each(|v| *v = 0.0);
+                    let (q0, rest) = q.split_at_mut(w);
+                    let (q1, q2) = rest.split_at_mut(w);
+                    let (p0, rest) = planar.split_at_mut(w);
+                    let (p1, p2) = rest.split_at_mut(w);
+                    // The row in chunks whose sums stay in the L1 cache while every
+                    // frame adds to them (each pixel still adds its frames in order).
+                    for x0 in (0..w).step_by(CHUNK) {
+                        let x1 = (x0 + CHUNK).min(w);
+                        let n = x1 - x0;
+                        let (wr, tc) = (&mut wrow[x0..x1], &mut tt[x0..x1]);
+                        let (q0, q1, q2) = (&mut q0[x0..x1], &mut q1[x0..x1], &mut q2[x0..x1]);
+                        let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
+                        for (k, img) in imgs.iter().enumerate() {
+                            let c = colors[k].map(f64::from);
+                            let (i0, i1) = (y * w + x0, y * w + x1);
+                            let arow = &alphas[k][i0..i1];
+                            // The chunk's samples one channel after another first, so
+                            // that the sums below run over plain slices and vectorise
+                            // (the same operations, in the same order, on every pixel).
+                            let irow = img[3 * i0..3 * i1].as_chunks::<3>().0;
+                            for (x, px) in irow.iter().enumerate() {
+                                p0[x] = px[0];
+                                p1[x] = px[1];
+                                p2[x] = px[2];
+                            }
+                            for x in 0..n {
+                                let a = arow[x] as f64;
+                                let om = 1.0 - a;
+                                let t = [
+                                    p0[x] as f64 - a * c[0],
+                                    p1[x] as f64 - a * c[1],
+                                    p2[x] as f64 - a * c[2],
+                                ];
+                                wr[x] += om * om;
+                                q0[x] += om * t[0];
+                                q1[x] += om * t[1];
+                                q2[x] += om * t[2];
+                                tc[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+                            }
+                        }
+                    }
+                    *t_row = tt.iter().sum();
+                },
+            );
+        BackgroundSums {
+            width: w,
+            weight,
+            rhs,
+            t_sq,
+        }
+    }
+
+    /// The data term Σ_k ‖I_k − α_k C_k − (1 − α_k) S‖² at `background` (its f32 values)
+    /// from the sums: Σ t² − 2⟨S, r⟩ + ⟨w, S²⟩ (docs/math.md §1, step 4), row by row, the
+    /// rows then added in order. It equals the residuals' direct sum up to f64 round-off.
+    pub fn data_at(&self, background: &Array3<f32>) -> f64 {
+        let w = self.width;
+        if w == 0 {
+            return self.t_sq.iter().sum();
+        }
+        let s = samples3(background);
+        let rows: Vec<f64> = s
+            .par_chunks(3 * w)
+            .zip(self.weight.par_chunks(w))
+            .zip(self.rhs.par_chunks(3 * w))
+            .zip(self.t_sq.par_iter())
+            .map(|(((sr, wr), q), &t)| {
+                let mut acc = 0.0f64;
+                for (x, px) in sr.as_chunks::<3>().0.iter().enumerate() {
+                    for (j, &v) in px.iter().enumerate() {
+                        let v = v as f64;
+                        acc += v * (wr[x] * v - 2.0 * q[j * w + x]);
+                    }
+                }
+                t + acc
+            })
+            .collect();
+        rows.iter().sum()
+    }
+}
+
+/// The S-step (docs/math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j` with the
+/// sums of [`BackgroundSums`], by Jacobi-preconditioned CG warm-started from `background`.
 pub fn background_step_with(
     frames: &[Array3<f32>],
     alpha: &[Array2<f32>],
     colors: &[[f32; 3]],
+    background: &mut Array3<f32>,
+    system: &BackgroundSystem,
+) -> BackgroundStats {
+    background_step_from(
+        &BackgroundSums::gather(frames, alpha, colors),
+        background,
+        system,
+    )
+}
+
+/// [`background_step_with`] from sums already formed at the state's α and C.
+///
+/// The system is strongly diagonal (w_i is about the frame count, λL's diagonal at most
+/// 4λ), so CG settles in one or two iterations and the pass that forms w and r over every
+/// frame is most of the step's time. The three channels' solves run side by side
+/// ([`screened_poisson_cg3`]).
+pub fn background_step_from(
+    sums: &BackgroundSums,
     background: &mut Array3<f32>,
     system: &BackgroundSystem,
 ) -> BackgroundStats {
@@ -58,68 +200,13 @@ pub fn background_step_with(
     if n == 0 {
         return BackgroundStats::default();
     }
-    let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
-    let alphas: Vec<Cow<[f32]>> = alpha.iter().map(samples2).collect();
-    // w_i, and r_ij in rows of the three channels one after another ([`Rows3`]),
-    // accumulated in f64 per row.
-    let mut weight = vec![0.0f64; n];
-    let mut rhs = vec![0.0f64; 3 * n];
-    // Σ_k Σ_j t² per row (t = I − αC), summed per pixel first so the sum vectorises.
-    let mut t_sq = vec![0.0f64; h];
-    weight
-        .par_chunks_mut(w)
-        .zip(rhs.par_chunks_mut(3 * w))
-        .zip(t_sq.par_iter_mut())
-        .enumerate()
-        .for_each_init(
-            || (vec![0.0f32; 3 * w], vec![0.0f64; w]),
-            |(planar, tt), (y, ((wrow, q), t_row))| {
-                tt.iter_mut().for_each(|v| *v = 0.0);
-                let (q0, rest) = q.split_at_mut(w);
-                let (q1, q2) = rest.split_at_mut(w);
-                let (p0, rest) = planar.split_at_mut(w);
-                let (p1, p2) = rest.split_at_mut(w);
-                // The row in chunks whose sums stay in the L1 cache while every
-                // frame adds to them (each pixel still adds its frames in order).
-                for x0 in (0..w).step_by(CHUNK) {
-                    let x1 = (x0 + CHUNK).min(w);
-                    let n = x1 - x0;
-                    let (wr, tc) = (&mut wrow[x0..x1], &mut tt[x0..x1]);
-                    let (q0, q1, q2) = (&mut q0[x0..x1], &mut q1[x0..x1], &mut q2[x0..x1]);
-                    let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
-                    for (k, img) in imgs.iter().enumerate() {
-                        let c = colors[k].map(f64::from);
-                        let (i0, i1) = (y * w + x0, y * w + x1);
-                        let arow = &alphas[k][i0..i1];
-                        // The chunk's samples one channel after another first, so
-                        // that the sums below run over plain slices and vectorise
-                        // (the same operations, in the same order, on every pixel).
-                        let irow = img[3 * i0..3 * i1].as_chunks::<3>().0;
-                        for (x, px) in irow.iter().enumerate() {
-                            p0[x] = px[0];
-                            p1[x] = px[1];
-                            p2[x] = px[2];
-                        }
-                        for x in 0..n {
-                            let a = arow[x] as f64;
-                            let om = 1.0 - a;
-                            let t = [
-                                p0[x] as f64 - a * c[0],
-                                p1[x] as f64 - a * c[1],
-                                p2[x] as f64 - a * c[2],
-                            ];
-                            wr[x] += om * om;
-                            q0[x] += om * t[0];
-                            q1[x] += om * t[1];
-                            q2[x] += om * t[2];
-                            tc[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
-                        }
-                    }
-                }
-                *t_row = tt.iter().sum();
-            },
-        );
-    let inv_diag = jacobi(&weight, w, h, system.lambda);
+    assert_eq!(
+        sums.weight.len(),
+        n,
+        "the sums' frame size is the background's"
+    );
+    let (weight, rhs) = (&sums.weight, &sums.rhs);
+    let inv_diag = jacobi(weight, w, h, system.lambda);
     if background.as_slice().is_none() {
         *background = background.as_standard_layout().to_owned();
     }
@@ -137,13 +224,13 @@ pub fn background_step_with(
         });
     let solved = screened_poisson_cg3(
         &Rows3 {
-            weight: &weight,
+            weight,
             inv_diag: &inv_diag,
             w,
             h,
             lambda: system.lambda,
         },
-        &rhs,
+        rhs,
         &mut x,
         system.max_iterations,
         system.tolerance,
@@ -157,25 +244,8 @@ pub fn background_step_with(
                 }
             }
         });
-    // The data term at the stored S, row by row, the rows then added in order.
-    let rows: Vec<f64> = dst
-        .par_chunks(3 * w)
-        .zip(weight.par_chunks(w))
-        .zip(rhs.par_chunks(3 * w))
-        .zip(t_sq.par_iter())
-        .map(|(((sr, wr), q), &t)| {
-            let mut acc = 0.0f64;
-            for (x, px) in sr.as_chunks::<3>().0.iter().enumerate() {
-                for (j, &v) in px.iter().enumerate() {
-                    let v = v as f64;
-                    acc += v * (wr[x] * v - 2.0 * q[j * w + x]);
-                }
-            }
-            t + acc
-        })
-        .collect();
     let mut stats = BackgroundStats {
-        data: rows.iter().sum(),
+        data: sums.data_at(background),
         ..BackgroundStats::default()
     };
     for (it, res) in solved {
@@ -455,133 +525,6 @@ fn dot3(a: &[f64], b: &[f64], c: &[f64]) -> f64 {
     ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + tail
 }
 
-/// Samples whose α is at least this carry too little of the background to vote for it
-/// in [`robust_background`] (their de-rained value divides the noise by 1 − α ≤ 0.1).
-pub const ROBUST_ALPHA_MAX: f32 = 0.9;
-
-/// The robust background (docs/math.md §9; `phases.rs`): per pixel and channel, the weighted median over
-/// the frames of the de-rained samples `(I_ijk − α_ik C_jk) / (1 − α_ik)` with weights
-/// `1 − α_ik`, which minimises `Σ_k |I_ijk − (1 − α_ik) S_ij − α_ik C_jk|` over S_ij (the
-/// L1 form of docs/math.md §1's data term; each term is `(1 − α)·|S − de-rained sample|`).
-/// Samples with α ≥ [`ROBUST_ALPHA_MAX`] do not vote; a pixel left with no vote keeps
-/// `fallback`'s value (the least-squares S, which fills such pixels from neighbours).
-pub fn robust_background(
-    frames: &[Array3<f32>],
-    alpha: &[Array2<f32>],
-    colors: &[[f32; 3]],
-    fallback: &Array3<f32>,
-) -> Array3<f32> {
-    let (h, w, _) = fallback.dim();
-    let imgs: Vec<Cow<[f32]>> = frames.iter().map(samples3).collect();
-    let alphas: Vec<Cow<[f32]>> = alpha.iter().map(samples2).collect();
-    let fb = samples3(fallback);
-    let mut out = vec![0.0f32; w * h * 3];
-    match Network::new(frames.len()) {
-        Some(net) => robust_by_network(&net, &imgs, &alphas, colors, &fb, &mut out),
-        None => robust_per_pixel(&imgs, &alphas, colors, &fb, &mut out),
-    }
-    Array3::from_shape_vec((h, w, 3), out).expect("shape")
-}
-
-/// [`robust_background`] pixel by pixel, each pixel's votes sorted (or selected) on their
-/// own: any frame count.
-fn robust_per_pixel(
-    imgs: &[Cow<[f32]>],
-    alphas: &[Cow<[f32]>],
-    colors: &[[f32; 3]],
-    fb: &[f32],
-    out: &mut [f32],
-) {
-    out.par_chunks_mut(3 * 256).enumerate().for_each_init(
-        || Vec::with_capacity(imgs.len()),
-        |votes: &mut Vec<u64>, (c, chunk)| {
-            for (o, px) in chunk.chunks_mut(3).enumerate() {
-                let i = c * 256 + o;
-                for j in 0..3 {
-                    // weighted_median's votes, packed for an integer sort (the same
-                    // median: stats::weighted_median_packed), their weights summed in
-                    // the same order.
-                    votes.clear();
-                    let mut total = 0.0f64;
-                    let mut equal = true;
-                    for (k, img) in imgs.iter().enumerate() {
-                        let a = alphas[k][i];
-                        if a < ROBUST_ALPHA_MAX {
-                            let derained = (img[3 * i + j] - a * colors[k][j]) / (1.0 - a);
-                            let wt = 1.0 - a;
-                            total += wt as f64;
-                            equal &= wt == 1.0;
-                            votes.push(pack_vote(derained, wt));
-                        }
-                    }
-                    px[j] = weighted_median_packed(votes, total, equal).unwrap_or(fb[3 * i + j]);
-                }
-            }
-        },
-    );
-}
-
-/// [`robust_background`] for clips of at most 32 frames: eight pixels' votes sorted side
-/// by side by a sorting network ([`Network::sort_u64`]), branch-free, in place of a sort
-/// per pixel. A frame that does not vote (α ≥ [`ROBUST_ALPHA_MAX`]) gives its lane a vote
-/// above every real one, which sorts last and is left out, so each pixel's votes come out
-/// as `sort_unstable` orders them, their weights summed in frame order as before: the same
-/// medians, bit for bit (tested).
-fn robust_by_network(
-    net: &Network,
-    imgs: &[Cow<[f32]>],
-    alphas: &[Cow<[f32]>],
-    colors: &[[f32; 3]],
-    fb: &[f32],
-    out: &mut [f32],
-) {
-    const PAD: u64 = u64::MAX;
-    let k = imgs.len();
-    out.par_chunks_mut(3 * 256).enumerate().for_each_init(
-        || vec![[PAD; LANES]; k],
-        |keys, (c, chunk)| {
-            let pixels = chunk.len() / 3;
-            for p0 in (0..pixels).step_by(LANES) {
-                let lanes = LANES.min(pixels - p0);
-                for j in 0..3 {
-                    let mut count = [0usize; LANES];
-                    let mut total = [0.0f64; LANES];
-                    let mut equal = [true; LANES];
-                    for (f, row) in keys.iter_mut().enumerate() {
-                        for (l, key) in row.iter_mut().enumerate() {
-                            *key = PAD;
-                            if l >= lanes {
-                                continue;
-                            }
-                            let i = c * 256 + p0 + l;
-                            let a = alphas[f][i];
-                            if a < ROBUST_ALPHA_MAX {
-                                let derained = (imgs[f][3 * i + j] - a * colors[f][j]) / (1.0 - a);
-                                let wt = 1.0 - a;
-                                total[l] += wt as f64;
-                                equal[l] &= wt == 1.0;
-                                count[l] += 1;
-                                *key = pack_vote(derained, wt);
-                            }
-                        }
-                    }
-                    net.sort_u64(keys);
-                    let mut col = [0u64; 32];
-                    for l in 0..lanes {
-                        for (r, row) in keys.iter().take(count[l]).enumerate() {
-                            col[r] = row[l];
-                        }
-                        let i = c * 256 + p0 + l;
-                        chunk[3 * (p0 + l) + j] =
-                            weighted_median_sorted(&col[..count[l]], total[l], equal[l])
-                                .unwrap_or(fb[3 * i + j]);
-                    }
-                }
-            }
-        },
-    );
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -689,64 +632,49 @@ mod tests {
         }
     }
 
-    /// The sorting network's robust background gives the per-pixel sorts' bits: frame
-    /// counts 4 to 32, sizes that leave partial lanes and chunks, pixels where some, all or
-    /// no frames vote, weights all 1 and not, ties in value.
+    /// The sums' data term at any S (not only the S-step's): Σ t² − 2⟨S, r⟩ + ⟨w, S²⟩
+    /// against the residuals summed directly, on frames narrower and wider than a chunk,
+    /// one of them of a width that leaves a partial chunk, and a background in a
+    /// transposed (non-standard) layout.
     #[test]
-    fn robust_network_matches_per_pixel_sorts() {
+    fn sums_give_the_data_term_at_any_background() {
         let val = |seed: usize, i: usize| ((i * 7919 + seed * 104_729) % 1000) as f32 / 999.0;
-        for (k, w, h) in [
-            (4usize, 13usize, 7usize),
-            (5, 33, 9),
-            (20, 37, 8),
-            (31, 17, 5),
-            (32, 300, 2),
+        for (w, h, k) in [
+            (1usize, 1usize, 1usize),
+            (7, 5, 3),
+            (CHUNK + 37, 3, 4),
+            (2 * CHUNK, 2, 2),
         ] {
-            let n = w * h;
-            let imgs: Vec<Vec<f32>> = (0..k)
+            let frames: Vec<Array3<f32>> = (0..k)
                 .map(|f| {
-                    (0..3 * n)
-                        .map(|i| (val(f + 1, i) * 8.0).round() / 8.0)
-                        .collect()
+                    Array3::from_shape_fn((h, w, 3), |(y, x, c)| val(f + 1, (y * w + x) * 3 + c))
                 })
                 .collect();
-            let alphas: Vec<Vec<f32>> = (0..k)
-                .map(|f| {
-                    (0..n)
-                        .map(|i| match (i + f) % 7 {
-                            _ if i % 13 == 3 => 0.95,
-                            0 | 1 => 0.0,
-                            2 => 0.95,
-                            _ if i % 11 == 0 => 0.93,
-                            _ if i % 5 == 0 => 0.0,
-                            _ => 0.85 * val(f + 50, i),
-                        })
-                        .collect()
-                })
+            let alpha: Vec<Array2<f32>> = (0..k)
+                .map(|f| Array2::from_shape_fn((h, w), |(y, x)| val(f + 9, y * w + x)))
                 .collect();
-            let colors: Vec<[f32; 3]> = (0..k)
-                .map(|f| [0.8, 0.85 + 0.001 * f as f32, 0.9])
-                .collect();
-            let fb: Vec<f32> = (0..3 * n).map(|i| -1.0 - i as f32).collect();
-            let imgs: Vec<Cow<[f32]>> = imgs.iter().map(|v| Cow::Borrowed(&v[..])).collect();
-            let alphas: Vec<Cow<[f32]>> = alphas.iter().map(|v| Cow::Borrowed(&v[..])).collect();
-            let mut want = vec![0.0f32; 3 * n];
-            robust_per_pixel(&imgs, &alphas, &colors, &fb, &mut want);
-            let mut got = vec![0.0f32; 3 * n];
-            let net = Network::new(k).expect("k ≤ 32");
-            robust_by_network(&net, &imgs, &alphas, &colors, &fb, &mut got);
-            for (i, (g, e)) in got.iter().zip(&want).enumerate() {
-                assert_eq!(
-                    g.to_bits(),
-                    e.to_bits(),
-                    "k {k}, {w}×{h}, sample {i}: {g} vs {e}"
+            let colors: Vec<[f32; 3]> = (0..k).map(|f| [0.9, 0.5 + 0.1 * f as f32, 1.2]).collect();
+            let sums = BackgroundSums::gather(&frames, &alpha, &colors);
+            let plain = Array3::from_shape_fn((h, w, 3), |(y, x, c)| val(77, (y * w + x) * 3 + c));
+            let mut transposed = Array3::from_shape_fn((3, w, h), |(c, x, y)| plain[[y, x, c]]);
+            transposed.swap_axes(0, 2);
+            assert!(w * h == 1 || transposed.as_slice().is_none());
+            for s in [&plain, &transposed] {
+                let mut direct = 0.0f64;
+                for f in 0..k {
+                    for ((y, x, j), &v) in frames[f].indexed_iter() {
+                        let a = alpha[f][[y, x]] as f64;
+                        let r =
+                            v as f64 - (1.0 - a) * s[[y, x, j]] as f64 - a * colors[f][j] as f64;
+                        direct += r * r;
+                    }
+                }
+                let got = sums.data_at(s);
+                assert!(
+                    (got - direct).abs() <= 1e-11 * direct.max(1.0),
+                    "{w}×{h}×{k}: {got} against {direct}"
                 );
             }
-            // Some pixels had no vote at all and took the fallback.
-            assert!(
-                want.iter().any(|&v| v < 0.0),
-                "k {k}: no pixel without votes"
-            );
         }
     }
 

@@ -9,7 +9,8 @@
 //! | `problem.rs` | one frame's α problem, and the [`AlphaSolver`] seam |
 //! | `psor.rs`, `lbfgs.rs` | the α solvers: projected SOR (default), argmin's L-BFGS |
 //! | `alpha.rs` | the α-step over the clip, α⁰, [`AlphaMethod`] |
-//! | `background.rs` | the S-step (CG) and the robust (L1) background |
+//! | `background.rs` | the S-step: its sums over the frames, and its CG |
+//! | `robust.rs` | the robust (L1) background |
 //! | `color.rs` | C⁰, the C-step, the clip's colour |
 //! | `noise.rs`, `stats.rs` | the prior's noise model; Φ⁻¹ and the weighted median |
 //! | `phases.rs` | EM, debiasing and robust background as data, run by one loop |
@@ -44,13 +45,12 @@ mod operator;
 mod phases;
 mod problem;
 mod psor;
+mod robust;
 mod samples;
 mod stats;
 
 pub use alpha::{AlphaMethod, AlphaStats, alpha_step_with, initial_alpha_with};
-pub use background::{
-    BackgroundStats, BackgroundSystem, ROBUST_ALPHA_MAX, background_step_with, robust_background,
-};
+pub use background::{BackgroundStats, BackgroundSystem, background_step_with};
 pub use color::{ColorFit, InitialColor, color_step, converging_lines, initial_color};
 pub use energy::{EnergyRecord, EnergyTerms, Objective, Prior, StepName, energy_terms};
 pub use lbfgs::{LBFGS_MEMORY, Lbfgs, solve_alpha_lbfgs};
@@ -62,6 +62,7 @@ pub use noise::{
 pub use operator::DirectionalDifference;
 pub use problem::{AlphaProblem, AlphaSolver, AlphaWork};
 pub use psor::Psor;
+pub use robust::{ROBUST_ALPHA_MAX, robust_background};
 pub use stats::{inverse_normal_cdf, weighted_median};
 
 use crate::bake::direction::{DirectionEstimate, MIN_CONFIDENCE};

@@ -30,13 +30,14 @@
 //! at the steps that change the energy's definition ([`Step`]).
 
 use super::alpha::alpha_step_with;
-use super::background::{BackgroundSystem, background_step_with, robust_background};
+use super::background::{BackgroundSums, BackgroundSystem, background_step_from};
 use super::color::color_step;
 use super::energy::{
     Changed, EnergyInputs, EnergyParts, EnergyRecord, EnergyTerms, Objective, StepName,
 };
 use super::extrapolate;
 use super::problem::AlphaSolver;
+use super::robust::robust_background;
 use crate::bake::direction::{
     DirectionEstimate, DirectionFinder, clip_direction, direction_vector,
 };
@@ -253,6 +254,10 @@ pub struct State {
     parts: EnergyParts,
     /// The energy whose ν `parts` was formed with.
     parts_energy: Energy,
+    /// The S-step's sums over the frames at the α and C of the state, formed by the
+    /// α-step's E for the S-step that follows it (they do not depend on S or D), and
+    /// dropped by any step that changes α or C.
+    sums: Option<BackgroundSums>,
 }
 
 /// The clip-wide quantities one phase of a solve used: per round, C_k after its C-step and
@@ -331,6 +336,7 @@ impl State {
             round_start: None,
             direction_settled: false,
             trace: Vec::new(),
+            sums: None,
         };
         s.e = s.parts.terms(&run.with_prior);
         s.records.push(EnergyRecord::new(StepName::Init, 0, s.e));
@@ -394,6 +400,9 @@ impl State {
             self.records
                 .push(EnergyRecord::new(name, iteration(0), self.e));
         }
+        // The α-step forms the S-step's sums where an S-step follows it in the phase.
+        let feeds_background = phase.steps.iter().any(|&(s, _)| s == Step::Background);
+        self.sums = None;
         let mut out = PhaseRun::default();
         let index = self.trace.len();
         self.trace.push(PhaseTrace::default());
@@ -420,7 +429,8 @@ impl State {
                     continue;
                 }
                 let lead = followed.as_ref().map(|t| (t, round as usize - 1));
-                self.take(step, run, objective, support.as_deref(), lead, &mut out);
+                let (support, fed) = (support.as_deref(), feeds_background);
+                self.take(step, run, objective, support, fed, lead, &mut out);
                 self.records
                     .push(EnergyRecord::new(name, iteration(round), self.e));
             }
@@ -455,16 +465,29 @@ impl State {
     }
 
     /// One step, leaving `self.e` at E after it. With `lead` (the followed phase's trace and
-    /// this round's index in it) the C- and direction steps take the leader's values.
+    /// this round's index in it) the C- and direction steps take the leader's values. With
+    /// `feeds_background`, the α-step forms the sums of the S-step that follows it.
+    #[allow(clippy::too_many_arguments)]
     fn take(
         &mut self,
         step: Step,
         run: &Run,
         objective: &Objective,
         support: Option<&[Vec<bool>]>,
+        feeds_background: bool,
         lead: Option<(&PhaseTrace, usize)>,
         out: &mut PhaseRun,
     ) {
+        // The sums hold for the α and C they were formed at: the S-step takes them, a
+        // direction step leaves them, every other step changes α or C.
+        let sums = match step {
+            Step::Background => self.sums.take(),
+            Step::Direction => None,
+            _ => {
+                self.sums = None;
+                None
+            }
+        };
         let led_colors = lead.and_then(|(t, r)| t.colors.get(r));
         let led_angles = lead.and_then(|(t, r)| t.angles.get(r));
         match step {
@@ -493,7 +516,15 @@ impl State {
                         run.solver,
                         support,
                     );
-                    None
+                    // One pass over the frames gives both the S-step's sums and, from
+                    // them, E's data term at this α and the S the step kept
+                    // (docs/math.md §1, step 4).
+                    feeds_background.then(|| {
+                        let sums = BackgroundSums::gather(run.frames, &s.alpha, &s.colors);
+                        let data = sums.data_at(&s.background);
+                        s.sums = Some(sums);
+                        data
+                    })
                 };
                 if self.round_start.is_some() {
                     // The round's first step: α is still the round's start, which is kept
@@ -514,13 +545,9 @@ impl State {
                 |s| &mut s.background,
                 |s| {
                     // The step's own sums give the data term at the S it leaves.
-                    let stats = background_step_with(
-                        run.frames,
-                        &s.alpha,
-                        &s.colors,
-                        &mut s.background,
-                        &run.background,
-                    );
+                    let sums = sums
+                        .unwrap_or_else(|| BackgroundSums::gather(run.frames, &s.alpha, &s.colors));
+                    let stats = background_step_from(&sums, &mut s.background, &run.background);
                     Some(stats.data)
                 },
             ),
@@ -584,6 +611,7 @@ impl State {
         hold_support: bool,
         led: Option<bool>,
     ) -> bool {
+        self.sums = None;
         if led == Some(false) {
             return false;
         }
@@ -628,7 +656,7 @@ impl State {
 
     /// Runs `step`, and if E rose, runs `undo` (which puts back what the step changed),
     /// restores E's sums and counts it. A step that returns the data term it leaves (the
-    /// S-step, from its own sums) spares E's pass over the frames.
+    /// α- and S-steps, from the S-step's sums) spares E's pass over the frames.
     fn undo_if_raised(
         &mut self,
         run: &Run,
@@ -642,6 +670,7 @@ impl State {
         let e_new = self.evaluate_known(run, objective, changed, data);
         if e_new.total > self.e.total {
             undo(self);
+            self.sums = None;
             self.parts = parts_before;
             self.reverted += 1;
         } else {
@@ -654,6 +683,7 @@ impl State {
     /// (debiasing drops ν, the robust background an L1 S), and its first record says so.
     pub fn set_colors(&mut self, colors: Vec<[f32; 3]>, run: &Run) {
         self.colors = colors;
+        self.sums = None;
         let objective = run.objective(self.parts_energy);
         self.e = self.evaluate(run, objective, Changed::COLOR);
     }
