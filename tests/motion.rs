@@ -52,9 +52,22 @@ fn scene(
     frames: usize,
     paint: impl Fn(usize, usize, usize) -> Option<[f32; 3]>,
 ) -> Vec<Array2<bool>> {
+    std::fs::create_dir_all(dir).unwrap();
+    let (frames, moving) = scene_frames(frames, paint);
+    for (k, frame) in frames.iter().enumerate() {
+        imageio::write_rgb_auto(&dir.join(format!("frame_{:04}.exr", k + 1)), frame).unwrap();
+    }
+    moving
+}
+
+/// [`scene`]'s frames in memory, and each frame's moving pixels.
+fn scene_frames(
+    frames: usize,
+    paint: impl Fn(usize, usize, usize) -> Option<[f32; 3]>,
+) -> (Vec<Array3<f32>>, Vec<Array2<bool>>) {
     let (bg, alpha, c) = truth();
     let (h, w, _) = bg.dim();
-    std::fs::create_dir_all(dir).unwrap();
+    let mut out = Vec::new();
     let mut moving = Vec::new();
     for k in 0..frames {
         let a = &alpha[k % alpha.len()];
@@ -71,10 +84,10 @@ fn scene(
                 m[[y, x]] = paint(k, y, x).is_some();
             }
         }
-        imageio::write_rgb_auto(&dir.join(format!("frame_{:04}.exr", k + 1)), &frame).unwrap();
+        out.push(frame);
         moving.push(m);
     }
-    moving
+    (out, moving)
 }
 
 struct Run {
@@ -298,4 +311,46 @@ fn static_clips_mark_nothing() {
         assert_eq!(on.alpha, off.alpha, "{name}: α differs");
         assert_eq!(on.manifest["strokes"], off.manifest["strokes"], "{name}");
     }
+}
+
+/// The extract's solve fills the moving pixels in the footage itself, not in a copy, and
+/// puts the footage back: its solution is, bit for bit, that of the solve that reads the
+/// footage and fills a copy, and the frames are as they were, bit for bit.
+#[test]
+fn the_solve_in_place_gives_the_footage_back() {
+    use rainbake::bake::solve::{SolveSettings, solve, solve_in_place};
+    use rainbake::progress::NoProgress;
+    let (frames, _) = scene_frames(10, car);
+    let settings = SolveSettings::default();
+    let shared = solve(&frames, &settings, &NoProgress).unwrap();
+    assert!(
+        shared.motion.as_ref().is_some_and(|m| m.any()),
+        "the car must be found for the fill to be tried"
+    );
+    let mut scratch = frames.clone();
+    let in_place = solve_in_place(&mut scratch, &settings, &NoProgress).unwrap();
+    let bits = |a: &[f32]| a.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    for (k, (f, g)) in frames.iter().zip(&scratch).enumerate() {
+        assert!(
+            bits(f.as_slice().unwrap()) == bits(g.as_slice().unwrap()),
+            "frame {k} was not put back"
+        );
+    }
+    for (k, (a, b)) in shared.alpha.iter().zip(&in_place.alpha).enumerate() {
+        assert!(
+            bits(a.as_slice().unwrap()) == bits(b.as_slice().unwrap()),
+            "α of frame {k}"
+        );
+    }
+    assert!(
+        bits(shared.background.as_slice().unwrap())
+            == bits(in_place.background.as_slice().unwrap())
+    );
+    let totals = |s: &rainbake::bake::solve::Solution| {
+        s.energy
+            .iter()
+            .map(|r| r.total.to_bits())
+            .collect::<Vec<u64>>()
+    };
+    assert_eq!(totals(&shared), totals(&in_place));
 }

@@ -283,21 +283,22 @@ pub enum ExtractError {
 
 /// Runs the whole bake on a loaded clip: align, solve, direction, strokes, light. The
 /// `rainbake extract` command ([`crate::commands::extract`]) adds the checks of its
-/// outputs, the memory budget and the files it writes.
+/// outputs, the memory budget and the files it writes. The clip's frames serve as the
+/// solve's scratch ([`bake_clip`]) and are as loaded again when it returns.
 ///
 /// ```no_run
 /// use rainbake::bake::{EnvSource, ExtractSettings, extract};
 /// use rainbake::progress::NoProgress;
 ///
-/// let clip = rainbake::clip::load("shots/rain_a".as_ref(), &Default::default(), &NoProgress)?;
-/// let out = extract(&clip, &ExtractSettings::default(), &EnvSource::Plate, &NoProgress)?;
+/// let mut clip = rainbake::clip::load("shots/rain_a".as_ref(), &Default::default(), &NoProgress)?;
+/// let out = extract(&mut clip, &ExtractSettings::default(), &EnvSource::Plate, &NoProgress)?;
 /// println!("direction {:+.2}°, {} strokes", out.report.direction_deg, out.report.strokes);
 /// let mut pack = out.pack;
 /// pack.save("shots/rain_a.rainpack".as_ref())?;
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub fn extract(
-    clip: &Clip,
+    clip: &mut Clip,
     settings: &ExtractSettings,
     env: &EnvSource,
     progress: &dyn Progress,
@@ -315,9 +316,10 @@ pub fn extract(
 
 /// The bake of a loaded clip up to its strokes (align, solve, direction, strokes), and the
 /// solver's solution: what [`finish`] turns into a pack, and what a windowed extraction
-/// pools across windows.
+/// pools across windows. The clip's frames are the solve's scratch while it runs (so the
+/// clip is held once, not twice, where objects move) and are as loaded when this returns.
 pub fn bake_clip(
-    clip: &Clip,
+    clip: &mut Clip,
     settings: &ExtractSettings,
     progress: &dyn Progress,
 ) -> Result<(Baked, solve::Solution), ExtractError> {
@@ -329,12 +331,14 @@ pub fn bake_clip(
     let shifts = align::estimate_shifts(&clip.frames, reference);
     let drift = align::max_drift(&shifts);
     let moved = drift >= align::MIN_SHIFT_PX;
-    let aligned_frames;
-    let frames: &[ndarray::Array3<f32>] = if moved && settings.align {
+    let mut aligned_frames;
+    // The solve's scratch: it fills moving objects' pixels in these frames and puts the
+    // footage back before it returns (`solve::solve_in_place`).
+    let frames: &mut [ndarray::Array3<f32>] = if moved && settings.align {
         aligned_frames = align::align(&clip.frames, &shifts);
-        &aligned_frames
+        &mut aligned_frames
     } else {
-        &clip.frames
+        &mut clip.frames
     };
     if moved {
         let msg = drift_note(drift, reference, settings.align);
@@ -344,7 +348,7 @@ pub fn bake_clip(
     let t_align = t0.elapsed().as_secs_f64();
 
     let t_s = Instant::now();
-    let solution = solve::solve(frames, &settings.solve, progress)?;
+    let solution = solve::solve_in_place(frames, &settings.solve, progress)?;
     let t_solve = t_s.elapsed().as_secs_f64();
 
     let t1 = Instant::now();

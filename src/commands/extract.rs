@@ -343,11 +343,11 @@ fn bake_part(
             Ok((t.baked, Some(t.tiling)))
         }
         None => {
-            let clip =
+            let mut clip =
                 crate::clip::load_source(source, &job.load, progress).map_err(Failure::input)?;
             let t_load = t0.elapsed().as_secs_f64();
             let (mut baked, solution) =
-                bake::bake_clip(&clip, settings, progress).map_err(failure)?;
+                bake::bake_clip(&mut clip, settings, progress).map_err(failure)?;
             baked.timings.load = t_load;
             if let Some(dir) = &job.alpha {
                 for (k, (a, path)) in solution.alpha.iter().zip(&clip.paths).enumerate() {

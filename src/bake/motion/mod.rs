@@ -25,7 +25,9 @@
 use crate::imageops::label::label_components;
 use crate::imageops::morphology::{dilate, erode};
 
+mod fill;
 pub mod width;
+pub use fill::{Moved, fill_static, static_frames};
 use ndarray::{Array2, Array3, Zip};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -470,74 +472,6 @@ pub fn detect(
         })
         .collect();
     Motion { masks, scale }
-}
-
-/// The frames as the static solve sees them: every moving pixel replaced by the median of
-/// that pixel's static samples (or by S⁰ where it moves in every frame), so moving objects
-/// neither feed the S-step nor become α (docs/math.md §19).
-pub fn static_frames(
-    frames: &[Array3<f32>],
-    motion: &Motion,
-    median: &Array3<f32>,
-) -> Vec<Array3<f32>> {
-    let w = median.dim().1;
-    // Where any frame moves, from the masks' rows side by side (one pass over each mask
-    // instead of a lookup in every mask per pixel).
-    let any: Vec<bool> = {
-        let mut any = vec![false; median.dim().0 * w];
-        for m in &motion.masks {
-            for (a, &v) in any.iter_mut().zip(m.iter()) {
-                *a |= v;
-            }
-        }
-        any
-    };
-    let mut fill = median.clone();
-    fill.axis_iter_mut(ndarray::Axis(0))
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(y, mut row)| {
-            let mut values = Vec::with_capacity(frames.len());
-            for x in 0..w {
-                if !any[y * w + x] {
-                    continue;
-                }
-                for c in 0..3 {
-                    values.clear();
-                    values.extend(
-                        frames
-                            .iter()
-                            .zip(&motion.masks)
-                            .filter(|(_, m)| !m[[y, x]])
-                            .map(|(f, _)| f[[y, x, c]]),
-                    );
-                    if !values.is_empty() {
-                        row[[x, c]] = crate::bake::median::median_in_place(&mut values);
-                    }
-                }
-            }
-        });
-    frames
-        .par_iter()
-        .zip(&motion.masks)
-        .map(|(f, m)| {
-            let mut out = f.clone();
-            // Rows with nothing moving are left as copied.
-            for (y, row) in m.outer_iter().enumerate() {
-                if !row.iter().any(|&v| v) {
-                    continue;
-                }
-                for (x, &moving) in row.iter().enumerate() {
-                    if moving {
-                        for c in 0..3 {
-                            out[[y, x, c]] = fill[[y, x, c]];
-                        }
-                    }
-                }
-            }
-            out
-        })
-        .collect()
 }
 
 /// The background of frame `frame` under its moving pixels (docs/math.md §19). Two

@@ -3,6 +3,7 @@
 use super::alpha::alpha_step_with;
 use super::energy::Objective;
 use super::phases;
+use super::problem::AlphaSolver;
 use crate::bake::motion::{self, Motion};
 use ndarray::{Array2, Array3, s};
 use rayon::prelude::*;
@@ -30,7 +31,9 @@ pub(super) fn moving_alpha(
     frames: &[Array3<f32>],
     motion: &Motion,
     state: &mut phases::State,
-    run: &phases::Run,
+    with_prior: &Objective,
+    plain: &Objective,
+    solver: &dyn AlphaSolver,
     debias: bool,
 ) {
     let r = motion.scale.size_px / 2 + 1;
@@ -67,8 +70,8 @@ pub(super) fn moving_alpha(
                 &c,
                 &d,
                 &mut a,
-                &within(&run.with_prior),
-                run.solver,
+                &within(with_prior),
+                solver,
                 None,
             );
             if debias {
@@ -79,8 +82,8 @@ pub(super) fn moving_alpha(
                     &c,
                     &d,
                     &mut a,
-                    &within(&run.plain),
-                    run.solver,
+                    &within(plain),
+                    solver,
                     Some(&support),
                 );
             }
