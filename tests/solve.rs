@@ -1521,8 +1521,9 @@ fn s_step_reports_the_data_term_it_leaves() {
 
 /// The last record of a solve is E of the state it returns, evaluated here afresh from the
 /// frames (every term summed directly): the records after α- and S-steps take the data
-/// term from the S-step's sums, formed once at the α-step and carried to the S-step, so a
-/// stale or misplaced sum shows up here. Debiasing on (its energy has ν = 0) for two rounds,
+/// term from the S-step's sums, formed once at the α-step and carried to the S-step, so
+/// sums handed to the S-step from another α show up here (an undone step's or a trial's
+/// are not exercised: this solve takes neither). Debiasing on (its energy has ν = 0) for two rounds,
 /// too few for an extrapolated trial (whose E is summed directly), and the robust
 /// background off, so that the last record is a debiasing S-step's, from its sums; few EM
 /// rounds, so that α still moves in every step.

@@ -316,8 +316,10 @@ pub fn extract(
 
 /// The bake of a loaded clip up to its strokes (align, solve, direction, strokes), and the
 /// solver's solution: what [`finish`] turns into a pack, and what a windowed extraction
-/// pools across windows. The clip's frames are the solve's scratch while it runs (so the
-/// clip is held once, not twice, where objects move) and are as loaded when this returns.
+/// pools across windows. The frames the solve reads are its scratch while it runs (the
+/// clip's own, or their aligned copy where the camera drifted), so that moving objects'
+/// pixels are filled in them rather than in another copy; the clip's frames are as loaded
+/// when this returns.
 pub fn bake_clip(
     clip: &mut Clip,
     settings: &ExtractSettings,

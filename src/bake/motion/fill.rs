@@ -27,6 +27,10 @@ impl Moved {
     /// Puts the samples back: the frames are again, bit for bit, what [`fill_static`] was
     /// given.
     pub fn restore(self, frames: &mut [Array3<f32>], masks: &[Array2<bool>]) {
+        assert!(
+            frames.len() == masks.len() && masks.len() == self.0.len(),
+            "the frames and masks that were filled"
+        );
         frames
             .par_iter_mut()
             .zip(masks)
@@ -39,6 +43,7 @@ impl Moved {
                         f[[y, x, c]] = v;
                     }
                 }
+                assert!(kept.next().is_none(), "one sample kept per moving pixel");
             });
     }
 }

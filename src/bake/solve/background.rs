@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use std::borrow::Cow;
 
 /// Pixels of a row that the S-step's sums take over every frame in turn
-/// ([`background_step_with`]): their sums stay in the L1 cache meanwhile.
+/// ([`BackgroundSums::gather`]): their sums stay in the L1 cache meanwhile.
 const CHUNK: usize = 256;
 
 /// The S-step's system `(diag(w) + λL) S_j = r_j` and the limits of its CG solve.
@@ -169,7 +169,7 @@ impl BackgroundSums {
 }
 
 /// The S-step (docs/math.md §1, step 4): per channel `(diag(w) + λL) S_j = r_j` with the
-/// sums of [`BackgroundSums`], by Jacobi-preconditioned CG warm-started from `background`.
+/// sums of `BackgroundSums`, by Jacobi-preconditioned CG warm-started from `background`.
 pub fn background_step_with(
     frames: &[Array3<f32>],
     alpha: &[Array2<f32>],

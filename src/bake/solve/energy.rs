@@ -250,9 +250,10 @@ pub(super) struct EnergyInputs<'a> {
 /// Which of E's sums a change of the state touches: each step of the solve changes only
 /// some (docs/math.md §1: the direction step only μ‖D·∇α‖², the S-step the data term and
 /// λ‖∇S‖², the C-step the data term), so the others are kept from the last evaluation,
-/// which gives E bit for bit as a full evaluation would. (After the S-step the data term
-/// comes from the step's own sums instead, [`EnergyParts::update_with_data`]: the same
-/// value up to f64 round-off, without a pass over the frames.)
+/// which gives E bit for bit as a full evaluation would. (After the α-step that precedes
+/// an S-step, and after the S-step, the data term comes from the S-step's sums instead,
+/// [`EnergyParts::update_with_data`]: the same value up to f64 round-off, without a pass
+/// of its own over the frames.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Changed {
     /// The data term (α, S or C changed).
@@ -392,9 +393,10 @@ impl EnergyParts {
         }
     }
 
-    /// [`EnergyParts::update`] after a step that gives the data term itself (the S-step's
-    /// closed form, `BackgroundStats::data`): the clip's data term is `data`, and the other
-    /// sums `changed` names are recomputed.
+    /// [`EnergyParts::update`] after a step that gives the data term itself (the closed
+    /// form of the S-step's sums, `BackgroundSums::data_at`, after the α-step that formed
+    /// them and after the S-step): the clip's data term is `data`, and the other sums
+    /// `changed` names are recomputed.
     pub fn update_with_data(&mut self, inputs: &EnergyInputs, changed: Changed, data: f64) {
         self.update(
             inputs,

@@ -93,7 +93,7 @@ pub struct Solution {
     pub frame_colors: Vec<[f32; 3]>,
     /// The per-frame direction estimates from the final α.
     pub directions: Vec<DirectionEstimate>,
-    /// The clip-level direction ([`clip_direction`] of `directions`).
+    /// The clip-level direction ([`clip_direction`](crate::bake::direction::clip_direction) of `directions`).
     pub direction: DirectionEstimate,
     /// The angles D_k the final energy used (a low-confidence frame takes the clip's angle).
     pub used_angles_deg: Vec<f64>,
@@ -303,8 +303,9 @@ pub fn solve(
 
 /// [`solve`], with `frames` as its scratch: where objects move, the static solve fills their
 /// pixels in the frames themselves instead of in a copy (docs/math.md §19), and puts the
-/// footage's samples back, bit for bit, before it returns. The same solution as [`solve`]'s,
-/// holding the clip in memory once instead of twice.
+/// footage's samples back, bit for bit, before it returns (an error is found before the
+/// frames are touched; a panic in between would leave them filled). The same solution as
+/// [`solve`]'s, holding the clip in memory once instead of twice.
 pub fn solve_in_place(
     frames: &mut [Array3<f32>],
     settings: &SolveSettings,

@@ -37,11 +37,11 @@ impl AlphaProblem {
     /// dependency chain of lexicographic Gauss–Seidel. Every update is still an exact (or
     /// over-relaxed, ω < 2) coordinate minimisation projected onto [0, 1], so q never rises.
     ///
-    /// The four colour passes run as one wavefront down the frame ([`Split::sweeps`]), which
+    /// The four colour passes run as one wavefront down the frame (`Split::sweeps`), which
     /// updates every pixel from exactly the values the passes one after another would
     /// give it, in one pass over the memory instead of four. The sweeps work on a copy of
     /// α, b and the diagonal whose rows hold their even columns first and their odd ones
-    /// after ([`Split`]): a colour's pixels and each of its neighbours then lie side by
+    /// after (`Split`): a colour's pixels and each of its neighbours then lie side by
     /// side, so eight pixels load as one vector instead of being gathered from sixteen
     /// columns. The updates are the same operations on the same values, so the same bits
     /// (tested against the row-major colour passes).

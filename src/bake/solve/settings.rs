@@ -65,23 +65,23 @@ pub struct SolveSettings {
     pub update_direction: bool,
     /// κ of the sparsity prior ν Σ α (docs/math.md §9; beyond §1): unless
     /// `sparsity_weight` is given, ν_i/2 is κ robust standard deviations of pixel i's rain
-    /// evidence ([`sparsity_weights`]). 0 gives the paper's energy exactly.
+    /// evidence ([`sparsity_weights`](super::sparsity_weights)). 0 gives the paper's energy exactly.
     ///
     /// Default 4: on the synthetic clips of `data/` κ = 3…4 keeps the heavy clip's
     /// background above 52 dB and the light clip's α error below the per-pixel baseline,
     /// and on real footage (NTURain a1, with [`NoiseModel::SceneMotion`]) κ = 4 is the
     /// smallest value whose background is no worse than the temporal median.
     pub sparsity: f64,
-    /// Adapt κ to the clip ([`noise::adapted_kappa`]): `sparsity` is then κ for rain at
+    /// Adapt κ to the clip ([`adapted_kappa`](super::adapted_kappa)): `sparsity` is then κ for rain at
     /// the noise's level, and denser rain under the static reading gets less (down to an
     /// eighth). The CLI sets this when `--sparsity` is not given; false uses `sparsity`
     /// exactly.
     pub sparsity_adapts: bool,
     /// ν itself, for every pixel, when the caller fixes it; None (the default) lets
-    /// [`solve`] choose ν_i per pixel from `sparsity` and `noise`. The functions below that
-    /// take settings ([`energy`], [`alpha_step`], [`AlphaProblem::new`]) read ν from here
+    /// [`solve`](super::solve) choose ν_i per pixel from `sparsity` and `noise`. The functions below that
+    /// take settings ([`energy`](super::energy), [`alpha_step`](super::alpha_step), [`AlphaProblem::new`](super::AlphaProblem::new)) read ν from here
     /// (None counts as 0, the paper's energy). What the solve chose is solver state
-    /// ([`Solution::sparsity_weight`] reports its mean), never written back here.
+    /// ([`Solution::sparsity_weight`](super::Solution::sparsity_weight) reports its mean), never written back here.
     pub sparsity_weight: Option<f64>,
     /// Debiasing iterations after a sparse solve (docs/math.md §9; `phases.rs`): α re-solved with
     /// ν = 0 on the support the sparse solve found, then S and C. 0 skips the phase; it
