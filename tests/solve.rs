@@ -1523,10 +1523,10 @@ fn s_step_reports_the_data_term_it_leaves() {
 /// frames (every term summed directly): the records after α- and S-steps take the data
 /// term from the S-step's sums, formed once at the α-step and carried to the S-step, so
 /// sums handed to the S-step from another α show up here (an undone step's or a trial's
-/// are not exercised: this solve takes neither). Debiasing on (its energy has ν = 0) for two rounds,
-/// too few for an extrapolated trial (whose E is summed directly), and the robust
-/// background off, so that the last record is a debiasing S-step's, from its sums; few EM
-/// rounds, so that α still moves in every step.
+/// are not exercised: this solve takes neither). Debiasing on (its energy has ν = 0) for
+/// two rounds, too few for an extrapolated trial (whose E is summed directly), and the
+/// robust background off, so that the last record is a debiasing S-step's, from its sums;
+/// few EM rounds, so that α still moves in every step.
 #[test]
 fn the_last_record_is_e_of_the_state_the_solve_returns() {
     for (w, h, k, seed) in [(64usize, 48usize, 8usize, 31u64), (40, 33, 6, 7)] {

@@ -70,67 +70,62 @@ impl BackgroundSums {
         let mut rhs = vec![0.0f64; 3 * n];
         // Summed per pixel first, so that the sum vectorises.
         let mut t_sq = vec![0.0f64; h];
-        if n == 0 {
-            return BackgroundSums {
-                width: w,
-                weight,
-                rhs,
-                t_sq,
-            };
-        }
-        weight
-            .par_chunks_mut(w)
-            .zip(rhs.par_chunks_mut(3 * w))
-            .zip(t_sq.par_iter_mut())
-            .enumerate()
-            .for_each_init(
-                || (vec![0.0f32; 3 * w], vec![0.0f64; w]),
-                |(planar, tt), (y, ((wrow, q), t_row))| {
-                    tt.iter_mut().for_each(|v| *v = 0.0);
-                    let (q0, rest) = q.split_at_mut(w);
-                    let (q1, q2) = rest.split_at_mut(w);
-                    let (p0, rest) = planar.split_at_mut(w);
-                    let (p1, p2) = rest.split_at_mut(w);
-                    // The row in chunks whose sums stay in the L1 cache while every
-                    // frame adds to them (each pixel still adds its frames in order).
-                    for x0 in (0..w).step_by(CHUNK) {
-                        let x1 = (x0 + CHUNK).min(w);
-                        let n = x1 - x0;
-                        let (wr, tc) = (&mut wrow[x0..x1], &mut tt[x0..x1]);
-                        let (q0, q1, q2) = (&mut q0[x0..x1], &mut q1[x0..x1], &mut q2[x0..x1]);
-                        let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
-                        for (k, img) in imgs.iter().enumerate() {
-                            let c = colors[k].map(f64::from);
-                            let (i0, i1) = (y * w + x0, y * w + x1);
-                            let arow = &alphas[k][i0..i1];
-                            // The chunk's samples one channel after another first, so
-                            // that the sums below run over plain slices and vectorise
-                            // (the same operations, in the same order, on every pixel).
-                            let irow = img[3 * i0..3 * i1].as_chunks::<3>().0;
-                            for (x, px) in irow.iter().enumerate() {
-                                p0[x] = px[0];
-                                p1[x] = px[1];
-                                p2[x] = px[2];
-                            }
-                            for x in 0..n {
-                                let a = arow[x] as f64;
-                                let om = 1.0 - a;
-                                let t = [
-                                    p0[x] as f64 - a * c[0],
-                                    p1[x] as f64 - a * c[1],
-                                    p2[x] as f64 - a * c[2],
-                                ];
-                                wr[x] += om * om;
-                                q0[x] += om * t[0];
-                                q1[x] += om * t[1];
-                                q2[x] += om * t[2];
-                                tc[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+        // An empty frame has nothing to sum (and rows of width 0 cannot be chunked).
+        if n > 0 {
+            weight
+                .par_chunks_mut(w)
+                .zip(rhs.par_chunks_mut(3 * w))
+                .zip(t_sq.par_iter_mut())
+                .enumerate()
+                .for_each_init(
+                    || (vec![0.0f32; 3 * w], vec![0.0f64; w]),
+                    |(planar, tt), (y, ((wrow, q), t_row))| {
+                        tt.iter_mut().for_each(|v| *v = 0.0);
+                        let (q0, rest) = q.split_at_mut(w);
+                        let (q1, q2) = rest.split_at_mut(w);
+                        let (p0, rest) = planar.split_at_mut(w);
+                        let (p1, p2) = rest.split_at_mut(w);
+                        // The row in chunks whose sums stay in the L1 cache while every
+                        // frame adds to them (each pixel still adds its frames in order).
+                        for x0 in (0..w).step_by(CHUNK) {
+                            let x1 = (x0 + CHUNK).min(w);
+                            let n = x1 - x0;
+                            let (wr, tc) = (&mut wrow[x0..x1], &mut tt[x0..x1]);
+                            let (q0, q1, q2) = (&mut q0[x0..x1], &mut q1[x0..x1], &mut q2[x0..x1]);
+                            let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
+                            for (k, img) in imgs.iter().enumerate() {
+                                let c = colors[k].map(f64::from);
+                                let (i0, i1) = (y * w + x0, y * w + x1);
+                                let arow = &alphas[k][i0..i1];
+                                // The chunk's samples one channel after another first, so
+                                // that the sums below run over plain slices and vectorise
+                                // (the same operations, in the same order, on every pixel).
+                                let irow = img[3 * i0..3 * i1].as_chunks::<3>().0;
+                                for (x, px) in irow.iter().enumerate() {
+                                    p0[x] = px[0];
+                                    p1[x] = px[1];
+                                    p2[x] = px[2];
+                                }
+                                for x in 0..n {
+                                    let a = arow[x] as f64;
+                                    let om = 1.0 - a;
+                                    let t = [
+                                        p0[x] as f64 - a * c[0],
+                                        p1[x] as f64 - a * c[1],
+                                        p2[x] as f64 - a * c[2],
+                                    ];
+                                    wr[x] += om * om;
+                                    q0[x] += om * t[0];
+                                    q1[x] += om * t[1];
+                                    q2[x] += om * t[2];
+                                    tc[x] += t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+                                }
                             }
                         }
-                    }
-                    *t_row = tt.iter().sum();
-                },
-            );
+                        *t_row = tt.iter().sum();
+                    },
+                );
+        }
         BackgroundSums {
             width: w,
             weight,
@@ -148,6 +143,11 @@ impl BackgroundSums {
             return self.t_sq.iter().sum();
         }
         let s = samples3(background);
+        assert_eq!(
+            s.len(),
+            3 * self.weight.len(),
+            "the sums' frame size is S's"
+        );
         let rows: Vec<f64> = s
             .par_chunks(3 * w)
             .zip(self.weight.par_chunks(w))

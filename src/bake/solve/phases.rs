@@ -429,8 +429,16 @@ impl State {
                     continue;
                 }
                 let lead = followed.as_ref().map(|t| (t, round as usize - 1));
-                let (support, fed) = (support.as_deref(), feeds_background);
-                self.take(step, run, objective, support, fed, lead, &mut out);
+                let support = support.as_deref();
+                self.take(
+                    step,
+                    run,
+                    objective,
+                    support,
+                    feeds_background,
+                    lead,
+                    &mut out,
+                );
                 self.records
                     .push(EnergyRecord::new(name, iteration(round), self.e));
             }
