@@ -12,19 +12,29 @@
 //! at the target, only the aside copy; the next write to the same target finds it, sees
 //! that its owner is dead, and renames it back before doing anything else.
 //!
-//! Temporary names are `.<name>.rainbake-tmp-<pid>-<n>` (being built) and
-//! `.<name>.rainbake-old-<pid>-<n>` (the fallback's aside copy), beside the target. A
-//! run removes those of dead processes for its own targets ([`clean_leftovers`] for a
-//! pack, [`clean_leftovers_in`] once per output folder for files), checking with
-//! `kill(pid, 0)` that the owner is gone. Writers of one folder target serialise on
-//! `flock` of `.<name>.rainbake-lock` ([`TargetLock`]): a second writer fails at once with
-//! a message naming the first one's pid.
+//! Every write happens in the target's folder held open ([`crate::files::Dir`]): the
+//! temporary is made, and renamed over the target, relative to that handle, so the folder
+//! checked is the folder written even if a component of its path is swapped for a link.
+//!
+//! Temporary names are `.<name>.rainbake-tmp-<pid>-<token>` (being built) and
+//! `.<name>.rainbake-old-<pid>-<token>` (the fallback's aside copy), beside the target,
+//! with a random token. Before a temporary is made, its marker `<temporary>.owner` is
+//! written beside it, holding `rainbake <pid> <token>`; it goes once the temporary is
+//! published or removed. A run removes the temporaries of dead processes for its own
+//! targets ([`clean_leftovers`] for a pack, [`clean_leftovers_in`] once per output folder
+//! for files), checking with `kill(pid, 0)` that the owner is gone and that the marker
+//! names it: an entry of the user's that merely has such a name carries no marker and is
+//! never removed. Writers of one folder target serialise on `flock` of
+//! `.<name>.rainbake-lock` ([`TargetLock`]): a second writer fails at once with a message
+//! naming the first one's pid.
 //!
 //! An interruption (SIGINT, SIGTERM, SIGHUP: the binary's `cli/interrupt.rs`) calls
 //! [`abandon`], which waits for a rename in progress to finish, removes every temporary
 //! file, folder and lock this process made and has not yet published ([`track`]), and keeps
 //! every later rename from starting: the run ends with its targets as they were, or as
-//! they became, never with a partial pack or a scratch folder beside them.
+//! they became, never with a partial pack or a scratch folder beside them. It first kills
+//! and reaps the programs rainbake started ([`crate::child::kill_all`]), so an encoder
+//! cannot write its file again after the removal.
 //!
 //! Test hooks (environment): `RAINBAKE_FAULT_STEP=k` kills the process with SIGKILL right
 //! after the k-th file-system step of this module (1-based), so tests can check the target
@@ -32,6 +42,7 @@
 //! sends that signal instead, which the binary catches; `RAINBAKE_NO_EXCHANGE=1` forces the
 //! fallback.
 
+use crate::files::Dir;
 use std::fs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -54,16 +65,86 @@ fn parent_of(target: &Path) -> PathBuf {
     }
 }
 
-/// A sibling path of `target` that no other writer uses: `.<name>.rainbake-<tag>-<pid>-<n>`.
-fn sibling(target: &Path, tag: &str) -> PathBuf {
+/// A random token for a temporary name and its marker (the kernel's random source; the
+/// clock and a counter where that is unavailable).
+fn token() -> String {
     use std::sync::atomic::{AtomicU64, Ordering};
     static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    parent_of(target).join(format!(
-        ".{}.rainbake-{tag}-{}-{n}",
-        file_name(target),
-        std::process::id()
-    ))
+    let mut b = [0u8; 8];
+    let got = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
+    if got != b.len() as isize {
+        use std::hash::{BuildHasher, Hasher};
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u64(COUNTER.fetch_add(1, Ordering::Relaxed));
+        h.write_u128(
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos())
+                .unwrap_or(0),
+        );
+        b = h.finish().to_le_bytes();
+    }
+    b.iter().map(|v| format!("{v:02x}")).collect()
+}
+
+/// A name beside `name` that no other writer uses, `.<name>.rainbake-<tag>-<pid>-<token>`,
+/// and its token.
+fn temp_name(name: &str, tag: &str) -> (String, String) {
+    let t = token();
+    (
+        format!(".{name}.rainbake-{tag}-{}-{t}", std::process::id()),
+        t,
+    )
+}
+
+/// A sibling path of `target` that no other writer uses (see [`temp_name`]).
+fn sibling(target: &Path, tag: &str) -> PathBuf {
+    parent_of(target).join(temp_name(&file_name(target), tag).0)
+}
+
+/// The suffix of a temporary's marker: `<temporary's name>.owner`, beside it.
+const MARKER: &str = ".owner";
+
+/// What a marker holds: the program, the owner's pid and the temporary's token.
+fn marker_text(pid: &str, token: &str) -> String {
+    format!("rainbake {pid} {token}\n")
+}
+
+/// Writes the marker of the temporary `tmp` (a name in `dir`) before the temporary itself
+/// is made, and tracks it: a dead run's temporary is removed only when its marker says
+/// rainbake made it, so a user's own file that happens to carry such a name is never
+/// touched ([`clean_leftovers_in`]).
+fn mark(dir: &Dir, tmp: &str, token: &str) -> io::Result<PathBuf> {
+    let name = format!("{tmp}{MARKER}");
+    let path = dir.path().join(&name);
+    let mut f = dir.open_at(
+        Path::new(&name),
+        libc::O_WRONLY | libc::O_CREAT | libc::O_EXCL,
+        0o644,
+    )?;
+    track(&path);
+    let written = f.write_all(marker_text(&std::process::id().to_string(), token).as_bytes());
+    if let Err(e) = written {
+        drop(f);
+        let _ = dir.unlink(Path::new(&name));
+        untrack(&path);
+        return Err(e);
+    }
+    fault_point();
+    Ok(path)
+}
+
+/// Removes a marker once its temporary is gone.
+fn unmark(marker: &Path) {
+    let _ = fs::remove_file(marker);
+    untrack(marker);
+}
+
+/// The marker beside the temporary `tmp`.
+fn marker_of(tmp: &Path) -> PathBuf {
+    let mut name = tmp.file_name().unwrap_or_default().to_os_string();
+    name.push(MARKER);
+    tmp.with_file_name(name)
 }
 
 /// What this process has made and not yet published or removed: temporary siblings being
@@ -145,6 +226,8 @@ pub fn abandoned() -> bool {
 pub fn abandon() -> Vec<PathBuf> {
     std::mem::forget(publishing());
     ABANDONED.store(true, std::sync::atomic::Ordering::SeqCst);
+    // Before the temporaries go: an encoder still running would write its file again.
+    crate::child::kill_all();
     let paths = std::mem::take(&mut *unfinished().lock().unwrap_or_else(|e| e.into_inner()));
     let mut removed = Vec::new();
     for p in paths.iter().rev() {
@@ -174,19 +257,29 @@ pub fn abandon() -> Vec<PathBuf> {
     removed
 }
 
-/// A fresh scratch folder `.<name>.rainbake-tmp-<pid>-<n>` in `root` (which must exist), after
+/// A fresh scratch folder `.<name>.rainbake-tmp-<pid>-<token>` in `root`, marked as rainbake's, (which must exist), after
 /// removing the scratch folders and temporary files that dead runs left there: a killed
 /// tiled extraction's spill is reclaimed by the next run that uses the same temporary root.
 pub fn scratch_dir(root: &Path, name: &str) -> io::Result<PathBuf> {
     clean_leftovers_in(root);
-    let dir = sibling(&root.join(name), TMP);
+    let dir = Dir::open(root)?;
+    let (tmp, token) = temp_name(name, TMP);
+    let path = root.join(&tmp);
     {
         let _publishing = publishing();
-        track(&dir);
-        fs::create_dir(&dir)?;
+        mark(&dir, &tmp, &token)?;
+        track(&path);
+        dir.mkdir(Path::new(&tmp))?;
     }
     fault_point();
-    Ok(dir)
+    Ok(path)
+}
+
+/// Removes a scratch folder [`scratch_dir`] made, with everything in it, and its marker.
+pub fn remove_scratch(path: &Path) {
+    let _ = fs::remove_dir_all(path);
+    untrack(path);
+    unmark(&marker_of(path));
 }
 
 /// Called after every file-system step; see the module's test hooks.
@@ -255,7 +348,7 @@ pub fn clean_leftovers_in(dir: &Path) -> Vec<PathBuf> {
     clean_matching(
         dir,
         |name| {
-            let i = name.find(".rainbake-tmp-")?;
+            let i = name.rfind(".rainbake-tmp-")?;
             name.starts_with('.')
                 .then(|| &name[i + ".rainbake-".len()..])
         },
@@ -263,7 +356,11 @@ pub fn clean_leftovers_in(dir: &Path) -> Vec<PathBuf> {
     )
 }
 
-/// The shared scan: `rest` gives the `<tag>-<pid>-<n>` part of a leftover's name.
+/// The shared scan: `rest` gives the `<tag>-<pid>-<token>` part of a leftover's name. A
+/// temporary is removed only when its owner is dead and its marker, beside it, says
+/// rainbake made it with that pid and token; a marker left alone (its owner died before
+/// making the temporary, or after removing it) goes too. An aside copy (`old`) is only
+/// ever renamed back to its own target, never removed.
 fn clean_matching(
     dir: &Path,
     rest: impl Fn(&str) -> Option<&str>,
@@ -272,42 +369,61 @@ fn clean_matching(
     let Ok(entries) = fs::read_dir(dir) else {
         return Vec::new();
     };
+    let names: Vec<String> = entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_str().map(String::from))
+        .collect();
+    let parse = |name: &str| -> Option<(String, String, String)> {
+        let mut parts = rest(name)?.splitn(3, '-');
+        let (tag, pid, token) = (parts.next()?, parts.next()?, parts.next()?);
+        pid.parse::<i32>().ok().filter(|p| !pid_alive(*p))?;
+        Some((tag.to_string(), pid.to_string(), token.to_string()))
+    };
+    let marked = |name: &str, pid: &str, token: &str| {
+        let marker = dir.join(format!("{name}{MARKER}"));
+        fs::symlink_metadata(&marker).is_ok_and(|m| m.is_file())
+            && crate::files::read_input(&marker, 256)
+                .is_ok_and(|b| b == marker_text(pid, token).as_bytes())
+    };
     let mut done = Vec::new();
-    for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        let Some(rest) = rest(&name) else {
+    // Temporaries first, then the markers whose temporaries are gone.
+    for name in names.iter().filter(|n| !n.ends_with(MARKER)) {
+        let Some((tag, pid, token)) = parse(name) else {
             continue;
         };
-        let mut parts = rest.splitn(3, '-');
-        let (Some(tag), Some(pid), Some(_n)) = (parts.next(), parts.next(), parts.next()) else {
-            continue;
-        };
-        let Ok(pid) = pid.parse::<i32>() else {
-            continue;
-        };
-        if (tag != TMP && tag != OLD) || pid_alive(pid) {
-            continue;
-        }
-        let path = e.path();
+        let path = dir.join(name);
         if tag == OLD {
-            // Only the aside copy's own target may take it back; never delete it here.
-            match target {
-                Some(t) if fs::symlink_metadata(t).is_err() => {
-                    if fs::rename(&path, t).is_ok() {
-                        done.push(path);
-                    }
-                    continue;
+            // Only the aside copy's own target may take it back, or remove it once the new
+            // pack stands there (and only a marked copy); never another folder's scan.
+            let Some(t) = target else { continue };
+            if fs::symlink_metadata(t).is_err() {
+                if fs::rename(&path, t).is_ok() {
+                    let _ = fs::remove_file(dir.join(format!("{name}{MARKER}")));
+                    done.push(path);
                 }
-                None => continue,
-                Some(_) => {}
+            } else if marked(name, &pid, &token) && remove_any(&path).is_ok() {
+                let _ = fs::remove_file(dir.join(format!("{name}{MARKER}")));
+                done.push(path);
             }
+            continue;
         }
-        let removed = match e.file_type() {
-            Ok(t) if t.is_dir() => fs::remove_dir_all(&path),
-            _ => fs::remove_file(&path),
-        };
-        if removed.is_ok() {
+        if tag != TMP || !marked(name, &pid, &token) {
+            continue;
+        }
+        if remove_any(&path).is_ok() {
             done.push(path);
+        }
+    }
+    for name in names.iter().filter(|n| n.ends_with(MARKER)) {
+        let tmp = &name[..name.len() - MARKER.len()];
+        let Some((tag, pid, token)) = parse(tmp) else {
+            continue;
+        };
+        if (tag == TMP || tag == OLD)
+            && fs::symlink_metadata(dir.join(tmp)).is_err()
+            && marked(tmp, &pid, &token)
+        {
+            let _ = fs::remove_file(dir.join(name));
         }
     }
     done
@@ -342,23 +458,26 @@ pub fn write_file_with(
     fill: impl FnOnce(&mut fs::File) -> io::Result<()>,
 ) -> io::Result<()> {
     let pending = PendingFile::new(target)?;
-    let mut f = fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(pending.path())?;
+    let mut f = pending.create()?;
     fault_point();
     fill(&mut f)?;
     drop(f);
     pending.commit()
 }
 
-/// A file another program writes by name (an encoder's output), made atomic: it writes
-/// the temporary sibling [`PendingFile::path`], and [`PendingFile::commit`] syncs it and
-/// renames it over the target. Dropped without a commit (an error, a panic), the temporary
-/// file is removed and the target is left as it was.
+/// A file written atomically: made under a temporary name in the target's folder, which is
+/// held open, so the temporary's creation and the final rename happen in the folder that
+/// was checked even if a path component is swapped for a link meanwhile
+/// ([`crate::files::Dir`]). [`PendingFile::create`] opens it for rainbake; another program
+/// (an encoder) may write [`PendingFile::path`] by name. [`PendingFile::commit`] syncs it
+/// and renames it over the target. Dropped without a commit (an error, a panic), the
+/// temporary file is removed and the target is left as it was.
 pub struct PendingFile {
-    tmp: PathBuf,
-    real: PathBuf,
+    dir: Dir,
+    name: String,
+    tmp: String,
+    tmp_path: PathBuf,
+    marker: PathBuf,
     committed: bool,
 }
 
@@ -370,35 +489,56 @@ impl PendingFile {
         // interruption has just removed.
         let _publishing = publishing();
         let real = file_target(target)?;
-        let tmp = sibling(&real, TMP);
-        track(&tmp);
+        let dir = Dir::open(&parent_of(&real))?;
+        let name = file_name(&real);
+        let (tmp, token) = temp_name(&name, TMP);
+        let marker = mark(&dir, &tmp, &token)?;
+        let tmp_path = dir.path().join(&tmp);
+        track(&tmp_path);
         Ok(PendingFile {
+            dir,
+            name,
             tmp,
-            real,
+            tmp_path,
+            marker,
             committed: false,
         })
     }
 
-    /// Where the program must write.
+    /// Makes the temporary file and opens it for writing.
+    pub fn create(&self) -> io::Result<fs::File> {
+        self.dir.open_at(
+            Path::new(&self.tmp),
+            libc::O_WRONLY | libc::O_CREAT | libc::O_EXCL,
+            0o666,
+        )
+    }
+
+    /// Where another program must write (an absolute, physical path).
     pub fn path(&self) -> &Path {
-        &self.tmp
+        &self.tmp_path
     }
 
     /// Syncs the written file and renames it over the target; a replaced file's
     /// permissions are kept.
     pub fn commit(mut self) -> io::Result<()> {
-        let f = fs::File::open(&self.tmp)?;
-        if let Ok(m) = fs::metadata(&self.real) {
-            let _ = f.set_permissions(m.permissions());
+        use std::os::unix::fs::PermissionsExt;
+        let f = self.dir.open_at(Path::new(&self.tmp), libc::O_RDONLY, 0)?;
+        if let Ok(st) = self.dir.stat(Path::new(&self.name)) {
+            if st.st_mode & libc::S_IFMT == libc::S_IFREG {
+                let _ = f.set_permissions(fs::Permissions::from_mode(st.st_mode & 0o7777));
+            }
         }
         f.sync_all()?;
         drop(f);
         fault_point();
         let _publishing = publishing();
-        fs::rename(&self.tmp, &self.real)?;
+        self.dir
+            .rename(Path::new(&self.tmp), Path::new(&self.name))?;
         self.committed = true;
-        untrack(&self.tmp);
+        untrack(&self.tmp_path);
         fault_point();
+        unmark(&self.marker);
         Ok(())
     }
 }
@@ -406,8 +546,9 @@ impl PendingFile {
 impl Drop for PendingFile {
     fn drop(&mut self) {
         if !self.committed {
-            let _ = fs::remove_file(&self.tmp);
-            untrack(&self.tmp);
+            let _ = self.dir.unlink(Path::new(&self.tmp));
+            untrack(&self.tmp_path);
+            unmark(&self.marker);
         }
     }
 }
@@ -480,8 +621,15 @@ impl TargetLock {
                 continue;
             }
             track(&lock_path);
-            f.set_len(0)?;
-            write!(f, "{}", std::process::id())?;
+            // A full disk here must not leave the lock file behind.
+            if let Err(e) = f
+                .set_len(0)
+                .and_then(|()| write!(f, "{}", std::process::id()))
+            {
+                let _ = fs::remove_file(&lock_path);
+                untrack(&lock_path);
+                return Err(e);
+            }
             held()
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
@@ -511,30 +659,6 @@ impl Drop for TargetLock {
                 .retain(|p| *p != self.key);
             drop(f);
         }
-    }
-}
-
-/// `renameat2(from, to, flags)`; `Err` with the OS error.
-fn rename2(from: &Path, to: &Path, flags: libc::c_uint) -> io::Result<()> {
-    use std::os::unix::ffi::OsStrExt;
-    let c = |p: &Path| {
-        std::ffi::CString::new(p.as_os_str().as_bytes())
-            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "path holds a NUL byte"))
-    };
-    let (a, b) = (c(from)?, c(to)?);
-    let r = unsafe {
-        libc::renameat2(
-            libc::AT_FDCWD,
-            a.as_ptr(),
-            libc::AT_FDCWD,
-            b.as_ptr(),
-            flags,
-        )
-    };
-    if r == 0 {
-        Ok(())
-    } else {
-        Err(io::Error::last_os_error())
     }
 }
 
@@ -569,52 +693,66 @@ pub fn replace_dir<E>(
     fs::create_dir_all(parent_of(&real)).map_err(&io_err)?;
     let _lock = TargetLock::acquire(&real).map_err(&io_err)?;
     clean_leftovers(&real);
-    let tmp = sibling(&real, TMP);
-    {
+    // The swap happens in the folder that was checked, held open.
+    let dir = Dir::open(&parent_of(&real)).map_err(&io_err)?;
+    let name = file_name(&real);
+    let (tmp, token) = temp_name(&name, TMP);
+    let tmp_path = dir.path().join(&tmp);
+    let marker = {
         let _publishing = publishing();
-        track(&tmp);
-        fs::create_dir(&tmp).map_err(&io_err)?;
-    }
+        let marker = mark(&dir, &tmp, &token).map_err(&io_err)?;
+        track(&tmp_path);
+        if let Err(e) = dir.mkdir(Path::new(&tmp)) {
+            untrack(&tmp_path);
+            unmark(&marker);
+            return Err(io_err(e));
+        }
+        marker
+    };
     fault_point();
-    let built = fill(&tmp).and_then(|()| {
-        sync_dir(&tmp);
-        validate(&tmp)
+    let built = fill(&tmp_path).and_then(|()| {
+        sync_dir(&tmp_path);
+        validate(&tmp_path)
     });
     if let Err(e) = built {
-        let _ = fs::remove_dir_all(&tmp);
-        untrack(&tmp);
+        let _ = fs::remove_dir_all(&tmp_path);
+        untrack(&tmp_path);
+        unmark(&marker);
         return Err(e);
     }
     let swapped = {
         let _publishing = publishing();
-        let swapped = swap_in(&tmp, &real);
+        let swapped = swap_in(&dir, &tmp, &name);
         if swapped.is_err() {
-            let _ = fs::remove_dir_all(&tmp);
+            let _ = fs::remove_dir_all(&tmp_path);
         }
-        untrack(&tmp);
+        untrack(&tmp_path);
+        unmark(&marker);
         swapped
     };
-    sync_dir(&parent_of(&real));
+    dir.sync();
     swapped.map_err(io_err)
 }
 
-fn swap_in(tmp: &Path, real: &Path) -> io::Result<()> {
+/// Puts the folder `tmp` in place of `name`, both in `dir` (module notes).
+fn swap_in(dir: &Dir, tmp: &str, name: &str) -> io::Result<()> {
     let no_exchange = std::env::var_os("RAINBAKE_NO_EXCHANGE").is_some_and(|v| v == "1");
-    if fs::symlink_metadata(real).is_err() {
+    let (tmp_p, name_p) = (Path::new(tmp), Path::new(name));
+    if dir.stat(name_p).is_err() {
         // Nothing there: a plain move, refusing to clobber anything that appeared since.
-        match rename2(tmp, real, libc::RENAME_NOREPLACE) {
-            Err(e) if exchange_unsupported(&e) || no_exchange => fs::rename(tmp, real)?,
+        match dir.rename2(tmp_p, name_p, libc::RENAME_NOREPLACE) {
+            Err(e) if exchange_unsupported(&e) || no_exchange => dir.rename(tmp_p, name_p)?,
             other => other?,
         }
         fault_point();
         return Ok(());
     }
     if !no_exchange {
-        match rename2(tmp, real, libc::RENAME_EXCHANGE) {
+        match dir.rename2(tmp_p, name_p, libc::RENAME_EXCHANGE) {
             Ok(()) => {
                 fault_point();
                 // `tmp` now holds the old folder.
-                remove_any(tmp)?;
+                remove_any(&dir.path().join(tmp))?;
                 fault_point();
                 return Ok(());
             }
@@ -623,15 +761,27 @@ fn swap_in(tmp: &Path, real: &Path) -> io::Result<()> {
         }
     }
     // The fallback, with its one gap (module notes).
-    let aside = sibling(real, OLD);
-    fs::rename(real, &aside)?;
-    fault_point();
-    if let Err(e) = fs::rename(tmp, real) {
-        let _ = fs::rename(&aside, real);
+    let (aside, token) = temp_name(name, OLD);
+    let aside_p = Path::new(&aside);
+    // Marked like a temporary, so that a run killed before it removed the old pack lets
+    // the next one remove it (only a marked aside copy, and only once the new pack is in
+    // place). Not tracked: an interruption waits for this swap to end, and only a kill
+    // leaves the copy, for the next run.
+    let marker = mark(dir, &aside, &token)?;
+    untrack(&marker);
+    if let Err(e) = dir.rename(name_p, aside_p) {
+        let _ = fs::remove_file(&marker);
         return Err(e);
     }
     fault_point();
-    remove_any(&aside)?;
+    if let Err(e) = dir.rename(tmp_p, name_p) {
+        let _ = dir.rename(aside_p, name_p);
+        let _ = fs::remove_file(&marker);
+        return Err(e);
+    }
     fault_point();
+    remove_any(&dir.path().join(&aside))?;
+    fault_point();
+    let _ = fs::remove_file(&marker);
     Ok(())
 }

@@ -11,7 +11,14 @@
 //! manifest. Anything else is refused, unless the user passes `--force`; special files are
 //! refused even then. Symlinks are followed, so an output written through a link lands
 //! in the file the link points to and the link stays. No output may lie inside an input
-//! or hold one ([`check_overlap`]): replacing it would destroy what the run reads.
+//! or hold one ([`check_overlap`]): replacing it would destroy what the run reads; a
+//! folder input's linked entries count where they really live.
+//!
+//! Paths: every check and every write uses one resolution, [`place`], which follows
+//! symlinks component by component as the kernel does (so `link/..` is the parent of the
+//! link's target), and which sees `/dev/stdout`, `/dev/fd/N` and `/proc/self/fd/N` as this
+//! process's open descriptors: a stream output is written into its descriptor, never
+//! renamed over the file behind it ([`write_stream`]).
 
 use std::fs;
 use std::io::{self, Read};
@@ -47,6 +54,8 @@ pub enum PathError {
         #[source]
         source: io::Error,
     },
+    #[error("{path}: too long: {what}")]
+    TooLong { path: PathBuf, what: String },
     #[error("{path}: cannot inspect: {source}")]
     Io {
         path: PathBuf,
@@ -126,46 +135,171 @@ pub fn strip_path(path: &Path, message: &str) -> String {
     message.strip_prefix(&prefix).unwrap_or(message).to_string()
 }
 
-/// `path` made absolute and free of `.`/`..`, with symlinks resolved as far as the path
-/// exists (the missing tail is appended as written). Two spellings of one place compare
-/// equal, which [`check_overlap`] relies on.
-pub fn absolute(path: &Path) -> PathBuf {
-    let abs = if path.is_absolute() {
-        path.to_path_buf()
+/// Where a path leads once the kernel's own rules are applied to it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Place {
+    /// A physical path: absolute, no `.`, `..` or symlink in it (as far as it exists; a
+    /// missing tail is appended as written, with its own `..` taken lexically, which is
+    /// right for names that do not exist and so cannot be links).
+    Path(PathBuf),
+    /// One of this process's open file descriptors (`/dev/stdout`, `/dev/fd/N`,
+    /// `/proc/self/fd/N`): whatever it is open on (a file `>>` appends to, a pipe) is
+    /// written into through the descriptor, never reopened or replaced by name.
+    Fd(i32),
+}
+
+/// Resolves `path` the way the kernel does, one component at a time: a symlink is replaced
+/// by its target before the next component is looked at, so `link/..` is the parent of the
+/// link's target, not the folder holding the link. At most 40 links are followed, as the
+/// kernel does. This is the one resolution every check and every write uses.
+pub fn place(path: &Path) -> io::Result<Place> {
+    use std::collections::VecDeque;
+    use std::ffi::OsString;
+    let mut pending: VecDeque<OsString> = VecDeque::new();
+    let mut out = if path.is_absolute() {
+        PathBuf::from("/")
     } else {
-        std::env::current_dir()
-            .unwrap_or_else(|_| PathBuf::from("/"))
-            .join(path)
+        std::env::current_dir()?
     };
-    // Lexically first, so a missing component followed by `..` does not stop the walk.
-    let mut lex = PathBuf::new();
-    for c in abs.components() {
-        match c {
-            Component::ParentDir => {
-                lex.pop();
+    let push_front = |pending: &mut VecDeque<OsString>, p: &Path| {
+        for c in p.components().rev() {
+            match c {
+                Component::Normal(n) => pending.push_front(n.to_os_string()),
+                Component::ParentDir => pending.push_front("..".into()),
+                Component::CurDir | Component::RootDir | Component::Prefix(_) => {}
             }
-            Component::CurDir => {}
-            other => lex.push(other),
+        }
+    };
+    push_front(&mut pending, path);
+    let pid = std::process::id().to_string();
+    let mut links = 0;
+    let mut exists = true;
+    while let Some(name) = pending.pop_front() {
+        if name == ".." {
+            out.pop();
+            continue;
+        }
+        // This process's descriptors: `/proc/<pid>/fd/N` (which `/dev/stdout`, `/dev/fd`
+        // and `/proc/self` lead to) names an open file, not a path to reopen.
+        if exists && pending.is_empty() && is_own_fd_dir(&out, &pid) {
+            if let Some(fd) = name.to_str().and_then(|n| n.parse::<i32>().ok()) {
+                return Ok(Place::Fd(fd));
+            }
+        }
+        let next = out.join(&name);
+        if !exists {
+            out = next;
+            continue;
+        }
+        match fs::symlink_metadata(&next) {
+            Ok(m) if m.file_type().is_symlink() => {
+                links += 1;
+                if links > 40 {
+                    return Err(io::Error::other("too many levels of symbolic links"));
+                }
+                let target = fs::read_link(&next)?;
+                if target.is_absolute() {
+                    out = PathBuf::from("/");
+                }
+                push_front(&mut pending, &target);
+            }
+            Ok(_) => out = next,
+            Err(_) => {
+                exists = false;
+                out = next;
+            }
         }
     }
-    let mut head = lex.clone();
-    let mut tail = Vec::new();
-    loop {
-        if let Ok(real) = fs::canonicalize(&head) {
-            let mut out = real;
-            for part in tail.iter().rev() {
-                out.push(part);
-            }
-            return out;
+    Ok(Place::Path(out))
+}
+
+/// Whether `dir` is `/proc/<this pid>/fd` or `/proc/<this pid>/task/<tid>/fd`.
+fn is_own_fd_dir(dir: &Path, pid: &str) -> bool {
+    let parts: Vec<_> = dir.components().collect();
+    let normal = |i: usize| match parts.get(i) {
+        Some(Component::Normal(n)) => n.to_str(),
+        _ => None,
+    };
+    match parts.len() {
+        4 => normal(1) == Some("proc") && normal(2) == Some(pid) && normal(3) == Some("fd"),
+        6 => {
+            normal(1) == Some("proc")
+                && normal(2) == Some(pid)
+                && normal(3) == Some("task")
+                && normal(5) == Some("fd")
         }
-        match (head.file_name().map(|n| n.to_os_string()), head.parent()) {
-            (Some(name), Some(parent)) => {
-                tail.push(name);
-                head = parent.to_path_buf();
+        _ => false,
+    }
+}
+
+/// The descriptor `path` names (`/dev/stdout`, `/dev/fd/N`, `/proc/self/fd/N`), if it
+/// names one.
+pub fn stream_fd(path: &Path) -> Option<i32> {
+    match place(path) {
+        Ok(Place::Fd(fd)) => Some(fd),
+        _ => None,
+    }
+}
+
+/// `path` as a physical path ([`place`]): absolute, with every symlink and `..` resolved
+/// the way the kernel resolves them, and the missing tail appended. Two spellings of one
+/// place compare equal, which [`check_overlap`] relies on. A descriptor path resolves to
+/// what the descriptor is open on (for comparison only: it is never written by name).
+pub fn absolute(path: &Path) -> PathBuf {
+    match place(path) {
+        Ok(Place::Path(p)) => p,
+        Ok(Place::Fd(fd)) => fs::read_link(format!("/proc/self/fd/{fd}"))
+            .ok()
+            .filter(|p| p.is_absolute())
+            .unwrap_or_else(|| PathBuf::from(format!("/proc/self/fd/{fd}"))),
+        // Too many links: compare the spelling, made absolute; the write itself fails.
+        Err(_) => std::env::current_dir()
+            .unwrap_or_else(|_| PathBuf::from("/"))
+            .join(path),
+    }
+}
+
+/// The longest file name a rainbake output may have: the temporary and lock names add
+/// `.` + `.rainbake-tmp-` (or `-lock`) + a pid + a token to it, and a name is at most 255
+/// bytes on Linux's file systems.
+pub const MAX_NAME: usize = 255 - NAME_OVERHEAD;
+/// What the temporary names add to an output's name (see `atomic::sibling`).
+pub const NAME_OVERHEAD: usize = 1 + ".rainbake-tmp-".len() + 10 + 1 + 16;
+
+/// Refuses a path whose last name is too long for its temporary and lock names, or whose
+/// whole spelling exceeds the kernel's 4096 bytes, before any work.
+pub fn check_name_length(path: &Path) -> Result<(), PathError> {
+    use std::os::unix::ffi::OsStrExt;
+    let too_long = |what: String| PathError::TooLong {
+        path: path.to_path_buf(),
+        what,
+    };
+    let real = absolute(path);
+    if real.as_os_str().as_bytes().len() + NAME_OVERHEAD >= 4096 {
+        return Err(too_long(format!(
+            "the path is {} bytes long; the kernel takes at most 4096, and rainbake's temporary names need {NAME_OVERHEAD} more",
+            real.as_os_str().as_bytes().len()
+        )));
+    }
+    for c in real.components() {
+        if let Component::Normal(n) = c {
+            if n.as_bytes().len() > 255 {
+                return Err(too_long(format!(
+                    "a name in it is {} bytes long; a file system takes at most 255",
+                    n.as_bytes().len()
+                )));
             }
-            _ => return lex,
         }
     }
+    if let Some(n) = real.file_name() {
+        if n.as_bytes().len() > MAX_NAME {
+            return Err(too_long(format!(
+                "its name is {} bytes long; rainbake's temporary and lock names add {NAME_OVERHEAD} bytes to it, so it may be at most {MAX_NAME}",
+                n.as_bytes().len()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// How an output is written.
@@ -197,6 +331,17 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
     if matches!(kind, OutputKind::Bytes) && is_stream(path) {
         return Ok(path.to_path_buf());
     }
+    if let Some(fd) = stream_fd(path) {
+        return Err(PathError::Special {
+            path: path.to_path_buf(),
+            what: match fd {
+                1 => "standard output, an open stream: this output needs a file name",
+                2 => "standard error, an open stream: this output needs a file name",
+                _ => "an open file descriptor: this output needs a file name",
+            },
+        });
+    }
+    check_name_length(path)?;
     let real = resolve_links(path).map_err(|source| PathError::Io {
         path: path.to_path_buf(),
         source,
@@ -271,14 +416,17 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
     }
 }
 
-/// Whether `path` names a pipe, a terminal or `/dev/null` (the kernel's own lookup, which
-/// follows `/dev/stdout`'s link to the process's standard output): such an output is
-/// written into as it is, since it cannot be replaced by a rename and holds nothing a
-/// failed write could damage. Other character devices (`/dev/mem`, a serial port, a disk's
+/// Whether `path` names one of this process's descriptors ([`stream_fd`]: `/dev/stdout`,
+/// whatever it is open on, so `--report /dev/stdout >> log` appends to the log), a pipe, a
+/// terminal or `/dev/null`: such an output is written into as it is, since it cannot be
+/// replaced by a rename, and a descriptor's file is the user's. Other character devices (`/dev/mem`, a serial port, a disk's
 /// control node) are not streams, nor are sockets (they cannot be opened) and block
 /// devices (disks): those stay refused.
 pub fn is_stream(path: &Path) -> bool {
     use std::os::unix::fs::{FileTypeExt, MetadataExt};
+    if stream_fd(path).is_some() {
+        return true;
+    }
     let Ok(m) = fs::metadata(path) else {
         return false;
     };
@@ -296,23 +444,66 @@ pub fn is_stream(path: &Path) -> bool {
     matches!((major, minor), (1, 3) | (4, _) | (5, 0) | (136..=143, _))
 }
 
-/// Follows `path` through symlinks (at most 40, as the kernel does) to the entry an open
-/// would reach, which may not exist yet (a dangling link names the file to create).
-pub fn resolve_links(path: &Path) -> io::Result<PathBuf> {
-    let mut p = path.to_path_buf();
-    for _ in 0..40 {
-        match fs::symlink_metadata(&p) {
-            Ok(m) if m.file_type().is_symlink() => {
-                let target = fs::read_link(&p)?;
-                p = match p.parent() {
-                    Some(parent) if target.is_relative() => parent.join(target),
-                    _ => target,
-                };
-            }
-            _ => return Ok(p),
-        }
+/// Writes `bytes` into `path` when it is a stream ([`is_stream`]): through the descriptor
+/// itself for `/dev/stdout` and its kin (so a file behind it is written at its offset, and
+/// `>>` appends), by opening it otherwise. `None` when `path` is not a stream.
+pub fn write_stream(path: &Path, bytes: &[u8]) -> Option<io::Result<()>> {
+    use std::io::Write;
+    use std::os::fd::{FromRawFd, OwnedFd};
+    if !is_stream(path) {
+        return None;
     }
-    Err(io::Error::other("too many levels of symbolic links"))
+    let written = match stream_fd(path) {
+        Some(fd) => {
+            // Duplicated, so that closing the file leaves the process's descriptor open.
+            let dup = unsafe { libc::fcntl(fd, libc::F_DUPFD_CLOEXEC, 0) };
+            let owned = if dup < 0 {
+                Err(io::Error::last_os_error())
+            } else {
+                // SAFETY: `dup` is a descriptor this call just made and nothing else owns.
+                Ok(unsafe { OwnedFd::from_raw_fd(dup) })
+            };
+            owned.and_then(|owned| {
+                let mut f = fs::File::from(owned);
+                f.write_all(bytes)?;
+                f.flush()
+            })
+        }
+        // Opening a FIFO waits for its reader, as any writer of one does.
+        None => fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .and_then(|mut f| {
+                f.write_all(bytes)?;
+                f.flush()
+            }),
+    };
+    Some(written)
+}
+
+/// The physical path a write to `path` reaches ([`place`]); a descriptor path is an error
+/// here, since it is written into, never replaced (callers check [`stream_fd`] first).
+pub fn resolve_links(path: &Path) -> io::Result<PathBuf> {
+    match place(path)? {
+        Place::Path(p) => Ok(p),
+        Place::Fd(fd) => Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("it is the open file descriptor {fd}, which is written into, not replaced"),
+        )),
+    }
+}
+
+/// The physical places the symlinks directly inside the folder `dir` lead to (nothing when
+/// `dir` is not a folder).
+fn linked_entries(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_symlink()))
+        .map(|e| absolute(&e.path()))
+        .collect()
 }
 
 /// Refuses any output that is an input, lies inside an input folder, or holds an input.
@@ -330,12 +521,20 @@ pub fn check_overlap(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
             input_role: input_role.to_string(),
             input: input.to_path_buf(),
         };
+    // A folder input is read where its entries really live: a clip of links into a frame
+    // store is the store's frames, and writing over one of them destroys an input too.
+    let mut ins: Vec<(&str, &Path, PathBuf)> = Vec::new();
+    for (in_role, input) in inputs {
+        ins.push((*in_role, *input, absolute(input)));
+        for target in linked_entries(input) {
+            ins.push((*in_role, *input, target));
+        }
+    }
     for (role, out, out_abs) in &outs {
-        for (in_role, input) in inputs {
-            let in_abs = absolute(input);
-            let relation = if *out_abs == in_abs {
+        for (in_role, input, in_abs) in &ins {
+            let relation = if out_abs == in_abs {
                 "over"
-            } else if out_abs.starts_with(&in_abs) {
+            } else if out_abs.starts_with(in_abs) {
                 "inside"
             } else if in_abs.starts_with(out_abs) {
                 "around"
@@ -347,18 +546,167 @@ pub fn check_overlap(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
     }
     for (i, (role, out, a)) in outs.iter().enumerate() {
         for (other_role, other, b) in &outs[i + 1..] {
-            if a == b || a.starts_with(b) || b.starts_with(a) {
-                return Err(overlap(
-                    role,
-                    out,
-                    "in the same place as",
-                    other_role,
-                    other,
-                ));
-            }
+            let relation = if a == b {
+                "in the same place as"
+            } else if a.starts_with(b) {
+                "inside"
+            } else if b.starts_with(a) {
+                "around"
+            } else {
+                continue;
+            };
+            return Err(overlap(role, out, relation, other_role, other));
         }
     }
     Ok(())
+}
+
+/// An open folder: files are opened, made and renamed relative to it (`openat`,
+/// `renameat`), so a path cannot change between the check that resolved it and the use,
+/// and several files read through one handle come from one folder even while its path is
+/// swapped for another folder (a pack replaced by a concurrent extract).
+pub struct Dir {
+    fd: std::os::fd::OwnedFd,
+    path: PathBuf,
+}
+
+fn c_name(name: &std::ffi::OsStr) -> io::Result<std::ffi::CString> {
+    use std::os::unix::ffi::OsStrExt;
+    std::ffi::CString::new(name.as_bytes())
+        .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "a name holds a NUL byte"))
+}
+
+/// `Ok(r)` for a non-negative result of a libc call, the OS error otherwise.
+fn os_result(r: libc::c_int) -> io::Result<libc::c_int> {
+    if r < 0 {
+        Err(io::Error::last_os_error())
+    } else {
+        Ok(r)
+    }
+}
+
+impl std::os::fd::AsRawFd for Dir {
+    fn as_raw_fd(&self) -> std::os::fd::RawFd {
+        self.raw()
+    }
+}
+
+impl Dir {
+    /// Opens the folder `path` (symlinks followed: the caller has resolved it).
+    pub fn open(path: &Path) -> io::Result<Dir> {
+        use std::os::fd::FromRawFd;
+        let c = c_name(path.as_os_str())?;
+        let fd = os_result(unsafe {
+            libc::open(
+                c.as_ptr(),
+                libc::O_RDONLY | libc::O_DIRECTORY | libc::O_CLOEXEC,
+            )
+        })?;
+        Ok(Dir {
+            // SAFETY: a descriptor `open` just returned, owned by nothing else.
+            fd: unsafe { std::os::fd::OwnedFd::from_raw_fd(fd) },
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The path it was opened by (for messages and for programs that take a name).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn raw(&self) -> libc::c_int {
+        use std::os::fd::AsRawFd;
+        self.fd.as_raw_fd()
+    }
+
+    /// Opens `name` (a name or a relative path below this folder) with `flags`, never
+    /// following a symlink at its last component.
+    pub fn open_at(&self, name: &Path, flags: libc::c_int, mode: u32) -> io::Result<fs::File> {
+        use std::os::fd::FromRawFd;
+        let c = c_name(name.as_os_str())?;
+        let fd = os_result(unsafe {
+            libc::openat(
+                self.raw(),
+                c.as_ptr(),
+                flags | libc::O_NOFOLLOW | libc::O_CLOEXEC,
+                mode as libc::c_uint,
+            )
+        })?;
+        // SAFETY: a descriptor `openat` just returned, owned by nothing else.
+        Ok(unsafe { fs::File::from_raw_fd(fd) })
+    }
+
+    /// Reads the regular file `name` in this folder whole, refusing one larger than `limit`
+    /// (checked by its size before a byte is read, and again while reading).
+    pub fn read(&self, name: &str, limit: u64) -> io::Result<Vec<u8>> {
+        let f = self.open_at(Path::new(name), libc::O_RDONLY | libc::O_NONBLOCK, 0)?;
+        let meta = f.metadata()?;
+        if !meta.file_type().is_file() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("{}, not a regular file", describe(meta.file_type())),
+            ));
+        }
+        if meta.len() > limit {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{} bytes, larger than the {limit}-byte limit", meta.len()),
+            ));
+        }
+        let mut bytes = Vec::with_capacity(meta.len() as usize);
+        f.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
+        if bytes.len() as u64 > limit {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("larger than the {limit}-byte limit"),
+            ));
+        }
+        Ok(bytes)
+    }
+
+    /// Makes the folder `name` here.
+    pub fn mkdir(&self, name: &Path) -> io::Result<()> {
+        let c = c_name(name.as_os_str())?;
+        os_result(unsafe { libc::mkdirat(self.raw(), c.as_ptr(), 0o777) }).map(|_| ())
+    }
+
+    /// Renames `from` to `to`, both relative to this folder (`to` is replaced; a symlink
+    /// there is replaced itself, never followed).
+    pub fn rename(&self, from: &Path, to: &Path) -> io::Result<()> {
+        let (a, b) = (c_name(from.as_os_str())?, c_name(to.as_os_str())?);
+        os_result(unsafe { libc::renameat(self.raw(), a.as_ptr(), self.raw(), b.as_ptr()) })
+            .map(|_| ())
+    }
+
+    /// `renameat2(from, to, flags)` within this folder.
+    pub fn rename2(&self, from: &Path, to: &Path, flags: libc::c_uint) -> io::Result<()> {
+        let (a, b) = (c_name(from.as_os_str())?, c_name(to.as_os_str())?);
+        os_result(unsafe { libc::renameat2(self.raw(), a.as_ptr(), self.raw(), b.as_ptr(), flags) })
+            .map(|_| ())
+    }
+
+    /// Removes the file `name` here (not a folder).
+    pub fn unlink(&self, name: &Path) -> io::Result<()> {
+        let c = c_name(name.as_os_str())?;
+        os_result(unsafe { libc::unlinkat(self.raw(), c.as_ptr(), 0) }).map(|_| ())
+    }
+
+    /// Metadata of `name` here, without following a symlink there.
+    pub fn stat(&self, name: &Path) -> io::Result<libc::stat> {
+        let c = c_name(name.as_os_str())?;
+        let mut st: libc::stat = unsafe { std::mem::zeroed() };
+        os_result(unsafe {
+            libc::fstatat(self.raw(), c.as_ptr(), &mut st, libc::AT_SYMLINK_NOFOLLOW)
+        })?;
+        Ok(st)
+    }
+
+    /// Syncs the folder itself (best effort: not every file system allows it).
+    pub fn sync(&self) {
+        unsafe {
+            libc::fsync(self.raw());
+        }
+    }
 }
 
 #[cfg(test)]

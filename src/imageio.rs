@@ -146,6 +146,24 @@ fn decode_limited(
     path: &Path,
     limits: DecodeLimits,
 ) -> Result<(image::DynamicImage, image::ImageFormat), ImageIoError> {
+    // The file's size first: one larger than the decoder may allocate holds more than any
+    // image within the limits (image formats do not expand their data), and reading it
+    // would cost that memory before the decoder could refuse it.
+    if let Ok(m) = std::fs::metadata(path) {
+        if m.is_file() && m.len() > limits.max_alloc {
+            return Err(ImageIoError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!(
+                        "the file is {}, more than the {} an image may take",
+                        crate::budget::Bytes(m.len()),
+                        crate::budget::Bytes(limits.max_alloc)
+                    ),
+                ),
+            });
+        }
+    }
     let (w, h) = read_dimensions(path)?;
     if w > limits.max_side || h > limits.max_side {
         return Err(ImageIoError::TooLarge {
@@ -175,20 +193,24 @@ fn decode_limited(
 /// (FF DA): inside entropy-coded data FF is always followed by 00 (stuffing) or a restart
 /// marker D0–D7, so FF D9 there can only be the real end. A complete PNG ends with its
 /// IEND chunk, whose CRC is fixed (AE 42 60 82).
+///
+/// Only the file's last [`TAIL`] bytes are read: a huge (or sparse) file costs no more
+/// memory than a small one. For a JPEG longer than that, a start-of-scan before the tail is
+/// before any end marker in it, so an end marker anywhere in the tail is after the last one.
 fn check_complete(path: &Path, format: image::ImageFormat) -> Result<(), ImageIoError> {
-    let bytes =
-        crate::files::read_input(path, DEFAULT_MAX_ALLOC).map_err(|e| ImageIoError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })?;
-    let complete = if format == image::ImageFormat::Jpeg {
-        let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
-        last_sos.is_some_and(|i| bytes[i..].windows(2).any(|w| w == [0xFF, 0xD9]))
-    } else {
-        const IEND: [u8; 8] = [b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82];
-        bytes.windows(8).rev().take(4096).any(|w| w == IEND)
+    use std::io::{Read, Seek, SeekFrom};
+    const TAIL: u64 = 1 << 20;
+    let io = |e| ImageIoError::Io {
+        path: path.to_path_buf(),
+        source: e,
     };
-    if complete {
+    let mut f = crate::files::open_input(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    let start = len.saturating_sub(TAIL);
+    f.seek(SeekFrom::Start(start)).map_err(io)?;
+    let mut bytes = Vec::with_capacity((len - start) as usize);
+    f.take(TAIL).read_to_end(&mut bytes).map_err(io)?;
+    if ends_whole(&bytes, start > 0, format) {
         Ok(())
     } else {
         Err(ImageIoError::Corrupt {
@@ -196,6 +218,77 @@ fn check_complete(path: &Path, format: image::ImageFormat) -> Result<(), ImageIo
             message: "the file ends before its end marker (truncated)".into(),
         })
     }
+}
+
+/// Whether `tail`, a file's last bytes (`cut`: the file starts before them), ends the way a
+/// complete file of `format` does ([`check_complete`]).
+fn ends_whole(tail: &[u8], cut: bool, format: image::ImageFormat) -> bool {
+    if format == image::ImageFormat::Jpeg {
+        let eoi = |b: &[u8]| b.windows(2).any(|w| w == [0xFF, 0xD9]);
+        match tail.windows(2).rposition(|w| w == [0xFF, 0xDA]) {
+            Some(i) => eoi(&tail[i..]),
+            None => cut && eoi(tail),
+        }
+    } else if format == image::ImageFormat::Png {
+        const IEND: [u8; 8] = [b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82];
+        tail.windows(8).rev().take(4096).any(|w| w == IEND)
+    } else {
+        true
+    }
+}
+
+/// Decodes an image already read into memory (`path` names it in messages and hints its
+/// format), as luma, with the same checks as a file: the header against `limits`, the
+/// decoder's own limits, and a PNG or JPEG's end marker.
+pub fn decode_gray(
+    path: &Path,
+    bytes: &[u8],
+    limits: DecodeLimits,
+) -> Result<ndarray::Array2<f32>, ImageIoError> {
+    let reader = || -> Result<image::ImageReader<Cursor<&[u8]>>, ImageIoError> {
+        let mut r = image::ImageReader::new(Cursor::new(bytes));
+        if let Ok(format) = image::ImageFormat::from_path(path) {
+            r.set_format(format);
+        }
+        let r = r.with_guessed_format().map_err(|e| ImageIoError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        if r.format().is_none() {
+            return Err(ImageIoError::Unsupported {
+                path: path.to_path_buf(),
+            });
+        }
+        Ok(r)
+    };
+    let (w, h) = reader()?
+        .into_dimensions()
+        .map_err(|e| map_decode(path, e))?;
+    if w > limits.max_side || h > limits.max_side {
+        return Err(ImageIoError::TooLarge {
+            path: path.to_path_buf(),
+            width: w,
+            height: h,
+            limit: limits.max_side,
+        });
+    }
+    let mut r = reader()?;
+    let format = r.format().expect("checked in reader");
+    let mut l = image::Limits::default();
+    l.max_image_width = Some(limits.max_side);
+    l.max_image_height = Some(limits.max_side);
+    l.max_alloc = Some(limits.max_alloc);
+    r.limits(l);
+    let img = r.decode().map_err(|e| map_decode(path, e))?;
+    if !ends_whole(bytes, false, format) {
+        return Err(ImageIoError::Corrupt {
+            path: path.to_path_buf(),
+            message: "the file ends before its end marker (truncated)".into(),
+        });
+    }
+    let g = img.to_luma32f();
+    let (w, h) = (g.width() as usize, g.height() as usize);
+    Ok(ndarray::Array2::from_shape_vec((h, w), g.into_raw()).expect("shape from decoder"))
 }
 
 /// Reads an RGB image as f32 `(h, w, 3)`. sRGB formats are decoded to linear light when

@@ -9,6 +9,7 @@
 pub mod atomic;
 pub mod bake;
 pub mod budget;
+pub mod child;
 pub mod clip;
 pub mod commands;
 pub mod files;

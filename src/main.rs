@@ -117,15 +117,23 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     if report_to_stdout {
         let bytes = commands::extract::report_json(r)?;
         out(format_args!("{}", String::from_utf8_lossy(&bytes)))?;
-        tell(&summary);
+        if !a.quiet {
+            tell(&summary);
+        }
         for n in &r.notes {
             tell(&format!("note: {n}"));
         }
         return Ok(());
     }
-    say!("{summary}")?;
+    if !a.quiet {
+        say!("{summary}")?;
+    }
     for n in &r.notes {
-        say!("note: {n}")?;
+        if a.quiet {
+            tell(&format!("note: {n}"));
+        } else {
+            say!("note: {n}")?;
+        }
     }
     Ok(())
 }
@@ -139,6 +147,7 @@ fn merge(a: MergeArgs) -> Result<(), Failure> {
             min_spacing_px: a.min_spacing,
         },
         force: a.force,
+        memory_budget: a.memory_budget,
     };
     let done = commands::merge::run(&job)?;
     for n in &done.notes {
@@ -218,13 +227,14 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
     job.plate = a.plate;
     job.alpha = a.alpha;
     job.dump_particles = a.dump_particles;
+    job.force = a.force;
     job.preview = a.preview;
     job.memory_budget = a.memory_budget;
     if a.plan {
         return out(format_args!("{}", commands::render::plan(&job)?));
     }
     let prepared = commands::render::prepare(&job)?;
-    for line in &prepared.log {
+    for line in prepared.log.iter().filter(|_| !a.quiet) {
         say!("{line}")?;
     }
     for note in &prepared.notes {
@@ -234,6 +244,9 @@ fn render(a: RenderArgs) -> Result<(), Failure> {
     let done = prepared.render(&bars);
     bars.finish();
     let done = done?;
+    if a.quiet {
+        return Ok(());
+    }
     say!(
         "{}: {} ({}-{}) on {} in {:.2} s",
         job.out.display(),

@@ -511,19 +511,29 @@ fn leftovers_of_dead_runs_are_removed_and_live_ones_kept() {
     let d = tempfile::tempdir().unwrap();
     let clip = clip_in(d.path());
     let pack = d.path().join("p.rainpack");
-    // pid 0x7ffffff0 is above Linux's pid_max (at most 2^22), so it cannot be alive.
-    let dead = d.path().join(".p.rainpack.rainbake-tmp-2147483632-0");
-    let live = d
+    // pid 0x7ffffff0 is above Linux's pid_max (at most 2^22), so it cannot be alive. A
+    // temporary carries a marker beside it, `<name>.owner`, naming its pid and token.
+    let dead = d.path().join(".p.rainpack.rainbake-tmp-2147483632-0a1b");
+    let live = d.path().join(format!(
+        ".p.rainpack.rainbake-tmp-{}-0a1b",
+        std::process::id()
+    ));
+    let lone = d
         .path()
-        .join(format!(".p.rainpack.rainbake-tmp-{}-0", std::process::id()));
-    for t in [&dead, &live] {
+        .join(".p.rainpack.rainbake-tmp-2147483632-77.owner");
+    fs::write(&lone, "rainbake 2147483632 77\n").unwrap();
+    for (t, pid) in [(&dead, 2147483632u32), (&live, std::process::id())] {
         fs::create_dir(t).unwrap();
         fs::write(t.join("light.bin"), vec![0u8; 1000]).unwrap();
+        let mut marker = t.as_os_str().to_os_string();
+        marker.push(".owner");
+        fs::write(marker, format!("rainbake {pid} 0a1b\n")).unwrap();
     }
     let (code, _, err) = extract(&clip, &pack, &[]);
     assert_eq!(code, 0, "{err}");
     assert!(!dead.exists(), "a dead run's folder is removed");
     assert!(live.exists(), "a live process's folder is kept");
+    assert!(!lone.exists(), "a dead run's lone marker is removed");
 }
 
 #[test]
@@ -1420,4 +1430,569 @@ fn a_frame_range_past_the_clip_says_how_many_frames_it_found() {
 /// Makes a FIFO at `p` (the `mkfifo` program).
 fn mkfifo(p: &Path) {
     assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
+}
+
+// Paths are paths: where a name leads is where the kernel says it leads, a stream is
+// written into, ffmpeg sees only local files, a pack is read whole, and every check runs
+// before the work.
+
+/// Runs the binary in `dir` with `env`, returning (exit code, stdout, stderr).
+fn rainbake_in(dir: &Path, args: &[&OsStr], env: &[(&str, &OsStr)]) -> (i32, String, String) {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rainbake"));
+    c.args(args).current_dir(dir).stdin(Stdio::null());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let out = c.output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The first frame file of a clip folder, by name.
+fn first_frame(clip: &Path) -> PathBuf {
+    let mut names: Vec<PathBuf> = fs::read_dir(clip)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    names.remove(0)
+}
+
+/// A colour-plate scene of `w`×`h` with a few drops, in `dir`.
+fn small_scene(dir: &Path, w: u32, h: u32) -> PathBuf {
+    write_scene(
+        dir,
+        &format!(
+            "[camera]\nwidth = {w}\nheight = {h}\nhfov_deg = 40\n[rain]\ncount = 200\n[plate]\ncolor = [0.2, 0.2, 0.2]\ncount = 400\n"
+        ),
+    )
+}
+
+#[test]
+fn a_link_followed_by_dotdot_cannot_reach_an_input() {
+    let d = tempfile::tempdir().unwrap();
+    let root = fs::canonicalize(d.path()).unwrap();
+    let clip = clip_in(&root);
+    fs::create_dir_all(root.join("x/y")).unwrap();
+    std::os::unix::fs::symlink(root.join("x/y"), root.join("lnk")).unwrap();
+    // The kernel reads lnk/../.. as x/y's grandparent, the root; as text it would be `..`.
+    let sneaky = |rest: &str| root.join("lnk/../..").join(rest);
+    let frame = first_frame(&clip);
+    let frame_name = frame.file_name().unwrap().to_str().unwrap().to_string();
+    let before = fs::read(&frame).unwrap();
+    let pack = root.join("p.rainpack");
+    let bg = sneaky(&format!("clip/{frame_name}"));
+    let (code, _, err) = extract(&clip, &pack, &["--background", bg.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("inside the clip"), "{err}");
+    assert_eq!(fs::read(&frame).unwrap(), before, "the frame is untouched");
+    let (code, _, err) = extract(&clip, &sneaky("clip"), &["--force"]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(fs::read_dir(&clip).unwrap().count(), 6, "the clip is whole");
+
+    let (code, _, err) = extract(&clip, &pack, &[]);
+    assert_eq!(code, 0, "{err}");
+    let atlas = fs::read(pack.join("atlas.png")).unwrap();
+    let sheet = sneaky("p.rainpack/atlas.png");
+    let (code, _, err) = rainbake(&[
+        os("inspect"),
+        pack.as_os_str(),
+        os("--contact-sheet"),
+        sheet.as_os_str(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(fs::read(pack.join("atlas.png")).unwrap(), atlas);
+    let merged = sneaky("p.rainpack");
+    let (code, _, err) = rainbake(&[
+        os("merge"),
+        pack.as_os_str(),
+        os("-o"),
+        merged.as_os_str(),
+        os("--force"),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    let scene = small_scene(&root, 64, 48);
+    let out = sneaky("clip/frames");
+    let (code, _, err) = rainbake(&cpu_render(
+        &pack,
+        &scene,
+        &out,
+        &["--plate", clip.to_str().unwrap(), "--frames", "0-0"],
+    ));
+    assert_eq!(code, 2, "{err}");
+    assert!(!clip.join("frames").exists());
+    rainbake::pack::Pack::load(&pack).unwrap();
+
+    // A clip of links into a frame store: the store's frames are the clip's inputs.
+    let store = clip;
+    let linked = root.join("linked");
+    fs::create_dir(&linked).unwrap();
+    for e in fs::read_dir(&store).unwrap() {
+        let p = e.unwrap().path();
+        std::os::unix::fs::symlink(&p, linked.join(p.file_name().unwrap())).unwrap();
+    }
+    let (code, _, err) = extract(
+        &linked,
+        &root.join("q.rainpack"),
+        &["--background", frame.to_str().unwrap()],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(
+        fs::read(&frame).unwrap(),
+        before,
+        "the store's frame is untouched"
+    );
+}
+
+#[test]
+fn a_report_into_redirected_stdout_appends_and_a_named_output_refuses_it() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let log = d.path().join("build.log");
+    fs::write(&log, "first line\n").unwrap();
+    let append = || fs::OpenOptions::new().append(true).open(&log).unwrap();
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_rainbake"))
+            .arg("extract")
+            .arg(&clip)
+            .arg("-o")
+            .arg(d.path().join("p.rainpack"))
+            .args(FAST)
+            .args(extra)
+            .stdout(append())
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap()
+    };
+    let out = run(&["--report", "/dev/stdout"]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = fs::read_to_string(&log).unwrap();
+    let rest = text
+        .strip_prefix("first line\n")
+        .expect("the log's own line stays first");
+    let v: serde_json::Value = serde_json::from_str(rest).expect("the report was appended");
+    assert_eq!(v["frames"], 6);
+    // An image is written by name, atomically: standard output, even through a link with
+    // the right extension, is refused, and the log kept.
+    let link = d.path().join("plate.png");
+    std::os::unix::fs::symlink("/dev/stdout", &link).unwrap();
+    let out = run(&["--background", link.to_str().unwrap(), "--force"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("standard output"));
+    assert_eq!(fs::read_to_string(&log).unwrap(), text);
+}
+
+/// Makes a `frames`-frame 64×48 video at `path` (named as ffmpeg must not read it: `file:`
+/// and the absolute path).
+fn test_video(path: &Path, frames: u32) {
+    let abs = format!("file:{}", path.display());
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "lavfi", "-i"])
+        .arg("testsrc=size=64x48:rate=10")
+        .args(["-frames:v", &frames.to_string(), "-pix_fmt", "yuv420p"])
+        .arg(abs)
+        .status()
+        .expect("the ffmpeg program (scripts/test.sh installs it)");
+    assert!(status.success());
+}
+
+#[test]
+fn video_names_are_local_files_never_urls_protocols_or_options() {
+    let d = tempfile::tempdir().unwrap();
+    let root = fs::canonicalize(d.path()).unwrap();
+    test_video(&root.join("x.mp4"), 20);
+    // Nothing may connect here: a name that reads as a URL to this port is a local file.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    listener.set_nonblocking(true).unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let url_dir = root.join(format!("http:/127.0.0.1:{port}"));
+    fs::create_dir_all(&url_dir).unwrap();
+    test_video(&url_dir.join("v.mp4"), 5);
+    for name in [
+        "file:x.mp4",
+        "concat:x.mp4|x.mp4",
+        "-clip.mp4",
+        "pipe:0.mp4",
+    ] {
+        test_video(&root.join(name), 5);
+    }
+    let url = format!("http://127.0.0.1:{port}/v.mp4");
+    for name in [
+        "file:x.mp4",
+        "concat:x.mp4|x.mp4",
+        "-clip.mp4",
+        "pipe:0.mp4",
+        url.as_str(),
+    ] {
+        let (code, out, err) = rainbake_in(
+            &root,
+            &[
+                os("extract"),
+                os("-o"),
+                os("out.rainpack"),
+                os("--force"),
+                os("--report"),
+                os("-"),
+                os("--table-resolution"),
+                os("8"),
+                os("-q"),
+                os("--"),
+                os(name),
+            ],
+            &[],
+        );
+        assert_eq!(code, 0, "{name}: {err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(
+            v["frames"], 5,
+            "{name} is read as the 5-frame file of that name"
+        );
+    }
+    // A preview named like a URL is written by rainbake to the local file of that name.
+    let scene = small_scene(&root, 64, 48);
+    let preview = format!("http://127.0.0.1:{port}/leak.mkv");
+    let (code, _, err) = rainbake_in(
+        &root,
+        &cpu_render(
+            shared_pack(),
+            &scene,
+            Path::new("frames"),
+            &["--frames", "0-2", "--preview", &preview, "-q"],
+        ),
+        &[],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(url_dir.join("leak.mkv").is_file());
+    assert!(
+        matches!(listener.accept(), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock),
+        "nothing connected to the port"
+    );
+}
+
+/// A `bin` folder in `dir` whose `ffprobe` and `ffmpeg` hang without a word (ffmpeg still
+/// answers `-version`, as a real one would before it hangs on the work).
+fn hanging_tools(dir: &Path) -> std::ffi::OsString {
+    use std::os::unix::fs::PermissionsExt;
+    let bin = dir.join("bin");
+    fs::create_dir_all(&bin).unwrap();
+    for (name, text) in [
+        ("ffprobe", "#!/bin/sh\nexec sleep 60\n"),
+        (
+            "ffmpeg",
+            "#!/bin/sh\nif [ \"$1\" = -version ]; then echo fake; exit 0; fi\nexec sleep 60\n",
+        ),
+    ] {
+        let p = bin.join(name);
+        fs::write(&p, text).unwrap();
+        fs::set_permissions(&p, fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let mut path = bin.into_os_string();
+    path.push(":");
+    path.push(std::env::var_os("PATH").unwrap_or_default());
+    path
+}
+
+#[test]
+fn a_hung_ffprobe_or_ffmpeg_is_stopped_by_its_timeout() {
+    let d = tempfile::tempdir().unwrap();
+    let root = fs::canonicalize(d.path()).unwrap();
+    let path = hanging_tools(&root);
+    fs::write(root.join("v.mp4"), b"not really a video").unwrap();
+    let env = [
+        ("PATH", path.as_os_str()),
+        ("RAINBAKE_TOOL_TIMEOUT", os("1")),
+    ];
+    let t0 = std::time::Instant::now();
+    let (code, _, err) = rainbake_in(&root, &[os("extract"), os("v.mp4")], &env);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("ffprobe said nothing for 1 s"), "{err}");
+    let scene = small_scene(&root, 32, 24);
+    let (code, _, err) = rainbake_in(
+        &root,
+        &cpu_render(
+            shared_pack(),
+            &scene,
+            Path::new("frames"),
+            &["--frames", "0-2", "--preview", "p.mp4"],
+        ),
+        &env,
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("ffmpeg said nothing for 1 s"), "{err}");
+    assert!(t0.elapsed().as_secs() < 30, "stopped, not waited out");
+    assert!(!root.join("p.mp4").exists());
+    let temps: Vec<_> = fs::read_dir(&root)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".rainbake-"))
+        .collect();
+    assert!(temps.is_empty(), "{temps:?}");
+}
+
+#[test]
+fn a_stopped_render_leaves_no_preview_that_comes_back() {
+    let d = tempfile::tempdir().unwrap();
+    let root = fs::canonicalize(d.path()).unwrap();
+    let scene = small_scene(&root, 320, 240);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(cpu_render(
+            shared_pack(),
+            &scene,
+            &root.join("frames"),
+            &["--frames", "0-399", "--preview", "p.mp4", "-q"],
+        ))
+        .current_dir(&root)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while fs::read_dir(root.join("frames")).map_or(0, |d| d.count()) < 4 {
+        assert!(t0.elapsed().as_secs() < 60, "no frame came");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGTERM);
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(128 + libc::SIGTERM));
+    // An encoder left running would write its pending file again after the removal.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let left: Vec<_> = fs::read_dir(&root)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("p.mp4"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn a_pack_read_while_it_is_replaced_is_one_whole_pack() {
+    use rainbake::pack::Pack;
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let (a, b) = (d.path().join("a.rainpack"), d.path().join("b.rainpack"));
+    assert_eq!(extract(&clip, &a, &["--strokes", "3"]).0, 0);
+    assert_eq!(extract(&clip, &b, &["--strokes", "5"]).0, 0);
+    let (pa, pb) = (Pack::load(&a).unwrap(), Pack::load(&b).unwrap());
+    assert_ne!(pa.manifest.strokes.len(), pb.manifest.strokes.len());
+    let target = d.path().join("p.rainpack");
+    pa.clone().save(&target).unwrap();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let writer = {
+        let (target, done) = (target.clone(), done.clone());
+        let (mut pa, mut pb) = (pa.clone(), pb.clone());
+        std::thread::spawn(move || {
+            for i in 0..150 {
+                let p = if i % 2 == 0 { &mut pb } else { &mut pa };
+                p.save(&target).unwrap();
+            }
+            done.store(true, std::sync::atomic::Ordering::SeqCst);
+        })
+    };
+    let mut loads = 0;
+    while !done.load(std::sync::atomic::Ordering::SeqCst) {
+        let p = Pack::load(&target).unwrap_or_else(|e| panic!("load {loads}: {e}"));
+        let strokes = p.manifest.strokes.len();
+        let whole = if strokes == pa.manifest.strokes.len() {
+            p.atlas == pa.atlas && p.light == pa.light
+        } else {
+            p.atlas == pb.atlas && p.light == pb.light
+        };
+        assert!(
+            whole,
+            "load {loads}: one pack's manifest with another's files"
+        );
+        loads += 1;
+    }
+    writer.join().unwrap();
+    assert!(loads > 10, "{loads} loads");
+}
+
+#[test]
+fn two_frames_with_one_name_are_refused_before_work() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let frame = first_frame(&clip);
+    let twin = frame.with_extension("jpg");
+    image::open(&frame).unwrap().to_rgb8().save(&twin).unwrap();
+    let pack = d.path().join("p.rainpack");
+    let alpha = d.path().join("alpha");
+    let (code, _, err) = extract(&clip, &pack, &["--alpha", alpha.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    let (a, b) = (
+        frame.file_name().unwrap().to_str().unwrap(),
+        twin.file_name().unwrap().to_str().unwrap(),
+    );
+    assert!(err.contains(a) && err.contains(b), "{err}");
+    assert!(!pack.exists() && !alpha.exists());
+}
+
+#[test]
+fn every_check_runs_before_the_work() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    // A name with no room for its temporary and lock names.
+    let long = d.path().join(format!("{}.rainpack", "a".repeat(230)));
+    let (code, _, err) = extract(&clip, &long, &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("too long"), "{err}");
+    // A panorama no light could make: refused now, not when the built pack fails to load.
+    let pano = d.path().join("pano.exr");
+    image::Rgb32FImage::from_pixel(16, 8, image::Rgb([1e30f32, 1.0, 1.0]))
+        .save(&pano)
+        .unwrap();
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &["--env", pano.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("pano.exr") && err.contains("1e30"), "{err}");
+    assert!(!err.contains("load back"), "{err}");
+    assert!(!pack.exists());
+    // The same bounds in render: a plate, a panorama and a depth out of them.
+    let scene = small_scene(d.path(), 16, 8);
+    let frames = d.path().join("frames");
+    let (code, _, err) = rainbake(&cpu_render(
+        shared_pack(),
+        &scene,
+        &frames,
+        &["--plate", pano.to_str().unwrap(), "--frames", "0-0"],
+    ));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("beyond"), "{err}");
+    let depth = d.path().join("depth.exr");
+    image::Rgb32FImage::from_pixel(16, 8, image::Rgb([f32::NAN; 3]))
+        .save(&depth)
+        .unwrap();
+    let scene = write_scene(
+        d.path(),
+        &format!(
+            "[camera]\nwidth = 16\nheight = 8\nhfov_deg = 40\n[rain]\ncount = 10\n[plate]\ncolor = [0.2, 0.2, 0.2]\n[depth]\nimage = \"{}\"\n[effects.depth_clip]\n",
+            depth.display()
+        ),
+    );
+    let (code, _, err) = rainbake(&cpu_render(shared_pack(), &scene, &frames, &[]));
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("depth.exr") && err.contains("no depth"),
+        "{err}"
+    );
+    assert!(!frames.exists());
+    // A huge sparse frame is refused by its size, before a byte of it is read.
+    let sparse = clip.join("frame_9000.png");
+    let f = fs::File::create(&sparse).unwrap();
+    use std::io::Write;
+    (&f).write_all(&common::png_header(16000, 16000)).unwrap();
+    f.set_len(8 << 30).unwrap();
+    let (code, _, err) = extract(&clip, &pack, &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("frame_9000.png"), "{err}");
+    fs::remove_file(&sparse).unwrap();
+    // Merge has a budget like the others.
+    let (code, _, err) = rainbake(&[
+        os("merge"),
+        shared_pack().as_os_str(),
+        os("-o"),
+        d.path().join("m.rainpack").as_os_str(),
+        os("--memory-budget"),
+        os("1K"),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("merging these 1 packs would need"), "{err}");
+    // A temporary folder inside the pack it would be replaced with.
+    let (code, _, err) = extract(
+        &clip,
+        &pack,
+        &[
+            "--tile",
+            "64",
+            "--temp-dir",
+            pack.join("t").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("inside the pack"), "{err}");
+    assert!(!pack.exists());
+}
+
+#[test]
+fn only_rainbakes_own_temporaries_and_packs_are_replaced() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    // A user's folder that happens to have a temporary's name, and no marker.
+    let users = d.path().join(".p.rainpack.rainbake-tmp-2147483632-0");
+    fs::create_dir(&users).unwrap();
+    fs::write(users.join("notes.txt"), "mine").unwrap();
+    let pack = d.path().join("p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &[]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(fs::read_to_string(users.join("notes.txt")).unwrap(), "mine");
+    // A pack's file names are not a pack: an atlas.png that is a folder.
+    let fake = d.path().join("fake.rainpack");
+    fs::create_dir(&fake).unwrap();
+    fs::copy(pack.join("manifest.json"), fake.join("manifest.json")).unwrap();
+    fs::create_dir(fake.join("atlas.png")).unwrap();
+    fs::write(fake.join("atlas.png/painting.kra"), "mine").unwrap();
+    let (code, _, err) = extract(&clip, &fake, &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(fake.join("atlas.png/painting.kra").exists());
+    // A frame of the user's in a render's folder is not written over; an earlier render's is.
+    let frames = d.path().join("frames");
+    fs::create_dir(&frames).unwrap();
+    fs::write(frames.join("frame_00000.png"), "mine").unwrap();
+    let scene = small_scene(d.path(), 32, 24);
+    let (code, _, err) = rainbake(&cpu_render(&pack, &scene, &frames, &["--frames", "0-1"]));
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(
+        fs::read_to_string(frames.join("frame_00000.png")).unwrap(),
+        "mine"
+    );
+    let own = d.path().join("own");
+    for _ in 0..2 {
+        let (code, _, err) = rainbake(&cpu_render(&pack, &scene, &own, &["--frames", "0-1"]));
+        assert_eq!(code, 0, "{err}");
+    }
+    // A folder named like a frame is skipped, and said so.
+    fs::create_dir(clip.join("frame_0099.png")).unwrap();
+    let (code, _, err) = rainbake(&[
+        os("extract"),
+        clip.as_os_str(),
+        os("-o"),
+        pack.as_os_str(),
+        os("--table-resolution"),
+        os("8"),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("frame_0099.png (a folder"), "{err}");
+}
+
+#[test]
+fn particles_into_a_closed_pipe_end_quietly() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = small_scene(d.path(), 32, 24);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rainbake"))
+        .args(cpu_render(
+            shared_pack(),
+            &scene,
+            &d.path().join("frames"),
+            &["--frames", "0-1", "--dump-particles", "/dev/stdout", "-q"],
+        ))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

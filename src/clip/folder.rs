@@ -108,7 +108,14 @@ pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError
             .file_name()
             .and_then(|n| n.to_str())
             .is_some_and(|n| n.starts_with('.'));
-        if hidden || path.is_dir() {
+        if hidden {
+            continue;
+        }
+        if path.is_dir() {
+            // A folder named like a frame is not one, and the user is told so.
+            if is_frame_file(&path) {
+                skipped.push(path);
+            }
             continue;
         }
         if is_frame_file(&path) {
@@ -124,6 +131,24 @@ pub fn list_frames(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), ClipError
             .into_owned()
     };
     frames.sort_by(|a, b| natural_cmp(&name(a), &name(b)));
+    // Per-frame outputs are named by the frame's stem: two frames with one stem
+    // (`frame_0001.png` and `frame_0001.jpg`) would write one α file twice.
+    let mut stems: Vec<(String, &PathBuf)> = frames
+        .iter()
+        .map(|p| {
+            let stem = p.file_stem().unwrap_or_default().to_string_lossy();
+            (stem.into_owned(), p)
+        })
+        .collect();
+    stems.sort_by(|a, b| a.0.cmp(&b.0));
+    if let Some(w) = stems.windows(2).find(|w| w[0].0 == w[1].0) {
+        return Err(ClipError::SameStem {
+            dir: dir.to_path_buf(),
+            first: name(w[0].1),
+            second: name(w[1].1),
+            stem: w[0].0.clone(),
+        });
+    }
     skipped.sort();
     Ok((frames, skipped))
 }

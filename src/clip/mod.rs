@@ -3,8 +3,8 @@
 //!
 //! Footage reaches the rest of rainbake through one seam, [`FrameSource`]: what it is
 //! called, how many frames of what size, and frame k decoded. [`open`] picks the source for
-//! a path; today that is a folder of image files ([`FolderSource`], natural order), and a
-//! video reader plugs in beside it. Clips for `extract` and plates for `render` are read
+//! a path: a folder of image files ([`FolderSource`], natural order) or a video file
+//! decoded by ffmpeg (`video.rs`). Clips for `extract` and plates for `render` are read
 //! through the same sources.
 
 mod folder;
@@ -105,6 +105,13 @@ fn open_at_least(
     options: &LoadOptions,
     min_frames: usize,
 ) -> Result<Box<dyn FrameSource>, ClipError> {
+    if let Err(e) = std::fs::metadata(path)
+        && e.kind() == std::io::ErrorKind::NotFound
+    {
+        return Err(ClipError::Missing {
+            path: path.to_path_buf(),
+        });
+    }
     if is_video(path) && std::fs::metadata(path).is_ok_and(|m| !m.is_dir()) {
         return Ok(Box::new(VideoSource::open(path, options, min_frames)?));
     }
@@ -124,6 +131,18 @@ pub fn load(dir: &Path, options: &LoadOptions, progress: &dyn Progress) -> Resul
     load_source(scan(dir, options)?.as_ref(), options, progress)
 }
 
+/// The note for an entry of a clip folder that is not read as a frame.
+pub fn skip_note(path: &Path) -> String {
+    if path.is_dir() {
+        format!(
+            "skipping {} (a folder, though named like a frame)",
+            path.display()
+        )
+    } else {
+        format!("skipping {} (not an image frame)", path.display())
+    }
+}
+
 /// Decodes every frame of a source into a [`Clip`] (in parallel), checking each frame's
 /// size and sample range.
 pub fn load_source(
@@ -132,7 +151,7 @@ pub fn load_source(
     progress: &dyn Progress,
 ) -> Result<Clip, ClipError> {
     for s in source.skipped() {
-        progress.note(&format!("skipping {} (not an image frame)", s.display()));
+        progress.note(&skip_note(s));
     }
     let (width, height) = source.size();
     progress.stage("decode", source.len() as u64);

@@ -14,6 +14,17 @@ pub const MIN_FRAMES: usize = 4;
 pub enum ClipError {
     #[error("{dir}: not a folder of frames ({what})")]
     NotADirectory { dir: PathBuf, what: String },
+    #[error("{path}: does not exist (a clip is a folder of frames or a video file)")]
+    Missing { path: PathBuf },
+    #[error(
+        "{dir}: {first} and {second} are both frame {stem}: the outputs written per frame (α, derained frames, motion masks) are named by it, and one would overwrite the other; keep one of them"
+    )]
+    SameStem {
+        dir: PathBuf,
+        first: String,
+        second: String,
+        stem: String,
+    },
     #[error("{dir}: cannot list the folder: {source}")]
     List {
         dir: PathBuf,

@@ -152,7 +152,8 @@ impl VideoSource {
             path: path.to_path_buf(),
             source: e,
         })?;
-        let out = tool("ffprobe")
+        let mut probe = tool("ffprobe");
+        probe
             .args(["-v", "error", "-select_streams", "v:0", "-count_packets"])
             .args([
                 "-show_entries",
@@ -160,15 +161,15 @@ impl VideoSource {
                 "-of",
                 "json",
             ])
-            .arg(path)
-            .output()
-            .map_err(|e| {
-                if missing(&e) {
-                    video_error(path, FFMPEG_HELP)
-                } else {
-                    video_error(path, format!("ffprobe did not run: {e}"))
-                }
-            })?;
+            .args(crate::child::LOCAL_ONLY)
+            .arg(crate::child::media_arg(path));
+        let out = crate::child::output(&mut probe, "ffprobe").map_err(|e| {
+            if missing(&e) {
+                video_error(path, FFMPEG_HELP)
+            } else {
+                video_error(path, format!("ffprobe did not run: {e}"))
+            }
+        })?;
         if !out.status.success() {
             let msg = String::from_utf8_lossy(&out.stderr);
             return Err(video_error(
@@ -182,6 +183,15 @@ impl VideoSource {
         let info = parse_probe(path, &out.stdout)?;
         if info.width == 0 || info.height == 0 || info.frames == 0 {
             return Err(video_error(path, "it holds no video frames"));
+        }
+        if !(info.fps.is_finite() && info.fps > 0.0 && info.fps <= 10_000.0) {
+            return Err(video_error(
+                path,
+                format!(
+                    "ffprobe gives it a frame rate of {}, which is no frame rate",
+                    crate::budget::Number(info.fps)
+                ),
+            ));
         }
         let side = info.width.max(info.height) as u32;
         if side > options.limits.max_side {
@@ -264,7 +274,7 @@ impl VideoSource {
 /// One ffmpeg process decoding frames `next..=last` down a pipe, in order.
 struct Stream {
     path: PathBuf,
-    child: std::process::Child,
+    child: crate::child::Watched,
     stdout: std::process::ChildStdout,
     errors: Option<std::thread::JoinHandle<String>>,
     first: u64,
@@ -282,9 +292,14 @@ impl Stream {
         } else {
             ("rgb24", 1)
         };
-        let mut child = tool("ffmpeg")
-            .args(["-v", "error", "-nostdin", "-i"])
-            .arg(&src.path)
+        let mut cmd = tool("ffmpeg");
+        cmd.args(["-v", "error", "-nostdin"])
+            // Progress lines on stderr, every second, even while frames before the range
+            // are decoded and dropped: signs of life for the watch.
+            .args(["-progress", "pipe:2", "-stats_period", "1"])
+            .args(crate::child::LOCAL_ONLY)
+            .arg("-i")
+            .arg(crate::child::media_arg(&src.path))
             .args([
                 "-map",
                 "0:v:0",
@@ -299,21 +314,33 @@ impl Stream {
                 "pipe:1",
             ])
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| {
-                if missing(&e) {
-                    video_error(&src.path, FFMPEG_HELP)
-                } else {
-                    video_error(&src.path, format!("ffmpeg did not run: {e}"))
-                }
-            })?;
-        let stdout = child.stdout.take().expect("piped");
-        let mut stderr = child.stderr.take().expect("piped");
-        // Drain stderr beside the frames, so a chatty ffmpeg cannot fill its pipe and stall.
+            .stderr(Stdio::piped());
+        let mut child = crate::child::Watched::spawn(&mut cmd, "ffmpeg").map_err(|e| {
+            if missing(&e) {
+                video_error(&src.path, FFMPEG_HELP)
+            } else {
+                video_error(&src.path, format!("ffmpeg did not run: {e}"))
+            }
+        })?;
+        let stdout = child.child.stdout.take().expect("piped");
+        let mut stderr = child.child.stderr.take().expect("piped");
+        // Drain stderr beside the frames, so a chatty ffmpeg cannot fill its pipe and stall;
+        // its progress lines are signs of life, and only the other lines are its words.
+        let touch = child.toucher();
         let errors = std::thread::spawn(move || {
             let mut s = String::new();
-            let _ = stderr.read_to_string(&mut s);
+            let mut line = String::new();
+            let mut r = std::io::BufReader::new(&mut stderr);
+            while std::io::BufRead::read_line(&mut r, &mut line).is_ok_and(|n| n > 0) {
+                touch();
+                let progress = line
+                    .split_once('=')
+                    .is_some_and(|(k, _)| !k.is_empty() && !k.contains(' '));
+                if !progress {
+                    s.push_str(&line);
+                }
+                line.clear();
+            }
             s
         });
         Ok(Stream {
@@ -331,9 +358,16 @@ impl Stream {
 
     /// The next frame's samples into `samples`; false when ffmpeg ended before it.
     fn next_frame(&mut self, samples: &mut [u16]) -> Result<bool, ClipError> {
-        match read_full(&mut self.stdout, &mut self.bytes) {
+        let touch = self.child.toucher();
+        match read_full(&mut self.stdout, &mut self.bytes, &touch) {
             Ok(true) => {}
+            Ok(false) if self.child.timed_out() => {
+                return Err(video_error(&self.path, self.child.silence_message()));
+            }
             Ok(false) => return Ok(false),
+            Err(_) if self.child.timed_out() => {
+                return Err(video_error(&self.path, self.child.silence_message()));
+            }
             Err(e) => return Err(video_error(&self.path, format!("reading ffmpeg: {e}"))),
         }
         if self.deep {
@@ -352,6 +386,9 @@ impl Stream {
     /// The error for a stream that ended early, in ffmpeg's own last words.
     fn shortfall(&mut self) -> ClipError {
         let _ = self.child.wait();
+        if self.child.timed_out() {
+            return video_error(&self.path, self.child.silence_message());
+        }
         let log = self
             .errors
             .take()
@@ -379,16 +416,19 @@ impl Stream {
 impl Drop for Stream {
     fn drop(&mut self) {
         // Frames not read are not wanted: stop the decoder rather than wait for it.
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        self.child.kill();
     }
 }
 
 /// Fills `buf` from `r`; false at a clean end of stream before the first byte.
-fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<bool> {
+fn read_full(r: &mut impl Read, buf: &mut [u8], touch: &dyn Fn()) -> std::io::Result<bool> {
     let mut filled = 0;
     while filled < buf.len() {
-        match r.read(&mut buf[filled..]) {
+        let got = r.read(&mut buf[filled..]);
+        if matches!(got, Ok(n) if n > 0) {
+            touch();
+        }
+        match got {
             Ok(0) if filled == 0 => return Ok(false),
             Ok(0) => {
                 return Err(std::io::Error::new(
@@ -629,11 +669,13 @@ pub fn resolve_span(path: &Path, span: &FrameSpan) -> Result<ResolvedSpan, ClipE
 /// The file's start timecode: the container's `timecode` tag, else the video stream's,
 /// else any other stream's (a QuickTime `tmcd` track); `None` when it records none.
 fn start_timecode(path: &Path) -> Result<Option<Timecode>, ClipError> {
-    let out = tool("ffprobe")
+    let mut probe = tool("ffprobe");
+    probe
         .args(["-v", "error", "-show_entries", "format_tags:stream_tags"])
         .args(["-of", "json"])
-        .arg(path)
-        .output()
+        .args(crate::child::LOCAL_ONLY)
+        .arg(crate::child::media_arg(path));
+    let out = crate::child::output(&mut probe, "ffprobe")
         .map_err(|e| video_error(path, format!("ffprobe did not run: {e}")))?;
     if !out.status.success() {
         return Err(video_error(path, "ffprobe cannot read its timecode"));

@@ -23,7 +23,7 @@ use std::time::Instant;
 /// Everything one extraction needs.
 #[derive(Clone, Debug)]
 pub struct ExtractJob {
-    /// A folder of frames.
+    /// The clip: a folder of frames or a video file (`clip::open`).
     pub clip: PathBuf,
     /// The pack to write; `None`: [`default_pack_path`] of the clip.
     pub output: Option<PathBuf>,
@@ -120,6 +120,14 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     // is gone (this guard is never kept); one that holds a file is refused.
     let mut made_temp = MadeFolders::default();
     if let Some(t) = &job.tiles.temp_dir {
+        let pack = job.pack_path();
+        if crate::files::absolute(t).starts_with(crate::files::absolute(&pack)) {
+            return Err(Failure::Input(format!(
+                "--temp-dir {}: inside the pack {}, which is replaced as a whole when it is written; choose a folder outside it",
+                t.display(),
+                pack.display()
+            )));
+        }
         match std::fs::metadata(t) {
             Ok(m) if m.is_dir() => {}
             Ok(m) => {
@@ -164,6 +172,11 @@ pub fn run(job: &ExtractJob, progress: &dyn Progress) -> Result<ExtractDone, Fai
     let mut inputs = vec![("clip", job.clip.as_path())];
     inputs.extend(job.env.as_deref().map(|p| ("panorama", p)));
     check_overlap(&outputs, &inputs)?;
+    // The panorama is read and checked now, not after the solve: a value out of bounds
+    // would otherwise surface only when the finished pack failed to load back.
+    if let Some(p) = &job.env {
+        crate::light::envmap::load_panorama(p).map_err(Failure::input)?;
+    }
     tidy(job.report.iter().chain(&job.background), &job.alpha);
     let _lock = crate::atomic::TargetLock::acquire(&pack_target)
         .map_err(|e| Failure::Other(format!("{}: {e}", pack_path.display())))?;

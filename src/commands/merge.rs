@@ -19,6 +19,32 @@ pub struct MergeJob {
     pub settings: MergeSettings,
     /// Replace whatever is at `output`, even what is not a pack (never a special file).
     pub force: bool,
+    /// Refuse a merge whose packs need more memory than this (default: half the machine's).
+    pub memory_budget: Option<crate::budget::Bytes>,
+}
+
+/// What holding every pack in memory at once costs, from the files' sizes on disk and the
+/// atlas's size in its manifest, read before any pack is loaded: the light table is held as
+/// stored, and an atlas as bytes plus the floats it is decoded through.
+fn estimate(packs: &[PathBuf]) -> crate::budget::Estimate {
+    use crate::pack::{ATLAS_FILE, LIGHT_FILE, MANIFEST_FILE};
+    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len() as f64).unwrap_or(0.0);
+    let (mut light, mut atlas, mut manifest) = (0.0, 0.0, 0.0);
+    for p in packs {
+        light += size(&p.join(LIGHT_FILE));
+        let m = size(&p.join(MANIFEST_FILE));
+        manifest += 4.0 * m;
+        // The atlas's decoded size is its pixel count; a PNG's header gives it cheaply.
+        let pixels = crate::imageio::read_dimensions(&p.join(ATLAS_FILE))
+            .map(|(w, h)| w as f64 * h as f64)
+            .unwrap_or(0.0);
+        atlas += 5.0 * pixels;
+    }
+    let mut e = crate::budget::Estimate::default();
+    e.add("the light tables", light)
+        .add("the atlases", atlas)
+        .add("the manifests", manifest);
+    e
 }
 
 /// What a finished merge reports.
@@ -54,10 +80,16 @@ pub fn run(job: &MergeJob) -> Result<MergeDone, Failure> {
     if !(job.settings.min_spacing_px.is_finite() && job.settings.min_spacing_px >= 0.0) {
         return Err(Failure::Input(format!(
             "--min-spacing {}: a distance in pixels, 0 or more",
-            job.settings.min_spacing_px
+            crate::budget::Number(job.settings.min_spacing_px as f64)
         )));
     }
     let target = check_output(&job.output, crate::pack::PACK_OUTPUT, job.force)?;
+    let budget = job
+        .memory_budget
+        .unwrap_or_else(crate::budget::default_budget);
+    estimate(&job.packs)
+        .check(budget, &format!("merging these {} packs", job.packs.len()))
+        .map_err(Failure::Input)?;
     let inputs: Vec<(&str, &Path)> = job.packs.iter().map(|p| ("pack", p.as_path())).collect();
     check_overlap(&[("merged pack", job.output.as_path())], &inputs)?;
     let _lock = crate::atomic::TargetLock::acquire(&target)

@@ -124,24 +124,62 @@ pub(crate) fn check_frames_folder(p: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The file that marks a folder of frames as one rainbake writes into: frames already there
+/// are an earlier run's, and may be written over.
+pub const FRAMES_MARKER: &str = ".rainbake-frames";
+
+/// Refuses, before any work, to write over a file in `dir` that no earlier rainbake run
+/// wrote: when `dir` lacks the [`FRAMES_MARKER`], none of `names` may already be there
+/// (unless `force`).
+pub(crate) fn check_frame_names(
+    dir: &Path,
+    names: impl Iterator<Item = String>,
+    force: bool,
+) -> Result<(), Failure> {
+    if force || !dir.is_dir() || dir.join(FRAMES_MARKER).is_file() {
+        return Ok(());
+    }
+    for name in names {
+        let p = dir.join(&name);
+        if std::fs::symlink_metadata(&p).is_ok() {
+            return Err(Failure::Input(format!(
+                "{}: already there, and {} holds no {FRAMES_MARKER} marker, so no rainbake render wrote it; choose another folder, or pass --force to write over it",
+                p.display(),
+                dir.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Marks `dir` as a folder rainbake writes frames into ([`check_frame_names`]).
+pub(crate) fn mark_frames_folder(dir: &Path) -> Result<(), Failure> {
+    let marker = dir.join(FRAMES_MARKER);
+    if marker.is_file() {
+        return Ok(());
+    }
+    crate::atomic::write_file(
+        &marker,
+        b"rainbake writes frames into this folder; frames here may be written over by the next run\n",
+    )
+    .map_err(|e| Failure::Other(format!("{}: cannot write: {e}", marker.display())))
+}
+
 /// Writes `bytes` to `path` as an output the user asked for (checked as
 /// [`crate::files::OutputKind::Bytes`]): atomically, or into a pipe, a terminal or
 /// `/dev/null` as a stream ([`crate::files::is_stream`]).
 pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    let written = if crate::files::is_stream(path) {
-        // Opening a FIFO waits for its reader, as any writer of one does.
-        std::fs::OpenOptions::new()
-            .write(true)
-            .open(path)
-            .and_then(|mut f| {
-                use std::io::Write;
-                f.write_all(bytes)?;
-                f.flush()
-            })
-    } else {
-        crate::atomic::write_file(path, bytes)
-    };
-    written.map_err(|e| Failure::Other(format!("{}: cannot write: {e}", path.display())))
+    let written = crate::files::write_stream(path, bytes)
+        .unwrap_or_else(|| crate::atomic::write_file(path, bytes));
+    match written {
+        Ok(()) => Ok(()),
+        // The reader went away (`--report /dev/stdout | head -c 100`): it had what it wanted.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(Failure::Other(format!(
+            "{}: cannot write: {e}",
+            path.display()
+        ))),
+    }
 }
 
 /// The output folders a command made (with the parents it made for them). Dropped before

@@ -47,6 +47,8 @@ pub struct RenderJob {
     pub preview: Option<PathBuf>,
     /// Refuse to start above this peak memory; `None`: [`crate::budget::default_budget`].
     pub memory_budget: Option<Bytes>,
+    /// Write over frame files in `out` (or `alpha`) that no earlier render wrote.
+    pub force: bool,
 }
 
 impl RenderJob {
@@ -64,6 +66,7 @@ impl RenderJob {
             dump_particles: None,
             preview: None,
             memory_budget: None,
+            force: false,
         }
     }
 }
@@ -177,6 +180,22 @@ pub fn prepare(job: &RenderJob) -> Result<Prepared, Failure> {
             n.saturating_sub(1)
         )));
     }
+    let ext = match job.format {
+        Format::Png => "png",
+        Format::Exr => "exr",
+    };
+    super::check_frame_names(
+        &job.out,
+        (first..=last).map(|i| format!("frame_{i:05}.{ext}")),
+        job.force,
+    )?;
+    if let Some(dir) = &job.alpha {
+        super::check_frame_names(
+            dir,
+            (first..=last).map(|i| format!("alpha_{i:05}.png")),
+            job.force,
+        )?;
+    }
     Ok(Prepared {
         job: job.clone(),
         renderer,
@@ -248,6 +267,12 @@ impl Prepared {
             if let Some(dir) = &job.alpha {
                 let p = dir.join(format!("alpha_{index:05}.png"));
                 crate::imageio::write_png_gray16(&p, &frame.alpha).map_err(Failure::other)?;
+            }
+            if index == self.first {
+                // Once a frame is there (a folder left empty by a failure is removed).
+                for dir in std::iter::once(&job.out).chain(&job.alpha) {
+                    super::mark_frames_folder(dir)?;
+                }
             }
             if job.dump_particles.is_some() {
                 dumps.push(self.renderer.dump(index));

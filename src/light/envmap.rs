@@ -37,6 +37,16 @@ pub enum EnvError {
         width: usize,
         height: usize,
     },
+    #[error(
+        "{path}: pixel ({x}, {y}) channel {channel} is {value}, beyond ±{MAX_PANORAMA_SAMPLE:e}: not light a panorama records"
+    )]
+    OutOfRange {
+        path: PathBuf,
+        x: usize,
+        y: usize,
+        channel: usize,
+        value: String,
+    },
 }
 
 /// Loads an equirectangular panorama: `.hdr` and `.exr` as stored (linear), PNG/JPEG/TIFF
@@ -52,8 +62,25 @@ pub fn load_panorama(path: &Path) -> Result<Array3<f32>, EnvError> {
             height: h,
         });
     }
+    // The same bounds as a clip's frames: a sample beyond them is no light a camera or a
+    // renderer records, and its SH projection would not fit a pack.
+    if let Some(((y, x, c), v)) = img
+        .indexed_iter()
+        .find(|(_, v)| !(v.abs() <= MAX_PANORAMA_SAMPLE))
+    {
+        return Err(EnvError::OutOfRange {
+            path: path.to_path_buf(),
+            x,
+            y,
+            channel: c,
+            value: format!("{v:e}"),
+        });
+    }
     Ok(img)
 }
+
+/// The largest panorama sample accepted, as for a clip's frames (`clip::MAX_SAMPLE`).
+pub const MAX_PANORAMA_SAMPLE: f32 = 1e6;
 
 /// Direction of panorama texel centre (row, col) (module-doc convention).
 pub fn equirect_direction(width: usize, height: usize, row: usize, col: usize) -> [f64; 3] {

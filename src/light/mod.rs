@@ -41,7 +41,11 @@ impl OpticsSettings {
             .iter()
             .any(|p| !p.is_finite() || *p <= 1.0 || *p > 4.0)
         {
-            let shown: Vec<String> = self.ior.iter().map(|p| p.to_string()).collect();
+            let shown: Vec<String> = self
+                .ior
+                .iter()
+                .map(|p| crate::budget::Number(*p).to_string())
+                .collect();
             return Err(format!(
                 "--ior {}: each index must be above 1 and at most 4, e.g. 1.333 or 1.331,1.333,1.337",
                 shown.join(",")

@@ -36,12 +36,16 @@ pub fn identify(dir: &Path) -> Result<(), String> {
     for e in entries {
         let e = e.map_err(|e| format!("a folder that cannot be listed ({e})"))?;
         let name = e.file_name().to_string_lossy().into_owned();
+        let ft = e.file_type().ok();
+        let what = ft.map(crate::files::describe).unwrap_or("an entry");
         if !PACK_FILES.contains(&name.as_str()) {
-            let what = e
-                .file_type()
-                .map(crate::files::describe)
-                .unwrap_or("an entry");
             return Err(format!("{what} \"{name}\" that is not part of a pack"));
+        }
+        // A pack holds regular files: a folder or link under a pack's file name is not one.
+        if !ft.is_some_and(|t| t.is_file()) {
+            return Err(format!(
+                "{what} named \"{name}\", where a pack holds a regular file"
+            ));
         }
         names.push(name);
     }
@@ -66,6 +70,8 @@ pub const PACK_OUTPUT: crate::files::OutputKind = crate::files::OutputKind::Owne
 
 /// Largest atlas side accepted (a 64-stroke atlas is 128 × 512).
 pub const MAX_ATLAS_SIDE: u32 = 16_384;
+/// Largest atlas file read: a 16,384² PNG of 16-bit RGBA, stored uncompressed.
+pub const MAX_ATLAS_BYTES: u64 = 2 << 30;
 
 /// An asset pack in memory.
 #[derive(Clone, Debug, PartialEq)]
@@ -108,13 +114,12 @@ pub enum PackError {
     /// The target holds something that is not a pack rainbake wrote.
     #[error(transparent)]
     Target(#[from] crate::files::PathError),
+    /// The pack was replaced while it was read (retried by [`Pack::load`]).
+    #[error("{path}: replaced while it was read")]
+    Replaced { path: PathBuf },
     /// The pack just built does not load back; nothing was replaced.
     #[error("the new pack does not load back, so the old one was kept: {0}")]
     Unreadable(String),
-}
-
-fn read(path: &Path, limit: u64) -> Result<Vec<u8>, PackError> {
-    crate::files::read_input(path, limit).map_err(|e| io_error(path, e))
 }
 
 /// A missing file is `Missing`; a folder or FIFO where a file should be, or a file that
@@ -148,6 +153,28 @@ impl Pack {
     /// # Ok::<(), rainbake::pack::PackError>(())
     /// ```
     pub fn load(dir: &Path) -> Result<Pack, PackError> {
+        // Every file is read through one open handle on the folder, so a pack replaced while
+        // it is read (the swap exchanges whole folders) gives one pack's files, never a mix;
+        // a file the replacing run removed under the handle is read again from the new pack.
+        let mut tries = 0;
+        loop {
+            match Pack::load_once(dir) {
+                Err(PackError::Replaced { .. }) if tries < 8 => tries += 1,
+                Err(PackError::Replaced { path }) => {
+                    return Err(PackError::Io {
+                        path,
+                        source: std::io::Error::other(
+                            "the pack kept being replaced while it was read; try again once \
+                             the run writing it has finished",
+                        ),
+                    });
+                }
+                other => return other,
+            }
+        }
+    }
+
+    fn load_once(dir: &Path) -> Result<Pack, PackError> {
         match std::fs::metadata(dir) {
             Ok(m) if m.is_dir() => {}
             Ok(m) => {
@@ -164,8 +191,33 @@ impl Pack {
             }
             Err(e) => return Err(io_error(dir, e)),
         }
+        let folder = crate::files::Dir::open(dir).map_err(|e| io_error(dir, e))?;
+        let unlinked = || {
+            // The folder this handle holds is no longer at `dir`: it was swapped out.
+            let now = std::fs::metadata(dir).ok();
+            let held = std::fs::metadata(format!(
+                "/proc/self/fd/{}",
+                std::os::fd::AsRawFd::as_raw_fd(&folder)
+            ))
+            .ok();
+            use std::os::unix::fs::MetadataExt;
+            match (now, held) {
+                (Some(a), Some(b)) => a.ino() != b.ino() || a.dev() != b.dev(),
+                _ => true,
+            }
+        };
+        let read_in = |name: &str, limit: u64| -> Result<Vec<u8>, PackError> {
+            let path = dir.join(name);
+            folder.read(name, limit).map_err(|e| {
+                if e.kind() == std::io::ErrorKind::NotFound && unlinked() {
+                    PackError::Replaced { path: path.clone() }
+                } else {
+                    io_error(&path, e)
+                }
+            })
+        };
         let mpath = dir.join(MANIFEST_FILE);
-        let mbytes = read(&mpath, manifest::MAX_MANIFEST_BYTES as u64)?;
+        let mbytes = read_in(MANIFEST_FILE, manifest::MAX_MANIFEST_BYTES as u64)?;
         let manifest = manifest::parse(&mbytes).map_err(|message| PackError::Manifest {
             path: mpath.clone(),
             message,
@@ -173,7 +225,10 @@ impl Pack {
 
         let lpath = dir.join(&manifest.light.file);
         check_inside(dir, &manifest.light.file, &mpath)?;
-        let lbytes = read(&lpath, codec::MAX_PAYLOAD + codec::HEADER_LEN as u64)?;
+        let lbytes = read_in(
+            &manifest.light.file,
+            codec::MAX_PAYLOAD + codec::HEADER_LEN as u64,
+        )?;
         let light = codec::decode_light(&lbytes).map_err(|source| PackError::Light {
             path: lpath.clone(),
             source,
@@ -182,7 +237,8 @@ impl Pack {
 
         let apath = dir.join(&manifest.atlas.file);
         check_inside(dir, &manifest.atlas.file, &mpath)?;
-        let atlas = load_atlas(&apath, &manifest)?;
+        let abytes = read_in(&manifest.atlas.file, MAX_ATLAS_BYTES)?;
+        let atlas = load_atlas(&apath, &abytes, &manifest)?;
         Ok(Pack {
             manifest,
             atlas,
@@ -424,7 +480,7 @@ fn validate_light(
 /// in any exposure a plate is shot at.
 pub const MAX_ENV_COEFFICIENT: f32 = 1e9;
 
-fn load_atlas(path: &Path, m: &manifest::Manifest) -> Result<Atlas, PackError> {
+fn load_atlas(path: &Path, bytes: &[u8], m: &manifest::Manifest) -> Result<Atlas, PackError> {
     let err = |message: String| PackError::Atlas {
         path: path.to_path_buf(),
         message,
@@ -443,11 +499,7 @@ fn load_atlas(path: &Path, m: &manifest::Manifest) -> Result<Atlas, PackError> {
         max_alloc: 1 << 30,
     };
     // Any greyscale or colour PNG an artist saves is accepted: it is read as luma.
-    // Missing is its own message; a folder or FIFO there is named by the image reader.
-    if let Err(e) = std::fs::metadata(path) {
-        return Err(io_error(path, e));
-    }
-    let g = crate::imageio::read_gray(path, limits)
+    let g = crate::imageio::decode_gray(path, bytes, limits)
         .map_err(|e| err(crate::files::strip_path(path, &e.to_string())))?;
     let (h, w) = g.dim();
     if w as u32 != ew || h as u32 != eh {

@@ -98,6 +98,8 @@ impl PlateFrames {
             });
         }
         let check = |img: Array3<f32>, path: &Path, what: &str| {
+            // The same bounds as extract's frames.
+            crate::clip::check_sample_range(path, &img).map_err(|e| input(path, e))?;
             let (ih, iw, _) = img.dim();
             if (iw, ih) != (w, h) {
                 return Err(input(
@@ -243,6 +245,9 @@ fn depth_size(
 /// Reads a depth image as camera depth in metres: a 16-bit greyscale PNG (metres = the
 /// integer × `scale`) or a float image such as EXR (metres = value × `scale`). Values that
 /// are zero, negative or not finite mean "no surface" and become `f32::MAX`.
+/// Depths from this far (metres) on are no surface: past any plate's scene.
+pub const NO_SURFACE_BEYOND: f64 = 1e9;
+
 pub fn load_depth(
     path: &Path,
     scale: f64,
@@ -275,11 +280,28 @@ pub fn load_depth(
             .into_raw_vec_and_offset()
             .0
     };
+    // A depth is a distance: NaN, an infinity or a negative value is no depth a camera
+    // sees, and is refused as extract refuses a sample out of range (0 means no surface,
+    // as does a distance too large to be one, such as a renderer's 1e10 for the sky).
+    if let Some((i, v)) = raw
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || **v < 0.0)
+    {
+        let (x, y) = (i % width as usize, i / width as usize);
+        return Err(input(
+            path,
+            format!(
+                "pixel ({x}, {y}) holds {}, which is no depth: depths are distances in metres, finite and not negative (0 for no surface)",
+                crate::budget::Number(*v as f64)
+            ),
+        ));
+    }
     let m = raw
         .into_iter()
         .map(|v| {
             let d = v as f64 * scale;
-            if d.is_finite() && d > 0.0 {
+            if d.is_finite() && d > 0.0 && d < NO_SURFACE_BEYOND {
                 d as f32
             } else {
                 f32::MAX

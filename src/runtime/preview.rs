@@ -5,11 +5,12 @@
 //! ffmpeg has finished, so a failed or killed render never leaves a truncated preview.
 
 use crate::atomic::PendingFile;
+use crate::child::Watched;
 use crate::runtime::error::RuntimeError;
 use crate::runtime::frames::Frame;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 /// Containers a preview may be written in (by the file's extension).
 pub const PREVIEW_EXTENSIONS: &[&str] = &["mp4", "mov", "mkv"];
@@ -17,12 +18,16 @@ pub const PREVIEW_EXTENSIONS: &[&str] = &["mp4", "mov", "mkv"];
 /// A preview being encoded.
 pub struct Preview {
     target: PathBuf,
+    /// Dropped (killed and reaped) before the pending file, so it cannot write the file
+    /// again once removed.
+    child: Watched,
     /// Taken by `finish`, which puts it in place.
     file: Option<PendingFile>,
-    child: Child,
     width: usize,
     height: usize,
     bytes: Vec<u8>,
+    /// ffmpeg's standard error, read to its end on a thread.
+    errors: Option<std::thread::JoinHandle<String>>,
 }
 
 fn failed(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
@@ -35,14 +40,10 @@ fn failed(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
 /// Whether the ffmpeg program can be started: a preview needs it, and a render that would
 /// find out only after its last frame is refused before its first.
 pub fn check_ffmpeg(path: &Path) -> Result<(), RuntimeError> {
-    match Command::new("ffmpeg")
-        .arg("-version")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-    {
-        Ok(s) if s.success() => Ok(()),
+    let mut cmd = Command::new("ffmpeg");
+    cmd.arg("-version").stdin(Stdio::null());
+    match crate::child::output(&mut cmd, "ffmpeg") {
+        Ok(out) if out.status.success() => Ok(()),
         _ => Err(RuntimeError::Input {
             path: path.to_path_buf(),
             message: "a preview is encoded by the ffmpeg program, which is not installed \
@@ -73,34 +74,46 @@ impl Preview {
             Some("mkv") => "matroska",
             _ => "mp4",
         };
-        let child = Command::new("ffmpeg")
-            .args([
-                "-v", "error", "-nostdin", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
-            ])
-            .args(["-s", &format!("{width}x{height}"), "-r", &format!("{fps}")])
-            .args([
-                "-i", "pipe:0", "-c:v", "libx264", "-crf", "18", "-pix_fmt", "yuv420p",
-            ])
-            // Tagged as sRGB-encoded BT.709 primaries, which is what the frames hold.
-            .args([
-                "-color_primaries",
-                "bt709",
-                "-color_trc",
-                "iec61966-2-1",
-                "-colorspace",
-                "bt709",
-            ])
-            .args(["-f", format])
-            .arg(file.path())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
+        let mut cmd = Command::new("ffmpeg");
+        cmd.args([
+            "-v", "error", "-nostdin", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
+        ])
+        .args(["-s", &format!("{width}x{height}"), "-r", &format!("{fps}")])
+        .args([
+            "-i", "pipe:0", "-c:v", "libx264", "-crf", "18", "-pix_fmt", "yuv420p",
+        ])
+        // Tagged as sRGB-encoded BT.709 primaries, which is what the frames hold.
+        .args([
+            "-color_primaries",
+            "bt709",
+            "-color_trc",
+            "iec61966-2-1",
+            "-colorspace",
+            "bt709",
+        ])
+        // Only rainbake's own pending file, by its absolute path, as a local file.
+        .args(["-f", format])
+        .args(crate::child::LOCAL_ONLY)
+        .arg(crate::child::media_arg(file.path()))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        let mut child = Watched::spawn(&mut cmd, "ffmpeg")
             .map_err(|e| failed(target, format!("cannot start ffmpeg: {e}")))?;
+        // Its words, drained beside the frames (a full stderr pipe would stall it); every
+        // frame it takes is a sign of life for the watch.
+        let mut err = child.child.stderr.take().expect("piped");
+        let errors = std::thread::spawn(move || {
+            use std::io::Read;
+            let mut s = String::new();
+            let _ = err.read_to_string(&mut s);
+            s
+        });
         Ok(Preview {
             target: target.to_path_buf(),
             file: Some(file),
             child,
+            errors: Some(errors),
             width,
             height,
             bytes: Vec::with_capacity(width * height * 3),
@@ -126,24 +139,24 @@ impl Preview {
                 .iter()
                 .map(|v| (crate::imageio::linear_to_srgb(*v) * 255.0).round() as u8),
         );
-        let stdin = self.child.stdin.as_mut().expect("piped");
-        stdin
-            .write_all(&self.bytes)
-            .map_err(|e| self.ffmpeg_error(e))
+        let stdin = self.child.child.stdin.as_mut().expect("piped");
+        let written = stdin.write_all(&self.bytes);
+        self.child.touch();
+        written.map_err(|e| self.ffmpeg_error(e))
     }
 
     /// Ends the stream, waits for ffmpeg and puts the preview in place.
     pub fn finish(mut self) -> Result<(), RuntimeError> {
-        drop(self.child.stdin.take());
-        let mut log = String::new();
-        if let Some(mut err) = self.child.stderr.take() {
-            use std::io::Read;
-            let _ = err.read_to_string(&mut log);
-        }
+        drop(self.child.child.stdin.take());
+        self.child.touch();
+        let log = self.log();
         let status = self
             .child
             .wait()
             .map_err(|e| failed(&self.target, format!("ffmpeg: {e}")))?;
+        if self.child.timed_out() {
+            return Err(failed(&self.target, self.child.silence_message()));
+        }
         if !status.success() {
             return Err(failed(
                 &self.target,
@@ -156,13 +169,12 @@ impl Preview {
 
     /// A write into ffmpeg failed: it has died; say why, from its own words.
     fn ffmpeg_error(&mut self, e: std::io::Error) -> RuntimeError {
-        let _ = self.child.kill();
-        let mut log = String::new();
-        if let Some(mut err) = self.child.stderr.take() {
-            use std::io::Read;
-            let _ = err.read_to_string(&mut log);
+        let timed_out = self.child.timed_out();
+        self.child.kill();
+        let log = self.log();
+        if timed_out {
+            return failed(&self.target, self.child.silence_message());
         }
-        let _ = self.child.wait();
         failed(
             &self.target,
             format!("ffmpeg stopped ({e}): {}", log.trim()),
@@ -170,13 +182,15 @@ impl Preview {
     }
 }
 
-impl Drop for Preview {
-    fn drop(&mut self) {
-        // An unfinished preview (an error elsewhere): stop the encoder; the pending file
-        // removes what it wrote.
-        if self.child.try_wait().ok().flatten().is_none() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
+impl Preview {
+    /// What ffmpeg wrote on its standard error (once it has closed it).
+    fn log(&mut self) -> String {
+        self.errors
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default()
     }
 }
+
+// An unfinished preview (an error elsewhere) is dropped with its encoder, which `Watched`
+// kills and reaps, and its pending file, which removes what it wrote.

@@ -428,7 +428,7 @@ fn read_once(
     let (width, height) = source.size();
     let k = source.len();
     for s in source.skipped() {
-        progress.note(&format!("skipping {} (not an image frame)", s.display()));
+        progress.note(&crate::clip::skip_note(s));
     }
     progress.stage("decode", k as u64);
     let mut writer = TileWriter::new(scratch, tiles)?;

@@ -25,6 +25,14 @@ impl Scratch {
             source,
         };
         std::fs::create_dir_all(root).map_err(at)?;
+        // A folder rainbake may not write is that, not a lack of room (a read-only file
+        // system counts no free blocks).
+        if let Some(why) = not_writable(root) {
+            return Err(SpillError::ReadOnly {
+                path: root.to_path_buf(),
+                why,
+            });
+        }
         if let Some(free) = free_bytes(root) {
             // A twentieth spare: the file system's own blocks and the outputs.
             if free < bytes + bytes / 20 {
@@ -46,9 +54,24 @@ impl Scratch {
 
 impl Drop for Scratch {
     fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-        crate::atomic::untrack(&self.dir);
+        crate::atomic::remove_scratch(&self.dir);
     }
+}
+
+/// Why rainbake may not write in the folder `path`, if it may not.
+fn not_writable(path: &Path) -> Option<&'static str> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a valid NUL-terminated path and `st` a writable statvfs.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } == 0 && st.f_flag & libc::ST_RDONLY != 0 {
+        return Some("its file system is mounted read-only");
+    }
+    // SAFETY: as above.
+    if unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } != 0 {
+        return Some("this user may not write in it");
+    }
+    None
 }
 
 /// Bytes free to this user on the file system holding `path` (None where it cannot be read).
@@ -73,6 +96,10 @@ pub enum SpillError {
         needed: u64,
         free: u64,
     },
+    #[error(
+        "{path}: the tiled extraction writes its scratch files here, but {why} (--temp-dir puts them elsewhere)"
+    )]
+    ReadOnly { path: PathBuf, why: &'static str },
     #[error("{path}: scratch file: {source}")]
     Io {
         path: PathBuf,
