@@ -10,6 +10,9 @@
    machine's `../shared` folder, issue numbers of the tracker, or people.
 3. No source file in `src/` is over LIMIT lines unless ARCHITECTURE.md names it with a
    reason.
+4. Every repository path a tracked file names (`src/x/y.rs`, `docs/z.md`, `README.md`,
+   with `{a,b}` expanded) exists in the repository: a comment or a doc never points at a
+   file that was moved or removed. Placeholders (`X`, `NN`, `{k}`) are not paths.
 
 Standard library only: it must run before any venv exists. Exit 1 with every violation
 listed; `--graph` prints the module graph instead.
@@ -232,6 +235,64 @@ def forbidden_references():
     return bad
 
 
+PATH_RX = re.compile(
+    r"(?<![\w./-])((?:src|docs|scripts|tests|benches|shaders|data|python|fuzz|examples|\.ci)"
+    r"/[\w.{},/-]*[\w}]|\b[A-Z][A-Z_]+\.md\b)"
+)
+
+
+def expand_braces(text):
+    m = re.search(r"\{([^{}]*)\}", text)
+    if not m:
+        return [text]
+    out = []
+    for alt in m.group(1).split(","):
+        out += expand_braces(text[: m.start()] + alt + text[m.end() :])
+    return out
+
+
+def is_placeholder(path):
+    """`passes/X/`, `splatter_NN.png`, a format string's `frame_{k:04}` or `frame_` prefix."""
+    parts = path.split("/")
+    return (
+        any(re.fullmatch(r"(.*_)?[A-Z]{1,2}(\.\w+)?", p) for p in parts)
+        or path.endswith("_")
+        or "{" in path
+        or "}" in path
+    )
+
+
+def stale_paths():
+    """Repository paths named in tracked files that are not in the repository."""
+    tracked = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()
+    have = set(tracked)
+    for t in tracked:
+        have.update(str(a) for a in pathlib.PurePosixPath(t).parents)
+    bad = []
+    me = pathlib.Path(__file__).resolve()
+    for rel in tracked:
+        path = ROOT / rel
+        if path.resolve() == me or not path.is_file():
+            continue
+        if path.suffix not in (".rs", ".md", ".toml", ".py", ".sh", ".wgsl", ".txt", ""):
+            continue
+        try:
+            text = path.read_text()
+        except (UnicodeDecodeError, OSError):
+            continue
+        for n, line in enumerate(text.splitlines(), 1):
+            for m in PATH_RX.finditer(line):
+                for cand in expand_braces(m.group(1)):
+                    cand = cand.rstrip(".,/")
+                    if is_placeholder(cand) or cand in have:
+                        continue
+                    bad.append(f"{rel}:{n}: names {cand}, which is not in the repository")
+    return bad
+
+
 def long_files():
     arch = (ROOT / "ARCHITECTURE.md").read_text()
     bad = []
@@ -259,12 +320,13 @@ def main():
         problems.append(f"import cycle among {', '.join(name(m) for m in comp)} ({detail})")
     problems += forbidden_references()
     problems += long_files()
+    problems += stale_paths()
     for p in problems:
         print(p)
     if problems:
         print(f"{len(problems)} structural problems")
         return 1
-    print(f"structure: {len(edges)} modules, no import cycle, no outside references, no long files")
+    print(f"structure: {len(edges)} modules, no import cycle, no outside references, no long files, no stale paths")
     return 0
 
 

@@ -27,6 +27,9 @@ export RAINBAKE_PYTHON="$root/.venv/bin/python"
 # over-long source file (standard-library Python, before anything is built).
 python3 scripts/check_structure.py
 cargo fmt --check
+# Each file on its own too: a module cargo fmt cannot reach (declared in a macro, say)
+# is still checked.
+git ls-files -z -- '*.rs' | xargs -0 rustfmt --check --edition 2024
 cargo clippy --all-targets --locked -- -D warnings
 # The benchmark's bare pipeline and benches/render.rs need the bench-bare feature.
 cargo clippy --all-targets --locked --features bench-bare -- -D warnings

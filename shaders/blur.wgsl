@@ -1,6 +1,6 @@
 // Separable Gaussian blur of the plate (docs/math.md §6): one dispatch along x, one along y,
 // each a (2r+1)-tap filter with the host's normalised weights; coordinates outside the
-// image are clamped (OpenCV's BORDER_REPLICATE). src/runtime/passes/blur.rs is the CPU
+// image are clamped (OpenCV's BORDER_REPLICATE). src/runtime/passes/blur/twin.rs is the CPU
 // twin (same taps, same order of summation).
 
 struct Params {

@@ -1,6 +1,6 @@
 // Starik–Werman scene colour (docs/math.md §6): the plate mixed with its own luminance by
 // `amount` (cs_darken), or with its histogram matched to a reference image (cs_match),
-// then multiplied by `factor`. src/runtime/passes/darken.rs is the CPU twin (same
+// then multiplied by `factor`. src/runtime/passes/darken/twin.rs is the CPU twin (same
 // arithmetic, same order). Plates are linear RGB, 3 f32 per pixel, row-major.
 
 struct Params {

@@ -1,6 +1,6 @@
 // Homogeneous rain fog over the plate (docs/math.md §6): α_fog = 1 − exp(−ε d) with d the
 // plate's depth in metres, out = (1 − α_fog)·B + α_fog·F. Pixels without a surface
-// (depth ≥ 3e38, the loader's "no surface") are all fog. src/runtime/passes/fog.rs is
+// (depth ≥ 3e38, the loader's "no surface") are all fog. src/runtime/passes/fog/twin.rs is
 // the CPU twin.
 
 struct Params {

@@ -26,11 +26,15 @@
 //! A `[depth]` without `depth_clip` clips nothing: fog and splatter read it; with neither
 //! it is not even loaded (the plan says so).
 
+pub mod blur;
 pub mod composite;
+pub mod darken;
+pub mod fog;
 pub mod list;
 pub mod plan;
 pub mod plate;
 pub mod rain;
+pub mod splatter;
 
 pub use crate::runtime::gpu::{Resource, ResourceKind};
 pub use crate::runtime::pass::{PassId, PassPlan};
@@ -48,8 +52,6 @@ macro_rules! registry {
         passes: [$($key:ident $id:ident $table:path,)*],
         riders: [$($rkey:ident $rtable:path,)*],
     ) => {
-        $(pub mod $key;)*
-
         /// Every pass the scene's effects ask for, declared from the scene alone (no pixel
         /// read), in the registry's order.
         pub fn declare(spec: &EffectsSpec, ctx: &Context) -> Result<Passes, RuntimeError> {

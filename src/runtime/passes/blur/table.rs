@@ -1,6 +1,6 @@
 //! `[effects.blur]`: the table (the pass is `passes/blur`).
 
-use crate::runtime::scene::table::{Context, Invalid, Table};
+use crate::runtime::scene::table::{Context, Invalid, Table, bad};
 use serde::Deserialize;
 
 /// Largest `effects.blur.sigma` (pixels): a kernel of 301 taps.
@@ -14,18 +14,13 @@ pub struct BlurSpec {
 }
 
 impl Table for BlurSpec {
-    fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
-        let bad = |k: &str, m: String| Err((k.to_string(), m));
-        let has_depth = ctx.has_depth;
-        let _ = has_depth;
-        let b = self;
-        if !(b.sigma.is_finite() && b.sigma > 0.0 && b.sigma <= MAX_BLUR_SIGMA)
-        {
+    fn validate(&self, _: &Context) -> Result<(), Invalid> {
+        if !(self.sigma.is_finite() && self.sigma > 0.0 && self.sigma <= MAX_BLUR_SIGMA) {
             return bad(
                 "effects.blur.sigma",
                 format!(
                     "{}: must be above 0 and at most {MAX_BLUR_SIGMA} pixels",
-                    b.sigma
+                    self.sigma
                 ),
             );
         }

@@ -6,7 +6,6 @@ use ndarray::Array3;
 
 use crate::imageops::{Border, gaussian};
 
-
 /// The pass's settings and its kernel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Blur {

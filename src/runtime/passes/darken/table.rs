@@ -1,8 +1,8 @@
 //! `[effects.darken]`: the table (the pass is `passes/darken`).
 
-use crate::runtime::scene::table::{Context, Invalid, Table};
-use serde::Deserialize;
 use crate::runtime::scene::table::one;
+use crate::runtime::scene::table::{Context, Invalid, Table, bad};
+use serde::Deserialize;
 use std::path::PathBuf;
 
 /// `out = factor · ((1 − amount)·B + amount·T(B))`, T(B) the Rec. 709 luminance Y(B), or,
@@ -28,32 +28,27 @@ impl DarkenSpec {
 }
 
 impl Table for DarkenSpec {
-    fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
-        let bad = |k: &str, m: String| Err((k.to_string(), m));
-        let has_depth = ctx.has_depth;
-        let _ = has_depth;
-        let d = self;
-            if d.amount.is_none() && d.reference.is_none() {
-                return bad(
-                    "effects.darken.amount",
-                    "missing: how far to move towards the luminance (0 to 1), or give \
-                     reference = \"image\" for a histogram transfer"
-                        .into(),
-                );
-            }
-            let amount = d.amount();
-            if !(amount.is_finite() && (0.0..=1.0).contains(&amount)) {
-                return bad(
-                    "effects.darken.amount",
-                    format!("{amount}: must be between 0 and 1"),
-                );
-            }
-            if !(d.factor.is_finite() && (0.0..=1.0).contains(&d.factor)) {
-                return bad(
-                    "effects.darken.factor",
-                    format!("{}: must be between 0 and 1", d.factor),
-                );
-            }
+    fn validate(&self, _: &Context) -> Result<(), Invalid> {
+        if self.amount.is_none() && self.reference.is_none() {
+            return bad(
+                "effects.darken.amount",
+                "missing: how far to move towards the luminance (0 to 1), or give \
+                     reference = \"image\" for a histogram transfer",
+            );
+        }
+        let amount = self.amount();
+        if !(amount.is_finite() && (0.0..=1.0).contains(&amount)) {
+            return bad(
+                "effects.darken.amount",
+                format!("{amount}: must be between 0 and 1"),
+            );
+        }
+        if !(self.factor.is_finite() && (0.0..=1.0).contains(&self.factor)) {
+            return bad(
+                "effects.darken.factor",
+                format!("{}: must be between 0 and 1", self.factor),
+            );
+        }
         Ok(())
     }
 

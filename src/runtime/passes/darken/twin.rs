@@ -7,7 +7,6 @@
 use ndarray::Array3;
 use std::sync::Arc;
 
-
 /// The pass's settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Darken {

@@ -89,7 +89,11 @@ pub fn no_depth() -> String {
 }
 
 impl PlatePass for FogPass {
-    fn apply(&self, plate: &mut Array3<f32>, depth: Option<&Array2<f32>>) -> Result<(), RuntimeError> {
+    fn apply(
+        &self,
+        plate: &mut Array3<f32>,
+        depth: Option<&Array2<f32>>,
+    ) -> Result<(), RuntimeError> {
         let depth = depth.ok_or_else(|| RuntimeError::Frame {
             index: 0,
             message: no_depth(),

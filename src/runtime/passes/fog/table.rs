@@ -1,6 +1,6 @@
 //! `[effects.fog]`: the table (the pass is `passes/fog`).
 
-use crate::runtime::scene::table::{Context, Invalid, Table};
+use crate::runtime::scene::table::{Context, Invalid, Table, bad};
 use serde::Deserialize;
 
 #[derive(Deserialize, Clone, Debug, PartialEq)]
@@ -17,34 +17,29 @@ impl Table for FogSpec {
     const FIXED_ARRAYS: &'static [(&'static str, usize)] = &[("color", 3)];
 
     fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
-        let bad = |k: &str, m: String| Err((k.to_string(), m));
-        let has_depth = ctx.has_depth;
-        let _ = has_depth;
-        let f = self;
-            if !(f.density.is_finite() && f.density >= 0.0 && f.density <= 1000.0) {
-                return bad(
-                    "effects.fog.density",
-                    format!(
-                        "{}: must be between 0 and 1000 per metre (not negative)",
-                        f.density
-                    ),
-                );
-            }
-            if let Some(c) = f.color
-                && c.iter().any(|v| !(v.is_finite() && *v >= 0.0))
-            {
-                return bad(
-                    "effects.fog.color",
-                    format!("{c:?}: components must be finite and not negative"),
-                );
-            }
-            if !has_depth {
-                return bad(
-                    "effects.fog",
-                    "fog needs the plate's depth: add [depth] image = \"…\" or folder = \"…\""
-                        .into(),
-                );
-            }
+        if !(self.density.is_finite() && self.density >= 0.0 && self.density <= 1000.0) {
+            return bad(
+                "effects.fog.density",
+                format!(
+                    "{}: must be between 0 and 1000 per metre (not negative)",
+                    self.density
+                ),
+            );
+        }
+        if let Some(c) = self.color
+            && c.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            return bad(
+                "effects.fog.color",
+                format!("{c:?}: components must be finite and not negative"),
+            );
+        }
+        if !ctx.has_depth {
+            return bad(
+                "effects.fog",
+                "fog needs the plate's depth: add [depth] image = \"…\" or folder = \"…\"",
+            );
+        }
         Ok(())
     }
 }

@@ -14,7 +14,6 @@
 use crate::runtime::sim::Quad;
 use ndarray::{Array2, Array3};
 
-
 /// Depths at or above this mean "no surface" (the loader stores `f32::MAX`).
 pub const NO_SURFACE: f32 = 3.0e38;
 

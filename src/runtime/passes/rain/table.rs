@@ -1,6 +1,6 @@
 //! `[effects.depth_clip]`: rain fragments behind the plate's depth are discarded. It has no pass of its own: it rides on the rain pass (`passes/rain`).
 
-use crate::runtime::scene::table::{Context, Invalid, Table};
+use crate::runtime::scene::table::{Context, Invalid, Table, bad};
 use serde::Deserialize;
 
 /// `[effects.depth_clip]`: rain fragments deeper than the plate's surface are discarded.
@@ -10,13 +10,10 @@ pub struct DepthClipSpec {}
 
 impl Table for DepthClipSpec {
     fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
-        let bad = |k: &str, m: String| Err((k.to_string(), m));
-        let has_depth = ctx.has_depth;
-        let _ = has_depth;
-        if !has_depth {
+        if !ctx.has_depth {
             return bad(
                 "effects.depth_clip",
-                "needs the plate's depth: add [depth] image = \"…\" or folder = \"…\"".into(),
+                "needs the plate's depth: add [depth] image = \"…\" or folder = \"…\"",
             );
         }
         Ok(())

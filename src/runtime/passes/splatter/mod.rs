@@ -11,8 +11,8 @@ pub mod field;
 pub mod table;
 
 pub use field::{
-    DEPTH_BIAS, MAX_SPLATTERS, MIN_COVERAGE, REFERENCE_DENSITY, Splatters, ground_height,
-    load_set, set_size,
+    DEPTH_BIAS, MAX_SPLATTERS, MIN_COVERAGE, REFERENCE_DENSITY, Splatters, ground_height, load_set,
+    set_size,
 };
 pub use table::SplatterSpec;
 

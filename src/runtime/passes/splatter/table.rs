@@ -1,6 +1,6 @@
 //! `[effects.splatter]`: the table (the pass is `passes/splatter`).
 
-use crate::runtime::scene::table::{Context, Invalid, Table};
+use crate::runtime::scene::table::{Context, Invalid, Table, bad};
 use serde::Deserialize;
 use std::path::PathBuf;
 
@@ -45,36 +45,32 @@ fn default_splat_opacity() -> f64 {
 
 impl Table for SplatterSpec {
     fn validate(&self, ctx: &Context) -> Result<(), Invalid> {
-        let bad = |k: &str, m: String| Err((k.to_string(), m));
-        let has_depth = ctx.has_depth;
-        let _ = has_depth;
-        let s = self;
-            match s.height {
-                Some(h) if !(h.is_finite() && h > 0.0 && h <= 1e4) => {
-                    return bad(
-                        "effects.splatter.height",
-                        format!("{h}: must be above 0 and at most 1e4 metres"),
-                    );
-                }
-                None if !has_depth => {
-                    return bad(
-                        "effects.splatter.height",
-                        "give the ground's height below the camera, or a [depth] to find it".into(),
-                    );
-                }
-                _ => {}
+        match self.height {
+            Some(h) if !(h.is_finite() && h > 0.0 && h <= 1e4) => {
+                return bad(
+                    "effects.splatter.height",
+                    format!("{h}: must be above 0 and at most 1e4 metres"),
+                );
             }
-            let checks = [
-                ("effects.splatter.density", s.density, 0.0, 1e4),
-                ("effects.splatter.size_m", s.size_m, 1e-4, 10.0),
-                ("effects.splatter.lifetime_s", s.lifetime_s, 1e-3, 100.0),
-                ("effects.splatter.opacity", s.opacity, 0.0, 1.0),
-            ];
-            for (k, v, lo, hi) in checks {
-                if !(v.is_finite() && v >= lo && v <= hi) {
-                    return bad(k, format!("{v}: must be between {lo} and {hi}"));
-                }
+            None if !ctx.has_depth => {
+                return bad(
+                    "effects.splatter.height",
+                    "give the ground's height below the camera, or a [depth] to find it",
+                );
             }
+            _ => {}
+        }
+        let checks = [
+            ("effects.splatter.density", self.density, 0.0, 1e4),
+            ("effects.splatter.size_m", self.size_m, 1e-4, 10.0),
+            ("effects.splatter.lifetime_s", self.lifetime_s, 1e-3, 100.0),
+            ("effects.splatter.opacity", self.opacity, 0.0, 1.0),
+        ];
+        for (k, v, lo, hi) in checks {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return bad(k, format!("{v}: must be between {lo} and {hi}"));
+            }
+        }
         Ok(())
     }
 
