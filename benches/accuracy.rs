@@ -1906,7 +1906,7 @@ fn main() {
     let _ = writeln!(md, "# What accuracy costs in time\n");
     let _ = writeln!(
         md,
-        "Regenerate everything here (tables, plots, the sentences' numbers) with one command:\n\n    cargo bench --bench accuracy\n\n(`benches/accuracy.rs`; release build; the plots go to `docs/accuracy/*.png`, the raw numbers to `$CARGO_TARGET_DIR/accuracy.json`; `RAINBAKE_ACCURACY_MERGE=1 cargo bench --bench accuracy -- 7` re-measures only the knobs named, here §7, and replaces their sections, which then say their own machine and load; §8, the defaults against a sweep on a corpus, comes from `scripts/sweep_defaults.py` and is kept as it is.) Every point below was measured in that run; times are the median of {} runs unless a section says otherwise. On each plot the default is circled in red.\n",
+        "Regenerate everything here (tables, plots, the sentences' numbers) with one command:\n\n    cargo bench --bench accuracy\n\n(`benches/accuracy.rs`; release build; the plots go to `docs/accuracy/*.png`, the raw numbers to `$CARGO_TARGET_DIR/accuracy.json`; `RAINBAKE_ACCURACY_MERGE=1 cargo bench --bench accuracy -- 7` re-measures only the knobs named, here §7, and replaces their sections, which then say their own machine and load; §8, the defaults against a sweep on a corpus, comes from `scripts/bench/sweep_defaults.py` and is kept as it is.) Every point below was measured in that run; times are the median of {} runs unless a section says otherwise. On each plot the default is circled in red.\n",
         runs()
     );
     let _ = writeln!(
@@ -1928,7 +1928,7 @@ fn main() {
         md += &section_md(s);
     }
     // Sections this bench does not write (§8, the defaults against a sweep on a corpus, from
-    // scripts/sweep_defaults.py) are kept as they were.
+    // scripts/bench/sweep_defaults.py) are kept as they were.
     if let Ok(old) = std::fs::read_to_string(docs.join("accuracy.md")) {
         let mut keep = false;
         for line in old.split_inclusive('\n') {

@@ -1,4 +1,4 @@
-//! Criterion benches of rainbake's image kernels on the data `scripts/bench_vs_libs.py`
+//! Criterion benches of rainbake's image kernels on the data `scripts/bench/bench_vs_libs.py`
 //! times NumPy, SciPy, OpenCV and scikit-image on (docs/performance.md): the temporal
 //! median of a 20-frame 640×480 clip, erosion and dilation, the vertical Gaussian blur,
 //! the 2-D FFT, the rotation, and the whole FFT direction estimate of one frame; and, next to

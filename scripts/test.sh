@@ -20,12 +20,12 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need_apt[@]}"
 fi
 
-scripts/setup-venv.sh
+scripts/ci/setup-venv.sh
 export RAINBAKE_PYTHON="$root/.venv/bin/python"
 
 # The structure: no import cycle in src/, nothing that points outside the repository, no
 # over-long source file (standard-library Python, before anything is built).
-python3 scripts/check_structure.py
+python3 scripts/ci/check_structure.py
 cargo fmt --check
 # Each file on its own too: a module cargo fmt cannot reach (declared in a macro, say)
 # is still checked.

@@ -524,10 +524,10 @@ impl PendingFile {
     pub fn commit(mut self) -> io::Result<()> {
         use std::os::unix::fs::PermissionsExt;
         let f = self.dir.open_at(Path::new(&self.tmp), libc::O_RDONLY, 0)?;
-        if let Ok(st) = self.dir.stat(Path::new(&self.name)) {
-            if st.st_mode & libc::S_IFMT == libc::S_IFREG {
-                let _ = f.set_permissions(fs::Permissions::from_mode(st.st_mode & 0o7777));
-            }
+        if let Ok(st) = self.dir.stat(Path::new(&self.name))
+            && st.st_mode & libc::S_IFMT == libc::S_IFREG
+        {
+            let _ = f.set_permissions(fs::Permissions::from_mode(st.st_mode & 0o7777));
         }
         f.sync_all()?;
         drop(f);

@@ -22,10 +22,10 @@ use std::time::{Duration, Instant};
 
 /// How long a child may stay silent, by default: long enough for ffprobe to count a long
 /// film's packets, and for ffmpeg to seek far into one.
-pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(600);
+pub(crate) const DEFAULT_TIMEOUT: Duration = Duration::from_secs(600);
 
 /// The timeout in force ([`DEFAULT_TIMEOUT`], or `RAINBAKE_TOOL_TIMEOUT` seconds).
-pub fn timeout() -> Duration {
+pub(crate) fn timeout() -> Duration {
     std::env::var("RAINBAKE_TOOL_TIMEOUT")
         .ok()
         .and_then(|v| v.parse::<f64>().ok())
@@ -36,11 +36,11 @@ pub fn timeout() -> Duration {
 
 /// The options that keep ffmpeg and ffprobe to local files (before each `-i` and each
 /// output name).
-pub const LOCAL_ONLY: [&str; 2] = ["-protocol_whitelist", "file,pipe"];
+pub(crate) const LOCAL_ONLY: [&str; 2] = ["-protocol_whitelist", "file,pipe"];
 
 /// `path` as ffmpeg and ffprobe must be given it: `file:` and the physical absolute path,
 /// which no protocol prefix, option or special name can be read into.
-pub fn media_arg(path: &Path) -> OsString {
+pub(crate) fn media_arg(path: &Path) -> OsString {
     let mut arg = OsString::from("file:");
     arg.push(crate::files::absolute(path).as_os_str());
     arg
@@ -56,7 +56,7 @@ static STOPPING: AtomicBool = AtomicBool::new(false);
 
 /// Kills and reaps every child still running, and refuses any later start (an
 /// interruption; see the module notes).
-pub fn kill_all() {
+pub(crate) fn kill_all() {
     let pids = {
         let mut held = running().lock().unwrap_or_else(|e| e.into_inner());
         STOPPING.store(true, Ordering::SeqCst);
@@ -72,7 +72,7 @@ pub fn kill_all() {
 
 /// A running child, watched: [`Watched::touch`] on every sign of life; silence longer than
 /// the timeout kills it. Dropped, it is killed (if still running) and reaped.
-pub struct Watched {
+pub(crate) struct Watched {
     pub child: Child,
     name: &'static str,
     last: Arc<AtomicU64>,
@@ -88,7 +88,7 @@ fn since(start: Instant) -> u64 {
 
 impl Watched {
     /// Starts `cmd` (named `name` in messages) under the watch.
-    pub fn spawn(cmd: &mut Command, name: &'static str) -> io::Result<Watched> {
+    pub(crate) fn spawn(cmd: &mut Command, name: &'static str) -> io::Result<Watched> {
         let registry = running().lock().unwrap_or_else(|e| e.into_inner());
         if STOPPING.load(Ordering::SeqCst) {
             return Err(io::Error::other("rainbake is stopping"));
@@ -138,23 +138,23 @@ impl Watched {
     }
 
     /// The child showed a sign of life: its silence starts again from now.
-    pub fn touch(&self) {
+    pub(crate) fn touch(&self) {
         self.last.store(since(self.start), Ordering::SeqCst);
     }
 
     /// A shared handle for [`Watched::touch`] from another thread (a reader of its stderr).
-    pub fn toucher(&self) -> impl Fn() + Send + 'static {
+    pub(crate) fn toucher(&self) -> impl Fn() + Send + 'static {
         let (last, start) = (self.last.clone(), self.start);
         move || last.store(since(start), Ordering::SeqCst)
     }
 
     /// Whether the watch killed it for its silence.
-    pub fn timed_out(&self) -> bool {
+    pub(crate) fn timed_out(&self) -> bool {
         self.fired.load(Ordering::SeqCst)
     }
 
     /// The message for a child the watch killed.
-    pub fn silence_message(&self) -> String {
+    pub(crate) fn silence_message(&self) -> String {
         format!(
             "{} said nothing for {} s and was stopped (RAINBAKE_TOOL_TIMEOUT sets the limit)",
             self.name,
@@ -163,14 +163,14 @@ impl Watched {
     }
 
     /// Waits for it to end and reaps it.
-    pub fn wait(&mut self) -> io::Result<std::process::ExitStatus> {
+    pub(crate) fn wait(&mut self) -> io::Result<std::process::ExitStatus> {
         let status = self.child.wait();
         self.finish();
         status
     }
 
     /// Kills it (if still running) and reaps it.
-    pub fn kill(&mut self) {
+    pub(crate) fn kill(&mut self) {
         if self.child.try_wait().ok().flatten().is_none() {
             unsafe {
                 libc::kill(-(self.child.id() as libc::pid_t), libc::SIGKILL);
@@ -200,7 +200,7 @@ impl Drop for Watched {
 
 /// Runs `cmd` to its end under the watch and returns its output (what `Command::output`
 /// gives), or an error naming the silence that stopped it.
-pub fn output(cmd: &mut Command, name: &'static str) -> io::Result<std::process::Output> {
+pub(crate) fn output(cmd: &mut Command, name: &'static str) -> io::Result<std::process::Output> {
     use std::io::Read;
     use std::process::Stdio;
     cmd.stdout(Stdio::piped()).stderr(Stdio::piped());

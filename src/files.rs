@@ -65,7 +65,7 @@ pub enum PathError {
 }
 
 /// What a file-system entry is, in words for a message.
-pub fn describe(ft: fs::FileType) -> &'static str {
+pub(crate) fn describe(ft: fs::FileType) -> &'static str {
     use std::os::unix::fs::FileTypeExt;
     if ft.is_dir() {
         "a folder"
@@ -89,7 +89,7 @@ pub fn describe(ft: fs::FileType) -> &'static str {
 /// Opens `path` for reading if, and only if, it is a regular file (symlinks followed).
 /// The error's kind is `InvalidInput` for a folder or special file, with the message
 /// saying which; otherwise the open's own error.
-pub fn open_input(path: &Path) -> io::Result<fs::File> {
+pub(crate) fn open_input(path: &Path) -> io::Result<fs::File> {
     use std::os::unix::fs::OpenOptionsExt;
     // O_NONBLOCK: opening a FIFO with no writer returns at once instead of waiting; for a
     // regular file the flag has no effect on reads.
@@ -109,7 +109,7 @@ pub fn open_input(path: &Path) -> io::Result<fs::File> {
 
 /// Reads a whole regular file, refusing one larger than `limit` bytes without reading
 /// past the limit.
-pub fn read_input(path: &Path, limit: u64) -> io::Result<Vec<u8>> {
+pub(crate) fn read_input(path: &Path, limit: u64) -> io::Result<Vec<u8>> {
     let f = open_input(path)?;
     let mut bytes = Vec::new();
     f.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
@@ -123,21 +123,21 @@ pub fn read_input(path: &Path, limit: u64) -> io::Result<Vec<u8>> {
 }
 
 /// Reads a UTF-8 text file (a scene), with a size limit.
-pub fn read_input_text(path: &Path, limit: u64) -> io::Result<String> {
+pub(crate) fn read_input_text(path: &Path, limit: u64) -> io::Result<String> {
     String::from_utf8(read_input(path, limit)?)
         .map_err(|_| io::Error::new(io::ErrorKind::InvalidData, "not UTF-8 text"))
 }
 
 /// `message` without a leading "`path`: ", for wrapping an error that already names the
 /// file in one that names it too (so a message gives the path once).
-pub fn strip_path(path: &Path, message: &str) -> String {
+pub(crate) fn strip_path(path: &Path, message: &str) -> String {
     let prefix = format!("{}: ", path.display());
     message.strip_prefix(&prefix).unwrap_or(message).to_string()
 }
 
 /// Where a path leads once the kernel's own rules are applied to it.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Place {
+pub(crate) enum Place {
     /// A physical path: absolute, no `.`, `..` or symlink in it (as far as it exists; a
     /// missing tail is appended as written, with its own `..` taken lexically, which is
     /// right for names that do not exist and so cannot be links).
@@ -152,7 +152,7 @@ pub enum Place {
 /// by its target before the next component is looked at, so `link/..` is the parent of the
 /// link's target, not the folder holding the link. At most 40 links are followed, as the
 /// kernel does. This is the one resolution every check and every write uses.
-pub fn place(path: &Path) -> io::Result<Place> {
+pub(crate) fn place(path: &Path) -> io::Result<Place> {
     use std::collections::VecDeque;
     use std::ffi::OsString;
     let mut pending: VecDeque<OsString> = VecDeque::new();
@@ -181,10 +181,12 @@ pub fn place(path: &Path) -> io::Result<Place> {
         }
         // This process's descriptors: `/proc/<pid>/fd/N` (which `/dev/stdout`, `/dev/fd`
         // and `/proc/self` lead to) names an open file, not a path to reopen.
-        if exists && pending.is_empty() && is_own_fd_dir(&out, &pid) {
-            if let Some(fd) = name.to_str().and_then(|n| n.parse::<i32>().ok()) {
-                return Ok(Place::Fd(fd));
-            }
+        if exists
+            && pending.is_empty()
+            && is_own_fd_dir(&out, &pid)
+            && let Some(fd) = name.to_str().and_then(|n| n.parse::<i32>().ok())
+        {
+            return Ok(Place::Fd(fd));
         }
         let next = out.join(&name);
         if !exists {
@@ -234,7 +236,7 @@ fn is_own_fd_dir(dir: &Path, pid: &str) -> bool {
 
 /// The descriptor `path` names (`/dev/stdout`, `/dev/fd/N`, `/proc/self/fd/N`), if it
 /// names one.
-pub fn stream_fd(path: &Path) -> Option<i32> {
+pub(crate) fn stream_fd(path: &Path) -> Option<i32> {
     match place(path) {
         Ok(Place::Fd(fd)) => Some(fd),
         _ => None,
@@ -245,7 +247,7 @@ pub fn stream_fd(path: &Path) -> Option<i32> {
 /// the way the kernel resolves them, and the missing tail appended. Two spellings of one
 /// place compare equal, which [`check_overlap`] relies on. A descriptor path resolves to
 /// what the descriptor is open on (for comparison only: it is never written by name).
-pub fn absolute(path: &Path) -> PathBuf {
+pub(crate) fn absolute(path: &Path) -> PathBuf {
     match place(path) {
         Ok(Place::Path(p)) => p,
         Ok(Place::Fd(fd)) => fs::read_link(format!("/proc/self/fd/{fd}"))
@@ -262,13 +264,13 @@ pub fn absolute(path: &Path) -> PathBuf {
 /// The longest file name a rainbake output may have: the temporary and lock names add
 /// `.` + `.rainbake-tmp-` (or `-lock`) + a pid + a token to it, and a name is at most 255
 /// bytes on Linux's file systems.
-pub const MAX_NAME: usize = 255 - NAME_OVERHEAD;
+pub(crate) const MAX_NAME: usize = 255 - NAME_OVERHEAD;
 /// What the temporary names add to an output's name (see `atomic::sibling`).
-pub const NAME_OVERHEAD: usize = 1 + ".rainbake-tmp-".len() + 10 + 1 + 16;
+pub(crate) const NAME_OVERHEAD: usize = 1 + ".rainbake-tmp-".len() + 10 + 1 + 16;
 
 /// Refuses a path whose last name is too long for its temporary and lock names, or whose
 /// whole spelling exceeds the kernel's 4096 bytes, before any work.
-pub fn check_name_length(path: &Path) -> Result<(), PathError> {
+pub(crate) fn check_name_length(path: &Path) -> Result<(), PathError> {
     use std::os::unix::ffi::OsStrExt;
     let too_long = |what: String| PathError::TooLong {
         path: path.to_path_buf(),
@@ -282,22 +284,22 @@ pub fn check_name_length(path: &Path) -> Result<(), PathError> {
         )));
     }
     for c in real.components() {
-        if let Component::Normal(n) = c {
-            if n.as_bytes().len() > 255 {
-                return Err(too_long(format!(
-                    "a name in it is {} bytes long; a file system takes at most 255",
-                    n.as_bytes().len()
-                )));
-            }
-        }
-    }
-    if let Some(n) = real.file_name() {
-        if n.as_bytes().len() > MAX_NAME {
+        if let Component::Normal(n) = c
+            && n.as_bytes().len() > 255
+        {
             return Err(too_long(format!(
-                "its name is {} bytes long; rainbake's temporary and lock names add {NAME_OVERHEAD} bytes to it, so it may be at most {MAX_NAME}",
+                "a name in it is {} bytes long; a file system takes at most 255",
                 n.as_bytes().len()
             )));
         }
+    }
+    if let Some(n) = real.file_name()
+        && n.as_bytes().len() > MAX_NAME
+    {
+        return Err(too_long(format!(
+            "its name is {} bytes long; rainbake's temporary and lock names add {NAME_OVERHEAD} bytes to it, so it may be at most {MAX_NAME}",
+            n.as_bytes().len()
+        )));
     }
     Ok(())
 }
@@ -322,12 +324,16 @@ pub enum OutputKind {
 
 /// Whether a folder holds only what one kind of rainbake output writes; `Err` names what
 /// else is there.
-pub type Identify = fn(&Path) -> Result<(), String>;
+pub(crate) type Identify = fn(&Path) -> Result<(), String>;
 
 /// Checks that `path` may be written as an output of `kind` and returns the path to write
 /// (symlinks resolved). `force` lets a regular file or a folder rainbake did not write be
 /// replaced; special files are refused regardless.
-pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBuf, PathError> {
+pub(crate) fn check_output(
+    path: &Path,
+    kind: OutputKind,
+    force: bool,
+) -> Result<PathBuf, PathError> {
     if matches!(kind, OutputKind::Bytes) && is_stream(path) {
         return Ok(path.to_path_buf());
     }
@@ -422,7 +428,7 @@ pub fn check_output(path: &Path, kind: OutputKind, force: bool) -> Result<PathBu
 /// replaced by a rename, and a descriptor's file is the user's. Other character devices (`/dev/mem`, a serial port, a disk's
 /// control node) are not streams, nor are sockets (they cannot be opened) and block
 /// devices (disks): those stay refused.
-pub fn is_stream(path: &Path) -> bool {
+pub(crate) fn is_stream(path: &Path) -> bool {
     use std::os::unix::fs::{FileTypeExt, MetadataExt};
     if stream_fd(path).is_some() {
         return true;
@@ -447,7 +453,7 @@ pub fn is_stream(path: &Path) -> bool {
 /// Writes `bytes` into `path` when it is a stream ([`is_stream`]): through the descriptor
 /// itself for `/dev/stdout` and its kin (so a file behind it is written at its offset, and
 /// `>>` appends), by opening it otherwise. `None` when `path` is not a stream.
-pub fn write_stream(path: &Path, bytes: &[u8]) -> Option<io::Result<()>> {
+pub(crate) fn write_stream(path: &Path, bytes: &[u8]) -> Option<io::Result<()>> {
     use std::io::Write;
     use std::os::fd::{FromRawFd, OwnedFd};
     if !is_stream(path) {
@@ -483,7 +489,7 @@ pub fn write_stream(path: &Path, bytes: &[u8]) -> Option<io::Result<()>> {
 
 /// The physical path a write to `path` reaches ([`place`]); a descriptor path is an error
 /// here, since it is written into, never replaced (callers check [`stream_fd`] first).
-pub fn resolve_links(path: &Path) -> io::Result<PathBuf> {
+pub(crate) fn resolve_links(path: &Path) -> io::Result<PathBuf> {
     match place(path)? {
         Place::Path(p) => Ok(p),
         Place::Fd(fd) => Err(io::Error::new(
@@ -510,7 +516,10 @@ fn linked_entries(dir: &Path) -> Vec<PathBuf> {
 /// `outputs` and `inputs` are (role, path) pairs; the message names both. Outputs are also
 /// held apart from each other (a report inside the pack folder would be swept away when
 /// the pack is replaced).
-pub fn check_overlap(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<(), PathError> {
+pub(crate) fn check_overlap(
+    outputs: &[(&str, &Path)],
+    inputs: &[(&str, &Path)],
+) -> Result<(), PathError> {
     let outs: Vec<(&str, &Path, PathBuf)> =
         outputs.iter().map(|(r, p)| (*r, *p, absolute(p))).collect();
     let overlap =
@@ -565,7 +574,7 @@ pub fn check_overlap(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
 /// `renameat`), so a path cannot change between the check that resolved it and the use,
 /// and several files read through one handle come from one folder even while its path is
 /// swapped for another folder (a pack replaced by a concurrent extract).
-pub struct Dir {
+pub(crate) struct Dir {
     fd: std::os::fd::OwnedFd,
     path: PathBuf,
 }
@@ -593,7 +602,7 @@ impl std::os::fd::AsRawFd for Dir {
 
 impl Dir {
     /// Opens the folder `path` (symlinks followed: the caller has resolved it).
-    pub fn open(path: &Path) -> io::Result<Dir> {
+    pub(crate) fn open(path: &Path) -> io::Result<Dir> {
         use std::os::fd::FromRawFd;
         let c = c_name(path.as_os_str())?;
         let fd = os_result(unsafe {
@@ -610,7 +619,7 @@ impl Dir {
     }
 
     /// The path it was opened by (for messages and for programs that take a name).
-    pub fn path(&self) -> &Path {
+    pub(crate) fn path(&self) -> &Path {
         &self.path
     }
 
@@ -621,7 +630,12 @@ impl Dir {
 
     /// Opens `name` (a name or a relative path below this folder) with `flags`, never
     /// following a symlink at its last component.
-    pub fn open_at(&self, name: &Path, flags: libc::c_int, mode: u32) -> io::Result<fs::File> {
+    pub(crate) fn open_at(
+        &self,
+        name: &Path,
+        flags: libc::c_int,
+        mode: u32,
+    ) -> io::Result<fs::File> {
         use std::os::fd::FromRawFd;
         let c = c_name(name.as_os_str())?;
         let fd = os_result(unsafe {
@@ -638,7 +652,7 @@ impl Dir {
 
     /// Reads the regular file `name` in this folder whole, refusing one larger than `limit`
     /// (checked by its size before a byte is read, and again while reading).
-    pub fn read(&self, name: &str, limit: u64) -> io::Result<Vec<u8>> {
+    pub(crate) fn read(&self, name: &str, limit: u64) -> io::Result<Vec<u8>> {
         let f = self.open_at(Path::new(name), libc::O_RDONLY | libc::O_NONBLOCK, 0)?;
         let meta = f.metadata()?;
         if !meta.file_type().is_file() {
@@ -665,34 +679,34 @@ impl Dir {
     }
 
     /// Makes the folder `name` here.
-    pub fn mkdir(&self, name: &Path) -> io::Result<()> {
+    pub(crate) fn mkdir(&self, name: &Path) -> io::Result<()> {
         let c = c_name(name.as_os_str())?;
         os_result(unsafe { libc::mkdirat(self.raw(), c.as_ptr(), 0o777) }).map(|_| ())
     }
 
     /// Renames `from` to `to`, both relative to this folder (`to` is replaced; a symlink
     /// there is replaced itself, never followed).
-    pub fn rename(&self, from: &Path, to: &Path) -> io::Result<()> {
+    pub(crate) fn rename(&self, from: &Path, to: &Path) -> io::Result<()> {
         let (a, b) = (c_name(from.as_os_str())?, c_name(to.as_os_str())?);
         os_result(unsafe { libc::renameat(self.raw(), a.as_ptr(), self.raw(), b.as_ptr()) })
             .map(|_| ())
     }
 
     /// `renameat2(from, to, flags)` within this folder.
-    pub fn rename2(&self, from: &Path, to: &Path, flags: libc::c_uint) -> io::Result<()> {
+    pub(crate) fn rename2(&self, from: &Path, to: &Path, flags: libc::c_uint) -> io::Result<()> {
         let (a, b) = (c_name(from.as_os_str())?, c_name(to.as_os_str())?);
         os_result(unsafe { libc::renameat2(self.raw(), a.as_ptr(), self.raw(), b.as_ptr(), flags) })
             .map(|_| ())
     }
 
     /// Removes the file `name` here (not a folder).
-    pub fn unlink(&self, name: &Path) -> io::Result<()> {
+    pub(crate) fn unlink(&self, name: &Path) -> io::Result<()> {
         let c = c_name(name.as_os_str())?;
         os_result(unsafe { libc::unlinkat(self.raw(), c.as_ptr(), 0) }).map(|_| ())
     }
 
     /// Metadata of `name` here, without following a symlink there.
-    pub fn stat(&self, name: &Path) -> io::Result<libc::stat> {
+    pub(crate) fn stat(&self, name: &Path) -> io::Result<libc::stat> {
         let c = c_name(name.as_os_str())?;
         let mut st: libc::stat = unsafe { std::mem::zeroed() };
         os_result(unsafe {
@@ -702,7 +716,7 @@ impl Dir {
     }
 
     /// Syncs the folder itself (best effort: not every file system allows it).
-    pub fn sync(&self) {
+    pub(crate) fn sync(&self) {
         unsafe {
             libc::fsync(self.raw());
         }

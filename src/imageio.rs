@@ -149,20 +149,21 @@ fn decode_limited(
     // The file's size first: one larger than the decoder may allocate holds more than any
     // image within the limits (image formats do not expand their data), and reading it
     // would cost that memory before the decoder could refuse it.
-    if let Ok(m) = std::fs::metadata(path) {
-        if m.is_file() && m.len() > limits.max_alloc {
-            return Err(ImageIoError::Io {
-                path: path.to_path_buf(),
-                source: std::io::Error::new(
-                    std::io::ErrorKind::InvalidData,
-                    format!(
-                        "the file is {}, more than the {} an image may take",
-                        crate::budget::Bytes(m.len()),
-                        crate::budget::Bytes(limits.max_alloc)
-                    ),
+    if let Ok(m) = std::fs::metadata(path)
+        && m.is_file()
+        && m.len() > limits.max_alloc
+    {
+        return Err(ImageIoError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "the file is {}, more than the {} an image may take",
+                    crate::budget::Bytes(m.len()),
+                    crate::budget::Bytes(limits.max_alloc)
                 ),
-            });
-        }
+            ),
+        });
     }
     let (w, h) = read_dimensions(path)?;
     if w > limits.max_side || h > limits.max_side {

@@ -5,14 +5,19 @@
 //! [`commands`] holds what each of its commands does, as calls a pipeline can make too.
 //! Data flows one way (see ARCHITECTURE.md): [`clip`] → [`bake`] → [`pack`] → [`runtime`],
 //! with [`light`] holding the physics that both the baker and the runtime share.
+//!
+//! What the binary, the benches and the tests do not use is `pub(crate)`, and
+//! `unreachable_pub` keeps an item of a crate-private module from claiming to be public.
+
+#![warn(unreachable_pub)]
 
 pub mod atomic;
 pub mod bake;
 pub mod budget;
-pub mod child;
+pub(crate) mod child;
 pub mod clip;
 pub mod commands;
-pub mod files;
+pub(crate) mod files;
 pub mod imageio;
 pub mod imageops;
 pub mod light;

@@ -100,7 +100,7 @@ fn extract(a: ExtractArgs) -> Result<(), Failure> {
     let done = done?;
     let r = &done.report;
     let summary = format!(
-        "{}: {} {}×{}, direction {:+.2}° (confidence {:.2}), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
+        "{}: {} {}×{}, rain {:+.2}° from vertical (confidence {:.2} of 1; under 0.2 it is not trusted), rain colour ({:.3}, {:.3}, {:.3}), {} strokes, {} iterations, {:.2} s",
         done.pack_path.display(),
         rainbake::clip::frames_count(r.frames as u64),
         r.width,

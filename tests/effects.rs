@@ -308,7 +308,7 @@ fn blur_matches_opencv_gaussian_blur() {
     for sigma in [0.8, 1.7, 4.0] {
         let out = dir.path().join("out.f32");
         common::run_python(
-            "scripts/ref_effects.py",
+            "scripts/ref/ref_effects.py",
             &[
                 "blur",
                 src.to_str().unwrap(),
@@ -339,7 +339,7 @@ fn darken_and_fog_match_numpy_formulas() {
     let src = dir.path().join("in.f32");
     write_f32(&src, p.iter().copied());
     let out = dir.path().join("out.f32");
-    let run = |args: &[&str]| common::run_python("scripts/ref_effects.py", args);
+    let run = |args: &[&str]| common::run_python("scripts/ref/ref_effects.py", args);
     let (hs, ws) = (h.to_string(), w.to_string());
     for (amount, factor) in [(0.5f32, 1.0f32), (0.9, 0.7)] {
         run(&[
@@ -690,13 +690,12 @@ fn splatter_mattes_missing_or_not_greyscale_are_named() {
     // The greyscale one alone is a good set.
     std::fs::remove_file(folder.join("b.png")).unwrap();
     let r = Renderer::new(&pack, &with_mattes(&folder), Device::Cpu).unwrap();
-    assert_eq!(
-        r.pass::<passes::splatter::SplatterPass>()
-            .unwrap()
-            .field
-            .cells,
-        1
-    );
+    let details = r.pass_details();
+    let (_, splatter) = details
+        .iter()
+        .find(|(id, _)| *id == rainbake::runtime::pass::PassId::Splatter)
+        .unwrap();
+    assert!(splatter.ends_with(", 1 mattes"), "{splatter}");
 }
 
 #[test]
@@ -749,7 +748,6 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
         out.as_os_str(),
         "--device".as_ref(),
         "cpu".as_ref(),
-        "--quiet".as_ref(),
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(
@@ -757,6 +755,20 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
         "{stdout}"
     );
     assert!(out.join("frame_00000.png").is_file());
+    // Quiet is quiet: the same render says nothing on standard output.
+    let (code, stdout, err) = common::rainbake(&[
+        "render".as_ref(),
+        pack_dir.as_os_str(),
+        "--scene".as_ref(),
+        path.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--device".as_ref(),
+        "cpu".as_ref(),
+        "--quiet".as_ref(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(stdout, "", "--quiet printed to standard output");
     let plain = run("");
     assert!(plain.contains("rain") && !plain.contains("fog"), "{plain}");
     let fogged = run(FOG);
@@ -860,7 +872,7 @@ fn darkening_towards_a_reference_matches_skimage_histogram_matching() {
     let target = Arc::new(HistogramTarget::new(&r));
     for (amount, factor) in [(1.0f32, 1.0f32), (0.6, 0.85)] {
         common::run_python(
-            "scripts/ref_effects.py",
+            "scripts/ref/ref_effects.py",
             &[
                 "match",
                 src.to_str().unwrap(),

@@ -239,12 +239,17 @@ fn a_clip_without_rain_gives_no_strokes_and_says_so() {
     let clip = tmp.path().join("dry");
     write_clip(&clip, &frames);
     let pack = tmp.path().join("dry.rainpack");
-    let (code, out, err) = extract_cli(&clip, &pack, &["-q".as_ref()]);
+    let (code, out, err) = extract_cli(&clip, &pack, &[]);
     assert_eq!(code, 0, "{err}");
     assert!(
         out.contains("0 strokes") && out.contains("no rain"),
         "{out}"
     );
+    // Quiet: no summary, and the note still reaches standard error.
+    let (code, out, err) = extract_cli(&clip, &pack, &["-q".as_ref()]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out, "", "-q printed to standard output");
+    assert!(err.contains("no rain"), "{err}");
     let p = rainbake::pack::Pack::load(&pack).unwrap();
     assert!(p.manifest.strokes.is_empty());
     assert!(p.manifest.rain.direction_confidence < 0.2);

@@ -2,7 +2,7 @@
 //! range: over a local Ray cluster of 2 CPUs that each run starts and stops itself, frames
 //! 0–39 come out byte-identical, frame by frame, even when a worker is killed mid-task;
 //! a rerun after frames were lost or damaged renders only those. Needs Ray in the Python
-//! of `RAINBAKE_PYTHON` (scripts/requirements.txt pins it); skipped, saying so, without it.
+//! of `RAINBAKE_PYTHON` (scripts/ci/requirements.txt pins it); skipped, saying so, without it.
 
 mod common;
 
@@ -101,7 +101,7 @@ fn assert_same_frames(reference: &Path, got: &Path, range: std::ops::RangeInclus
 fn a_farm_render_is_the_single_process_render_even_when_a_worker_dies() {
     if !ray_available() {
         eprintln!(
-            "SKIPPED: Ray is not importable from {} (pip install -r scripts/requirements.txt)",
+            "SKIPPED: Ray is not importable from {} (pip install -r scripts/ci/requirements.txt)",
             common::python().display()
         );
         return;

@@ -704,9 +704,9 @@ fn solver_clip_without_rain() {
     write_clip(&clip, &frames);
     let out = t.path().join("dry.rainpack");
     let report = t.path().join("report.json");
-    let (code, stdout, err) = extract_cli(&clip, &out, &[os("--report"), report.as_os_str()]);
+    let (code, _, err) = extract_cli(&clip, &out, &[os("--report"), report.as_os_str()]);
     assert_eq!(code, 0, "{err}");
-    assert!(stdout.contains("no rain"), "{stdout}");
+    assert!(err.contains("no rain"), "{err}");
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert!(json_finite(&r["energy"]) && json_finite(&r["rain_color"]));
     assert_eq!(r["strokes"].as_u64(), Some(0));
@@ -740,7 +740,7 @@ fn solver_grey_scene_under_grey_rain() {
     solution_ok(&sol);
     energy_never_rises(&sol);
     let notes = notes.notes.lock().unwrap().join("\n");
-    assert!(notes.contains("do not meet in one colour"), "{notes}");
+    assert!(notes.contains("do not point to one rain colour"), "{notes}");
     assert!(
         sol.energy
             .iter()

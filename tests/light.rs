@@ -185,7 +185,7 @@ fn powers_of_sixty_orders_sum_to_one() {
 #[test]
 fn powers_match_scipy_quad() {
     for p in [1.333, 1.5] {
-        let out = common::run_python("scripts/ref_sh.py", &["power", &p.to_string(), "12"]);
+        let out = common::run_python("scripts/ref/ref_sh.py", &["power", &p.to_string(), "12"]);
         let want: Vec<f64> = serde_json::from_str(&out).unwrap();
         for (i, w) in want.iter().enumerate() {
             let got = power_n(i as u32 + 1, p);
@@ -411,7 +411,7 @@ fn sh_matches_scipy_sph_harm_y() {
         )
         .collect();
     let argv: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = common::run_python("scripts/ref_sh.py", &argv);
+    let out = common::run_python("scripts/ref/ref_sh.py", &argv);
     let want: Vec<Vec<f64>> = serde_json::from_str(&out).unwrap();
     let mut y = vec![0.0; 64];
     let mut worst = 0.0f64;

@@ -1,5 +1,5 @@
 //! Moving objects are not rain (docs/math.md §19): scenes made here from the light sample
-//! clip's truth (its true background, its true α and rain colour, drawn by scripts/
+//! clip's truth (its true background, its true α and rain colour, drawn by scripts/data/
 //! make_sample_data.py with OpenCV, independently of rainbake), with objects that move
 //! drawn into the background of each frame, and the rain drawn over it all by §1's model,
 //! I_k = (1 − α_k) S_k + α_k C (linear EXR). The truth of what moves is where the object

@@ -534,7 +534,6 @@ fn render_cli(pack: &Path, scene: &Path, out: &Path, more: &[&str]) -> (i32, Str
         out.as_os_str(),
         "--device".as_ref(),
         "cpu".as_ref(),
-        "-q".as_ref(),
     ];
     args.extend(more.iter().map(|s| std::ffi::OsStr::new(*s)));
     rainbake(&args)

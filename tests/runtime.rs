@@ -133,7 +133,7 @@ fn cpu_twin_matches_an_independent_numpy_composite() {
     let out = dir.path().join("ref.f32");
     let atlas = dir.path().join("p.rainpack/atlas.png");
     let stdout = common::run_python(
-        "scripts/ref_composite.py",
+        "scripts/ref/ref_composite.py",
         &[
             dump.to_str().unwrap(),
             atlas.to_str().unwrap(),

@@ -1,6 +1,6 @@
 //! Stroke extraction (src/bake/strokes/) and the image operations it composes
 //! (src/imageops/) against OpenCV / scikit-image references
-//! (scripts/ref_morph.py, run with the venv's Python) and against synthetic α fields whose
+//! (scripts/ref/ref_morph.py, run with the venv's Python) and against synthetic α fields whose
 //! streaks are drawn here with known geometry.
 
 mod common;
@@ -23,12 +23,12 @@ use rainbake::progress::{CollectNotes, NoProgress};
 
 use common::{max_abs_diff_where, python, read_npy2, write_npy2};
 
-/// Runs `scripts/ref_morph.py OP in.npy out.npy ARGS...` and returns its output.
+/// Runs `scripts/ref/ref_morph.py OP in.npy out.npy ARGS...` and returns its output.
 fn reference(op: &str, input: &Array2<f32>, args: &[String]) -> Array2<f32> {
     let dir = tempfile::tempdir().unwrap();
     let (src, dst) = (dir.path().join("in.npy"), dir.path().join("out.npy"));
     write_npy2(&src, input);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ref_morph.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ref/ref_morph.py");
     let out = Command::new(python())
         .arg(&script)
         .arg(op)

@@ -298,7 +298,6 @@ fn one_frame_is_one_frame() {
             "cpu".as_ref(),
             "--frames".as_ref(),
             "4".as_ref(),
-            "-q".as_ref(),
         ],
     );
     assert_eq!(code, 0, "{err}");

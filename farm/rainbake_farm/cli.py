@@ -57,7 +57,7 @@ def connect(args, needs_gpu):
     try:
         import ray
     except ImportError:
-        raise Failed("the farm needs Ray: pip install -r scripts/requirements.txt (or pip install ray)")
+        raise Failed("the farm needs Ray: pip install -r scripts/ci/requirements.txt (or pip install ray)")
     address = args.address or os.environ.get("RAY_ADDRESS") or "local"
     pkg = str(Path(__file__).resolve().parent)
     opts = dict(runtime_env={"py_modules": [pkg]}, log_to_driver=False, include_dashboard=False)

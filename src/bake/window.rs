@@ -3,9 +3,10 @@
 //! scene that changes slowly, a camera that pans or light that drifts stays within what
 //! §1's model can explain. The windows' strokes are pooled into one pack ([`pool`]).
 
+use crate::bake::baked::{Baked, ClipInfo, Solved};
 use crate::bake::direction::{DirectionEstimate, clip_direction};
+use crate::bake::report::{TilingReport, Timings, WindowReport};
 use crate::bake::strokes::Stroke;
-use crate::bake::{Baked, ClipInfo, Solved, TilingReport, Timings, WindowReport};
 
 /// One window's bake, and where it starts in the clip.
 pub struct WindowBake {

@@ -29,7 +29,7 @@ pub struct Cli {
 
 #[derive(Subcommand)]
 pub enum Command {
-    /// Extract rain from a static-camera clip into an asset pack (a folder of frames or a video)
+    /// Extract rain from a static-camera clip into an asset pack
     Extract(ExtractArgs),
     /// Print what a pack holds: strokes, sizes, memory, direction, colour, SH bands, table.
     Inspect(InspectArgs),
@@ -65,19 +65,19 @@ pub struct MergeArgs {
     /// Strokes in the merged pack (default: as many as the largest input holds).
     #[arg(long, value_name = "N")]
     pub strokes: Option<usize>,
-    /// Least distance between two chosen strokes' centres, in source pixels
+    /// Least distance between strokes' centres, pixels
     ///
-    /// Least distance between two chosen strokes' centres, in source pixels, so that one
+    /// Least distance between strokes' centres, pixels, so that one
     /// bright spot of a static shot does not fill the atlas from every window (0: none).
     #[arg(long, value_name = "PX", default_value_t = rainbake::pack::merge::MergeSettings::default().min_spacing_px)]
     pub min_spacing: f32,
-    /// Replace whatever is at the -o path, even what rainbake did not write
+    /// Replace anything at -o (never an input)
     ///
     /// Replace whatever is at the -o path, even a file or a folder that is not a pack
     /// (never a device or FIFO, never an input).
     #[arg(long)]
     pub force: bool,
-    /// Refuse to start above this much memory (4G, 512M) [default: half the machine's]
+    /// Most memory it may use (4G, 512M; default: half)
     ///
     /// Refuse to start when holding the packs would need more memory than this (e.g. 4G,
     /// 512M; default: half of this machine's memory). The message says what it would need.
@@ -86,6 +86,14 @@ pub struct MergeArgs {
 }
 
 #[derive(clap::Args)]
+#[command(
+    after_help = "More in --help: the solver's weights and priors (--encoding, --tolerance, --lambda, \
+        --mu, --sparsity, --noise, --color-fit, --alpha-solver), --tile-overlap, and the light's \
+        settings (--orders, --bands, --table-resolution, --zonal-window).",
+    after_long_help = "Exit codes: 0 success; 2 bad input, a job above the memory budget, or an \
+        output that holds something rainbake will not replace; 1 anything else; 128 + the \
+        signal's number when stopped. More in docs/commands.md."
+)]
 pub struct ExtractArgs {
     /// The footage: a folder of frames or a video file (at least 4 frames)
     ///
@@ -95,7 +103,7 @@ pub struct ExtractArgs {
     /// ffmpeg program, 10/12-bit kept, BT.709 or sRGB undone to linear). At least 4 frames;
     /// the paper used 20.
     pub clip: PathBuf,
-    /// The pack to write [default: <CLIP>.rainpack beside the clip]
+    /// The pack to write [default: <CLIP>.rainpack]
     ///
     /// The pack directory to write (default: <CLIP>.rainpack beside the clip). An existing
     /// pack there is replaced in one atomic step once the new one is complete and loads
@@ -103,19 +111,19 @@ pub struct ExtractArgs {
     /// refused unless --force; a path inside the clip, or holding it, is always refused.
     #[arg(short, long, value_name = "PACK")]
     pub output: Option<PathBuf>,
-    /// Replace whatever is at the -o path, even what rainbake did not write
+    /// Replace anything at -o (never an input)
     ///
     /// Replace whatever is at the -o path, even a file or a folder that is not a pack
     /// (never a device or FIFO, never the clip itself).
     #[arg(long)]
     pub force: bool,
-    /// Refuse to start above this much memory (4G, 512M) [default: half the machine's]
+    /// Most memory it may use (4G, 512M; default: half)
     ///
     /// Refuse to start when the extract would need more memory than this (e.g. 4G, 512M;
     /// default: half of this machine's memory). The message says what it would need.
     #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
     pub memory_budget: Option<rainbake::budget::Bytes>,
-    /// Write a JSON report of the solve (`-`: standard output)
+    /// Write a JSON report (`-`: standard output)
     ///
     /// Write a JSON report: direction per frame and for the clip, rain colour, the energy
     /// after every solver step, iterations, stroke count, seconds per stage. `-` writes it to
@@ -124,7 +132,7 @@ pub struct ExtractArgs {
     /// written).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
-    /// Also write the clean plate S (EXR: linear; else 16-bit PNG)
+    /// Also write the clean plate (EXR or 16-bit PNG)
     ///
     /// Also write the extracted clean plate S (.exr: linear float; otherwise 16-bit sRGB PNG;
     /// default: not written).
@@ -136,7 +144,7 @@ pub struct ExtractArgs {
     /// not written).
     #[arg(long, value_name = "DIR")]
     pub alpha: Option<PathBuf>,
-    /// Also write every frame with its rain removed into DIR
+    /// Also write the frames without their rain into DIR
     ///
     /// Also write every frame with its rain removed, (I − αC)/(1 − α), as 16-bit sRGB PNGs
     /// into DIR: the clean plate of a scene that moves. Where α > 0.9 too little of the
@@ -144,20 +152,20 @@ pub struct ExtractArgs {
     /// not written).
     #[arg(long, value_name = "DIR")]
     pub derained: Option<PathBuf>,
-    /// Also write every frame's mask of moving objects into DIR
+    /// Also write masks of moving objects into DIR
     ///
     /// Also write where moving objects are in every frame (255 moving, 0 static) as 8-bit
     /// greyscale PNGs into DIR; the report's `motion` gives their share (docs/math.md §19;
     /// default: not written).
     #[arg(long, value_name = "DIR")]
     pub motion_mask: Option<PathBuf>,
-    /// Light the rain with this panorama instead of the clean plate
+    /// Light the rain with this panorama
     ///
     /// Light the rain with this equirectangular panorama (.hdr, .exr, PNG/JPEG) instead of
     /// the environment built from the clean plate (the default).
     #[arg(long, value_name = "PANORAMA")]
     pub env: Option<PathBuf>,
-    /// Use only frames A to B (numbers in the names, positions, or timecodes)
+    /// Use only frames A to B (numbers or timecodes)
     ///
     /// Use only frames A to B (inclusive; default: every frame): in a folder, the numbers in
     /// the file names when every name has one, else 1-based positions; in a video, its
@@ -167,8 +175,10 @@ pub struct ExtractArgs {
     #[arg(long, value_name = "A-B")]
     pub frames: Option<rainbake::clip::FrameSpan>,
     /// Solve on linear light (decode sRGB; default) or on the stored values as the paper did.
-    #[arg(long, value_enum, default_value = "linear")]
+    #[arg(hide_short_help = true, long, value_enum, default_value = "linear")]
     pub encoding: EncodingArg,
+    /// Most EM iterations
+    ///
     /// Most EM iterations (each: α-step, direction, S-step, C-step).
     #[arg(long, value_name = "N", default_value_t = solve_defaults().max_iterations)]
     pub iterations: u32,
@@ -199,7 +209,13 @@ pub struct ExtractArgs {
     /// takes scene-motion on clips of 16 frames or more unless the rain is so dense that it
     /// reaches below the median at most pixels (the report's `noise_ratio` ≥ 2), else static
     /// (with fewer frames the few samples below the median read rain as noise).
-    #[arg(hide_short_help = true, long, value_enum, default_value = "auto", value_name = "MODEL")]
+    #[arg(
+        hide_short_help = true,
+        long,
+        value_enum,
+        default_value = "auto",
+        value_name = "MODEL"
+    )]
     pub noise: NoiseArg,
     /// How the rain colour C is found
     ///
@@ -228,7 +244,7 @@ pub struct ExtractArgs {
     /// onto the middle one; the report gives the shift of every frame).
     #[arg(long)]
     pub no_align: bool,
-    /// Solve every pixel as static scene (no moving objects found)
+    /// Treat every pixel as static scene
     ///
     /// Solve every pixel as static scene, as the paper does (by default moving objects —
     /// cars, people, flashing lights: wide blobs that persist over frames, unlike rain's thin
@@ -236,7 +252,7 @@ pub struct ExtractArgs {
     /// rain over them is solved against their own surface; docs/math.md §19).
     #[arg(long)]
     pub no_motion: bool,
-    /// Solve in tiles of N × N pixels, so one tile sets the memory
+    /// Solve in tiles to bound memory
     ///
     /// Solve the frame in tiles of N × N pixels (with a margin solved and dropped around
     /// each), so that peak memory is set by one tile rather than the frame; the clip-wide
@@ -253,7 +269,7 @@ pub struct ExtractArgs {
     /// camera-drift alignment).
     #[arg(hide_short_help = true, long, value_name = "PX", default_value_t = rainbake::bake::tiles::plan::DEFAULT_OVERLAP)]
     pub tile_overlap: usize,
-    /// Folder for a tiled extraction's scratch files [default: $TMPDIR or /tmp]
+    /// Folder for tiled scratch files [default: $TMPDIR]
     ///
     /// Folder for a tiled extraction's scratch files (every frame's tiles and α, removed
     /// when done, or when the run is stopped; its free space is checked first; made if
@@ -261,12 +277,16 @@ pub struct ExtractArgs {
     /// $TMPDIR, else /tmp).
     #[arg(long, value_name = "DIR")]
     pub temp_dir: Option<PathBuf>,
-    /// Number of strokes to keep in the atlas.
+    /// Strokes to keep in the atlas.
     #[arg(long, value_name = "N", default_value_t = rainbake::bake::strokes::StrokeSettings::default().count)]
     pub strokes: usize,
+    /// Horizontal field of view, in degrees
+    ///
     /// Horizontal field of view of the camera, in degrees, for the plate environment.
     #[arg(long, value_name = "DEG", default_value_t = rainbake::bake::ExtractSettings::default().hfov_deg)]
     pub hfov: f64,
+    /// Refractive index, or R,G,B
+    ///
     /// Refractive index of the drops: one value, or three (R,G,B) for dispersion.
     #[arg(long, value_name = "P[,P,P]", default_value_t = Ior(optics_defaults().ior))]
     pub ior: Ior,
@@ -282,7 +302,7 @@ pub struct ExtractArgs {
     /// Zonal window against SH ringing (off by default, as in the paper).
     #[arg(hide_short_help = true, long, value_enum, default_value = "none")]
     pub zonal_window: WindowArg,
-    /// Solve a long shot as windows of N frames, pooled into one pack
+    /// Solve a long shot as windows of N frames
     ///
     /// Solve a long shot as windows of N consecutive frames, each its own static-background
     /// problem (own alignment, clean plate, colour and direction), so a scene that changes
@@ -293,7 +313,7 @@ pub struct ExtractArgs {
     /// before it (default: none, the clip is one problem).
     #[arg(long, value_name = "N", value_parser = parse_window)]
     pub window: Option<usize>,
-    /// Quiet: no progress bars, no log, no summary
+    /// No progress bars, log or summary
     ///
     /// Quiet: no progress bars, no log and no summary on standard output (notes and errors
     /// still go to standard error).
@@ -386,7 +406,7 @@ pub struct OpticsArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Draw D(θ), the drop's outgoing distribution (the paper's Figure 3), as a PNG
+    /// Draw D(θ), the paper's Figure 3, as a PNG
     ///
     /// Draw D(θ), the drop's outgoing distribution, on a log scale (the paper's Figure 3),
     /// as a PNG (default: none).
@@ -398,13 +418,17 @@ pub struct OpticsArgs {
 pub struct RenderArgs {
     /// A pack directory written by `rainbake extract`.
     pub pack: PathBuf,
+    /// The scene file (TOML; see data/scene.toml)
+    ///
     /// The scene: camera, rain, lighting, plate and depth (TOML; see data/scene.toml).
     #[arg(long, value_name = "FILE.toml")]
     pub scene: PathBuf,
+    /// Folder for the frames (made if missing)
+    ///
     /// Folder for the rendered frames (frame_00000.png, ...), created if missing.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Render only frames A to B (0-based, or a timecode range of a video plate)
+    /// Frames A to B only (0-based, or timecodes)
     ///
     /// Render only frames A to B (inclusive, 0-based into the plate; default: all). A
     /// still image or a colour plate serves any range; a video plate also takes a
@@ -413,16 +437,18 @@ pub struct RenderArgs {
     /// across machines.
     #[arg(long, value_name = "A-B")]
     pub frames: Option<rainbake::clip::FrameSpan>,
-    /// Render on the GPU (wgpu) or with the CPU twin
+    /// GPU (wgpu) or the CPU twin
     ///
     /// Render on the GPU (wgpu; any Vulkan/Metal/DX12 adapter, or Mesa's lavapipe) or
     /// with the CPU twin.
     #[arg(long, value_name = "DEVICE", default_value = "gpu", value_parser = ["gpu", "cpu"])]
     pub device: String,
+    /// png (8-bit sRGB) or exr (linear, with α)
+    ///
     /// png: 8-bit sRGB. exr: linear float R, G, B plus the rain's own α as `rain.A`.
     #[arg(long, value_name = "FORMAT", default_value = "png", value_parser = ["png", "exr"])]
     pub format: String,
-    /// Render over this plate instead of the scene's: frames, a video or an image
+    /// Render over this plate instead of the scene's
     ///
     /// Render over this plate instead of the scene's (the default): a folder of frames, a
     /// video, or one image (a still plate, e.g. `extract --background`, under every frame
@@ -440,10 +466,10 @@ pub struct RenderArgs {
     ///
     /// Also write every rendered frame's particles, stroke quads and (with
     /// `[effects.splatter]`) splatter quads as JSON (debugging, and the input of
-    /// scripts/ref_composite.py; default: not written).
-    #[arg(long, value_name = "FILE.json")]
+    /// scripts/ref/ref_composite.py; default: not written).
+    #[arg(long, value_name = "FILE")]
     pub dump_particles: Option<PathBuf>,
-    /// Also encode the frames as an H.264 preview (.mp4, .mov, .mkv; needs ffmpeg)
+    /// Also encode an H.264 preview (needs ffmpeg)
     ///
     /// Also encode the rendered frames as an H.264 preview (.mp4, .mov or .mkv): 8-bit
     /// sRGB as the PNG frames, 4:2:0 at CRF 18, at the scene's frame rate, through the
@@ -457,19 +483,19 @@ pub struct RenderArgs {
     /// render nothing. Only the effects the scene's `[effects.*]` tables name have a pass.
     #[arg(long)]
     pub plan: bool,
-    /// Refuse to start above this much memory (4G, 512M) [default: half the machine's]
+    /// Most memory it may use (4G, 512M; default: half)
     ///
     /// Refuse to start when the render would need more memory than this (e.g. 4G, 512M;
     /// default: half of this machine's memory). The message says what it would need.
     #[arg(long, value_name = "SIZE", value_parser = parse_budget)]
     pub memory_budget: Option<rainbake::budget::Bytes>,
-    /// Write over frame files in --out or --alpha that rainbake did not write
+    /// Write over frames rainbake did not write
     ///
     /// Write over frame files already in the --out (or --alpha) folder that an earlier
     /// render did not write (a folder without rainbake's `.rainbake-frames` marker).
     #[arg(long)]
     pub force: bool,
-    /// Quiet: no progress bar, no log, no summary
+    /// No progress bar, log or summary
     ///
     /// Quiet: no progress bar, no log and no summary on standard output (notes and errors
     /// still go to standard error).

@@ -17,7 +17,7 @@ pub use folder::{
 };
 pub use source::{
     ClipError, FrameRange, FrameSource, FrameSpan, LoadOptions, MAX_SAMPLE, MIN_FRAMES, Timecode,
-    TimecodeRate, frames_count, hex,
+    TimecodeRate, VideoOrigin, frames_count, hex,
 };
 pub use video::{
     ResolvedSpan, Transfer, VIDEO_EXTENSIONS, VideoInfo, VideoSource, is_video, resolve_span,
@@ -42,7 +42,7 @@ pub struct Clip {
     pub digest: String,
     pub encoding: Encoding,
     /// The video the frames came from, if they did.
-    pub video: Option<crate::pack::manifest::VideoOrigin>,
+    pub video: Option<crate::clip::VideoOrigin>,
 }
 
 impl Clip {

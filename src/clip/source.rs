@@ -5,6 +5,7 @@
 use crate::imageio::{DecodeLimits, Encoding, ImageIoError};
 use crate::progress::Progress;
 use ndarray::Array3;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The paper: "S and α can be solved as long as the video has more than three frames".
@@ -352,7 +353,7 @@ pub trait FrameSource: Send + Sync {
     /// `source_digest`.
     fn digest(&self) -> Result<String, ClipError>;
     /// What a container source is, for the pack's manifest (`None`: a folder of files).
-    fn video(&self) -> Option<crate::pack::manifest::VideoOrigin> {
+    fn video(&self) -> Option<VideoOrigin> {
         None
     }
 }
@@ -430,4 +431,21 @@ mod tests {
             Ok(FrameSpan::Numbers(FrameRange { first: 3, last: 7 }))
         );
     }
+}
+
+/// A video source as `ffprobe` described it: recorded in the pack's manifest
+/// (`pack::manifest::Source::video`).
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VideoOrigin {
+    /// The container (ffmpeg's format name, e.g. `mov,mp4,m4a,3gp,3g2,mj2`).
+    pub container: String,
+    pub codec: String,
+    pub pixel_format: String,
+    pub fps: f64,
+    /// The colour transfer the frames were decoded with (`bt709`, `srgb`, `linear`).
+    pub transfer: String,
+    /// The first and last frame number used (ffmpeg's numbering, from 0).
+    pub first_frame: u64,
+    pub last_frame: u64,
 }

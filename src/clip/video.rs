@@ -554,9 +554,9 @@ impl FrameSource for VideoSource {
         Ok(frames)
     }
 
-    fn video(&self) -> Option<crate::pack::manifest::VideoOrigin> {
+    fn video(&self) -> Option<super::source::VideoOrigin> {
         let i = &self.info;
-        Some(crate::pack::manifest::VideoOrigin {
+        Some(super::source::VideoOrigin {
             container: i.container.clone(),
             codec: i.codec.clone(),
             pixel_format: i.pixel_format.clone(),

@@ -41,7 +41,7 @@ impl FrameSource for FrameWindow<'_> {
     fn digest(&self) -> Result<String, ClipError> {
         self.inner.digest()
     }
-    fn video(&self) -> Option<crate::pack::manifest::VideoOrigin> {
+    fn video(&self) -> Option<super::source::VideoOrigin> {
         self.inner.video()
     }
 }

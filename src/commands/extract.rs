@@ -300,7 +300,7 @@ pub fn report_json(report: &Report) -> Result<Vec<u8>, Failure> {
 }
 
 /// One part of the job (the clip, or one window of it) baked up to its strokes, whole or
-/// in tiles (`core`), its α written to `--alpha` as soon as it is known.
+/// in tiles (`core`), and its per-frame outputs written as soon as they are known.
 fn bake_part(
     source: &dyn crate::clip::FrameSource,
     job: &ExtractJob,
@@ -314,45 +314,7 @@ fn bake_part(
             let t =
                 bake::tiles::bake_source(source, &job.load, settings, &job.tiles, core, progress)
                     .map_err(failure)?;
-            if let Some(dir) = &job.alpha {
-                for (k, path) in t.paths.iter().enumerate() {
-                    let a = t.alpha.frame(k).map_err(Failure::other)?;
-                    write_matte(dir, path, k, &a)?;
-                }
-            }
-            if let Some(dir) = &job.derained {
-                let solved = &t.baked.solved;
-                for (k, path) in t.paths.iter().enumerate() {
-                    let img = source
-                        .read(k, job.load.encoding, job.load.limits)
-                        .map_err(Failure::input)?;
-                    let img = if solved.aligned {
-                        aligned(&img, solved.camera_shift_px[k])
-                    } else {
-                        img
-                    };
-                    let a = t.alpha.frame(k).map_err(Failure::other)?;
-                    write_derained(dir, path, k, &img, &a, solved, job.load.encoding)?;
-                }
-            }
-            if let Some(dir) = &job.motion_mask {
-                for (k, path) in t.paths.iter().enumerate() {
-                    let mask = match &t.motion {
-                        Some(spill) => {
-                            Some(spill.frame(k).map_err(Failure::other)?.mapv(|v| v > 0.5))
-                        }
-                        None => None,
-                    };
-                    write_motion(
-                        dir,
-                        path,
-                        k,
-                        mask.as_ref(),
-                        source.size().0,
-                        source.size().1,
-                    )?;
-                }
-            }
+            write_per_frame(job, &t.baked.solved, &Frames::Tiled { source, bake: &t })?;
             Ok((t.baked, Some(t.tiling)))
         }
         None => {
@@ -362,31 +324,108 @@ fn bake_part(
             let (mut baked, solution) =
                 bake::bake_clip(&mut clip, settings, progress).map_err(failure)?;
             baked.timings.load = t_load;
-            if let Some(dir) = &job.alpha {
-                for (k, (a, path)) in solution.alpha.iter().zip(&clip.paths).enumerate() {
-                    write_matte(dir, path, k, a)?;
-                }
-            }
-            if let Some(dir) = &job.derained {
-                let solved = &baked.solved;
-                for (k, (a, path)) in solution.alpha.iter().zip(&clip.paths).enumerate() {
-                    let img = if solved.aligned {
-                        aligned(&clip.frames[k], solved.camera_shift_px[k])
-                    } else {
-                        clip.frames[k].clone()
-                    };
-                    write_derained(dir, path, k, &img, a, solved, job.load.encoding)?;
-                }
-            }
-            if let Some(dir) = &job.motion_mask {
-                for (k, path) in clip.paths.iter().enumerate() {
-                    let mask = solution.motion.as_ref().map(|m| &m.masks[k]);
-                    write_motion(dir, path, k, mask, clip.width, clip.height)?;
-                }
-            }
+            let frames = Frames::Whole {
+                clip: &clip,
+                solution: &solution,
+            };
+            write_per_frame(job, &baked.solved, &frames)?;
             Ok((baked, None))
         }
     }
+}
+
+/// Where the per-frame outputs read a bake's frames, α and motion masks from: memory (a
+/// whole bake) or the source and the scratch files (a tiled one), one frame at a time.
+enum Frames<'a> {
+    Whole {
+        clip: &'a crate::clip::Clip,
+        solution: &'a bake::solve::Solution,
+    },
+    Tiled {
+        source: &'a dyn crate::clip::FrameSource,
+        bake: &'a bake::tiles::TiledBake,
+    },
+}
+
+impl Frames<'_> {
+    fn paths(&self) -> &[PathBuf] {
+        match self {
+            Frames::Whole { clip, .. } => &clip.paths,
+            Frames::Tiled { bake, .. } => &bake.paths,
+        }
+    }
+
+    fn alpha(&self, k: usize) -> Result<ndarray::Array2<f32>, Failure> {
+        match self {
+            Frames::Whole { solution, .. } => Ok(solution.alpha[k].clone()),
+            Frames::Tiled { bake, .. } => bake.alpha.frame(k).map_err(Failure::other),
+        }
+    }
+
+    fn frame(&self, k: usize, job: &ExtractJob) -> Result<ndarray::Array3<f32>, Failure> {
+        match self {
+            Frames::Whole { clip, .. } => Ok(clip.frames[k].clone()),
+            Frames::Tiled { source, .. } => source
+                .read(k, job.load.encoding, job.load.limits)
+                .map_err(Failure::input),
+        }
+    }
+
+    /// Frame `k`'s moving objects (`None`: the detector did not run).
+    fn motion(&self, k: usize) -> Result<Option<ndarray::Array2<bool>>, Failure> {
+        match self {
+            Frames::Whole { solution, .. } => {
+                Ok(solution.motion.as_ref().map(|m| m.masks[k].clone()))
+            }
+            Frames::Tiled { bake, .. } => match &bake.motion {
+                Some(spill) => Ok(Some(
+                    spill.frame(k).map_err(Failure::other)?.mapv(|v| v > 0.5),
+                )),
+                None => Ok(None),
+            },
+        }
+    }
+
+    fn size(&self) -> (usize, usize) {
+        match self {
+            Frames::Whole { clip, .. } => (clip.width, clip.height),
+            Frames::Tiled { source, .. } => source.size(),
+        }
+    }
+}
+
+/// Writes `--alpha`, `--derained` and `--motion-mask`, frame by frame: the one place they
+/// are written, for whole and tiled bakes alike.
+fn write_per_frame(
+    job: &ExtractJob,
+    solved: &bake::Solved,
+    frames: &Frames,
+) -> Result<(), Failure> {
+    let paths = frames.paths();
+    if let Some(dir) = &job.alpha {
+        for (k, path) in paths.iter().enumerate() {
+            write_matte(dir, path, k, &frames.alpha(k)?)?;
+        }
+    }
+    if let Some(dir) = &job.derained {
+        for (k, path) in paths.iter().enumerate() {
+            let img = frames.frame(k, job)?;
+            let img = if solved.aligned {
+                aligned(&img, solved.camera_shift_px[k])
+            } else {
+                img
+            };
+            let a = frames.alpha(k)?;
+            write_derained(dir, path, k, &img, &a, solved, job.load.encoding)?;
+        }
+    }
+    if let Some(dir) = &job.motion_mask {
+        let (w, h) = frames.size();
+        for (k, path) in paths.iter().enumerate() {
+            write_motion(dir, path, k, frames.motion(k)?.as_ref(), w, h)?;
+        }
+    }
+    Ok(())
 }
 
 /// A frame moved onto the reference frame's grid, as the solve saw it.

@@ -194,7 +194,7 @@ pub(crate) struct MadeFolders {
 impl MadeFolders {
     /// Creates an output folder (and its parents), remembering the ones that were missing.
     /// A run stopped by a signal removes them too ([`crate::atomic::abandon`]).
-    pub fn create(&mut self, dir: &Path) -> Result<(), Failure> {
+    pub(crate) fn create(&mut self, dir: &Path) -> Result<(), Failure> {
         let missing = crate::atomic::create_folder(dir)
             .map_err(|e| Failure::Other(format!("{}: cannot create: {e}", dir.display())))?;
         self.made.extend(missing);
@@ -202,7 +202,7 @@ impl MadeFolders {
     }
 
     /// The command succeeded: its folders stay.
-    pub fn keep(mut self) {
+    pub(crate) fn keep(mut self) {
         self.keep = true;
     }
 }

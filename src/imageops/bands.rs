@@ -17,7 +17,7 @@ pub(super) struct Ring {
 
 impl Ring {
     /// First-pass row `p` (which must lie within r of the output row being made).
-    pub fn row(&self, p: usize) -> &[f32] {
+    pub(super) fn row(&self, p: usize) -> &[f32] {
         let s = p % self.slots;
         &self.rows[s * self.row_len..(s + 1) * self.row_len]
     }

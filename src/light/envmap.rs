@@ -66,7 +66,7 @@ pub fn load_panorama(path: &Path) -> Result<Array3<f32>, EnvError> {
     // renderer records, and its SH projection would not fit a pack.
     if let Some(((y, x, c), v)) = img
         .indexed_iter()
-        .find(|(_, v)| !(v.abs() <= MAX_PANORAMA_SAMPLE))
+        .find(|(_, v)| v.is_nan() || v.abs() > MAX_PANORAMA_SAMPLE)
     {
         return Err(EnvError::OutOfRange {
             path: path.to_path_buf(),

@@ -51,21 +51,8 @@ pub struct Source {
     pub video: Option<VideoOrigin>,
 }
 
-/// A video source as `ffprobe` described it.
-#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct VideoOrigin {
-    /// The container (ffmpeg's format name, e.g. `mov,mp4,m4a,3gp,3g2,mj2`).
-    pub container: String,
-    pub codec: String,
-    pub pixel_format: String,
-    pub fps: f64,
-    /// The colour transfer the frames were decoded with (`bt709`, `srgb`, `linear`).
-    pub transfer: String,
-    /// The first and last frame number used (ffmpeg's numbering, from 0).
-    pub first_frame: u64,
-    pub last_frame: u64,
-}
+/// A video source as `ffprobe` described it (the clip's own type, kept in the manifest).
+pub use crate::clip::VideoOrigin;
 
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]

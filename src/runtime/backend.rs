@@ -5,7 +5,8 @@
 use crate::runtime::gpu::{Alloc, Gpu, GpuError, Resource};
 use crate::runtime::pass::PassId;
 use crate::runtime::passes::rain::gpu::{GpuMemory, RainGpu, RainInputs, StrokeSet};
-use crate::runtime::passes::{Passes, Plan, plate::PlateChain};
+use crate::runtime::passes::{Passes, Plan};
+use crate::runtime::plate_chain::PlateChain;
 use crate::runtime::sim::Quad;
 use ndarray::{Array2, Array3};
 

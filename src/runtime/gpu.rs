@@ -416,3 +416,13 @@ mod tests {
         assert!(f16_to_f32(0x7c00).is_infinite());
     }
 }
+
+/// The labels of one stroke set's resources (the rain's own, or a layer pass's): the
+/// stroke pipeline draws any set, each allocated under its own names.
+#[derive(Clone, Copy, Debug)]
+pub struct StrokeLabels {
+    pub params: &'static str,
+    pub atlas: &'static str,
+    pub instances: &'static str,
+    pub colours: &'static str,
+}

@@ -31,6 +31,7 @@ pub mod gpu;
 pub mod lighting;
 pub mod pass;
 pub mod passes;
+pub mod plate_chain;
 pub mod preview;
 pub mod renderer;
 pub mod scene;

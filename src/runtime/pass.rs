@@ -14,9 +14,9 @@
 
 use crate::pack::Atlas;
 use crate::runtime::error::RuntimeError;
+use crate::runtime::gpu::StrokeLabels;
 use crate::runtime::gpu::{Alloc, GpuError, Resource};
-use crate::runtime::passes::plate::{PlateBuilder, Stage};
-use crate::runtime::passes::rain::gpu::StrokeLabels;
+use crate::runtime::plate_chain::{PlateBuilder, Stage};
 use crate::runtime::scene::Depth;
 use crate::runtime::sim::{Camera, Quad, Rain};
 use ndarray::{Array2, Array3};
@@ -96,19 +96,6 @@ pub trait Pass: Send + Sync {
         Ok(())
     }
 
-    /// True when every frame's depth must be read for it.
-    fn reads_depth(&self) -> bool {
-        false
-    }
-
-    /// What it adds to the rain pass, in words (the plan lists it there).
-    fn on_rain(&self) -> Option<&'static str> {
-        None
-    }
-
-    /// What it does to the quads of the rain and of the layers before they are drawn.
-    fn veil(&self, _quads: &mut [Quad]) {}
-
     /// The plate pass, if it is one.
     fn plate(&self) -> Option<&dyn PlatePass> {
         None
@@ -119,11 +106,22 @@ pub trait Pass: Send + Sync {
         None
     }
 
-    /// The pass itself, for a caller that knows its type (tests, the budget).
-    fn as_any(&self) -> &dyn std::any::Any;
+    /// What it does to the strokes of the rain pass, if it rides on it.
+    fn rider(&self) -> Option<&dyn RainRider> {
+        None
+    }
 }
 
-/// A pass over the plate (compute on the GPU, in the plan's order; `passes/plate.rs`).
+/// A pass that also acts on the rain pass's strokes (and the layer passes' quads) before
+/// they are drawn, declared by the pass (fog's veil); the plan lists it on the rain pass.
+pub trait RainRider {
+    /// What it adds to the rain pass, in words.
+    fn name(&self) -> &'static str;
+    /// Applied to the quads of the rain and of the layers before they are drawn.
+    fn veil(&self, quads: &mut [Quad]);
+}
+
+/// A pass over the plate (compute on the GPU, in the plan's order; `runtime::plate_chain`).
 pub trait PlatePass {
     /// The CPU twin: the pass applied to a linear RGB plate `(h, w, 3)` in place.
     fn apply(
@@ -134,6 +132,11 @@ pub trait PlatePass {
 
     /// Its steps of the GPU's plate chain, allocated through `alloc`.
     fn gpu(&self, b: &mut PlateBuilder, alloc: &mut Alloc) -> Result<Stage, GpuError>;
+
+    /// True when every frame's depth must be read for it (`apply` is then given one).
+    fn reads_depth(&self) -> bool {
+        false
+    }
 }
 
 /// A pass whose own quads are drawn into the rain layer before the rain, with the stroke

@@ -11,7 +11,7 @@ use crate::runtime::lighting::Lighting;
 use crate::runtime::pass::PassId;
 use crate::runtime::passes::rain::gpu::RainInputs;
 use crate::runtime::passes::rain::twin::rasterize_into;
-use crate::runtime::passes::{Passes, Plan, composite, fog};
+use crate::runtime::passes::{Passes, Plan, composite};
 use crate::runtime::scene::Scene;
 use crate::runtime::setup::Setup;
 use crate::runtime::sim::{self, Camera, Particle, Quad, Rain, StrokeShape};
@@ -177,7 +177,7 @@ impl Renderer {
         let plate = PlateFrames::new(scene.plate(), scene.plate.count)?;
         // A depth no effect reads is not even loaded (passes/mod.rs).
         let depth_clip = scene.effects.depth_clip.is_some();
-        let needs_depth = depth_clip || setup.passes.iter().any(|(_, p)| p.reads_depth());
+        let needs_depth = depth_clip || reads_depth(&setup.passes).is_some();
         let depth = DepthFrames::new(scene.depth(), needs_depth, w, h)?;
         let compensation = scene.lighting.compensation as f32;
         let backend = match device {
@@ -218,11 +218,13 @@ impl Renderer {
         &self.plan
     }
 
-    /// The scene's pass of type `T` (e.g. `passes::splatter::SplatterPass`), if it has one.
-    pub fn pass<T: 'static>(&self) -> Option<&T> {
+    /// Each pass's settings in words, as loaded (a splatter pass counts the mattes it
+    /// read), in the plan's order.
+    pub fn pass_details(&self) -> Vec<(PassId, String)> {
         self.passes
             .iter()
-            .find_map(|(_, p)| p.as_any().downcast_ref::<T>())
+            .map(|(id, p)| (*id, p.detail()))
+            .collect()
     }
 
     /// What the GPU backend allocated, per pass (`None` on the CPU).
@@ -365,22 +367,26 @@ impl Renderer {
                 ),
             });
         }
-        if depth.is_none() && self.passes.iter().any(|(_, p)| p.reads_depth()) {
+        if let (None, Some(id)) = (depth, reads_depth(&self.passes)) {
             return Err(RuntimeError::Frame {
                 index: 0,
-                message: fog::no_depth(),
+                message: format!(
+                    "effects.{} needs the plate's depth, and none was given",
+                    id.name()
+                ),
             });
         }
         let fx_plate = self.run_plate(plate, depth)?;
-        // Each pass's veil (the fog's) on the quads of the rain and of the layers.
+        // The veil of each pass that rides on the rain, on the quads of the rain and of
+        // the layers.
         let veil = |q: &[Quad]| -> Vec<Quad> {
             let mut v = q.to_vec();
-            for (_, p) in &self.passes {
-                p.veil(&mut v);
+            for r in self.passes.iter().filter_map(|(_, p)| p.rider()) {
+                r.veil(&mut v);
             }
             v
         };
-        let veiled = self.passes.iter().any(|(_, p)| p.on_rain().is_some());
+        let veiled = self.passes.iter().any(|(_, p)| p.rider().is_some());
         let layer_pass = self.passes.iter().find_map(|(_, p)| p.layer());
         let splatters: Cow<[Quad]> = match layer_pass {
             None => Cow::Borrowed(&[]),
@@ -475,4 +481,12 @@ impl Renderer {
             "splatters": self.splatter_quads(index),
         })
     }
+}
+
+/// The first pass that reads every frame's depth, if any.
+fn reads_depth(passes: &Passes) -> Option<PassId> {
+    passes
+        .iter()
+        .find(|(_, p)| p.plate().is_some_and(|pp| pp.reads_depth()))
+        .map(|(id, _)| *id)
 }

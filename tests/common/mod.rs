@@ -22,13 +22,13 @@ pub fn python() -> PathBuf {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
     assert!(
         p.exists(),
-        "no Python for reference tests: set RAINBAKE_PYTHON or run scripts/setup-venv.sh (looked for {})",
+        "no Python for reference tests: set RAINBAKE_PYTHON or run scripts/ci/setup-venv.sh (looked for {})",
         p.display()
     );
     p
 }
 
-/// Runs `scripts/<script>` (a path relative to the repository root) with `args` and
+/// Runs `script` (relative to the repository root: `scripts/ref/<script>`, say) with `args` and
 /// returns its stdout. Panics with the script's stderr when it fails.
 pub fn run_python(script: &str, args: &[&str]) -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(script);

@@ -2,7 +2,7 @@
 //! `--report`, `--background`, `--alpha`) and one `rainbake render --device cpu
 //! --dump-particles` of the pack it wrote, shared by every test of this binary; then every
 //! stage is checked against scikit-image, OpenCV, NumPy or SciPy on the same inputs
-//! (`tests/e2e/ref_e2e.py`, `scripts/ref_morph.py`, `scripts/ref_composite.py`).
+//! (`tests/e2e/ref_e2e.py`, `scripts/ref/ref_morph.py`, `scripts/ref/ref_composite.py`).
 //!
 //! | test | rainbake | reference | tolerance (why) |
 //! |---|---|---|---|
@@ -14,7 +14,7 @@
 //! | `direction_matches_a_numpy_fft_of_math_md_section_2` | the report's per-frame and clip angles | NumPy FFT of the `--alpha` mattes (docs/math.md §2) | 0.2° per frame (the reference's 0.5° grid refined on 0.001°, rainbake's Brent; both interpolate the same spectrum), 0.5° clip against truth |
 //! | `background_and_alpha_beat_the_median_baseline_by_skimage_metrics` | `--background`, `--alpha` | `skimage.metrics` PSNR / SSIM against `data/truth` | background ≥ median + 6 dB and higher SSIM; α RMSE below the per-pixel baseline's; rainbake's own PSNR equals skimage's to 1e-6 dB |
 //! | `environment_sh_matches_a_scipy_quadrature` | the pack's e_lm (clean plate → panorama → SH) | 4 × 4 Gauss–Legendre per texel with scipy's `sph_harm_y` | 5e-4 · e_00 (rainbake samples a texel at its centre in longitude, the reference integrates over it: for m up to ±3 they differ by ≤ (3Δλ)²/24 ≈ 2.3e-4 of each texel's weight) |
-//! | `rendered_frame_matches_a_numpy_composite` | `render --device cpu --format exr` frame 0 | `scripts/ref_composite.py` from the dumped particles, atlas and plate | PSNR ≥ 40 dB (the reference projects and shades in f64 on its own) |
+//! | `rendered_frame_matches_a_numpy_composite` | `render --device cpu --format exr` frame 0 | `scripts/ref/ref_composite.py` from the dumped particles, atlas and plate | PSNR ≥ 40 dB (the reference projects and shades in f64 on its own) |
 //!
 //! Nothing is skipped: a missing Python fails (tests/common/mod.rs).
 
@@ -200,7 +200,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
     let eroded = erode(&a, ex, ey);
     let e_cv = b.root.join("erode_cv.npy");
     run_py(
-        "scripts/ref_morph.py",
+        "scripts/ref/ref_morph.py",
         &[
             "erode",
             p(&input),
@@ -214,7 +214,7 @@ fn erosion_and_dilation_match_cv2_and_skimage() {
     write_npy2(&e_in, &eroded);
     let d_cv = b.root.join("dilate_cv.npy");
     run_py(
-        "scripts/ref_morph.py",
+        "scripts/ref/ref_morph.py",
         &[
             "dilate",
             p(&e_in),
@@ -273,7 +273,7 @@ fn vertical_blur_matches_cv2_gaussian_blur() {
     let out = b.root.join("blur_cv.npy");
     let r = gaussian::radius(s.blur_sigma);
     run_py(
-        "scripts/ref_morph.py",
+        "scripts/ref/ref_morph.py",
         &[
             "vblur",
             p(&input),
@@ -326,7 +326,7 @@ fn rotation_matches_cv2_and_skimage_on_the_interior() {
     for op in ["rotate_cv", "rotate_sk"] {
         let out = b.root.join(format!("{op}.npy"));
         run_py(
-            "scripts/ref_morph.py",
+            "scripts/ref/ref_morph.py",
             &[op, p(&input), p(&out), &args[0], &args[1], &args[2]],
         );
         let theirs = read_npy2(&out);
@@ -374,7 +374,7 @@ fn connected_components_match_skimage_label() {
     let input = b.root.join("label_in.npy");
     write_npy2(&input, &mask.mapv(|m| if m { 1.0 } else { 0.0 }));
     let out = b.root.join("label_sk.npy");
-    run_py("scripts/ref_morph.py", &["label", p(&input), p(&out)]);
+    run_py("scripts/ref/ref_morph.py", &["label", p(&input), p(&out)]);
     let theirs = read_npy2(&out).mapv(|v| v as u32);
     let m = theirs.iter().copied().max().unwrap_or(0);
     assert_eq!(n, m, "component count: ours {n}, skimage {m}");
@@ -577,7 +577,7 @@ fn rendered_frame_matches_a_numpy_composite() {
     let atlas = b.pack_dir.join("atlas.png");
     let info: serde_json::Value = serde_json::from_str(
         run_py(
-            "scripts/ref_composite.py",
+            "scripts/ref/ref_composite.py",
             &[p(&b.dump), p(&atlas), p(&plate), p(&out)],
         )
         .trim(),
@@ -611,7 +611,7 @@ fn rendered_frame_matches_a_numpy_composite() {
 
 #[test]
 fn python_is_the_pinned_one() {
-    // The references are only as good as the versions pinned in scripts/requirements.txt.
+    // The references are only as good as the versions pinned in scripts/ci/requirements.txt.
     let out = Command::new(python())
         .args([
             "-c",
@@ -625,7 +625,7 @@ fn python_is_the_pinned_one() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v = String::from_utf8_lossy(&out.stdout);
-    let req = std::fs::read_to_string(repo().join("scripts/requirements.txt")).unwrap();
+    let req = std::fs::read_to_string(repo().join("scripts/ci/requirements.txt")).unwrap();
     let pinned = |name: &str| {
         req.lines()
             .find_map(|l| l.strip_prefix(&format!("{name}==")))

@@ -37,8 +37,8 @@ files; results that are numbers are printed as one JSON object.
       {"coefficients": [[r, g, b], ...]}.
 """
 
+import argparse
 import json
-import sys
 
 import numpy as np
 
@@ -121,22 +121,56 @@ def direction(a):
     return float(psi - 180.0 if psi > 90.0 else psi)
 
 
-def main(argv):
-    cmd = argv[1]
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    cmds = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND",
+                             help="median, morph_sk, direction, metrics or sh "
+                             "(each: COMMAND --help)")
+    p = cmds.add_parser("median", help="numpy.median over axis 0 of a (K, H, W, 3) stack")
+    p.add_argument("frames", metavar="FRAMES.npy", help="the (K, H, W, 3) float32 stack")
+    p.add_argument("out", metavar="OUT.npy", help="the median, float32")
+    p = cmds.add_parser("morph_sk", help="skimage erosion and dilation by a rectangle")
+    p.add_argument("src", metavar="IN.npy", help="the 2-D input")
+    p.add_argument("eroded", metavar="ERODED.npy", help="the erosion of IN, float32")
+    p.add_argument("dilated", metavar="DILATED.npy", help="the dilation of IN, float32")
+    p.add_argument("rx", type=int, metavar="RADIUS_X",
+                   help="half width of the rectangle (it is 2 RADIUS_X + 1 wide)")
+    p.add_argument("ry", type=int, metavar="RADIUS_Y",
+                   help="half height of the rectangle (it is 2 RADIUS_Y + 1 high)")
+    p = cmds.add_parser("direction", help="the rain direction of every frame and the clip")
+    p.add_argument("alpha", metavar="ALPHA.npy", help="the (K, H, W) stack of α")
+    p = cmds.add_parser("metrics", help="background and α scores against the ground truth")
+    p.add_argument("truth_dir", metavar="TRUTH_DIR",
+                   help="truth.json, background.png and alpha_NNNN.png of the clip")
+    p.add_argument("bg", metavar="BG.npy", help="rainbake's background (H, W, 3)")
+    p.add_argument("med", metavar="MEDIAN.npy", help="the temporal median (H, W, 3)")
+    p.add_argument("al", metavar="ALPHA.npy", help="rainbake's α (K, H, W)")
+    p.add_argument("frames", metavar="FRAMES.npy", help="the frames (K, H, W, 3), linear")
+    p = cmds.add_parser("sh", help="SH coefficients of an equirectangular panorama")
+    p.add_argument("pano", metavar="PANO.npy", help="the (H, W, 3) panorama")
+    p.add_argument("bands", type=int, metavar="BANDS", help="SH bands (BANDS² coefficients)")
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    cmd = args.cmd
     if cmd == "median":
-        frames = np.load(argv[2])
+        frames = np.load(args.frames)
         assert frames.dtype == np.float32
-        np.save(argv[3], np.median(frames, axis=0).astype(np.float32))
+        np.save(args.out, np.median(frames, axis=0).astype(np.float32))
     elif cmd == "morph_sk":
         from skimage.morphology import dilation, erosion
 
-        a = np.load(argv[2])
-        rx, ry = int(argv[5]), int(argv[6])
+        a = np.load(args.src)
+        rx, ry = args.rx, args.ry
         fp = np.ones((2 * ry + 1, 2 * rx + 1), dtype=bool)
-        np.save(argv[3], erosion(a, footprint=fp).astype(np.float32))
-        np.save(argv[4], dilation(a, footprint=fp).astype(np.float32))
+        np.save(args.eroded, erosion(a, footprint=fp).astype(np.float32))
+        np.save(args.dilated, dilation(a, footprint=fp).astype(np.float32))
     elif cmd == "direction":
-        alpha = np.load(argv[2])
+        alpha = np.load(args.alpha)
         per = [direction(a) for a in alpha]
         doubled = np.deg2rad(2 * np.array(per))
         clip = np.rad2deg(np.arctan2(np.sin(doubled).mean(), np.cos(doubled).mean())) / 2
@@ -146,8 +180,10 @@ def main(argv):
         from skimage.metrics import peak_signal_noise_ratio as psnr
         from skimage.metrics import structural_similarity as ssim
 
-        truth_dir = argv[2]
-        bg, med, al, frames = (np.load(p).astype(np.float64) for p in argv[3:7])
+        truth_dir = args.truth_dir
+        bg, med, al, frames = (
+            np.load(p).astype(np.float64) for p in (args.bg, args.med, args.al, args.frames)
+        )
         info = json.load(open(f"{truth_dir}/truth.json"))
         c = np.array(info["rain_color"], dtype=np.float64)
         raw = cv2.imread(f"{truth_dir}/background.png", cv2.IMREAD_UNCHANGED)
@@ -178,12 +214,10 @@ def main(argv):
         }
         print(json.dumps(out))
     elif cmd == "sh":
-        pano = np.load(argv[2])
-        bands = int(argv[3])
+        pano = np.load(args.pano)
+        bands = args.bands
         print(json.dumps({"coefficients": sh_quadrature(pano, bands).tolist()}))
-    else:
-        raise SystemExit(f"ref_e2e.py: unknown command {cmd!r}")
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    main()

@@ -41,7 +41,7 @@ pub struct BackgroundStats {
 /// Σ_k Σ_j t² with t = I − αC. They do not depend on S, so the α-step's E can form them
 /// ([`BackgroundSums::data_at`] gives the data term at the S it leaves) and the S-step that
 /// follows solve from them, both with one pass over the frames.
-pub struct BackgroundSums {
+pub(super) struct BackgroundSums {
     width: usize,
     /// w_i.
     weight: Vec<f64>,
@@ -54,7 +54,7 @@ pub struct BackgroundSums {
 impl BackgroundSums {
     /// The sums over `frames` at `alpha` and `colors`, rows in parallel, each pixel adding
     /// its frames in order in f64.
-    pub fn gather(
+    pub(super) fn gather(
         frames: &[Array3<f32>],
         alpha: &[Array2<f32>],
         colors: &[[f32; 3]],
@@ -137,7 +137,7 @@ impl BackgroundSums {
     /// The data term Σ_k ‖I_k − α_k C_k − (1 − α_k) S‖² at `background` (its f32 values)
     /// from the sums: Σ t² − 2⟨S, r⟩ + ⟨w, S²⟩ (docs/math.md §1, step 4), row by row, the
     /// rows then added in order. It equals the residuals' direct sum up to f64 round-off.
-    pub fn data_at(&self, background: &Array3<f32>) -> f64 {
+    pub(super) fn data_at(&self, background: &Array3<f32>) -> f64 {
         let w = self.width;
         if w == 0 {
             return self.t_sq.iter().sum();
@@ -190,7 +190,7 @@ pub fn background_step_with(
 /// 4λ), so CG settles in one or two iterations and the pass that forms w and r over every
 /// frame is most of the step's time. The three channels' solves run side by side
 /// ([`screened_poisson_cg3`]).
-pub fn background_step_from(
+pub(super) fn background_step_from(
     sums: &BackgroundSums,
     background: &mut Array3<f32>,
     system: &BackgroundSystem,

@@ -343,7 +343,7 @@ fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
 }
 
 /// The α²-weighted mean of the per-frame colours (their plain mean when α ≡ 0).
-pub fn clip_color(colors: &[[f32; 3]], alpha: &[Array2<f32>]) -> [f32; 3] {
+pub(super) fn clip_color(colors: &[[f32; 3]], alpha: &[Array2<f32>]) -> [f32; 3] {
     let weights: Vec<f64> = alpha
         .iter()
         .map(|a| a.iter().map(|&v| (v as f64) * (v as f64)).sum())

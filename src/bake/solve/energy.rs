@@ -268,42 +268,42 @@ pub(super) struct Changed {
 
 impl Changed {
     /// α changed: every term but the background's smoothness.
-    pub const ALPHA: Changed = Changed {
+    pub(super) const ALPHA: Changed = Changed {
         data: true,
         smooth_alpha: true,
         alpha_sums: true,
         smooth_background: false,
     };
     /// D changed.
-    pub const DIRECTION: Changed = Changed {
+    pub(super) const DIRECTION: Changed = Changed {
         data: false,
         smooth_alpha: true,
         alpha_sums: false,
         smooth_background: false,
     };
     /// S changed.
-    pub const BACKGROUND: Changed = Changed {
+    pub(super) const BACKGROUND: Changed = Changed {
         data: true,
         smooth_alpha: false,
         alpha_sums: false,
         smooth_background: true,
     };
     /// α and S changed (an extrapolated round).
-    pub const ALPHA_AND_BACKGROUND: Changed = Changed {
+    pub(super) const ALPHA_AND_BACKGROUND: Changed = Changed {
         data: true,
         smooth_alpha: true,
         alpha_sums: true,
         smooth_background: true,
     };
     /// C changed.
-    pub const COLOR: Changed = Changed {
+    pub(super) const COLOR: Changed = Changed {
         data: true,
         smooth_alpha: false,
         alpha_sums: false,
         smooth_background: false,
     };
     /// ν changed (the energy's definition, at the start of a phase).
-    pub const PRIOR: Changed = Changed {
+    pub(super) const PRIOR: Changed = Changed {
         data: false,
         smooth_alpha: false,
         alpha_sums: true,
@@ -328,7 +328,7 @@ const FRAME_GROUP: usize = 5;
 
 impl EnergyParts {
     /// Every sum, for the state `inputs`.
-    pub fn new(inputs: &EnergyInputs) -> EnergyParts {
+    pub(super) fn new(inputs: &EnergyInputs) -> EnergyParts {
         let k = inputs.frames.len();
         let mut parts = EnergyParts {
             data: vec![0.0; k],
@@ -348,7 +348,7 @@ impl EnergyParts {
     }
 
     /// Recomputes the sums `changed` names from `inputs`; the others are kept.
-    pub fn update(&mut self, inputs: &EnergyInputs, changed: Changed) {
+    pub(super) fn update(&mut self, inputs: &EnergyInputs, changed: Changed) {
         let (h, w, _) = inputs.background.dim();
         let bg = samples3(inputs.background);
         if changed.data || changed.alpha_sums {
@@ -397,7 +397,7 @@ impl EnergyParts {
     /// form of the S-step's sums, `BackgroundSums::data_at`, after the α-step that formed
     /// them and after the S-step): the clip's data term is `data`, and the other sums
     /// `changed` names are recomputed.
-    pub fn update_with_data(&mut self, inputs: &EnergyInputs, changed: Changed, data: f64) {
+    pub(super) fn update_with_data(&mut self, inputs: &EnergyInputs, changed: Changed, data: f64) {
         self.update(
             inputs,
             Changed {
@@ -415,7 +415,7 @@ impl EnergyParts {
     }
 
     /// E's terms under `objective` (whose ν the sums were formed with).
-    pub fn terms(&self, objective: &Objective) -> EnergyTerms {
+    pub(super) fn terms(&self, objective: &Objective) -> EnergyTerms {
         let data: f64 = self.data.iter().sum();
         let smooth_alpha = objective.mu * self.smooth_alpha.iter().sum::<f64>();
         let ridge = objective.epsilon * self.ridge.iter().sum::<f64>();

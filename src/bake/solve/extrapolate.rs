@@ -11,17 +11,17 @@ use rayon::prelude::*;
 
 /// The first round of a phase that is extrapolated: the first two move C and D the most,
 /// so their moves are not yet a direction worth following.
-pub const FROM_ROUND: u32 = 3;
+pub(super) const FROM_ROUND: u32 = 3;
 /// β of the first trial, and its bounds.
-pub const BETA_START: f32 = 1.0;
-pub const BETA_MIN: f32 = 0.25;
-pub const BETA_MAX: f32 = 4.0;
+pub(super) const BETA_START: f32 = 1.0;
+pub(super) const BETA_MIN: f32 = 0.25;
+pub(super) const BETA_MAX: f32 = 4.0;
 /// β after a trial that lowered E, and after one that did not.
-pub const GROW: f32 = 1.5;
-pub const SHRINK: f32 = 0.5;
+pub(super) const GROW: f32 = 1.5;
+pub(super) const SHRINK: f32 = 0.5;
 
 /// The next β after a trial with `beta` that did (or did not) lower E.
-pub fn next_beta(beta: f32, lowered: bool) -> f32 {
+pub(super) fn next_beta(beta: f32, lowered: bool) -> f32 {
     if lowered {
         (beta * GROW).min(BETA_MAX)
     } else {
@@ -32,7 +32,7 @@ pub fn next_beta(beta: f32, lowered: bool) -> f32 {
 /// Overwrites `start` (the state at the round's start) with the trial point
 /// `x + β (x − start)` of `x` (the state after the round): α clamped to [0, 1], and, with
 /// `hold_support`, left at 0 wherever `x`'s α is 0.
-pub fn trial_into(
+pub(super) fn trial_into(
     start_alpha: &mut [Array2<f32>],
     start_background: &mut Array3<f32>,
     alpha: &[Array2<f32>],

@@ -442,16 +442,16 @@ fn solve_with(
         let c = colors[0];
         match lines {
             Some(n) if color_held => progress.note(&format!(
-                "solve: rain colour ({:.3}, {:.3}, {:.3}), where the lines from the background \
-                 through {n} rain samples meet; held through the solve (--color-fit energy \
-                 for the paper's C-steps; docs/math.md §1)",
+                "solve: rain colour ({:.3}, {:.3}, {:.3}) in linear RGB, measured from {n} \
+                 rain pixels (each lies between its background and the rain colour) and kept \
+                 fixed through the solve (--color-fit energy lets the solve refine it; \
+                 docs/math.md §1)",
                 c[0], c[1], c[2]
             )),
             None if settings.color_fit == ColorFit::Lines => progress.note(&format!(
-                "solve: the rain samples' lines from the background do not meet in one \
-                 colour (moving objects or highlights among them, or a background of one \
-                 hue), so the rain colour starts from their {}th percentile and the C-steps \
-                 refine it (docs/math.md §1)",
+                "solve: the rain pixels do not point to one rain colour (moving objects or \
+                 highlights among them, or a background of one hue), so the rain colour \
+                 starts from their {}th percentile and the solve refines it (docs/math.md §1)",
                 (settings.init_color_percentile * 100.0).round()
             )),
             _ => {}

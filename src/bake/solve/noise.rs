@@ -151,7 +151,7 @@ pub fn sparsity_weights(
 /// proxy of it, so that its ν matches the whole frame's (the floors are the only clip-wide
 /// statistic of the prior; with `noise` Auto they also decide the model). With `adapt`, κ
 /// is [`adapted_kappa`]'s for the model and ratio found.
-pub fn sparsity_weights_with(
+pub(super) fn sparsity_weights_with(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
     color: [f32; 3],
@@ -352,7 +352,7 @@ pub fn expected_normal_gap(k: usize, r: usize) -> f64 {
 
 /// The prior a solve runs with, and how its noise was read.
 #[derive(Clone, Debug)]
-pub struct ChosenPrior {
+pub(super) struct ChosenPrior {
     pub prior: Prior,
     /// The model used ([`NoiseModel::Auto`] resolved; as asked when ν was given).
     pub model: NoiseModel,
@@ -369,7 +369,7 @@ pub struct ChosenPrior {
 /// chosen. Fixed before the first step, so E is one function through the EM phase. With
 /// `floors` (a tile following the whole frame) the clip-wide floors are those given.
 #[allow(clippy::too_many_arguments)]
-pub fn choose_prior(
+pub(super) fn choose_prior(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
     color: [f32; 3],
@@ -393,17 +393,19 @@ pub fn choose_prior(
     if kappa > 0.0 {
         progress.note(&match est.model {
             NoiseModel::Static => format!(
-                "solve: noise read from each pixel's darkest samples (--noise static; \
-                 spread below the median {:.1}× the bottom gap, {} frame{}), κ = {:.2}",
-                est.dense_ratio,
+                "solve: each pixel's noise measured from its darkest samples over {} frame{}, \
+                 which rain cannot brighten (--noise static); rain counts where it stands {:.2} \
+                 noise levels above the background (--sparsity)",
                 frames.len(),
                 if frames.len() == 1 { "" } else { "s" },
                 est.kappa
             ),
             _ => format!(
-                "solve: noise read from each pixel's spread below the median \
-                 (--noise scene-motion; spread {:.2}× the bottom gap), κ = {:.2}",
-                est.dense_ratio, est.kappa
+                "solve: each pixel's noise measured from how far its samples fall below its \
+                 median, which takes in what the scene does besides rain (--noise \
+                 scene-motion); rain counts where it stands {:.2} noise levels above the \
+                 background (--sparsity)",
+                est.kappa
             ),
         });
     }

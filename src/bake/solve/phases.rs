@@ -49,7 +49,7 @@ use rayon::prelude::*;
 /// definition (D_k) and [`Step::RobustBackground`] minimises another objective (the L1 S), so
 /// E may rise at those two, and they are never undone; the others are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Step {
+pub(super) enum Step {
     /// α by the solve's [`AlphaSolver`] (docs/math.md §1, step 2).
     Alpha,
     /// D_k from the spectrum of α_k (docs/math.md §2; §1, step 3).
@@ -64,7 +64,7 @@ pub enum Step {
 
 /// Which energy a phase minimises.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Energy {
+pub(super) enum Energy {
     /// With the sparsity prior the solve chose ([`Run::with_prior`]).
     WithPrior,
     /// The paper's, ν = 0 ([`Run::plain`]).
@@ -73,7 +73,7 @@ pub enum Energy {
 
 /// The iteration a phase's records carry.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Numbering {
+pub(super) enum Numbering {
     /// The round (EM).
     Round,
     /// The EM iterations run, plus the round (debiasing continues the count).
@@ -84,7 +84,7 @@ pub enum Numbering {
 
 /// A phase of the solve, as data.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Phase {
+pub(super) struct Phase {
     /// The steps of one round, in order, each with the name its record carries.
     pub steps: Vec<(Step, StepName)>,
     /// Most rounds; a round that lowers E by less than the tolerance is the last.
@@ -108,7 +108,7 @@ pub struct Phase {
 impl Phase {
     /// EM: α, direction (when `update_direction`), S and C, under the prior; the C-step in
     /// the first `color_rounds` rounds only.
-    pub fn em(rounds: u32, update_direction: bool, color_rounds: u32) -> Phase {
+    pub(super) fn em(rounds: u32, update_direction: bool, color_rounds: u32) -> Phase {
         let mut steps = vec![(Step::Alpha, StepName::Alpha)];
         if update_direction {
             steps.push((Step::Direction, StepName::Direction));
@@ -129,7 +129,7 @@ impl Phase {
     }
 
     /// Debiasing: α, S and C under ν = 0 on the sparse solve's support.
-    pub fn debias(rounds: u32) -> Phase {
+    pub(super) fn debias(rounds: u32) -> Phase {
         Phase {
             steps: vec![
                 (Step::Alpha, StepName::DebiasAlpha),
@@ -149,7 +149,7 @@ impl Phase {
 
     /// The robust background and a last α-step, under the energy (and support) the solve
     /// ended with: ν = 0 on the support after debiasing, else the prior's.
-    pub fn robust(after_debias: bool) -> Phase {
+    pub(super) fn robust(after_debias: bool) -> Phase {
         Phase {
             steps: vec![
                 (Step::RobustBackground, StepName::RobustBackground),
@@ -176,11 +176,11 @@ impl Phase {
 /// smoothness along it, and once α's streaks have formed a new D_k moves E by a few
 /// millionths (heavy sample clip at 640×480: 1–6 × 10⁻⁶ of E from the second round on,
 /// against the tolerance's 10⁻³), while each step costs one FFT per frame.
-pub const DIRECTION_SETTLED_SHARE: f64 = 0.01;
+pub(super) const DIRECTION_SETTLED_SHARE: f64 = 0.01;
 
 /// What stays fixed through a solve: the frames, the energies (with the prior chosen for
 /// this clip, solver state rather than a setting), the α solver and the steps' limits.
-pub struct Run<'a> {
+pub(super) struct Run<'a> {
     pub frames: &'a [Array3<f32>],
     /// E with the sparsity prior the solve chose.
     pub with_prior: Objective,
@@ -214,7 +214,7 @@ impl Run<'_> {
 
 /// What one phase did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PhaseRun {
+pub(super) struct PhaseRun {
     pub rounds: u32,
     /// Whether a round lowered E by less than the tolerance.
     pub converged: bool,
@@ -223,7 +223,7 @@ pub struct PhaseRun {
 }
 
 /// The unknowns of the solve (α, S, C, D) and what it has recorded.
-pub struct State {
+pub(super) struct State {
     pub alpha: Vec<Array2<f32>>,
     pub background: Array3<f32>,
     pub colors: Vec<[f32; 3]>,
@@ -296,7 +296,7 @@ pub struct Schedule {
 
 impl State {
     /// The state at α⁰, S⁰, C⁰ with D vertical, and its record "init" under the prior.
-    pub fn new(
+    pub(super) fn new(
         alpha: Vec<Array2<f32>>,
         background: Array3<f32>,
         colors: Vec<[f32; 3]>,
@@ -375,7 +375,7 @@ impl State {
 
     /// Runs one phase: its rounds of steps, each evaluated, undone if it raised E (unless
     /// it redefines E), and recorded.
-    pub fn run(&mut self, phase: &Phase, run: &Run) -> PhaseRun {
+    pub(super) fn run(&mut self, phase: &Phase, run: &Run) -> PhaseRun {
         let objective = run.objective(phase.energy);
         let support: Option<Vec<Vec<bool>>> = phase.hold_support.then(|| {
             self.alpha
@@ -689,7 +689,7 @@ impl State {
     /// Sets C between phases (the colour refitted by the lines against the solved S,
     /// docs/math.md §1 step 1) and E's data term with it. The next phase starts a new energy
     /// (debiasing drops ν, the robust background an L1 S), and its first record says so.
-    pub fn set_colors(&mut self, colors: Vec<[f32; 3]>, run: &Run) {
+    pub(super) fn set_colors(&mut self, colors: Vec<[f32; 3]>, run: &Run) {
         self.colors = colors;
         self.sums = None;
         let objective = run.objective(self.parts_energy);
@@ -698,7 +698,7 @@ impl State {
 
     /// Sets the per-frame and clip directions from α, and returns the angles D_k would take
     /// (a frame below `min_confidence` takes the clip's); D_k itself is left as it is.
-    pub fn estimate_directions(&mut self, min_confidence: f64) -> Vec<f64> {
+    pub(super) fn estimate_directions(&mut self, min_confidence: f64) -> Vec<f64> {
         let (est, clip, used) = estimate_directions(&self.alpha, min_confidence);
         self.estimates = est;
         self.clip_direction = clip;

@@ -4,7 +4,7 @@ use ndarray::{Array2, Array3};
 use std::borrow::Cow;
 
 /// Row-major samples of an image, borrowed when it is already contiguous.
-pub fn samples3(a: &Array3<f32>) -> Cow<'_, [f32]> {
+pub(super) fn samples3(a: &Array3<f32>) -> Cow<'_, [f32]> {
     match a.as_slice() {
         Some(s) => Cow::Borrowed(s),
         None => Cow::Owned(a.iter().copied().collect()),
@@ -12,7 +12,7 @@ pub fn samples3(a: &Array3<f32>) -> Cow<'_, [f32]> {
 }
 
 /// Row-major samples of a matte, borrowed when it is already contiguous.
-pub fn samples2(a: &Array2<f32>) -> Cow<'_, [f32]> {
+pub(super) fn samples2(a: &Array2<f32>) -> Cow<'_, [f32]> {
     match a.as_slice() {
         Some(s) => Cow::Borrowed(s),
         None => Cow::Owned(a.iter().copied().collect()),

@@ -11,7 +11,7 @@
 //!
 //! The image operations it composes live in `crate::imageops` (each with its one named
 //! border rule) and are compared with OpenCV / scikit-image in tests/strokes.rs
-//! (scripts/ref_morph.py) and tests/e2e. Here: `frame.rs` (one frame made ready: rotate, open, blur, threshold,
+//! (scripts/ref/ref_morph.py) and tests/e2e. Here: `frame.rs` (one frame made ready: rotate, open, blur, threshold,
 //! label), `score.rs` (measure, judge and rank components), `cut.rs` (a component into an
 //! atlas cell), `settings.rs`; this file picks strokes over a clip.
 //!

@@ -22,13 +22,14 @@
 pub mod plan;
 pub mod spill;
 
+use crate::bake::baked::{Baked, ClipInfo, Solved, drift_note, file_name};
 use crate::bake::direction::{DirectionEstimate, DirectionFinder};
-use crate::bake::{
-    Baked, ClipInfo, EnvSource, ExtractError, ExtractSettings, Report, Solved, TilingReport,
-    Timings, align, drift_note, file_name, finish, solve, strokes,
+use crate::bake::report::{ExtractError, TilingReport, Timings};
+use crate::bake::settings::{
+    BYTES_PER_PIXEL, BYTES_PER_PIXEL_FRAME, ExtractSettings, memory_estimate as whole_estimate,
 };
+use crate::bake::{align, solve, strokes};
 use crate::clip::{ClipError, FrameSource, LoadOptions};
-use crate::pack::Pack;
 use crate::progress::{NoProgress, Progress};
 use ndarray::{Array2, Array3, s};
 use plan::{ALIGN_RESERVE, Rect, Tile, TileSize, WHOLE_CLIP_LIMIT};
@@ -74,16 +75,11 @@ impl TileOptions {
             TileSize::Off => return None,
             TileSize::Size(n) => n,
             TileSize::Auto => {
-                let whole = crate::bake::memory_estimate(frames, width, height, settings);
+                let whole = whole_estimate(frames, width, height, settings);
                 if whole.total() <= WHOLE_CLIP_LIMIT {
                     return None;
                 }
-                plan::auto_core(
-                    frames,
-                    margin,
-                    crate::bake::BYTES_PER_PIXEL_FRAME,
-                    crate::bake::BYTES_PER_PIXEL,
-                )
+                plan::auto_core(frames, margin, BYTES_PER_PIXEL_FRAME, BYTES_PER_PIXEL)
             }
         };
         (core < width || core < height).then_some(core)
@@ -117,7 +113,7 @@ pub fn memory_estimate(
     let side = plan::proxy_side(core + 2 * margin);
     let (w, h) = (side.min(width), side.min(height));
     let px = (width * height) as f64;
-    let proxy = crate::bake::memory_estimate(frames, w, h, settings);
+    let proxy = whole_estimate(frames, w, h, settings);
     let mut e = crate::budget::Estimate::default();
     e.add(
         format!("the proxy's solve ({w}×{h}, {frames} frames; a tile's is smaller)"),
@@ -132,40 +128,6 @@ pub fn memory_estimate(
 /// static α (4), and per frame in flight (one per core) its α read back (4), the direction's
 /// FFT (16) and the strokes' rotated, opened, blurred and labelled images (~40).
 pub const WHOLE_FRAME_BYTES_PER_PIXEL: f64 = 16.0 + 60.0 * 2.0;
-
-/// What a tiled extraction produces: the pack, the clean plate (linear), every frame's α
-/// (on disk, read one frame at a time), and the report.
-pub struct TiledExtraction {
-    pub pack: Pack,
-    pub background_linear: Array3<f32>,
-    pub alpha: AlphaSpill,
-    /// Where each frame came from, for naming per-frame outputs.
-    pub paths: Vec<PathBuf>,
-    pub report: Report,
-}
-
-/// Runs the tiled extraction of `source` with cores of `core` px (module docs).
-pub fn extract(
-    source: &dyn FrameSource,
-    load: &LoadOptions,
-    settings: &ExtractSettings,
-    env: &EnvSource,
-    tiling: &TileOptions,
-    core: usize,
-    progress: &dyn Progress,
-) -> Result<TiledExtraction, ExtractError> {
-    let t0 = Instant::now();
-    let b = bake_source(source, load, settings, tiling, core, progress)?;
-    let (pack, background_linear, mut report) = finish(b.baked, settings, env, t0, progress)?;
-    report.tiling = Some(b.tiling);
-    Ok(TiledExtraction {
-        pack,
-        background_linear,
-        alpha: b.alpha,
-        paths: b.paths,
-        report,
-    })
-}
 
 /// The tiled bake of `source` up to its strokes (module docs, stages 1–4).
 pub fn bake_source(

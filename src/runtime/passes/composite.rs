@@ -20,7 +20,7 @@
 //! because Σ_i α_i Π_{j>i}(1 − α_j) = A. So both twins draw only the rain layer (L, A) —
 //! `layer = (α C, α) + (1 − α)·layer` from transparent — and the plate enters once, in
 //! [`composite`]. The stroke pass never reads the plate; the rain's own α (A) comes for
-//! free; pixels without rain keep the plate bit for bit. (scripts/ref_composite.py applies
+//! free; pixels without rain keep the plate bit for bit. (scripts/ref/ref_composite.py applies
 //! C' = C + c·B stroke by stroke, as written, and agrees.)
 
 use crate::runtime::pass::{PassId, PassPlan};

@@ -1,7 +1,7 @@
 //! The registry of scene effects: every `[effects.X]` table, once. The scene's
 //! `EffectsSpec` (one optional table each), the pass ids and the plan's pass list are all
 //! generated from this list, so adding an effect is its folder, one line here and its row
-//! in the README's effects table.
+//! in the effects table of docs/scenes.md.
 //!
 //! `passes`: the effects that are a pass of their own, in plan order (after them come the
 //! rain and the composite): `key Id table`, the key its `[effects.key]` table, `Id` its

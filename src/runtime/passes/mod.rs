@@ -32,7 +32,6 @@ pub mod darken;
 pub mod fog;
 pub mod list;
 pub mod plan;
-pub mod plate;
 pub mod rain;
 pub mod splatter;
 

@@ -6,8 +6,8 @@
 use crate::runtime::gpu::{Resource, ResourceKind};
 use crate::runtime::pass::{Pass, PassId, PassPlan};
 use crate::runtime::passes::composite;
-use crate::runtime::passes::plate;
 use crate::runtime::passes::rain::RainPass;
+use crate::runtime::plate_chain;
 use crate::runtime::scene::{Depth, Opacity, Scene};
 use crate::runtime::sim::{Camera, Rain, mp_density};
 use std::fmt;
@@ -40,7 +40,7 @@ impl Plan {
         rain_pass: &RainPass,
     ) -> Plan {
         let (w, h) = (scene.camera.width, scene.camera.height);
-        let mut chain = Some(plate::resources(w, h));
+        let mut chain = Some(plate_chain::resources(w, h));
         let mut entries: Vec<PassPlan> = passes
             .iter()
             .map(|(id, p)| {
@@ -64,10 +64,16 @@ impl Plan {
         if fx.wind.is_some() {
             riders.push("wind");
         }
-        riders.extend(passes.iter().filter_map(|(_, p)| p.on_rain()));
+        riders.extend(
+            passes
+                .iter()
+                .filter_map(|(_, p)| p.rider().map(|r| r.name())),
+        );
         entries.push(rain_pass.plan(riders));
         entries.push(composite::plan(scene.lighting.compensation));
-        let fogged = passes.iter().any(|(_, p)| p.reads_depth());
+        let fogged = passes
+            .iter()
+            .any(|(_, p)| p.plate().is_some_and(|pp| pp.reads_depth()));
         Plan {
             width: w,
             height: h,

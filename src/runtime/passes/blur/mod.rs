@@ -11,7 +11,7 @@ pub use twin::Blur;
 use crate::runtime::error::RuntimeError;
 use crate::runtime::gpu::{Alloc, GpuError, Resource};
 use crate::runtime::pass::{Context, Effect, Pass, PlatePass};
-use crate::runtime::passes::plate::{PlateBuilder, Size4, Stage, UNIFORM};
+use crate::runtime::plate_chain::{PlateBuilder, Size4, Stage, UNIFORM};
 use ndarray::{Array2, Array3};
 
 /// The WGSL of the pass.
@@ -52,10 +52,6 @@ impl Pass for BlurPass {
 
     fn plate(&self) -> Option<&dyn PlatePass> {
         Some(self)
-    }
-
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
     }
 }
 

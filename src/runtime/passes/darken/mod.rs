@@ -12,7 +12,7 @@ pub use twin::{Darken, HistogramTarget, Lut};
 use crate::runtime::error::RuntimeError;
 use crate::runtime::gpu::{Alloc, GpuError, Resource};
 use crate::runtime::pass::{Context, Effect, Pass, PlatePass};
-use crate::runtime::passes::plate::{PlateBuilder, STORAGE_IN, Size4, Stage, UNIFORM};
+use crate::runtime::plate_chain::{PlateBuilder, STORAGE_IN, Size4, Stage, UNIFORM};
 use ndarray::{Array2, Array3};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -100,10 +100,6 @@ impl Pass for DarkenPass {
 
     fn plate(&self) -> Option<&dyn PlatePass> {
         Some(self)
-    }
-
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
     }
 }
 

@@ -10,8 +10,8 @@ pub use twin::{Fog, NO_SURFACE, Y00};
 
 use crate::runtime::error::RuntimeError;
 use crate::runtime::gpu::{Alloc, GpuError, Resource};
-use crate::runtime::pass::{Context, Effect, Pass, PlatePass};
-use crate::runtime::passes::plate::{PlateBuilder, STORAGE_IN, Stage, UNIFORM};
+use crate::runtime::pass::{Context, Effect, Pass, PlatePass, RainRider};
+use crate::runtime::plate_chain::{PlateBuilder, STORAGE_IN, Stage, UNIFORM};
 use crate::runtime::sim::Quad;
 use ndarray::{Array2, Array3};
 
@@ -62,29 +62,27 @@ impl Pass for FogPass {
         ]
     }
 
-    fn reads_depth(&self) -> bool {
-        true
+    fn plate(&self) -> Option<&dyn PlatePass> {
+        Some(self)
     }
 
-    fn on_rain(&self) -> Option<&'static str> {
-        Some("fog (α × exp(−ε z))")
+    fn rider(&self) -> Option<&dyn RainRider> {
+        Some(self)
+    }
+}
+
+impl RainRider for FogPass {
+    fn name(&self) -> &'static str {
+        "fog (α × exp(−ε z))"
     }
 
     fn veil(&self, quads: &mut [Quad]) {
         self.twin.veil(quads);
     }
-
-    fn plate(&self) -> Option<&dyn PlatePass> {
-        Some(self)
-    }
-
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
 }
 
 /// The error of a fogged frame without its depth.
-pub fn no_depth() -> String {
+fn no_depth() -> String {
     "effects.fog needs the plate's depth, and none was given".into()
 }
 
@@ -100,6 +98,10 @@ impl PlatePass for FogPass {
         })?;
         self.twin.apply(plate, depth);
         Ok(())
+    }
+
+    fn reads_depth(&self) -> bool {
+        true
     }
 
     fn gpu(&self, b: &mut PlateBuilder, alloc: &mut Alloc) -> Result<Stage, GpuError> {

@@ -30,7 +30,9 @@ use super::pipeline::{
 };
 use crate::light::table::TransferTable;
 use crate::pack::Atlas;
-use crate::runtime::gpu::{Alloc, Gpu, GpuError, Resource, f16_to_f32, read_buffer, write_tex};
+use crate::runtime::gpu::{
+    Alloc, Gpu, GpuError, Resource, StrokeLabels, f16_to_f32, read_buffer, write_tex,
+};
 use crate::runtime::lighting::{Lighting, Prt};
 use crate::runtime::sim::Quad;
 use ndarray::Array2;
@@ -58,15 +60,6 @@ pub struct GpuMemory {
     pub depth_bytes: u64,
     pub target_bytes: u64,
     pub instance_bytes: u64,
-}
-
-/// The labels of one stroke set's resources (the rain's own, or a layer pass's).
-#[derive(Clone, Copy, Debug)]
-pub struct StrokeLabels {
-    pub params: &'static str,
-    pub atlas: &'static str,
-    pub instances: &'static str,
-    pub colours: &'static str,
 }
 
 /// The rain's own stroke set.

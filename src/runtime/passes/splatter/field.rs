@@ -35,7 +35,7 @@ pub const MAX_SPLATTERS: u64 = 200_000;
 /// so a ground they lie on does not hide them.
 pub const DEPTH_BIAS: f32 = 0.03;
 
-/// The built-in set (data/splatters, made by scripts/make_splatters.py).
+/// The built-in set (data/splatters, made by scripts/data/make_splatters.py).
 const BUILTIN: [&[u8]; 8] = [
     include_bytes!("../../../../data/splatters/splatter_01.png"),
     include_bytes!("../../../../data/splatters/splatter_02.png"),

@@ -20,8 +20,9 @@ use crate::pack::Atlas;
 use crate::runtime::error::RuntimeError;
 use crate::runtime::frames::{depth_header, first_depth};
 use crate::runtime::gpu::Resource;
+use crate::runtime::gpu::StrokeLabels;
 use crate::runtime::pass::{Context, Effect, LayerPass, Pass};
-use crate::runtime::passes::rain::gpu::{StrokeLabels, stroke_set_resources};
+use crate::runtime::passes::rain::gpu::stroke_set_resources;
 use crate::runtime::scene::Depth;
 use crate::runtime::sim::{Camera, Quad};
 use std::path::PathBuf;
@@ -116,10 +117,6 @@ impl Pass for SplatterPass {
 
     fn layer(&self) -> Option<&dyn LayerPass> {
         Some(self)
-    }
-
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
     }
 }
 

@@ -2,7 +2,7 @@
 """rainbake's image kernels against NumPy, SciPy, OpenCV and scikit-image, on the same data
 in one run; writes docs/performance.md.
 
-    python scripts/bench_vs_libs.py [--out docs/performance.md] [--repeats 15]
+    python scripts/bench/bench_vs_libs.py [--out docs/performance.md] [--repeats 15]
 
 1. Builds the data: data/sample-clip decoded from sRGB to linear light (float32) and
    doubled to 640×480 by pixel repetition (20 frames); the 2-D image is the first frame's
@@ -35,17 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-SCALING_BEGIN = "<!-- scaling: written by scripts/bench_scaling.py -->"
+SCALING_BEGIN = "<!-- scaling: written by scripts/bench/bench_scaling.py -->"
 SCALING_END = "<!-- scaling: end -->"
 # Hand-written notes on the whole extract's time (what changed it, and what is left), kept
 # as they are when the kernels' part of the page is rewritten.
-NOTES_BEGIN = "<!-- notes: kept by scripts/bench_vs_libs.py and scripts/bench_scaling.py -->"
+NOTES_BEGIN = "<!-- notes: kept by scripts/bench/bench_vs_libs.py and scripts/bench/bench_scaling.py -->"
 NOTES_END = "<!-- notes: end -->"
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def srgb_to_linear(v):
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+ROOT = Path(__file__).resolve().parents[2]  # scripts/bench/ -> the repository
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+import linear_io  # noqa: E402
 
 
 def load_data():
@@ -54,7 +52,7 @@ def load_data():
     frames = []
     for p in sorted((ROOT / "data/sample-clip").glob("frame_*.png")):
         bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        lin = srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0).astype(np.float32)
+        lin = linear_io.srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0).astype(np.float32)
         frames.append(np.repeat(np.repeat(lin, 2, axis=0), 2, axis=1))
     stack = np.ascontiguousarray(np.stack(frames), dtype=np.float32)
     image = np.ascontiguousarray(stack[0, :, :, 1])
@@ -272,9 +270,13 @@ def fmt_ms(s):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default=str(ROOT / "docs/performance.md"))
-    ap.add_argument("--repeats", type=int, default=15)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--out", default=str(ROOT / "docs/performance.md"),
+                    help="the page written (default: docs/performance.md)")
+    ap.add_argument("--repeats", type=int, default=15,
+                    help="timeit samples per library call; the median is kept (default: %(default)s)")
     args = ap.parse_args()
 
     import cv2
@@ -327,7 +329,7 @@ def main():
         "",
         "Regenerate with one command (idle machine, a few minutes):",
         "",
-        "    python scripts/bench_vs_libs.py",
+        "    python scripts/bench/bench_vs_libs.py",
         "",
         "It builds the data once (data/sample-clip, decoded to linear light, doubled to "
         f"{w}×{h}; the 2-D kernels run on the first frame's green channel), runs `cargo bench "
@@ -420,7 +422,7 @@ def main():
     lines += ["", "Bit-identical to rainbake's result (as benches/kernels.rs checks it):", ""]
     lines += [f"- {line}" for line in identical]
     lines.append("")
-    # The whole-extract scaling section (scripts/bench_scaling.py) and the notes after it
+    # The whole-extract scaling section (scripts/bench/bench_scaling.py) and the notes after it
     # are kept as they are.
     out = Path(args.out)
     kept = ""

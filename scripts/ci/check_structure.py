@@ -18,12 +18,13 @@ Standard library only: it must run before any venv exists. Exit 1 with every vio
 listed; `--graph` prints the module graph instead.
 """
 
+import argparse
 import pathlib
 import re
 import subprocess
 import sys
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[2]  # scripts/ci/ -> the repository
 SRC = ROOT / "src"
 LIMIT = 800
 
@@ -77,6 +78,9 @@ def use_paths(text: str):
         tree = re.sub(r"\s+as\s+\w+", "", m.group(1))
         yield from expand(re.sub(r"\s+", "", tree))
     for m in re.finditer(r"\b((?:crate|super|self)(?:::[A-Za-z_][A-Za-z0-9_]*)+)", text):
+        # A path followed by `::{` is a use tree's head (expanded above), not a use of it.
+        if text.startswith("::{", m.end()):
+            continue
         yield m.group(1).split("::")
 
 
@@ -307,8 +311,16 @@ def long_files():
 
 
 def main():
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--graph", action="store_true",
+        help="print the module graph (each module and what it imports) instead of checking",
+    )
+    args = ap.parse_args()
     edges = graph()
-    if "--graph" in sys.argv:
+    if args.graph:
         for m in sorted(edges):
             print(f"{name(m)} -> {', '.join(name(t) for t in sorted(edges[m])) or '-'}")
         return 0

@@ -1,4 +1,4 @@
-//! The plate chain on the GPU, shared by the plate passes (darken, blur, fog): compute
+//! The plate chain on the GPU, below every plate pass (`pass::PlatePass`): compute
 //! dispatches over the plate as a storage buffer of 3 f32 per pixel, ping-ponging between
 //! two buffers in the plan's order; the result is read back for the host composite. Each
 //! plate pass adds its own steps (pipelines, bind groups) and per-frame uploads through a

@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """The extractor's defaults against the best of a sweep, clip by clip (docs/accuracy.md §8).
 
-    python scripts/sweep_defaults.py CORPUS_DIR [RAINBAKE_BINARY] [--nturain DIR]
-                                     [--results FILE.jsonl] [--write docs/accuracy.md]
-                                     [--skip-default]
+    python scripts/bench/sweep_defaults.py CORPUS_DIR [RAINBAKE_BINARY] [--nturain DIR]
+                                           [--results FILE.jsonl] [--write docs/accuracy.md]
+                                           [--skip-default]
 
-CORPUS_DIR is what scripts/make_corpus.py wrote; the repository's two sample clips
+CORPUS_DIR is what scripts/data/make_corpus.py wrote; the repository's two sample clips
 (data/sample-clip, data/sample-clip-light, truth in data/truth/) are always added. Each
 clip is extracted with the defaults and with every setting of the sweep:
 iterations {4, 8} × sparsity κ {0, 1, 2, 4, 8} × noise model {static,
@@ -16,7 +16,7 @@ only, in linear light:
 - α's RMSE against the truth's alpha_NNNN.png over every pixel of every frame.
 
 With --nturain DIR (NTURain's rain/ and gt/ folders), that clip is swept too and scored on
-its background only (it has no α truth) by scripts/score_nturain.py: BT.601 luma PSNR
+its background only (it has no α truth) by scripts/bench/score_nturain.py: BT.601 luma PSNR
 against the gt frames' median, moved by the report's camera shifts.
 
 Every run's result is appended to --results (default: sweep-results.jsonl in the current
@@ -29,6 +29,7 @@ results file and run without the flag).
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -40,32 +41,31 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from linear_io import read, srgb_to_linear, unit  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+from linear_io import psnr, read, srgb_to_linear, unit  # noqa: E402
 
-root = Path(__file__).resolve().parent.parent
-argv = sys.argv[1:]
-
-
-def option(name: str) -> str | None:
-    if name in argv:
-        i = argv.index(name)
-        value = argv[i + 1]
-        del argv[i : i + 2]
-        return value
-    return None
-
-
-write = option("--write")
-skip_default = "--skip-default" in argv
-if skip_default:
-    argv.remove("--skip-default")
-nturain = option("--nturain")
-results_path = Path(option("--results") or "sweep-results.jsonl")
-if not argv:
-    raise SystemExit(__doc__)
-corpus = Path(argv[0])
-binary = argv[1] if len(argv) > 1 else str(root / "target/release/rainbake")
+root = Path(__file__).resolve().parents[2]  # scripts/bench/ -> the repository
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("corpus", metavar="CORPUS_DIR", help="what scripts/data/make_corpus.py wrote")
+ap.add_argument("binary", nargs="?", default=str(root / "target/release/rainbake"),
+                metavar="RAINBAKE_BINARY", help="the rainbake to run (default: target/release/rainbake)")
+ap.add_argument("--nturain", metavar="DIR",
+                help="NTURain's clip (its rain/ and gt/ folders), swept and scored on its background")
+ap.add_argument("--results", metavar="FILE.jsonl", default="sweep-results.jsonl",
+                help="every run's result, appended as it finishes; runs already there are not "
+                "repeated (default: %(default)s in the current folder)")
+ap.add_argument("--write", metavar="FILE",
+                help="replace this page's §8 (between its sweep markers) with the table "
+                "(docs/accuracy.md)")
+ap.add_argument("--skip-default", action="store_true",
+                help="run the sweep's settings only, not the defaults")
+_args = ap.parse_intermixed_args()
+write = _args.write
+skip_default = _args.skip_default
+nturain = _args.nturain
+results_path = Path(_args.results or "sweep-results.jsonl")
+corpus = Path(_args.corpus)
+binary = _args.binary
 
 ITERATIONS = [4, 8]
 SPARSITY = [0.0, 1.0, 2.0, 4.0, 8.0]
@@ -89,9 +89,6 @@ def settings():
                 yield f"it={it} κ={kappa:g} noise={noise}", args
 
 
-
-
-
 class Clip:
     def __init__(self, name: str, frames: Path, truth: Path | None, kind: str):
         self.name, self.frames, self.truth, self.kind = name, frames, truth, kind
@@ -109,13 +106,6 @@ class Clip:
                 alphas = [unit(read(p)) for p in sorted(self.truth.glob("alpha_*.png"))]
                 self._cache = (bg, mask, alphas)
         return self._cache
-
-
-def psnr(a, b, peak=1.0, mask=None):
-    d2 = (np.asarray(a, np.float64) - b) ** 2
-    if mask is not None:
-        d2 = d2[mask]
-    return 10 * np.log10(peak * peak / max(float(d2.mean()), 1e-20))
 
 
 def run(clip: Clip, label: str, args: list[str], work: Path) -> dict:
@@ -138,10 +128,10 @@ def run(clip: Clip, label: str, args: list[str], work: Path) -> dict:
            "noise_ratio": report.get("noise_ratio"),
            "motion_share": (report.get("motion") or {}).get("share")}
     if clip.kind == "nturain":
-        # scripts/score_nturain.py moves the gt frames by the report's camera shifts, so
+        # scripts/bench/score_nturain.py moves the gt frames by the report's camera shifts, so
         # the reference is on the aligned background's pixel grid.
         scored = subprocess.run(
-            [sys.executable, str(root / "scripts/score_nturain.py"), str(clip.frames.parent),
+            [sys.executable, str(root / "scripts/bench/score_nturain.py"), str(clip.frames.parent),
              str(out / "background.png"), "--report", str(out / "report.json")],
             check=True, capture_output=True, text=True)
         row["background_db"] = json.loads(scored.stdout)["background_db"]
@@ -200,9 +190,9 @@ def section(verdict: dict) -> str:
     lines = [
         BEGIN,
         "",
-        "Regenerate: `python scripts/make_corpus.py CLEAN_DIR CORPUS` (rain from sparse to very "
+        "Regenerate: `python scripts/data/make_corpus.py CLEAN_DIR CORPUS` (rain from sparse to very "
         "dense drawn over scikit-image photographs and over a fixed traffic camera's clean "
-        "frames with cars passing; 4 to 30 frames) and then `python scripts/sweep_defaults.py "
+        "frames with cars passing; 4 to 30 frames) and then `python scripts/bench/sweep_defaults.py "
         "CORPUS target/release/rainbake --nturain NTURAIN_A1 --write docs/accuracy.md`. Each "
         f"clip is extracted with the defaults and with every one of the {len(list(settings())) - 1} "
         "settings of iterations {4, 8} × κ {0, 1, 2, 4, 8} × noise model {static, "

@@ -2,7 +2,7 @@
 """The street sample for data/scene-street.toml: a real outdoor plate, the rough depth of
 its road, and an overcast sky to light the rain with.
 
-    python scripts/make_street_data.py FRAMES_DIR [--frame 193.png]
+    python scripts/data/make_street_data.py FRAMES_DIR [--frame 193.png]
 
 FRAMES_DIR holds the frames of `dataset/video.avi` of the bgslibrary repository (Andrews
 Cordolino Sobral, MIT licence; a fixed traffic camera, 640x360), numbered as the video's
@@ -29,12 +29,16 @@ frames. Frame 193 has no car in it. Writes, deterministically:
 import argparse
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+import linear_io  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]  # scripts/data/ -> the repository
 OUT = ROOT / "data" / "street"
 W, H = 640, 360
 HFOV_DEG, PITCH_DEG, CAMERA_HEIGHT = 50.0, -40.0, 6.0
@@ -68,10 +72,6 @@ SOFTWARE.
 """
 
 
-def srgb_to_linear(v):
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
 def road_depth():
     f = 0.5 * W / math.tan(math.radians(HFOV_DEG) / 2)
     # Camera frame: x right, y up, the view along −z; a pixel's ray is (x/f, y/f, −1).
@@ -97,9 +97,14 @@ def overcast_sky(road_linear):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("frames_dir", type=Path)
-    ap.add_argument("--frame", default="193.png")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("frames_dir", type=Path, metavar="FRAMES_DIR",
+                    help="the frames of bgslibrary's dataset/video.avi, numbered as the video's")
+    ap.add_argument("--frame", default="193.png",
+                    help="the file in FRAMES_DIR that becomes the plate (default: %(default)s, "
+                    "which has no car in it)")
     args = ap.parse_args()
     src = args.frames_dir / args.frame
     plate = cv2.imread(str(src))
@@ -112,7 +117,7 @@ def main():
     cv2.imwrite(str(OUT / "depth.png"), np.round(depth * 1000.0).astype(np.uint16))
 
     # The road: the lower two thirds of the frame, away from the verge's kerb and barrier.
-    road = srgb_to_linear(plate[H // 3 : H - 20, 40 : W - 40].astype(np.float64) / 255.0)
+    road = linear_io.srgb_to_linear(plate[H // 3 : H - 20, 40 : W - 40].astype(np.float64) / 255.0)
     road_linear = float(road.mean())
     pano, zenith = overcast_sky(road_linear)
     cv2.imwrite(str(OUT / "sky.hdr"), pano[..., ::-1])

@@ -14,16 +14,21 @@ and the rainy median are on the same pixel grid, and resampled the same way, as 
 aligned background. (Warping the 8-bit sRGB values instead differs from that at every
 scene edge: the gt median warped both ways agrees to only 43.3 dB.)
 
-Usage: python scripts/score_nturain.py CLIP_DIR BACKGROUND.png [--report REPORT.json]
+Usage: python scripts/bench/score_nturain.py CLIP_DIR BACKGROUND.png [--report REPORT.json]
 """
 import argparse
 import glob
 import json
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-ap = argparse.ArgumentParser()
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+import linear_io  # noqa: E402
+
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("clip", help="folder with rain/ and gt/ subfolders of frames")
 ap.add_argument("background", help="rainbake's --background output (16-bit or 8-bit PNG)")
 ap.add_argument("--report", help="rainbake's --report; use its camera shifts when aligned")
@@ -36,13 +41,11 @@ def frames(sub):
 
 
 def to_linear(img):
-    x = img / 255.0
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+    return linear_io.srgb_to_linear(img / 255.0)
 
 
 def to_srgb(lin):
-    x = np.clip(lin, 0.0, 1.0)
-    return 255.0 * np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+    return 255.0 * linear_io.linear_to_srgb(lin)
 
 
 gt, rain = frames("gt"), frames("rain")
@@ -72,7 +75,8 @@ ref = luma(np.median(np.stack(gt), 0))
 
 
 def psnr(img):
-    return 10 * np.log10(255.0 ** 2 / np.mean((luma(img) - ref) ** 2))
+    """Luma PSNR, peak 255, against the gt median's luma (no MSE floor)."""
+    return linear_io.psnr(luma(img), ref, peak=255.0, floor=None)
 
 
 print(json.dumps({"median_of_rainy_frames_db": round(psnr(np.median(np.stack(rain), 0)), 2),

@@ -2,7 +2,7 @@
 `rainbake render` drew over it on the right, each labelled, and below them the same region
 of both enlarged 2× (pixel for pixel), where single streaks can be seen.
 
-Usage: python scripts/make_render_figure.py PLATE.png RENDERED.png OUT.png
+Usage: python scripts/docs/make_render_figure.py PLATE.png RENDERED.png OUT.png
            [--crop X,Y,W,H] [--plate-label TEXT]
 (after the README's main command: data/street/plate.png, out/frames/frame_00000.png).
 """
@@ -12,12 +12,12 @@ import sys
 import cv2
 import numpy as np
 
-ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-ap.add_argument("plate")
-ap.add_argument("rendered")
-ap.add_argument("out")
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("plate", metavar="PLATE.png", help="the plate the frame was rendered over (8- or 16-bit)")
+ap.add_argument("rendered", metavar="RENDERED.png", help="the frame `rainbake render` wrote, same size")
+ap.add_argument("out", metavar="OUT.png", help="the figure written")
 ap.add_argument("--crop", default="60,40,320,150", help="the enlarged region: X,Y,W,H (pixels)")
-ap.add_argument("--plate-label", default="plate")
+ap.add_argument("--plate-label", default="plate", help="the left picture's label (default: %(default)s)")
 args = ap.parse_args()
 
 

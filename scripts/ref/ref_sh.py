@@ -11,8 +11,8 @@
       P_n = int_0^{pi/2} w_n(g) sin 2g dg for n = 1..N with scipy.integrate.quad, the
       Fresnel reflectance written the textbook way (mean of s and p).  Prints a list.
 """
+import argparse
 import json
-import sys
 
 import numpy as np
 from scipy.integrate import quad
@@ -50,23 +50,40 @@ def w(n, g, p):
     return r if n == 1 else (1 - r) ** 2 * r ** (n - 2)
 
 
-def main():
-    cmd = sys.argv[1]
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    cmds = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND",
+                             help="sh or power (each: COMMAND --help)")
+    p = cmds.add_parser("sh", help="real SH values at directions, a list of lists")
+    p.add_argument("bands", type=int, metavar="BANDS", help="SH bands (BANDS² values each)")
+    # REMAINDER, not "*": a direction may start with "-" ("-5.1e-1,0e0,8.6e-1"), which
+    # argparse would otherwise read as an option.
+    p.add_argument("dirs", nargs=argparse.REMAINDER, metavar="X,Y,Z",
+                   help="directions (normalised here), each X,Y,Z with no spaces")
+    p = cmds.add_parser("power", help="P_n for n = 1..N by scipy.integrate.quad, a list")
+    p.add_argument("p", type=float, metavar="P", help="the relative refractive index")
+    p.add_argument("n_max", type=int, metavar="N", help="the largest n")
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    cmd = args.cmd
     if cmd == "sh":
-        bands = int(sys.argv[2])
-        dirs = [np.array([float(v) for v in a.split(",")]) for a in sys.argv[3:]]
+        bands = args.bands
+        dirs = [np.array([float(v) for v in a.split(",")]) for a in args.dirs]
         print(json.dumps([real_sh(bands, d) for d in dirs]))
     elif cmd == "power":
-        p = float(sys.argv[2])
-        n_max = int(sys.argv[3])
+        p = args.p
+        n_max = args.n_max
         res = []
         for n in range(1, n_max + 1):
             v, _ = quad(lambda g: w(n, g, p) * np.sin(2 * g), 0, np.pi / 2,
                         epsabs=1e-14, epsrel=1e-13, limit=500)
             res.append(v)
         print(json.dumps(res))
-    else:
-        sys.exit(f"unknown command {cmd}")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ the output's centre ((OUT_W-1)/2, (OUT_H-1)/2); the rotation is getRotationMatri
 ANGLE_DEG (counter-clockwise on screen for positive angles), bilinear, zero outside.
 """
 
-import sys
+import argparse
 
 import numpy as np
 
@@ -33,13 +33,50 @@ def rotation_matrix(angle_deg, w, h, out_w, out_h):
     return m
 
 
-def main(argv):
-    op, src, dst = argv[1], argv[2], argv[3]
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ops = ap.add_subparsers(dest="op", required=True, metavar="OP",
+                            help="the operation (each: OP --help)")
+
+    def files(p):
+        p.add_argument("src", metavar="IN", help="the input: a 2-D float32 .npy")
+        p.add_argument("dst", metavar="OUT", help="the output .npy (float32)")
+
+    for op, lib in (("rotate_cv", "cv2.warpAffine(getRotationMatrix2D)"),
+                    ("rotate_sk", "skimage.transform.warp, order 1")):
+        p = ops.add_parser(op, help=lib)
+        files(p)
+        p.add_argument("angle", type=float, metavar="ANGLE_DEG",
+                       help="degrees, counter-clockwise on screen for positive angles")
+        p.add_argument("out_w", type=int, metavar="OUT_W", help="the output's width (pixels)")
+        p.add_argument("out_h", type=int, metavar="OUT_H", help="the output's height (pixels)")
+    for op, lib in (("erode", "cv2.erode"), ("dilate", "cv2.dilate")):
+        p = ops.add_parser(op, help=f"{lib}, rectangle, default border")
+        files(p)
+        p.add_argument("rx", type=int, metavar="RADIUS_X",
+                       help="half width of the rectangle (it is 2 RADIUS_X + 1 wide)")
+        p.add_argument("ry", type=int, metavar="RADIUS_Y",
+                       help="half height of the rectangle (it is 2 RADIUS_Y + 1 high)")
+    p = ops.add_parser("vblur", help="cv2.GaussianBlur, ksize (1, 2r+1)")
+    files(p)
+    p.add_argument("sigma", type=float, metavar="SIGMA", help="the Gaussian's sigma (pixels)")
+    p.add_argument("radius", type=int, metavar="RADIUS",
+                   help="the kernel's radius r (the kernel is 2r+1 taps, vertical)")
+    p = ops.add_parser("label", help="skimage.measure.label(connectivity=2) of IN > 0.5")
+    files(p)
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    op, src, dst = args.op, args.src, args.dst
     a = np.load(src).astype(np.float32)
     if op == "rotate_cv":
         import cv2
 
-        angle, out_w, out_h = float(argv[4]), int(argv[5]), int(argv[6])
+        angle, out_w, out_h = args.angle, args.out_w, args.out_h
         m = rotation_matrix(angle, a.shape[1], a.shape[0], out_w, out_h)
         out = cv2.warpAffine(
             a,
@@ -52,7 +89,7 @@ def main(argv):
     elif op == "rotate_sk":
         from skimage.transform import AffineTransform, warp
 
-        angle, out_w, out_h = float(argv[4]), int(argv[5]), int(argv[6])
+        angle, out_w, out_h = args.angle, args.out_w, args.out_h
         m = rotation_matrix(angle, a.shape[1], a.shape[0], out_w, out_h)
         forward = np.vstack([m, [0.0, 0.0, 1.0]])
         # warp wants the map from output coordinates to input coordinates.
@@ -69,23 +106,21 @@ def main(argv):
     elif op in ("erode", "dilate"):
         import cv2
 
-        rx, ry = int(argv[4]), int(argv[5])
+        rx, ry = args.rx, args.ry
         kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * rx + 1, 2 * ry + 1))
         fn = cv2.erode if op == "erode" else cv2.dilate
         out = fn(a, kernel)
     elif op == "vblur":
         import cv2
 
-        sigma, radius = float(argv[4]), int(argv[5])
+        sigma, radius = args.sigma, args.radius
         out = cv2.GaussianBlur(a, (1, 2 * radius + 1), sigmaX=sigma, sigmaY=sigma)
     elif op == "label":
         from skimage.measure import label
 
         out = label(a > 0.5, connectivity=2)
-    else:
-        raise SystemExit(f"ref_morph.py: unknown operation {op!r}")
     np.save(dst, np.ascontiguousarray(out, dtype=np.float32))
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    main()

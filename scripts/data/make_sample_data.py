@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Generates rainbake's sample clips with ground truth (and the splatter mattes).
 
-    python scripts/make_sample_data.py          # writes everything under data/
+    python scripts/data/make_sample_data.py     # writes everything under data/
 
 Two clips of synthetic rain over a CC0 scikit-image photograph, 320x240:
 
@@ -15,7 +15,7 @@ clip folder): data/truth/<clip>/{background.png, alpha_NNNN.png, truth.json}.
 The rain is drawn with OpenCV, independently of rainbake, following the image model of
 docs/math.md §1, I = (1 - α) S + α C, evaluated in LINEAR light. Every random choice comes
 from a fixed seed, so a rerun rewrites byte-identical files (for the same library
-versions, pinned in scripts/requirements.txt).
+versions, pinned in scripts/ci/requirements.txt).
 
 Direction convention (shared with the Rust code): θ in degrees from vertical, positive
 clockwise on screen; in pixel coordinates (x right, y down) drops fall along
@@ -24,6 +24,7 @@ D = (-sin θ, cos θ), so a positive θ makes streak tops lean right.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -36,7 +37,10 @@ import numpy as np
 import skimage
 import skimage.data
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+from linear_io import linear_to_srgb, srgb_to_linear  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]  # scripts/data/ -> the repository
 DATA = ROOT / "data"
 WIDTH, HEIGHT = 320, 240
 PNG_OPTS = [cv2.IMWRITE_PNG_COMPRESSION, 9]
@@ -45,17 +49,8 @@ COVER_EPS = 0.01
 
 
 # --- colour ---------------------------------------------------------------------------
-# IEC 61966-2-1, the same curve as src/imageio.rs, in float64 so the truth is exact.
-def srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(v: np.ndarray) -> np.ndarray:
-    v = np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0)
-    return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1.0 / 2.4) - 0.055)
-
-
+# The sRGB curve both ways is linear_io's (IEC 61966-2-1, float64, so the truth is exact).
+# Local, not linear_io.psnr: math.log10 and inf at zero MSE, so truth.json stays bit-exact.
 def psnr(a: np.ndarray, b: np.ndarray, peak: float = 1.0) -> float:
     mse = float(np.mean((np.asarray(a, np.float64) - np.asarray(b, np.float64)) ** 2))
     return float("inf") if mse == 0.0 else 10.0 * math.log10(peak * peak / mse)
@@ -422,4 +417,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    ).parse_args()
     main()

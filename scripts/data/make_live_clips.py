@@ -2,7 +2,7 @@
 """Rain drawn over live footage (moving cars) with its ground truth: the development set
 for extraction on scenes that move (docs/math.md §19, docs/live-footage.md).
 
-    python scripts/make_live_clips.py CLEAN_DIR OUT_DIR
+    python scripts/data/make_live_clips.py CLEAN_DIR OUT_DIR
 
 CLEAN_DIR is a folder of consecutive frames of a fixed camera without rain, with things
 that move (8-bit sRGB PNGs, e.g. 120 frames of a traffic camera). For each clip below,
@@ -11,13 +11,14 @@ alpha_NNNN.png (16-bit, α = value/65535), moving_NNNN.png (8-bit, 255 where the
 frame differs from the clean footage's temporal median: a moving object), clean_NNNN.png
 (the clean frame itself) and truth.json.
 
-The rain is made by scripts/make_sample_data.py's generator (OpenCV streaks, fixed seeds),
+The rain is made by scripts/data/make_sample_data.py's generator (OpenCV streaks, fixed seeds),
 at this footage's size, and composited in linear light by docs/math.md §1's model,
 I = (1 − α) B_k + α C, over each clean frame B_k; nothing of rainbake is used.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from dataclasses import replace
@@ -26,7 +27,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # scripts/data/, for make_sample_data
+import linear_io  # noqa: E402
 import make_sample_data as msd  # noqa: E402
 
 # A pixel moves when its clean frame differs from the clean median by more than this many
@@ -74,9 +77,9 @@ def rainy_frame(b8: np.ndarray, a: np.ndarray, C: np.ndarray, median8: np.ndarra
     """One clean 8-bit frame with rain α of colour C composited in linear light (docs/math.md
     §1), the 8-bit result, and its moving mask (MOVING_CODES against the clean median,
     opened by 3×3): (frame8, moving as 0/1 uint8, clean frame in linear light)."""
-    lin = msd.srgb_to_linear(b8 / 255.0)
+    lin = linear_io.srgb_to_linear(b8 / 255.0)
     rainy = (1.0 - a[..., None]) * lin + a[..., None] * C
-    frame8 = np.clip(np.round(msd.linear_to_srgb(rainy) * 255.0), 0, 255).astype(np.uint8)
+    frame8 = np.clip(np.round(linear_io.linear_to_srgb(rainy) * 255.0), 0, 255).astype(np.uint8)
     diff = np.abs(b8.astype(np.float64) - median8).max(axis=-1)
     moving = (diff > MOVING_CODES).astype(np.uint8)
     moving = cv2.morphologyEx(moving, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
@@ -101,10 +104,20 @@ def clean_footage(clean_dir: Path, min_frames: int):
     return names, stack8, np.median(stack8.astype(np.float64), axis=0)
 
 
+def parse_args():
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("clean_dir", type=Path, metavar="CLEAN_DIR",
+                    help="consecutive clean frames of a fixed camera (8-bit sRGB PNGs)")
+    ap.add_argument("out", type=Path, metavar="OUT_DIR",
+                    help="where the rainy clips and their truth (OUT_DIR/truth/) are written")
+    return ap.parse_args()
+
+
 def main() -> None:
-    if len(sys.argv) != 3:
-        raise SystemExit(__doc__)
-    clean_dir, out = Path(sys.argv[1]), Path(sys.argv[2])
+    args = parse_args()
+    clean_dir, out = args.clean_dir, args.out
     names, stack8, median8 = clean_footage(clean_dir, 8)
     h, w = stack8.shape[1:3]
     msd.WIDTH, msd.HEIGHT = w, h

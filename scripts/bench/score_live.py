@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Extraction on live footage, scored against its truth (docs/live-footage.md).
 
-    python scripts/score_live.py LIVE_DIR [RAINBAKE_BINARY] [--write docs/live-footage.md]
+    python scripts/bench/score_live.py LIVE_DIR [RAINBAKE_BINARY] [--write docs/live-footage.md]
 
-LIVE_DIR is what scripts/make_live_clips.py wrote. Every clip is extracted twice, with
+LIVE_DIR is what scripts/data/make_live_clips.py wrote. Every clip is extracted twice, with
 the moving-object detector (the default) and with `--no-motion` (the paper's static
 model), writing α, the motion masks, the derained frames and the report. Scored, with
 NumPy and OpenCV only:
@@ -19,6 +19,7 @@ NumPy and OpenCV only:
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -29,26 +30,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from linear_io import read, srgb_to_linear  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+from linear_io import psnr, read, srgb_to_linear  # noqa: E402
 
-root = Path(__file__).resolve().parent.parent
-args = [a for a in sys.argv[1:] if not a.startswith("--")]
-write = None
-if "--write" in sys.argv:
-    write = Path(sys.argv[sys.argv.index("--write") + 1])
-    args = [a for a in args if a != str(write)]
-if not args:
-    raise SystemExit(__doc__)
-live = Path(args[0])
-binary = args[1] if len(args) > 1 else str(root / "target/release/rainbake")
-
-
-
-
-def psnr(a, b):
-    mse = float(np.mean((a - b) ** 2))
-    return 10 * np.log10(1.0 / max(mse, 1e-20))
+root = Path(__file__).resolve().parents[2]  # scripts/bench/ -> the repository
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("live", type=Path, metavar="LIVE_DIR", help="what scripts/data/make_live_clips.py wrote")
+ap.add_argument("binary", nargs="?", default=str(root / "target/release/rainbake"),
+                metavar="RAINBAKE_BINARY", help="the rainbake to run (default: target/release/rainbake)")
+ap.add_argument("--write", type=Path, metavar="FILE",
+                help="also write the tables to this page (docs/live-footage.md)")
+_args = ap.parse_intermixed_args()
+live, binary, write = _args.live, _args.binary, _args.write
 
 
 def score(clip: Path, truth: Path, motion: bool, work: Path) -> dict:
@@ -140,9 +133,9 @@ def main() -> None:
         lines = [
             "# Extraction on live footage: moving objects are not rain",
             "",
-            "Regenerate with `python scripts/make_live_clips.py CLEAN_DIR LIVE_DIR` (rain drawn "
+            "Regenerate with `python scripts/data/make_live_clips.py CLEAN_DIR LIVE_DIR` (rain drawn "
             "over a fixed traffic camera's clean frames, cars passing) and then "
-            "`python scripts/score_live.py LIVE_DIR target/release/rainbake --write "
+            "`python scripts/bench/score_live.py LIVE_DIR target/release/rainbake --write "
             "docs/live-footage.md`. Each clip is extracted with the moving-object detector "
             "(docs/math.md §19, the default) and without it (`--no-motion`, the paper's "
             "static model). \"Moving\" pixels are the truth's: where the clean frame differs "
@@ -151,7 +144,7 @@ def main() -> None:
             "moving pixel of its frame. The derained gain is each `--derained` frame's PSNR "
             "against its clean frame minus the rainy frame's (linear light). How well α can "
             "be known over the moving objects at all, with the clean frames' help: "
-            "docs/moving-objects.md (`scripts/moving_ceiling.py`).",
+            "docs/moving-objects.md (`scripts/docs/moving_ceiling.py`).",
             "",
             f"Machine: {model}, {os.cpu_count()} cores; load average after the run {load} "
             "(seconds are wall time of one `extract`, with other work running).",

@@ -1,6 +1,6 @@
 """Rain rendered by rainbake next to real rain: regenerates docs/realism.md and its figures.
 
-Usage: python scripts/realism.py REAL_CLIP [--frames A-B] [--out DIR] [--doc docs/realism.md]
+Usage: python scripts/docs/realism.py REAL_CLIP [--frames A-B] [--out DIR] [--doc docs/realism.md]
        [--rainbake target/release/rainbake]
 
 1. Bakes REAL_CLIP (a folder of frames of real rain, e.g. NTURain's ra1) with
@@ -145,13 +145,18 @@ def crop3(img, cx, cy, size=80):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("clip")
-    ap.add_argument("--frames", default="1-8")
-    ap.add_argument("--out", default="out/realism")
-    ap.add_argument("--doc", default="docs/realism.md")
-    ap.add_argument("--rainbake", default="target/release/rainbake")
-    ap.add_argument("--hfov", type=float, default=50.0)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("clip", metavar="REAL_CLIP", help="a folder of frames of real rain (NTURain's ra1)")
+    ap.add_argument("--frames", default="1-8", metavar="A-B",
+                    help="the real clip's frames extracted, 1-based, inclusive (default: %(default)s)")
+    ap.add_argument("--out", default="out/realism", metavar="DIR",
+                    help="where packs, frames and α go (default: %(default)s)")
+    ap.add_argument("--doc", default="docs/realism.md",
+                    help="the page written; its figures go beside it (default: %(default)s)")
+    ap.add_argument("--rainbake", default="target/release/rainbake",
+                    help="the rainbake binary (default: %(default)s)")
+    ap.add_argument("--hfov", type=float, default=50.0,
+                    help="the horizontal field of view assumed for the clip, degrees (default: %(default)s)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -296,7 +301,7 @@ def main():
     miss_text = "\n".join(f"- **missed:** {m}" for m in misses) or "- every median is within 25% of the real one."
     doc = f"""# Rendered rain next to real rain
 
-Regenerate with `python scripts/realism.py RA1_FOLDER --frames {args.frames}` (after
+Regenerate with `python scripts/docs/realism.py RA1_FOLDER --frames {args.frames}` (after
 `cargo build --release`; RA1_FOLDER holds the clip's frames). The real clip
 is `{Path(args.clip).name}` (NTURain real rain ra1: 640×480, a slow pan, which `extract`
 aligns), frames {args.frames}; it is documentation data only and no test reads it. It is

@@ -2,27 +2,28 @@
 """The corpus that the extractor's defaults are judged on (docs/accuracy.md §8): rain from
 sparse to very dense, over static and live backgrounds, 4 to 30 frames, each with its truth.
 
-    python scripts/make_corpus.py CLEAN_DIR OUT_DIR
+    python scripts/data/make_corpus.py CLEAN_DIR OUT_DIR
 
 CLEAN_DIR is a folder of consecutive frames of a fixed camera without rain, with things
 that move (8-bit sRGB PNGs, e.g. 120 frames of a traffic camera): the live backgrounds.
-The static backgrounds are scikit-image's CC0 photographs, as in scripts/make_sample_data.py,
+The static backgrounds are scikit-image's CC0 photographs, as in scripts/data/make_sample_data.py,
 with its sensor noise. For each clip, OUT_DIR/<clip>/ gets frame_NNNN.png and
 OUT_DIR/truth/<clip>/ the truth:
 - alpha_NNNN.png (16-bit, α = value/65535) and truth.json, for every clip;
 - background.png (16-bit sRGB of the linear background) for a static clip;
 - for a live clip, clean_NNNN.png (the clean frame) and moving_NNNN.png (255 where the clean
-  frame differs from the clean footage's temporal median: scripts/make_live_clips.py's rule),
+  frame differs from the clean footage's temporal median: scripts/data/make_live_clips.py's rule),
   and background.png: the per-pixel temporal median of this clip's clean frames, which is
   the clip's static plate wherever no car passes (score it there: truth.json's
   `static_mask` names static.png, 255 where no frame of the clip moves).
 
-The rain is scripts/make_sample_data.py's generator (OpenCV streaks, fixed seeds),
+The rain is scripts/data/make_sample_data.py's generator (OpenCV streaks, fixed seeds),
 composited in linear light by docs/math.md §1's model; nothing of rainbake is used.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from dataclasses import replace
@@ -31,7 +32,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # scripts/data/, for its neighbours
+import linear_io  # noqa: E402
 import make_live_clips as mlc  # noqa: E402
 import make_sample_data as msd  # noqa: E402
 
@@ -92,7 +95,7 @@ def live_clip(out: Path, name: str, stack8, median8, first: int, frames: int, ra
         mlc.write_frame(clip_dir, truth_dir, k + 1, frame8, a, moving, b8)
     plate = np.median(np.stack(clean_lin), axis=0)
     msd.write_png(truth_dir / "background.png",
-                  np.round(msd.linear_to_srgb(plate) * 65535.0).astype(np.uint16))
+                  np.round(linear_io.linear_to_srgb(plate) * 65535.0).astype(np.uint16))
     # The static pixels, shrunk by 2 px so a car's blurred edge is not scored as plate.
     still = cv2.erode(still.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     msd.write_png(truth_dir / "static.png", still.astype(np.uint8) * 255)
@@ -112,10 +115,21 @@ def live_clip(out: Path, name: str, stack8, median8, first: int, frames: int, ra
     return f"{name}: {frames} frames, rain on {cover:.1%}, static plate {still.mean():.1%}"
 
 
+def parse_args():
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("clean_dir", type=Path, metavar="CLEAN_DIR",
+                    help="consecutive clean frames of a fixed camera (8-bit sRGB PNGs, "
+                    "at least 100): the live backgrounds")
+    ap.add_argument("out", type=Path, metavar="OUT_DIR",
+                    help="where the clips and their truth (OUT_DIR/truth/) are written")
+    return ap.parse_args()
+
+
 def main() -> None:
-    if len(sys.argv) != 3:
-        raise SystemExit(__doc__)
-    clean_dir, out = Path(sys.argv[1]), Path(sys.argv[2])
+    args = parse_args()
+    clean_dir, out = args.clean_dir, args.out
     _, stack8, median8 = mlc.clean_footage(clean_dir, 100)
     lines = []
     for name, bg, frames, rain, seed in CLIPS:

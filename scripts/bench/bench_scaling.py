@@ -5,32 +5,40 @@ per size under `/usr/bin/time -v` (wall time, maximum resident set size), the re
 per-stage seconds and tiling read back. Writes docs/performance-scaling.json,
 docs/performance-scaling.png (time and memory against pixel-frames, log-log) and its
 section of docs/performance.md (between the scaling markers, which
-scripts/bench_vs_libs.py keeps when it rewrites the rest).
+scripts/bench/bench_vs_libs.py keeps when it rewrites the rest).
 
-Usage: python scripts/bench_scaling.py [RAINBAKE_BINARY] [SIZES]
-       python scripts/bench_scaling.py --write-only   (the plot and section again from the JSON)
+Usage: python scripts/bench/bench_scaling.py [RAINBAKE_BINARY] [SIZES]
+       python scripts/bench/bench_scaling.py --write-only   (the plot and section again from the JSON)
 SIZES: comma-separated WxHxK (default 640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60).
 Needs /usr/bin/time (Debian: the `time` package) and several GB of free disk for the
 largest size's frames and scratch files.
 """
+import argparse
 import json
 import math
 import os
 import platform
 import re
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import cv2
 
-root = Path(__file__).resolve().parent.parent
-args = [a for a in sys.argv[1:] if not a.startswith("--")]
-binary = args[0] if args else str(root / "target/release/rainbake")
-sizes = [tuple(int(v) for v in s.split("x")) for s in
-         (args[1] if len(args) > 1 else
-          "640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60").split(",")]
+root = Path(__file__).resolve().parents[2]  # scripts/bench/ -> the repository
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("binary", nargs="?", default=str(root / "target/release/rainbake"),
+                metavar="RAINBAKE_BINARY", help="the rainbake to measure (default: target/release/rainbake)")
+# (No %(default)s in a positional's help: parse_intermixed_args hides positionals' defaults.)
+ap.add_argument("sizes", nargs="?",
+                default="640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60",
+                metavar="SIZES", help="comma-separated WxHxK: width, height, frames (default: "
+                "640x480x20,1280x720x20,1920x1080x20,1920x1080x60,3840x2160x60)")
+ap.add_argument("--write-only", action="store_true",
+                help="measure nothing: the plot and the section again from docs/performance-scaling.json")
+args = ap.parse_intermixed_args()
+binary = args.binary
+sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
 src = sorted((root / "data/sample-clip").glob("*.png"))
 
 
@@ -102,7 +110,7 @@ def plot(rows, path):
                 (0, 0, 0), 1, cv2.LINE_AA)
     cv2.imwrite(str(path), img)
 
-if "--write-only" in sys.argv:
+if args.write_only:
     saved = json.loads((root / "docs/performance-scaling.json").read_text())
     meta, rows = saved["meta"], saved["rows"]
 else:
@@ -126,13 +134,13 @@ for r in rows:
                  f'{r["wall_s"]:.1f} | {r["wall_s"] / pf * 1e6:.3f} | {r["peak_rss_mb"]:.0f} | '
                  f'{r["peak_rss_mb"] * 2**20 / pf:.1f} |')
 print("\n".join(table))
-BEGIN = "<!-- scaling: written by scripts/bench_scaling.py -->"
+BEGIN = "<!-- scaling: written by scripts/bench/bench_scaling.py -->"
 END = "<!-- scaling: end -->"
 section = "\n".join([
     BEGIN,
     "## The whole extract against the footage's size",
     "",
-    "Regenerate with `python scripts/bench_scaling.py` (idle machine, several GB of free disk; about ten minutes).",
+    "Regenerate with `python scripts/bench/bench_scaling.py` (idle machine, several GB of free disk; about ten minutes).",
     "Each size is the 20 frames of data/sample-clip upscaled with OpenCV (INTER_CUBIC), repeated where the clip is longer, "
     "extracted once with the default settings under `/usr/bin/time -v`: wall time and peak resident memory. "
     "`--tile auto` solves a clip whole while that needs at most 2 GiB, and in tiles beyond (docs/math.md §17).",

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Procedural splatter mattes for rainbake's runtime splatter effect.
 
-    python scripts/make_splatters.py            # writes data/splatters/splatter_NN.png
+    python scripts/data/make_splatters.py       # writes data/splatters/splatter_NN.png
 
 Eight 64x64 8-bit greyscale mattes (255 = fully opaque water), each a crown: a soft ring
 whose brightness varies around it, short radial crown spikes, a few droplets thrown
@@ -10,13 +10,14 @@ outward, and a faint inner film. Seeded, so reruns write identical files.
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # scripts/data/ -> the repository
 OUT = ROOT / "data" / "splatters"
 SIZE = 64
 COUNT = 8
@@ -83,4 +84,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    ).parse_args()
     main()

@@ -3,21 +3,26 @@ OpenCV, so the content is real rain-like streaks), `rainbake extract` run severa
 per-stage medians printed as JSON. The solver's own criterion bench (benches/
 extract_solve.rs) times the median initialisation and the solve separately.
 
-Usage: python scripts/bench_extract.py [RAINBAKE_BINARY] [RUNS]
+Usage: python scripts/bench/bench_extract.py [RAINBAKE_BINARY] [RUNS]
 (default binary: target/release/rainbake; build it with `cargo build --release`).
 """
+import argparse
 import json
 import statistics
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import cv2
 
-root = Path(__file__).resolve().parent.parent
-binary = sys.argv[1] if len(sys.argv) > 1 else str(root / "target/release/rainbake")
-runs = int(sys.argv[2]) if len(sys.argv) > 2 else 3
+root = Path(__file__).resolve().parents[2]  # scripts/bench/ -> the repository
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("binary", nargs="?", default=str(root / "target/release/rainbake"),
+                metavar="RAINBAKE_BINARY", help="the rainbake to time (default: target/release/rainbake)")
+ap.add_argument("runs", nargs="?", type=int, default=3, metavar="RUNS",
+                help="how many times extract runs (default: %(default)s); the medians are printed")
+args = ap.parse_args()
+binary, runs = args.binary, args.runs
 
 with tempfile.TemporaryDirectory() as tmp:
     clip = Path(tmp) / "clip640"

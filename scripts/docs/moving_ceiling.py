@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """How well α can be known over moving objects on live footage (docs/moving-objects.md).
 
-    python scripts/moving_ceiling.py LIVE_DIR [RAINBAKE_BINARY] [--write docs/moving-objects.md]
+    python scripts/docs/moving_ceiling.py LIVE_DIR [RAINBAKE_BINARY] [--write docs/moving-objects.md]
 
-LIVE_DIR is what scripts/make_live_clips.py wrote: rainy frames, and beside them the truth
+LIVE_DIR is what scripts/data/make_live_clips.py wrote: rainy frames, and beside them the truth
 (clean frames, α, moving masks, rain colour). Under a moving object the clean plate S says
 nothing, so α there can only be as good as the estimate of the object's own surface B_k in
 that frame: α = argmin |I − B − α(C − B)|² over [0, 1] turns an error δ in B into an error
@@ -29,6 +29,7 @@ All α but rainbake's are the pointwise least-squares α (no smoothness along D)
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -38,22 +39,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
 from linear_io import read, srgb_to_linear, unit  # noqa: E402
 
-root = Path(__file__).resolve().parent.parent
-args = [a for a in sys.argv[1:] if not a.startswith("--")]
-write = None
-if "--write" in sys.argv:
-    write = Path(sys.argv[sys.argv.index("--write") + 1])
-    args = [a for a in args if a != str(write)]
-if not args:
-    raise SystemExit(__doc__)
-live = Path(args[0])
-binary = args[1] if len(args) > 1 else str(root / "target/release/rainbake")
-
-
-
+root = Path(__file__).resolve().parents[2]  # scripts/docs/ -> the repository
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("live", type=Path, metavar="LIVE_DIR", help="what scripts/data/make_live_clips.py wrote")
+ap.add_argument("binary", nargs="?", default=str(root / "target/release/rainbake"),
+                metavar="RAINBAKE_BINARY", help="the rainbake to run (default: target/release/rainbake)")
+ap.add_argument("--write", type=Path, metavar="FILE",
+                help="also write the page to this file (docs/moving-objects.md)")
+_args = ap.parse_intermixed_args()
+live, binary, write = _args.live, _args.binary, _args.write
 
 
 def pointwise_alpha(frame, b, c):
@@ -131,8 +128,8 @@ def main() -> None:
     lines = [
         "# α over moving objects: what the footage allows",
         "",
-        "Regenerate with `python scripts/make_live_clips.py CLEAN_DIR LIVE_DIR` and then "
-        "`python scripts/moving_ceiling.py LIVE_DIR target/release/rainbake --write "
+        "Regenerate with `python scripts/data/make_live_clips.py CLEAN_DIR LIVE_DIR` and then "
+        "`python scripts/docs/moving_ceiling.py LIVE_DIR target/release/rainbake --write "
         "docs/moving-objects.md` (the method is in the script's docstring). α RMSE on the "
         "truth's moving pixels (where the clean frame differs from the clean footage's "
         "temporal median by more than 12 8-bit codes), for backgrounds B_k of the moving "

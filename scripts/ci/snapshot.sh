@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Fingerprints what rainbake writes, so a restructuring can show that it changed no output:
 #
-#   bash scripts/snapshot.sh target/release/rainbake /tmp/before   # before the first commit
-#   bash scripts/snapshot.sh target/release/rainbake /tmp/after    # after the last
+#   bash scripts/ci/snapshot.sh target/release/rainbake /tmp/before   # before the first commit
+#   bash scripts/ci/snapshot.sh target/release/rainbake /tmp/after    # after the last
 #   diff /tmp/before/SHA256SUMS /tmp/after/SHA256SUMS
 #
 # It runs the README's main command (extract, then render on the CPU twin), the same over
@@ -13,7 +13,7 @@
 set -euo pipefail
 bin=$(realpath "$1")
 out=$2
-root=$(cd "$(dirname "$0")/.." && pwd)
+root=$(cd "$(dirname "$0")/../.." && pwd)  # scripts/ci/ -> the repository
 # Only an earlier snapshot (or an empty folder) is replaced: never a folder of anything else.
 if [ -e "$out" ] && [ ! -f "$out/SHA256SUMS" ] && [ -n "$(ls -A "$out" 2>/dev/null)" ]; then
   echo "$out: exists and is not a snapshot (no SHA256SUMS); choose another folder" >&2

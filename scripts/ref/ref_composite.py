@@ -13,16 +13,17 @@ OUT.f32 receives height × width × 4 little-endian float32: linear R, G, B and 
 Only `prt = "closed_form"` is reproduced (the baked table is not in the dump).
 """
 
+import argparse
 import json
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
 from scipy.special import sph_harm_y
 
-
-def srgb_to_linear(v):
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, for linear_io
+import linear_io  # noqa: E402
 
 
 def real_sh(bands, d):
@@ -94,8 +95,21 @@ def cell_shape(atlas, cell, cw, ch, cols):
     return length, width, m.sum() / (length * width), m.max()
 
 
+def parse_args():
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("dump", metavar="DUMP.json", help="the frame dump (JSON) of `rainbake render --dump-particles`")
+    ap.add_argument("atlas", metavar="ATLAS.png", help="the pack's atlas.png (8-bit greyscale mattes)")
+    ap.add_argument("plate", metavar="PLATE.png", help="the plate frame the particles were rendered over (8-bit sRGB)")
+    ap.add_argument("out", metavar="OUT.f32",
+                    help="the output: height × width × 4 little-endian float32")
+    return ap.parse_args()
+
+
 def main():
-    dump_path, atlas_path, plate_path, out_path = sys.argv[1:5]
+    args = parse_args()
+    dump_path, atlas_path, plate_path, out_path = args.dump, args.atlas, args.plate, args.out
     self_check()
     dump = json.load(open(dump_path))
     if "frames" in dump:
@@ -120,7 +134,7 @@ def main():
     atlas = cv2.imread(atlas_path, cv2.IMREAD_GRAYSCALE).astype(np.float64) / 255.0
     shapes = [cell_shape(atlas, c, cw, ch, cols) for c in cells]
     bgr = cv2.imread(plate_path, cv2.IMREAD_COLOR)
-    plate = srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0)
+    plate = linear_io.srgb_to_linear(bgr[:, :, ::-1].astype(np.float64) / 255.0)
     assert plate.shape[:2] == (H, W), (plate.shape, W, H)
 
     # Funk–Hecke weights per coefficient: sqrt(4π/(2l+1)) z_l,j e_lm,j.
