@@ -10,19 +10,19 @@
 //! 5. [`crate::pack`] — the asset pack an artist receives.
 
 pub mod align;
-pub mod baked;
-pub mod derain;
+pub(crate) mod baked;
+pub(crate) mod derain;
 pub mod direction;
 pub mod median;
-pub mod motion;
-pub mod report;
-pub mod settings;
+pub(crate) mod motion;
+pub(crate) mod report;
+pub(crate) mod settings;
 pub mod solve;
-pub mod sorting;
+pub(crate) mod sorting;
 pub mod strokes;
 pub mod tiles;
 pub mod transfer;
-pub mod window;
+pub(crate) mod window;
 
 use crate::clip::Clip;
 use crate::light::LightData;

@@ -6,33 +6,33 @@
 //! `select_nth_unstable_by(total_cmp)` would give them.
 
 /// The pixels a [`Network`] sorts at once (one AVX2 register of u32).
-pub const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 
 /// `f32::total_cmp`'s order as an unsigned integer: `order_key(a) < order_key(b)` exactly
 /// when `a.total_cmp(&b)` is `Less`. [`from_order_key`] inverts it.
 #[inline]
-pub fn order_key(v: f32) -> u32 {
+pub(crate) fn order_key(v: f32) -> u32 {
     let b = v.to_bits();
     (b ^ ((((b as i32) >> 31) as u32) >> 1)) ^ 0x8000_0000
 }
 
 /// The f32 whose [`order_key`] is `k`.
 #[inline]
-pub fn from_order_key(k: u32) -> f32 {
+pub(crate) fn from_order_key(k: u32) -> f32 {
     let t = k ^ 0x8000_0000;
     f32::from_bits(t ^ ((((t as i32) >> 31) as u32) >> 1))
 }
 
 /// Batcher's odd–even merge sort for n ≤ 32 keys (built for the next power of two, with
 /// the comparators that only touch the absent keys, which would sort as +∞, left out).
-pub struct Network {
+pub(crate) struct Network {
     pairs: Vec<(u8, u8)>,
     n: usize,
 }
 
 impl Network {
     /// The network for `n` keys; None when n is 0 or above 32.
-    pub fn new(n: usize) -> Option<Network> {
+    pub(crate) fn new(n: usize) -> Option<Network> {
         if n == 0 || n > 32 {
             return None;
         }
@@ -60,7 +60,7 @@ impl Network {
     }
 
     /// Sorts each lane of `keys[..n]` (key r of lane l is `keys[r][l]`) ascending.
-    pub fn sort(&self, keys: &mut [[u32; LANES]]) {
+    pub(crate) fn sort(&self, keys: &mut [[u32; LANES]]) {
         let keys = &mut keys[..self.n];
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
@@ -74,7 +74,7 @@ impl Network {
     /// [`Network::sort`] for u64 keys (a sort key in the high half and a payload the order
     /// breaks ties by in the low half: the robust background's votes). Every exact sort of
     /// u64 gives the same sequence, so this is `sort_unstable`'s.
-    pub fn sort_u64(&self, keys: &mut [[u64; LANES]]) {
+    pub(crate) fn sort_u64(&self, keys: &mut [[u64; LANES]]) {
         let keys = &mut keys[..self.n];
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {

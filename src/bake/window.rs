@@ -9,7 +9,7 @@ use crate::bake::report::{TilingReport, Timings, WindowReport};
 use crate::bake::strokes::Stroke;
 
 /// One window's bake, and where it starts in the clip.
-pub struct WindowBake {
+pub(crate) struct WindowBake {
     pub first_frame: usize,
     pub baked: Baked,
     pub tiling: Option<TilingReport>,
@@ -17,7 +17,7 @@ pub struct WindowBake {
 
 /// Least distance between two kept strokes' centres, in source pixels: `rainbake merge`'s
 /// default, so a windowed extraction and a farm's extract-then-merge choose alike.
-pub fn min_spacing_px() -> f32 {
+pub(crate) fn min_spacing_px() -> f32 {
     crate::pack::merge::MergeSettings::default().min_spacing_px
 }
 
@@ -29,7 +29,7 @@ pub fn min_spacing_px() -> f32 {
 /// direction from the windows' directions (weighted by confidence, `clip_direction`), the
 /// rain colour as the windows' mean weighted by their frame counts; every per-frame list in
 /// clip order, and a report per window.
-pub fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>) {
+pub(crate) fn pool(windows: Vec<WindowBake>, count: usize) -> (Baked, Vec<WindowReport>) {
     let n = windows.len();
     let middle = n / 2;
     let (width, height) = windows

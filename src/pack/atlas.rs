@@ -3,10 +3,8 @@
 
 use ndarray::Array2;
 
-/// Default cell: 16 × 64 px, 1,024 bytes, as in the paper.
-pub const DEFAULT_CELL: (u32, u32) = (16, 64);
 /// Default number of columns of the grid (64 strokes → 8 × 8 cells, a 128 × 512 image).
-pub const DEFAULT_COLUMNS: u32 = 8;
+pub(crate) const DEFAULT_COLUMNS: u32 = 8;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Atlas {
@@ -102,7 +100,7 @@ impl Atlas {
 /// // Half of 1 is crossed halfway up the first ramp and halfway down the last one.
 /// assert!((half_max_span(&[0.0, 1.0, 1.0, 1.0, 0.0], 1.0) - 3.0).abs() < 1e-12);
 /// ```
-pub fn half_max_span(profile: &[f64], reference: f64) -> f64 {
+pub(crate) fn half_max_span(profile: &[f64], reference: f64) -> f64 {
     let half = 0.5 * reference;
     if reference.is_nan() || reference <= 0.0 {
         return 0.0;

@@ -6,7 +6,14 @@ use font8x8::UnicodeFonts;
 use image::{Rgb, RgbImage};
 
 /// Draws `text` with the 8×8 bitmap font at (x, y), each font pixel `scale` px wide.
-pub fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, scale: u32, color: [u8; 3]) {
+pub(crate) fn draw_text(
+    img: &mut RgbImage,
+    x: i64,
+    y: i64,
+    text: &str,
+    scale: u32,
+    color: [u8; 3],
+) {
     for (ci, ch) in text.chars().enumerate() {
         let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
             continue;
@@ -36,12 +43,12 @@ pub fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, scale: u32, col
 
 /// Most pixels a contact sheet may have (192 MiB of RGB): a pack may hold 65,536 strokes
 /// or cells 16,384 px tall, which enlarged would need tens of gigabytes.
-pub const MAX_SHEET_PIXELS: u64 = 64 << 20;
+pub(crate) const MAX_SHEET_PIXELS: u64 = 64 << 20;
 
 /// Renders the contact sheet: strokes enlarged `zoom`× (less when the sheet would exceed
 /// [`MAX_SHEET_PIXELS`]), in a grid of `columns`, each with its index and score under it.
 /// `Err` says why a pack's sheet is too large even unenlarged.
-pub fn contact_sheet(pack: &Pack, zoom: u32, columns: u32) -> Result<RgbImage, String> {
+pub(crate) fn contact_sheet(pack: &Pack, zoom: u32, columns: u32) -> Result<RgbImage, String> {
     let a = &pack.atlas;
     let n = pack.manifest.strokes.len().max(1) as u32;
     let columns = columns.clamp(1, n);

@@ -58,7 +58,7 @@ fn min_max(values: impl Iterator<Item = f32>) -> MinMax {
     }
 }
 
-pub fn summary(pack: &Pack) -> Summary {
+pub(crate) fn summary(pack: &Pack) -> Summary {
     let m = &pack.manifest;
     let o = &pack.light.optics;
     let cells: Vec<_> = m

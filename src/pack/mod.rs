@@ -5,10 +5,10 @@
 //! numeric light data, see [`codec`]). Loading validates every file and every cross-file
 //! agreement; writing is atomic (see [`crate::atomic::replace_dir`]).
 
-pub mod atlas;
+pub(crate) mod atlas;
 pub mod codec;
-pub mod contact;
-pub mod inspect;
+pub(crate) mod contact;
+pub(crate) mod inspect;
 pub mod manifest;
 pub mod merge;
 

@@ -38,14 +38,14 @@ impl RuntimeError {
 
 /// An input error about `path`. Errors of the image and clip readers already start with
 /// the path; it is not repeated.
-pub fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
+pub(crate) fn input(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
     RuntimeError::Input {
         path: path.to_path_buf(),
         message: crate::files::strip_path(path, &message.to_string()),
     }
 }
 
-pub fn list_folder(dir: &Path) -> Result<Vec<PathBuf>, RuntimeError> {
+pub(crate) fn list_folder(dir: &Path) -> Result<Vec<PathBuf>, RuntimeError> {
     let (files, _) = crate::clip::list_frames(dir).map_err(|e| input(dir, e))?;
     if files.is_empty() {
         return Err(input(dir, "holds no image files (PNG, JPEG, TIFF, EXR)"));

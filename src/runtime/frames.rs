@@ -26,7 +26,7 @@ pub struct Frame {
     pub alpha: Array2<f32>,
 }
 
-pub enum PlateFrames {
+pub(crate) enum PlateFrames {
     /// Footage: a folder of frames or a video, read through the same sources as a clip
     /// (`crate::clip::open`).
     Footage(Box<dyn FrameSource>),
@@ -41,7 +41,7 @@ pub enum PlateFrames {
     },
 }
 
-pub enum DepthFrames {
+pub(crate) enum DepthFrames {
     None,
     One(Array2<f32>),
     Folder { files: Vec<PathBuf>, scale: f64 },
@@ -50,7 +50,7 @@ pub enum DepthFrames {
 impl PlateFrames {
     /// The scene's plate: one image (a still, under any frame; `count` is the default
     /// range), a folder of frames, or a colour.
-    pub fn new(plate: Plate, count: Option<u64>) -> Result<PlateFrames, RuntimeError> {
+    pub(crate) fn new(plate: Plate, count: Option<u64>) -> Result<PlateFrames, RuntimeError> {
         Ok(match plate {
             Plate::Frames(file) if file.is_file() && !crate::clip::is_video(&file) => {
                 PlateFrames::Still {
@@ -67,7 +67,7 @@ impl PlateFrames {
 
     /// Frames rendered by default: the footage's frame count, or a still image's or solid
     /// colour's `plate.count` (default 1).
-    pub fn count(&self) -> u64 {
+    pub(crate) fn count(&self) -> u64 {
         match self {
             PlateFrames::Footage(source) => source.len() as u64,
             PlateFrames::Still { count, .. } | PlateFrames::Color { count, .. } => *count,
@@ -76,7 +76,7 @@ impl PlateFrames {
 
     /// The last frame the plate can serve plus one: the footage's frame count, or `None`
     /// for a still image or a colour, which serve any frame.
-    pub fn limit(&self) -> Option<u64> {
+    pub(crate) fn limit(&self) -> Option<u64> {
         match self {
             PlateFrames::Footage(source) => Some(source.len() as u64),
             _ => None,
@@ -84,7 +84,7 @@ impl PlateFrames {
     }
 
     /// The plate of frame `index`, linear RGB, `w` × `h`.
-    pub fn read(&self, index: u64, w: usize, h: usize) -> Result<Array3<f32>, RuntimeError> {
+    pub(crate) fn read(&self, index: u64, w: usize, h: usize) -> Result<Array3<f32>, RuntimeError> {
         if let Some(n) = self.limit()
             && index >= n
         {
@@ -136,7 +136,12 @@ impl PlateFrames {
 
 impl DepthFrames {
     /// The scene's depth, when an effect reads it (`needed`); a single image is read now.
-    pub fn new(depth: Depth, needed: bool, w: u32, h: u32) -> Result<DepthFrames, RuntimeError> {
+    pub(crate) fn new(
+        depth: Depth,
+        needed: bool,
+        w: u32,
+        h: u32,
+    ) -> Result<DepthFrames, RuntimeError> {
         Ok(match depth {
             Depth::None => DepthFrames::None,
             _ if !needed => {
@@ -158,7 +163,12 @@ impl DepthFrames {
     }
 
     /// The plate depth of frame `index` (metres, `f32::MAX` for no surface), if any.
-    pub fn read(&self, index: u64, w: u32, h: u32) -> Result<Option<Array2<f32>>, RuntimeError> {
+    pub(crate) fn read(
+        &self,
+        index: u64,
+        w: u32,
+        h: u32,
+    ) -> Result<Option<Array2<f32>>, RuntimeError> {
         match self {
             DepthFrames::None => Ok(None),
             DepthFrames::One(d) => Ok(Some(d.clone())),
@@ -201,7 +211,7 @@ fn first_depth_file(
 }
 
 /// Frame 0's depth (metres), decoded; `none()` is the error when the scene has none.
-pub fn first_depth(
+pub(crate) fn first_depth(
     depth: &Depth,
     w: u32,
     h: u32,
@@ -212,7 +222,7 @@ pub fn first_depth(
 }
 
 /// Checks frame 0's depth from its header alone (readable, `w` × `h`), decoding nothing.
-pub fn depth_header(
+pub(crate) fn depth_header(
     depth: &Depth,
     w: u32,
     h: u32,
@@ -246,7 +256,7 @@ fn depth_size(
 /// integer × `scale`) or a float image such as EXR (metres = value × `scale`). Values that
 /// are zero, negative or not finite mean "no surface" and become `f32::MAX`.
 /// Depths from this far (metres) on are no surface: past any plate's scene.
-pub const NO_SURFACE_BEYOND: f64 = 1e9;
+pub(crate) const NO_SURFACE_BEYOND: f64 = 1e9;
 
 pub fn load_depth(
     path: &Path,

@@ -24,18 +24,18 @@
 //! # let _ = frame;
 //! ```
 
-pub mod backend;
-pub mod error;
-pub mod frames;
+pub(crate) mod backend;
+pub(crate) mod error;
+pub(crate) mod frames;
 pub mod gpu;
 pub mod lighting;
 pub mod pass;
 pub mod passes;
-pub mod plate_chain;
-pub mod preview;
-pub mod renderer;
+pub(crate) mod plate_chain;
+pub(crate) mod preview;
+pub(crate) mod renderer;
 pub mod scene;
-pub mod setup;
+pub(crate) mod setup;
 pub mod sim;
 
 pub use error::RuntimeError;

@@ -9,12 +9,12 @@ use crate::runtime::gpu::{Alloc, Gpu, GpuError, Resource, read_buffer};
 use ndarray::{Array2, Array3};
 
 /// Bytes of a plate on the GPU: 3 f32 per pixel.
-pub fn plate_bytes(width: u32, height: u32) -> u64 {
+pub(crate) fn plate_bytes(width: u32, height: u32) -> u64 {
     width as u64 * height as u64 * 12
 }
 
 /// The chain's own buffers: the two ping-pong plates and the readback.
-pub fn resources(width: u32, height: u32) -> Vec<Resource> {
+pub(crate) fn resources(width: u32, height: u32) -> Vec<Resource> {
     let pb = plate_bytes(width, height);
     ["plate A", "plate B", "plate readback"]
         .into_iter()
@@ -24,7 +24,7 @@ pub fn resources(width: u32, height: u32) -> Vec<Resource> {
 
 /// What a plate pass uploads before each frame's dispatches (the plate it reads and its
 /// depth are given).
-pub type Upload = Box<
+pub(crate) type Upload = Box<
     dyn Fn(&wgpu::Queue, &Array3<f32>, Option<&Array2<f32>>) -> Result<(), GpuError> + Send + Sync,
 >;
 
@@ -135,15 +135,15 @@ impl PlateBuilder<'_> {
 }
 
 /// Usage of a uniform parameter block.
-pub const UNIFORM: wgpu::BufferUsages = wgpu::BufferUsages::UNIFORM;
+pub(crate) const UNIFORM: wgpu::BufferUsages = wgpu::BufferUsages::UNIFORM;
 
 /// Usage of a per-frame storage input (uploaded before the dispatches).
-pub const STORAGE_IN: wgpu::BufferUsages =
+pub(crate) const STORAGE_IN: wgpu::BufferUsages =
     wgpu::BufferUsages::STORAGE.union(wgpu::BufferUsages::COPY_DST);
 
 /// The plate chain: the ping-pong buffers, the readback, and every plate pass's steps and
 /// uploads in the plan's order.
-pub struct PlateChain {
+pub(crate) struct PlateChain {
     device: wgpu::Device,
     queue: wgpu::Queue,
     width: u32,
@@ -156,7 +156,7 @@ pub struct PlateChain {
 
 impl PlateChain {
     /// The chain's buffers, allocated through the first plate pass's `alloc`.
-    pub fn new(alloc: &mut Alloc, width: u32, height: u32) -> Result<PlateChain, GpuError> {
+    pub(crate) fn new(alloc: &mut Alloc, width: u32, height: u32) -> Result<PlateChain, GpuError> {
         let gpu: &Gpu = alloc.gpu();
         let pb = plate_bytes(width, height);
         let limit = gpu.device.limits().max_storage_buffer_binding_size;
@@ -189,7 +189,7 @@ impl PlateChain {
     }
 
     /// Adds a plate pass: `build` makes its stage with a builder over this chain.
-    pub fn add(
+    pub(crate) fn add(
         &mut self,
         build: impl FnOnce(&mut PlateBuilder) -> Result<Stage, GpuError>,
     ) -> Result<(), GpuError> {
@@ -208,7 +208,7 @@ impl PlateChain {
 
     /// Runs the plate passes over `plate` (linear RGB `(h, w, 3)`); `depth` is needed with
     /// fog. The caller checks errors through the device's error sink.
-    pub fn run(
+    pub(crate) fn run(
         &mut self,
         plate: &Array3<f32>,
         depth: Option<&Array2<f32>>,
@@ -256,7 +256,7 @@ impl PlateChain {
 /// Parameters of a plate step: the plate's size and two pass-specific words.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct Size4 {
+pub(crate) struct Size4 {
     pub width: u32,
     pub height: u32,
     pub a: u32,

@@ -13,10 +13,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 /// Containers a preview may be written in (by the file's extension).
-pub const PREVIEW_EXTENSIONS: &[&str] = &["mp4", "mov", "mkv"];
+pub(crate) const PREVIEW_EXTENSIONS: &[&str] = &["mp4", "mov", "mkv"];
 
 /// A preview being encoded.
-pub struct Preview {
+pub(crate) struct Preview {
     target: PathBuf,
     /// Dropped (killed and reaped) before the pending file, so it cannot write the file
     /// again once removed.
@@ -39,7 +39,7 @@ fn failed(path: &Path, message: impl std::fmt::Display) -> RuntimeError {
 
 /// Whether the ffmpeg program can be started: a preview needs it, and a render that would
 /// find out only after its last frame is refused before its first.
-pub fn check_ffmpeg(path: &Path) -> Result<(), RuntimeError> {
+pub(crate) fn check_ffmpeg(path: &Path) -> Result<(), RuntimeError> {
     let mut cmd = Command::new("ffmpeg");
     cmd.arg("-version").stdin(Stdio::null());
     match crate::child::output(&mut cmd, "ffmpeg") {
@@ -56,7 +56,7 @@ pub fn check_ffmpeg(path: &Path) -> Result<(), RuntimeError> {
 impl Preview {
     /// Starts ffmpeg encoding `width` × `height` frames at `fps` into a temporary sibling of
     /// `target`.
-    pub fn start(
+    pub(crate) fn start(
         target: &Path,
         width: usize,
         height: usize,
@@ -121,7 +121,7 @@ impl Preview {
     }
 
     /// Sends one frame (linear RGB, sRGB-encoded as the PNG frames are).
-    pub fn push(&mut self, frame: &Frame) -> Result<(), RuntimeError> {
+    pub(crate) fn push(&mut self, frame: &Frame) -> Result<(), RuntimeError> {
         let (h, w, _) = frame.rgb.dim();
         if (w, h) != (self.width, self.height) {
             return Err(failed(
@@ -146,7 +146,7 @@ impl Preview {
     }
 
     /// Ends the stream, waits for ffmpeg and puts the preview in place.
-    pub fn finish(mut self) -> Result<(), RuntimeError> {
+    pub(crate) fn finish(mut self) -> Result<(), RuntimeError> {
         drop(self.child.child.stdin.take());
         self.child.touch();
         let log = self.log();

@@ -15,7 +15,7 @@ use crate::runtime::sim::{Camera, Rain, StrokeShape, check_drop_count, stroke_sh
 use std::path::PathBuf;
 
 /// A scene with a pack, declared.
-pub struct Setup {
+pub(crate) struct Setup {
     pub camera: Camera,
     pub rain: Rain,
     pub shapes: Vec<StrokeShape>,
@@ -24,7 +24,6 @@ pub struct Setup {
     pub prt: lighting::Prt,
     pub depth: Depth,
     pub passes: Passes,
-    pub rain_pass: RainPass,
     pub plan: Plan,
 }
 
@@ -43,7 +42,7 @@ pub fn environment(pack: &Pack, scene: &Scene) -> Result<Vec<[f32; 3]>, RuntimeE
 }
 
 /// The scene's `lighting.prt` as the renderer's own type.
-pub fn prt(p: scene::Prt) -> lighting::Prt {
+pub(crate) fn prt(p: scene::Prt) -> lighting::Prt {
     match p {
         scene::Prt::Table => lighting::Prt::Table,
         scene::Prt::ClosedForm => lighting::Prt::ClosedForm,
@@ -53,7 +52,7 @@ pub fn prt(p: scene::Prt) -> lighting::Prt {
 impl Setup {
     /// Declares a scene with a pack: reads the environment and the headers the passes
     /// need, never a plate, depth or matte's pixels.
-    pub fn new(pack: &Pack, scene: &Scene) -> Result<Setup, RuntimeError> {
+    pub(crate) fn new(pack: &Pack, scene: &Scene) -> Result<Setup, RuntimeError> {
         check_drop_count(scene)?;
         let camera = Camera::from_scene(scene);
         let shapes = stroke_shapes(pack);
@@ -87,13 +86,12 @@ impl Setup {
             prt,
             depth,
             passes,
-            rain_pass,
             plan,
         })
     }
 
     /// What the passes read when they load (the same as when they were declared).
-    pub fn context(&self) -> Context<'_> {
+    pub(crate) fn context(&self) -> Context<'_> {
         Context {
             width: self.camera.width,
             height: self.camera.height,

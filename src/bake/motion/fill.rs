@@ -9,7 +9,7 @@ use rayon::prelude::*;
 /// that pixel's static samples (or by S⁰ where it moves in every frame), so moving objects
 /// neither feed the S-step nor become α (docs/math.md §19). A copy: [`fill_static`] does
 /// the same to the frames themselves.
-pub fn static_frames(
+pub(crate) fn static_frames(
     frames: &[Array3<f32>],
     masks: &[Array2<bool>],
     median: &Array3<f32>,
@@ -21,12 +21,12 @@ pub fn static_frames(
 
 /// The moving pixels' own samples, taken out of the frames by [`fill_static`]: per frame,
 /// in raster order of its mask.
-pub struct Moved(Vec<Vec<[f32; 3]>>);
+pub(crate) struct Moved(Vec<Vec<[f32; 3]>>);
 
 impl Moved {
     /// Puts the samples back: the frames are again, bit for bit, what [`fill_static`] was
     /// given.
-    pub fn restore(self, frames: &mut [Array3<f32>], masks: &[Array2<bool>]) {
+    pub(crate) fn restore(self, frames: &mut [Array3<f32>], masks: &[Array2<bool>]) {
         assert!(
             frames.len() == masks.len() && masks.len() == self.0.len(),
             "the frames and masks that were filled"
@@ -52,7 +52,7 @@ impl Moved {
 /// samples they held at the moving pixels are returned, so that [`Moved::restore`] gives
 /// the footage back. The extract's path: the static solve then holds the frames once, not
 /// twice (at 1920×1080 × 20, 0.5 GB).
-pub fn fill_static(
+pub(crate) fn fill_static(
     frames: &mut [Array3<f32>],
     masks: &[Array2<bool>],
     median: &Array3<f32>,

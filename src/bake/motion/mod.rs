@@ -26,37 +26,37 @@ use crate::imageops::label::label_components;
 use crate::imageops::morphology::{dilate, erode};
 
 mod fill;
-pub mod width;
-pub use fill::{Moved, fill_static, static_frames};
+pub(crate) mod width;
+pub(crate) use fill::{fill_static, static_frames};
 use ndarray::{Array2, Array3, Zip};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// τ is this many noise σ ([`scale`] reads σ from the clip).
-pub const THRESHOLD_SIGMAS: f32 = 5.0;
+pub(crate) const THRESHOLD_SIGMAS: f32 = 5.0;
 /// τ is at least this (linear light): about three 8-bit code values at mid-grey, the
 /// flicker that compression leaves in still footage.
-pub const MIN_THRESHOLD: f32 = 0.01;
+pub(crate) const MIN_THRESHOLD: f32 = 0.01;
 /// The opening sizes the granulometry tries, px (odd).
-pub const SIZES: [usize; 7] = [5, 7, 9, 11, 13, 15, 17];
+pub(crate) const SIZES: [usize; 7] = [5, 7, 9, 11, 13, 15, 17];
 /// The changed area is "flat" past size s when opening by s + 2 keeps this share of it.
-pub const FLAT: f64 = 0.8;
+pub(crate) const FLAT: f64 = 0.8;
 /// A component most of whose pixels (this share) §1's model explains as rain over S⁰ is
 /// rain, not an object ([`detect`]).
-pub const RAIN_LIKE: f64 = 0.9;
+pub(crate) const RAIN_LIKE: f64 = 0.9;
 /// ... allowing α down to −this (heavy rain biases S⁰ up along the rain colour's line).
-pub const RAIN_BELOW: f32 = 0.25;
+pub(crate) const RAIN_BELOW: f32 = 0.25;
 /// Under a moving object, a pixel neither background candidate explains to within this
 /// many τ is not rain ([`local_background`]).
-pub const UNEXPLAINED: f32 = 3.0;
+pub(crate) const UNEXPLAINED: f32 = 3.0;
 /// L exceeds the rain's width across D ([`width`]) by this factor at least.
-pub const WIDTH_MARGIN: f32 = 1.25;
+pub(crate) const WIDTH_MARGIN: f32 = 1.25;
 /// At most this many frames (evenly spread) measure the granulometry.
-pub const GRANULOMETRY_FRAMES: usize = 6;
+pub(crate) const GRANULOMETRY_FRAMES: usize = 6;
 /// A component persists when the opened changes of one of the frames this near it ...
-pub const PERSIST_FRAMES: usize = 2;
+pub(crate) const PERSIST_FRAMES: usize = 2;
 /// ... cover at least this share of its area.
-pub const MIN_OVERLAP: f64 = 0.5;
+pub(crate) const MIN_OVERLAP: f64 = 0.5;
 
 /// The clip-wide scale of the detector: τ (on the frames it worked on, see [`find`]) and the
 /// opening's side L in the footage's pixels. A tile of a large frame takes them from the
@@ -72,14 +72,14 @@ pub struct MotionScale {
 }
 
 /// Frames with both sides at least this are searched at half size ([`find`]).
-pub const HALVE_MIN: usize = 96;
+pub(crate) const HALVE_MIN: usize = 96;
 
 /// The moving pixels of every frame (docs/math.md §19), at `fixed` scale or at the clip's
 /// own ([`scale`]). Frames of [`HALVE_MIN`] px or more on both sides are searched as 2 × 2
 /// means, a quarter of the work: objects stay wide, streaks stay thin, and the noise σ
 /// halves with τ. The masks are then brought back to full size, each half-size pixel
 /// marking its four.
-pub fn find(
+pub(crate) fn find(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
     color: [f32; 3],
@@ -216,7 +216,7 @@ impl Motion {
 }
 
 /// Sets α to 0 within `radius` px of `mask`'s moving pixels (what the strokes are cut from).
-pub fn clear(alpha: &mut Array2<f32>, mask: &Array2<bool>, radius: usize) {
+pub(crate) fn clear(alpha: &mut Array2<f32>, mask: &Array2<bool>, radius: usize) {
     if !mask.iter().any(|&v| v) {
         return;
     }
@@ -290,7 +290,7 @@ fn quantile(v: &mut [f32], q: f64) -> Option<f32> {
 }
 
 /// τ and L for this clip (see the module's steps 1 and 2).
-pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
+pub(crate) fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
     // τ = 5 σ, σ the noise read two ways, the lower taken: from the clip's time, the lower
     // quartile of d (moving and wet pixels are the upper part of d, so its lower quarter is
     // the static pixels' noise while they are at least a quarter of the pixel-frames), and
@@ -384,7 +384,7 @@ pub fn scale(frames: &[Array3<f32>], median: &Array3<f32>) -> MotionScale {
 }
 
 /// The moving pixels of every frame at `scale` (the module's steps 1–3 and the margin).
-pub fn detect(
+pub(crate) fn detect(
     frames: &[Array3<f32>],
     median: &Array3<f32>,
     color: [f32; 3],
@@ -485,7 +485,7 @@ pub fn detect(
 /// Where neither explains it to within [`UNEXPLAINED`] × `tolerance`, no rain can make that
 /// colour there, and the pixel is its own background (α 0). Elsewhere the result is S.
 #[allow(clippy::too_many_arguments)]
-pub fn local_background(
+pub(crate) fn local_background(
     frame: &Array3<f32>,
     mask: &Array2<bool>,
     background: &Array3<f32>,

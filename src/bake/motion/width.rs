@@ -20,17 +20,17 @@ use ndarray::Array2;
 
 /// Pieces of fewer pixels than this are not measured: the fringe of a streak where it
 /// crosses τ, or a speck of noise, and not a streak.
-pub const MIN_PIECE_PX: usize = 4;
+pub(crate) const MIN_PIECE_PX: usize = 4;
 /// A piece is a streak when its extent along D is at least this many times its width.
-pub const ELONGATION: f32 = 3.0;
+pub(crate) const ELONGATION: f32 = 3.0;
 /// The rain's width is this quantile of its streaks' widths: past a tenth of them lie the
 /// merged sheets of overlapping streaks.
-pub const WIDTH_QUANTILE: f64 = 0.9;
+pub(crate) const WIDTH_QUANTILE: f64 = 0.9;
 
 /// The widths across the rain (px) of the streaks among the pieces of one frame's changed
 /// pixels (0/1), the rain direction read from their spectrum (none when that direction is
 /// not clear: confidence under [`MIN_CONFIDENCE`]).
-pub fn streak_widths(changed: &Array2<f32>) -> Vec<f32> {
+pub(crate) fn streak_widths(changed: &Array2<f32>) -> Vec<f32> {
     let (h, w) = changed.dim();
     let mut finder = DirectionFinder::new(w, h);
     let direction = finder.estimate(changed);
@@ -95,7 +95,7 @@ pub fn streak_widths(changed: &Array2<f32>) -> Vec<f32> {
 
 /// The rain's width (px) from the streaks of a few frames ([`streak_widths`]), None when
 /// there are none.
-pub fn rain_width(mut widths: Vec<f32>) -> Option<f32> {
+pub(crate) fn rain_width(mut widths: Vec<f32>) -> Option<f32> {
     if widths.is_empty() {
         return None;
     }

@@ -20,7 +20,7 @@
 //!    ranking as the whole extraction), then the light, atlas and pack as always.
 
 pub mod plan;
-pub mod spill;
+pub(crate) mod spill;
 
 use crate::bake::baked::{Baked, ClipInfo, Solved, drift_note, file_name};
 use crate::bake::direction::{DirectionEstimate, DirectionFinder};

@@ -117,7 +117,7 @@ fn io_at(path: &Path) -> impl Fn(io::Error) -> SpillError + '_ {
 
 /// Scratch bytes of a clip's tiles: every region of every frame, RGB f32, α, and the
 /// moving-object masks when `motion` (docs/math.md §19).
-pub fn bytes_needed(
+pub(crate) fn bytes_needed(
     tiles: &[Tile],
     frames: usize,
     width: usize,
@@ -130,13 +130,13 @@ pub fn bytes_needed(
 }
 
 /// Every tile's file, written frame after frame.
-pub struct TileWriter {
+pub(crate) struct TileWriter {
     files: Vec<(PathBuf, BufWriter<File>)>,
     regions: Vec<Rect>,
 }
 
 impl TileWriter {
-    pub fn new(scratch: &Scratch, tiles: &[Tile]) -> Result<TileWriter, SpillError> {
+    pub(crate) fn new(scratch: &Scratch, tiles: &[Tile]) -> Result<TileWriter, SpillError> {
         let mut files = Vec::with_capacity(tiles.len());
         for i in 0..tiles.len() {
             let path = scratch.file(&format!("tile-{i}.f32"));
@@ -150,7 +150,7 @@ impl TileWriter {
     }
 
     /// Appends frame `img` (the whole frame, `(height, width, 3)`) to every tile's file.
-    pub fn push(&mut self, img: &Array3<f32>) -> Result<(), SpillError> {
+    pub(crate) fn push(&mut self, img: &Array3<f32>) -> Result<(), SpillError> {
         let (_, w, _) = img.dim();
         let data = img.as_standard_layout();
         let data = data.as_slice().unwrap_or_default();
@@ -169,7 +169,7 @@ impl TileWriter {
     }
 
     /// Flushes every file; the paths, for [`read_tile`].
-    pub fn finish(self) -> Result<Vec<PathBuf>, SpillError> {
+    pub(crate) fn finish(self) -> Result<Vec<PathBuf>, SpillError> {
         let mut paths = Vec::with_capacity(self.files.len());
         for (path, f) in self.files {
             f.into_inner()
@@ -184,7 +184,11 @@ impl TileWriter {
 
 /// A tile's `frames` frames of `region`, as written by [`TileWriter::push`]; the file is
 /// removed once read (its space is not needed again).
-pub fn read_tile(path: &Path, region: Rect, frames: usize) -> Result<Vec<Array3<f32>>, SpillError> {
+pub(crate) fn read_tile(
+    path: &Path,
+    region: Rect,
+    frames: usize,
+) -> Result<Vec<Array3<f32>>, SpillError> {
     let mut f = File::open(path).map_err(io_at(path))?;
     let n = region.area() * 3;
     let mut bytes = vec![0u8; n * 4];

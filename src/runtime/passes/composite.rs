@@ -27,7 +27,7 @@ use crate::runtime::pass::{PassId, PassPlan};
 use ndarray::{Array2, Array3};
 
 /// The composite's plan entry: no resource (it runs on the host).
-pub fn plan(compensation: f64) -> PassPlan {
+pub(crate) fn plan(compensation: f64) -> PassPlan {
     PassPlan {
         id: PassId::Composite,
         detail: format!("out = L + (1 − A + c·A)·B, c = {compensation} (host)"),
@@ -37,7 +37,7 @@ pub fn plan(compensation: f64) -> PassPlan {
 }
 
 /// `out = L + (1 − A + c·A)·B` and the rain's α A (module doc; docs/math.md §4, C' = C + c·B).
-pub fn composite(
+pub(crate) fn composite(
     layer: &[[f32; 4]],
     plate: &Array3<f32>,
     compensation: f32,

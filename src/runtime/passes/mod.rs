@@ -27,11 +27,11 @@
 //! it is not even loaded (the plan says so).
 
 pub mod blur;
-pub mod composite;
+pub(crate) mod composite;
 pub mod darken;
 pub mod fog;
-pub mod list;
-pub mod plan;
+pub(crate) mod list;
+pub(crate) mod plan;
 pub mod rain;
 pub mod splatter;
 

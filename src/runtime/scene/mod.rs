@@ -72,12 +72,12 @@
 //!
 //! Relative paths are taken relative to the scene file's folder.
 
-pub mod camera;
-pub mod effects;
-pub mod lighting;
-pub mod plate;
-pub mod rain;
-pub mod table;
+pub(crate) mod camera;
+pub(crate) mod effects;
+pub(crate) mod lighting;
+pub(crate) mod plate;
+pub(crate) mod rain;
+pub(crate) mod table;
 
 pub use camera::{CameraSpec, Intrinsics, Pose};
 pub use effects::EffectsSpec;

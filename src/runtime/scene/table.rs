@@ -6,22 +6,22 @@
 use std::path::PathBuf;
 
 /// A value outside its range: the dotted key (`rain.count`) and the message.
-pub type Invalid = (String, String);
+pub(crate) type Invalid = (String, String);
 
 /// `Err((key, message))`.
-pub fn bad<T>(key: &str, message: impl Into<String>) -> Result<T, Invalid> {
+pub(crate) fn bad<T>(key: &str, message: impl Into<String>) -> Result<T, Invalid> {
     Err((key.to_string(), message.into()))
 }
 
 /// What a table's validation may know of the rest of the scene.
 #[derive(Clone, Copy, Debug)]
-pub struct Context {
+pub(crate) struct Context {
     /// The scene has a `[depth]`.
     pub has_depth: bool,
 }
 
 /// One `[effects.X]` table.
-pub trait Table {
+pub(crate) trait Table {
     /// Keys of this table holding fixed-length arrays, with their length (relative to the
     /// table: `("color", 3)`). serde reads the first N elements of a longer array and
     /// ignores the rest, so the scene checks these lengths on the document.
@@ -39,11 +39,11 @@ pub trait Table {
 }
 
 /// serde's default of 1.0.
-pub fn one() -> f64 {
+pub(crate) fn one() -> f64 {
     1.0
 }
 
 /// serde's default seed.
-pub fn default_seed() -> u64 {
+pub(crate) fn default_seed() -> u64 {
     1
 }

@@ -14,13 +14,13 @@
 //!
 //! The names below are re-exported here for the renderer, tests and benchmarks.
 
-pub mod camera;
-pub mod drops;
-pub mod quad;
-pub mod random;
-pub mod rate;
-pub mod strokes;
-pub mod wind;
+pub(crate) mod camera;
+pub(crate) mod drops;
+pub(crate) mod quad;
+pub(crate) mod random;
+pub(crate) mod rate;
+pub(crate) mod strokes;
+pub(crate) mod wind;
 
 pub use camera::{Camera, Lens, Opacity, apply};
 pub use drops::{Particle, Rain, particle, particles};

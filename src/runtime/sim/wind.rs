@@ -8,7 +8,7 @@
 //! phases come from the seed. The displacement ∫_0^t g is closed-form, so a drop's
 //! position at t needs no history (frame t renders the same alone or in a range).
 
-pub mod table;
+pub(crate) mod table;
 
 use super::camera::Camera;
 use super::random::uniform;

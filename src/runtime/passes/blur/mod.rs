@@ -2,8 +2,8 @@
 //! The table is `table.rs`, the CPU twin and its kernel `twin.rs`, the GPU steps below
 //! (`shaders/blur.wgsl`, dispatched along x, then along y).
 
-pub mod table;
-pub mod twin;
+pub(crate) mod table;
+pub(crate) mod twin;
 
 pub use table::{BlurSpec, MAX_BLUR_SIGMA};
 pub use twin::Blur;

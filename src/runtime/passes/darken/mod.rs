@@ -3,8 +3,8 @@
 //! `cs_darken` towards the luminance, or `cs_match` for the histogram transfer towards a
 //! reference image, whose table is built on the host from each frame's plate).
 
-pub mod table;
-pub mod twin;
+pub(crate) mod table;
+pub(crate) mod twin;
 
 pub use table::DarkenSpec;
 pub use twin::{Darken, HistogramTarget, Lut};

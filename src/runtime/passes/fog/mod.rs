@@ -2,8 +2,8 @@
 //! strokes. The table is `table.rs`, the CPU twin `twin.rs` (over the plate and on the
 //! quads), the GPU step below (`shaders/fog.wgsl`); the veil rides on the rain pass.
 
-pub mod table;
-pub mod twin;
+pub(crate) mod table;
+pub(crate) mod twin;
 
 pub use table::FogSpec;
 pub use twin::{Fog, NO_SURFACE, Y00};

@@ -4,13 +4,13 @@
 //! no texture or table reads. The product never builds it.
 
 /// Its plan entry's label.
-pub const LABEL: &str = "bare.wgsl:vs_bare/fs_bare";
+pub(crate) const LABEL: &str = "bare.wgsl:vs_bare/fs_bare";
 
 /// `shaders/bare.wgsl`, appended to `rain.wgsl` (it uses its quad).
-pub const BARE_WGSL: &str = include_str!("../../../../shaders/bare.wgsl");
+pub(crate) const BARE_WGSL: &str = include_str!("../../../../shaders/bare.wgsl");
 
 /// The bare pipeline over the rain pass's bind group layout.
-pub fn pipeline(
+pub(crate) fn pipeline(
     device: &wgpu::Device,
     render_layout: &wgpu::BindGroupLayout,
 ) -> wgpu::RenderPipeline {

@@ -6,11 +6,11 @@
 //! the fog's veil (α × exp(−ε z), `passes/fog`).
 
 #[cfg(feature = "bench-bare")]
-pub mod bare;
+pub(crate) mod bare;
 pub mod gpu;
-pub mod pipeline;
-pub mod table;
-pub mod twin;
+pub(crate) mod pipeline;
+pub(crate) mod table;
+pub(crate) mod twin;
 
 use crate::pack::Pack;
 use crate::runtime::gpu::Resource;

@@ -6,11 +6,11 @@
 use crate::runtime::sim::Quad;
 
 /// The shader, compiled into the binary.
-pub const RAIN_WGSL: &str = include_str!("../../../../shaders/rain.wgsl");
+pub(crate) const RAIN_WGSL: &str = include_str!("../../../../shaders/rain.wgsl");
 
 /// Bytes of one instance and of one drop colour.
-pub const INSTANCE_BYTES: u64 = std::mem::size_of::<Quad>() as u64;
-pub const COLOUR_BYTES: u64 = 16;
+pub(crate) const INSTANCE_BYTES: u64 = std::mem::size_of::<Quad>() as u64;
+pub(crate) const COLOUR_BYTES: u64 = 16;
 
 /// `sim::Quad`, field by field (location 7 is the colour, [`COLOR_ATTRS`]).
 const INSTANCE_ATTRS: [wgpu::VertexAttribute; 8] = wgpu::vertex_attr_array![
@@ -23,7 +23,7 @@ const COLOR_ATTRS: [wgpu::VertexAttribute; 1] = wgpu::vertex_attr_array![7 => Fl
 
 /// The stroke pass's and the colour pass's bind groups. `bufs`: params, table, weights,
 /// instances, colours; `views`: atlas, depth.
-pub fn bind_groups(
+pub(crate) fn bind_groups(
     device: &wgpu::Device,
     render_layout: &wgpu::BindGroupLayout,
     compute_layout: &wgpu::BindGroupLayout,
@@ -63,7 +63,7 @@ pub fn bind_groups(
 }
 
 /// The stroke pass's and the colour pass's bind group layouts.
-pub fn layouts(device: &wgpu::Device) -> (wgpu::BindGroupLayout, wgpu::BindGroupLayout) {
+pub(crate) fn layouts(device: &wgpu::Device) -> (wgpu::BindGroupLayout, wgpu::BindGroupLayout) {
     use wgpu::ShaderStages as S;
     let tex_entry = |binding: u32| wgpu::BindGroupLayoutEntry {
         binding,
@@ -117,7 +117,7 @@ pub fn layouts(device: &wgpu::Device) -> (wgpu::BindGroupLayout, wgpu::BindGroup
 }
 
 /// The colour pass: one invocation per instance lights its drop.
-pub fn color_pipeline(
+pub(crate) fn color_pipeline(
     device: &wgpu::Device,
     compute_layout: &wgpu::BindGroupLayout,
     shader: &wgpu::ShaderModule,
@@ -140,7 +140,7 @@ pub fn color_pipeline(
 /// A pipeline of instanced quads blended premultiplied "over" into the Rgba16Float layer:
 /// entry points `[vs, fs]` of `shader`, with the drop colours as a second per-instance
 /// input when `colored`.
-pub fn stroke_pipeline(
+pub(crate) fn stroke_pipeline(
     device: &wgpu::Device,
     render_layout: &wgpu::BindGroupLayout,
     shader: &wgpu::ShaderModule,

@@ -10,27 +10,13 @@ use crate::runtime::sim::{Quad, quad_alpha, quad_bounds};
 use ndarray::Array2;
 use rayon::prelude::*;
 
-/// Draws the quads in order into the premultiplied RGBA rain layer (L, A) (row-major,
-/// width × height), as the fragment stage and the blend state do on the GPU. `colors[i]`
-/// is quad i's C; `depth` holds the plate's camera depth per pixel (metres; `f32::MAX`
-/// where there is no surface), and a fragment whose drop is deeper is discarded
-/// (docs/math.md §6).
-pub fn rasterize(
-    quads: &[Quad],
-    colors: &[[f32; 3]],
-    atlas: &Atlas,
-    width: usize,
-    height: usize,
-    depth: Option<&Array2<f32>>,
-) -> Vec<[f32; 4]> {
-    let mut layer = vec![[0.0f32; 4]; width * height];
-    rasterize_into(&mut layer, quads, colors, atlas, width, depth);
-    layer
-}
-
-/// [`rasterize`] over an existing layer (`width` pixels a row): the quads are laid over
-/// what is there, as a second draw into the same render target (splatters, then rain).
-pub fn rasterize_into(
+/// Draws the quads in order over the premultiplied RGBA rain layer (L, A) (row-major,
+/// `width` pixels a row), as the fragment stage and the blend state do on the GPU: the
+/// quads are laid over what is there, as a second draw into the same render target
+/// (splatters, then rain). `colors[i]` is quad i's C; `depth` holds the plate's camera
+/// depth per pixel (metres; `f32::MAX` where there is no surface), and a fragment whose
+/// drop is deeper is discarded (docs/math.md §6).
+pub(crate) fn rasterize_into(
     layer: &mut [[f32; 4]],
     quads: &[Quad],
     colors: &[[f32; 3]],

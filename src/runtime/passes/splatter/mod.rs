@@ -7,8 +7,8 @@
 //!
 //! [`StrokeSet`]: crate::runtime::passes::rain::gpu::StrokeSet
 
-pub mod field;
-pub mod table;
+pub(crate) mod field;
+pub(crate) mod table;
 
 pub use field::{
     DEPTH_BIAS, MAX_SPLATTERS, MIN_COVERAGE, REFERENCE_DENSITY, Splatters, ground_height, load_set,
