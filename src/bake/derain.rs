@@ -6,7 +6,7 @@ use ndarray::{Array2, Array3, Zip};
 /// Above this α a pixel shows too little of what is behind the rain to recover it (the
 /// inversion divides the frame's noise by 1 − α: tenfold at 0.9), so it takes the clean
 /// plate S there.
-pub(crate) const MAX_ALPHA: f32 = 0.9;
+pub const MAX_ALPHA: f32 = 0.9;
 
 /// Frame k with its rain removed: `I' = (I − α C) / (1 − α)` (inverting §1's model
 /// `I = (1 − α) S' + α C` for what is behind the rain), and S where α > [`MAX_ALPHA`].
@@ -22,7 +22,7 @@ pub(crate) const MAX_ALPHA: f32 = 0.9;
 /// let out = rainbake::bake::derain::derain(&frame, &alpha, &s, c);
 /// assert!((out[[0, 0, 0]] - 0.4).abs() < 1e-6);
 /// ```
-pub(crate) fn derain(
+pub fn derain(
     frame: &Array3<f32>,
     alpha: &Array2<f32>,
     background: &Array3<f32>,

@@ -11,7 +11,7 @@
 
 pub mod align;
 pub(crate) mod baked;
-pub(crate) mod derain;
+pub mod derain;
 pub mod direction;
 pub mod median;
 pub(crate) mod motion;

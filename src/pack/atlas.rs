@@ -100,7 +100,7 @@ impl Atlas {
 /// // Half of 1 is crossed halfway up the first ramp and halfway down the last one.
 /// assert!((half_max_span(&[0.0, 1.0, 1.0, 1.0, 0.0], 1.0) - 3.0).abs() < 1e-12);
 /// ```
-pub(crate) fn half_max_span(profile: &[f64], reference: f64) -> f64 {
+pub fn half_max_span(profile: &[f64], reference: f64) -> f64 {
     let half = 0.5 * reference;
     if reference.is_nan() || reference <= 0.0 {
         return 0.0;

@@ -5,7 +5,7 @@
 //! numeric light data, see [`codec`]). Loading validates every file and every cross-file
 //! agreement; writing is atomic (see [`crate::atomic::replace_dir`]).
 
-pub(crate) mod atlas;
+pub mod atlas;
 pub mod codec;
 pub(crate) mod contact;
 pub(crate) mod inspect;
