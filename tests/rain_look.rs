@@ -882,3 +882,35 @@ fn the_new_scene_keys_are_strict_and_name_key_and_line() {
     )
     .unwrap();
 }
+
+#[test]
+fn a_render_whose_rain_will_hardly_show_says_so_and_one_that_shows_does_not() {
+    let dir = tempfile::tempdir().unwrap();
+    // Three drops 30–40 m away through a 1/50 s shutter: a pixel or two of faint streak
+    // over a 64×48 frame, far below the 0.05% of its pixels a viewer could find.
+    let (pack, scene) = cli_setup(dir.path(), "color = [0.1, 0.1, 0.1]", "");
+    let text = std::fs::read_to_string(&scene).unwrap().replace(
+        "count = 200\nnear = 0.5\nfar = 4",
+        "count = 3\nnear = 30\nfar = 40",
+    );
+    std::fs::write(&scene, text).unwrap();
+    let (code, _, err) = render_cli(&pack, &scene, &dir.path().join("far"), &["--frames", "0-0"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("the rain will be nearly invisible"), "{err}");
+    assert!(err.contains("(π/4)·D/(v·T + D)"), "{err}");
+    // The paper's opaque mattes, 2,000 drops within 4 m: plainly visible, no note.
+    let (pack, scene) = cli_setup(dir.path(), "color = [0.1, 0.1, 0.1]", "");
+    let text = std::fs::read_to_string(&scene)
+        .unwrap()
+        .replace("count = 200", "count = 2000")
+        + "[lighting]\nopacity = \"matte\"\n";
+    std::fs::write(&scene, text).unwrap();
+    let (code, _, err) = render_cli(
+        &pack,
+        &scene,
+        &dir.path().join("near"),
+        &["--frames", "0-0"],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("nearly invisible"), "{err}");
+}

@@ -273,6 +273,9 @@ impl Prepared {
                 for dir in std::iter::once(&job.out).chain(&job.alpha) {
                     super::mark_frames_folder(dir)?;
                 }
+                if let Some(n) = visibility_note(&mut self.renderer, index)? {
+                    progress.note(&n);
+                }
             }
             if job.dump_particles.is_some() {
                 dumps.push(self.renderer.dump(index));
@@ -341,4 +344,41 @@ fn check_paths(job: &RenderJob, scene: &Scene) -> Result<(), Failure> {
         std::iter::once(&job.out).chain(&job.alpha),
     );
     Ok(())
+}
+
+/// The note for a first frame whose rain will hardly show (`runtime::visibility`): its
+/// strokes drawn over the plate against the plate alone (both with the scene's plate
+/// passes), the drops' median diameter and speed for the reason.
+fn visibility_note(renderer: &mut Renderer, index: u64) -> Result<Option<String>, Failure> {
+    let plate = renderer.plate(index)?;
+    let depth = renderer.depth(index)?;
+    let (quads, _) = renderer.quads(index);
+    let wet = renderer.render_quads(&quads, &plate, depth.as_ref())?;
+    let dry = renderer.render_quads(&[], &plate, depth.as_ref())?;
+    let v = crate::runtime::visibility::measure(&wet.rgb, &dry.rgb);
+    let camera = renderer.camera();
+    let exposure = camera.exposure_s;
+    let particles = renderer.particles(index);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let d_mm = median(particles.iter().map(|p| p.diameter_m * 1e3).collect());
+    let speed = median(
+        particles
+            .iter()
+            .map(|p| {
+                let d: f64 = (0..3).map(|i| (p.end[i] - p.start[i]).powi(2)).sum();
+                d.sqrt() / exposure.max(1e-12)
+            })
+            .collect(),
+    );
+    Ok(crate::runtime::visibility::note(
+        &v,
+        index,
+        d_mm,
+        speed,
+        exposure,
+        camera.opacity_gain,
+    ))
 }

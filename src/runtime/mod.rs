@@ -37,6 +37,7 @@ pub(crate) mod renderer;
 pub mod scene;
 pub(crate) mod setup;
 pub mod sim;
+pub mod visibility;
 
 pub use error::RuntimeError;
 pub use frames::{Format, Frame, load_depth, write_frame};
