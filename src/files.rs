@@ -539,32 +539,30 @@ pub(crate) fn check_overlap(
             ins.push((*in_role, *input, target));
         }
     }
+    // How `a` lies against `b`, in words (`same` when it is `b`), if it overlaps it.
+    let relation = |a: &Path, b: &Path, same: &'static str| {
+        if a == b {
+            Some(same)
+        } else if a.starts_with(b) {
+            Some("inside")
+        } else if b.starts_with(a) {
+            Some("around")
+        } else {
+            None
+        }
+    };
     for (role, out, out_abs) in &outs {
         for (in_role, input, in_abs) in &ins {
-            let relation = if out_abs == in_abs {
-                "over"
-            } else if out_abs.starts_with(in_abs) {
-                "inside"
-            } else if in_abs.starts_with(out_abs) {
-                "around"
-            } else {
-                continue;
-            };
-            return Err(overlap(role, out, relation, in_role, input));
+            if let Some(r) = relation(out_abs, in_abs, "over") {
+                return Err(overlap(role, out, r, in_role, input));
+            }
         }
     }
     for (i, (role, out, a)) in outs.iter().enumerate() {
         for (other_role, other, b) in &outs[i + 1..] {
-            let relation = if a == b {
-                "in the same place as"
-            } else if a.starts_with(b) {
-                "inside"
-            } else if b.starts_with(a) {
-                "around"
-            } else {
-                continue;
-            };
-            return Err(overlap(role, out, relation, other_role, other));
+            if let Some(r) = relation(a, b, "in the same place as") {
+                return Err(overlap(role, out, r, other_role, other));
+            }
         }
     }
     Ok(())

@@ -107,8 +107,33 @@ pub fn open_image(
         path: path.to_path_buf(),
         source: e,
     })?;
-    let mut reader = image::ImageReader::new(std::io::BufReader::new(file));
-    // The extension is a hint for formats without magic bytes; the content decides.
+    guessed(path, image::ImageReader::new(std::io::BufReader::new(file)))
+}
+
+/// Decodes `reader` (its format known, [`guessed`]) within `limits`.
+fn decode_within<R: std::io::BufRead + std::io::Seek>(
+    path: &Path,
+    mut reader: image::ImageReader<R>,
+    limits: DecodeLimits,
+) -> Result<(image::DynamicImage, image::ImageFormat), ImageIoError> {
+    let format = reader
+        .format()
+        .expect("known: guessed() refuses a reader without one");
+    let mut l = image::Limits::default();
+    l.max_image_width = Some(limits.max_side);
+    l.max_image_height = Some(limits.max_side);
+    l.max_alloc = Some(limits.max_alloc);
+    reader.limits(l);
+    let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    Ok((img, format))
+}
+
+/// `reader` with its format known: the extension is a hint for formats without magic
+/// bytes, the content decides; neither knowing it is [`ImageIoError::Unsupported`].
+fn guessed<R: std::io::BufRead + std::io::Seek>(
+    path: &Path,
+    mut reader: image::ImageReader<R>,
+) -> Result<image::ImageReader<R>, ImageIoError> {
     if let Ok(format) = image::ImageFormat::from_path(path) {
         reader.set_format(format);
     }
@@ -174,14 +199,7 @@ fn decode_limited(
             limit: limits.max_side,
         });
     }
-    let mut reader = open_image(path)?;
-    let format = reader.format().expect("checked in open_reader");
-    let mut l = image::Limits::default();
-    l.max_image_width = Some(limits.max_side);
-    l.max_image_height = Some(limits.max_side);
-    l.max_alloc = Some(limits.max_alloc);
-    reader.limits(l);
-    let img = reader.decode().map_err(|e| map_decode(path, e))?;
+    let (img, format) = decode_within(path, open_image(path)?, limits)?;
     if matches!(format, image::ImageFormat::Jpeg | image::ImageFormat::Png) {
         check_complete(path, format)?;
     }
@@ -246,22 +264,7 @@ pub fn decode_gray(
     bytes: &[u8],
     limits: DecodeLimits,
 ) -> Result<ndarray::Array2<f32>, ImageIoError> {
-    let reader = || -> Result<image::ImageReader<Cursor<&[u8]>>, ImageIoError> {
-        let mut r = image::ImageReader::new(Cursor::new(bytes));
-        if let Ok(format) = image::ImageFormat::from_path(path) {
-            r.set_format(format);
-        }
-        let r = r.with_guessed_format().map_err(|e| ImageIoError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })?;
-        if r.format().is_none() {
-            return Err(ImageIoError::Unsupported {
-                path: path.to_path_buf(),
-            });
-        }
-        Ok(r)
-    };
+    let reader = || guessed(path, image::ImageReader::new(Cursor::new(bytes)));
     let (w, h) = reader()?
         .into_dimensions()
         .map_err(|e| map_decode(path, e))?;
@@ -273,14 +276,7 @@ pub fn decode_gray(
             limit: limits.max_side,
         });
     }
-    let mut r = reader()?;
-    let format = r.format().expect("checked in reader");
-    let mut l = image::Limits::default();
-    l.max_image_width = Some(limits.max_side);
-    l.max_image_height = Some(limits.max_side);
-    l.max_alloc = Some(limits.max_alloc);
-    r.limits(l);
-    let img = r.decode().map_err(|e| map_decode(path, e))?;
+    let (img, format) = decode_within(path, reader()?, limits)?;
     if !ends_whole(bytes, false, format) {
         return Err(ImageIoError::Corrupt {
             path: path.to_path_buf(),

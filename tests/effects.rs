@@ -739,16 +739,21 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
     let path = dir.path().join("rate.toml");
     std::fs::write(&path, &rate_scene).unwrap();
     let out = dir.path().join("rate-out");
-    let (code, stdout, err) = common::rainbake(&[
-        "render".as_ref(),
-        pack_dir.as_os_str(),
-        "--scene".as_ref(),
-        path.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-        "--device".as_ref(),
-        "cpu".as_ref(),
-    ]);
+    let render = |extra: &[&str]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "render".as_ref(),
+            pack_dir.as_os_str(),
+            "--scene".as_ref(),
+            path.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--device".as_ref(),
+            "cpu".as_ref(),
+        ];
+        args.extend(extra.iter().map(|s| std::ffi::OsStr::new(*s)));
+        common::rainbake(&args)
+    };
+    let (code, stdout, err) = render(&[]);
     assert_eq!(code, 0, "{err}");
     assert!(
         stdout.contains(&format!("rain: {want} drops (Marshall–Palmer at 0.5 mm/h")),
@@ -756,17 +761,7 @@ fn render_plan_prints_the_passes_and_renders_nothing() {
     );
     assert!(out.join("frame_00000.png").is_file());
     // Quiet is quiet: the same render says nothing on standard output.
-    let (code, stdout, err) = common::rainbake(&[
-        "render".as_ref(),
-        pack_dir.as_os_str(),
-        "--scene".as_ref(),
-        path.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-        "--device".as_ref(),
-        "cpu".as_ref(),
-        "--quiet".as_ref(),
-    ]);
+    let (code, stdout, err) = render(&["--quiet"]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(stdout, "", "--quiet printed to standard output");
     let plain = run("");

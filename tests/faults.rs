@@ -88,10 +88,15 @@ fn leftovers(target: &Path) -> Vec<String> {
         ".{}.rainbake-",
         target.file_name().unwrap().to_string_lossy()
     );
-    fs::read_dir(target.parent().unwrap())
+    names_in(target.parent().unwrap(), |n| n.starts_with(&name))
+}
+
+/// The names of the entries of `dir` that `keep` keeps.
+fn names_in(dir: &Path, keep: impl Fn(&str) -> bool) -> Vec<String> {
+    fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&name))
+        .filter(|n| keep(n))
         .collect()
 }
 
@@ -1729,11 +1734,7 @@ fn a_hung_ffprobe_or_ffmpeg_is_stopped_by_its_timeout() {
     assert!(err.contains("ffmpeg said nothing for 1 s"), "{err}");
     assert!(t0.elapsed().as_secs() < 30, "stopped, not waited out");
     assert!(!root.join("p.mp4").exists());
-    let temps: Vec<_> = fs::read_dir(&root)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.contains(".rainbake-"))
-        .collect();
+    let temps = names_in(&root, |n| n.contains(".rainbake-"));
     assert!(temps.is_empty(), "{temps:?}");
 }
 
@@ -1765,11 +1766,7 @@ fn a_stopped_render_leaves_no_preview_that_comes_back() {
     assert_eq!(status.code(), Some(128 + libc::SIGTERM));
     // An encoder left running would write its pending file again after the removal.
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    let left: Vec<_> = fs::read_dir(&root)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.contains("p.mp4"))
-        .collect();
+    let left = names_in(&root, |n| n.contains("p.mp4"));
     assert!(left.is_empty(), "{left:?}");
 }
 

@@ -209,6 +209,23 @@ def name(mod):
     return "crate" if not mod else "::".join(mod)
 
 
+def text_lines(files, extra_suffixes=()):
+    """(file, line number, line) of every text file among `files` (repository paths) that
+    these checks read: sources, docs, configs and scripts, this checker excepted."""
+    me = pathlib.Path(__file__).resolve()
+    suffixes = (".rs", ".md", ".toml", ".py", ".sh", ".wgsl", ".txt", "") + tuple(extra_suffixes)
+    for rel in files:
+        path = ROOT / rel
+        if path.resolve() == me or not path.is_file() or path.suffix not in suffixes:
+            continue
+        try:
+            text = path.read_text()
+        except (UnicodeDecodeError, OSError):
+            continue
+        for n, line in enumerate(text.splitlines(), 1):
+            yield rel, n, line
+
+
 def forbidden_references():
     """Lines of tracked files that point outside the repository or at the tracker."""
     tracked = subprocess.run(
@@ -221,21 +238,10 @@ def forbidden_references():
         (re.compile(r"/work/main|/root/"), "names one machine's path"),
     ]
     bad = []
-    me = pathlib.Path(__file__).resolve()
-    for rel in tracked:
-        path = ROOT / rel
-        if path.resolve() == me or not path.is_file():
-            continue
-        if path.suffix not in (".rs", ".md", ".toml", ".py", ".sh", ".wgsl", ".json", ".txt", ""):
-            continue
-        try:
-            text = path.read_text()
-        except (UnicodeDecodeError, OSError):
-            continue
-        for n, line in enumerate(text.splitlines(), 1):
-            for rx, why in rules:
-                if rx.search(line):
-                    bad.append(f"{rel}:{n}: {why}: {line.strip()[:100]}")
+    for rel, n, line in text_lines(tracked, (".json",)):
+        for rx, why in rules:
+            if rx.search(line):
+                bad.append(f"{rel}:{n}: {why}: {line.strip()[:100]}")
     return bad
 
 
@@ -276,24 +282,13 @@ def stale_paths():
     for t in tracked:
         have.update(str(a) for a in pathlib.PurePosixPath(t).parents)
     bad = []
-    me = pathlib.Path(__file__).resolve()
-    for rel in tracked:
-        path = ROOT / rel
-        if path.resolve() == me or not path.is_file():
-            continue
-        if path.suffix not in (".rs", ".md", ".toml", ".py", ".sh", ".wgsl", ".txt", ""):
-            continue
-        try:
-            text = path.read_text()
-        except (UnicodeDecodeError, OSError):
-            continue
-        for n, line in enumerate(text.splitlines(), 1):
-            for m in PATH_RX.finditer(line):
-                for cand in expand_braces(m.group(1)):
-                    cand = cand.rstrip(".,/")
-                    if is_placeholder(cand) or cand in have:
-                        continue
-                    bad.append(f"{rel}:{n}: names {cand}, which is not in the repository")
+    for rel, n, line in text_lines(tracked):
+        for m in PATH_RX.finditer(line):
+            for cand in expand_braces(m.group(1)):
+                cand = cand.rstrip(".,/")
+                if is_placeholder(cand) or cand in have:
+                    continue
+                bad.append(f"{rel}:{n}: names {cand}, which is not in the repository")
     return bad
 
 
