@@ -505,8 +505,11 @@ impl PendingFile {
         })
     }
 
-    /// Makes the temporary file and opens it for writing.
+    /// Makes the temporary file and opens it for writing: under the lock every tracked
+    /// creation takes, so that an interruption that has removed the (still missing)
+    /// temporary is never followed by its creation.
     pub fn create(&self) -> io::Result<fs::File> {
+        let _publishing = publishing();
         self.dir.open_at(
             Path::new(&self.tmp),
             libc::O_WRONLY | libc::O_CREAT | libc::O_EXCL,

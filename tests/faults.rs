@@ -498,7 +498,8 @@ fn an_interrupted_run_removes_the_empty_folders_it_made() {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
         assert!(!left.is_empty(), "step {step}: an empty folder is left");
-        for f in &left {
+        // The folder's marker says rainbake writes frames there; it is whole or absent.
+        for f in left.iter().filter(|f| *f != ".rainbake-frames") {
             assert!(
                 f.starts_with("frame_") && f.ends_with(".png"),
                 "step {step}: {f}"
