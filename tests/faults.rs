@@ -1994,3 +1994,67 @@ fn particles_into_a_closed_pipe_end_quietly() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// A tmpfs mounted at `at` with `options`, unmounted when dropped; `None` where this
+/// process may not mount (not root, or a container without the capability).
+struct Mount(PathBuf);
+
+impl Mount {
+    fn tmpfs(at: &Path, options: &str) -> Option<Mount> {
+        fs::create_dir_all(at).unwrap();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", options, "tmpfs"])
+            .arg(at)
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| Mount(at.to_path_buf()))
+    }
+}
+
+impl Drop for Mount {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_leaves_no_lock_and_a_read_only_scratch_folder_says_so() {
+    let d = tempfile::tempdir().unwrap();
+    let clip = clip_in(d.path());
+    let Some(_full) = Mount::tmpfs(&d.path().join("full"), "size=12k") else {
+        eprintln!("SKIPPED: cannot mount a tmpfs here (needs root and CAP_SYS_ADMIN)");
+        return;
+    };
+    // A pack does not fit in 12 KiB: the write fails for want of space, and neither the
+    // half-built pack nor the lock is left behind.
+    let pack = d.path().join("full/p.rainpack");
+    let (code, _, err) = extract(&clip, &pack, &[]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("No space left"), "{err}");
+    assert!(!pack.exists());
+    assert!(leftovers(&pack).is_empty(), "{:?}", leftovers(&pack));
+    // Full before the first write (the lock's pid): the lock goes too.
+    {
+        use std::io::Write;
+        let mut filler = fs::File::create(d.path().join("full/filler")).unwrap();
+        while filler.write_all(&[0u8; 4096]).is_ok() {}
+    }
+    let (code, _, err) = extract(&clip, &pack, &[]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("No space left"), "{err}");
+    assert!(leftovers(&pack).is_empty(), "{:?}", leftovers(&pack));
+    // A scratch folder on a read-only file system is called that, not short of space.
+    let ro = d.path().join("ro");
+    let Some(_ro) = Mount::tmpfs(&ro, "ro,size=1m") else {
+        panic!("a read-write tmpfs mounted, a read-only one did not");
+    };
+    let (code, _, err) = extract(
+        &clip,
+        &d.path().join("q.rainpack"),
+        &["--tile", "64", "--temp-dir", ro.to_str().unwrap()],
+    );
+    assert_ne!(code, 0, "{err}");
+    assert!(err.contains("read-only"), "{err}");
+    assert!(!err.contains("space"), "{err}");
+}
