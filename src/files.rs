@@ -110,8 +110,13 @@ pub(crate) fn open_input(path: &Path) -> io::Result<fs::File> {
 /// Reads a whole regular file, refusing one larger than `limit` bytes without reading
 /// past the limit.
 pub(crate) fn read_input(path: &Path, limit: u64) -> io::Result<Vec<u8>> {
-    let f = open_input(path)?;
-    let mut bytes = Vec::new();
+    read_limited(open_input(path)?, limit, 0)
+}
+
+/// Reads all of `f` (into a buffer of `capacity` to begin with), refusing more than `limit`
+/// bytes without reading past the limit.
+fn read_limited(f: impl Read, limit: u64, capacity: usize) -> io::Result<Vec<u8>> {
+    let mut bytes = Vec::with_capacity(capacity);
     f.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > limit {
         return Err(io::Error::new(
@@ -665,15 +670,7 @@ impl Dir {
                 format!("{} bytes, larger than the {limit}-byte limit", meta.len()),
             ));
         }
-        let mut bytes = Vec::with_capacity(meta.len() as usize);
-        f.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
-        if bytes.len() as u64 > limit {
-            return Err(io::Error::new(
-                io::ErrorKind::InvalidData,
-                format!("larger than the {limit}-byte limit"),
-            ));
-        }
-        Ok(bytes)
+        read_limited(f, limit, meta.len() as usize)
     }
 
     /// Makes the folder `name` here.
